@@ -1,0 +1,321 @@
+// racer's SCR server robot for TORCS 1.3.7: module `scr_server`, driver
+// indices 0-9, each answering one SCR client over UDP.
+//
+// Per-process settings, read from the environment when a race starts:
+//   RACER_SCR_BIND        address to bind (default 127.0.0.1, loopback only)
+//   RACER_SCR_PORT        port of index 0 (default 3001; index i uses +i)
+//   RACER_SCR_TIMEOUT_US  reply timeout in microseconds of wall time
+//                         (default 10000, the league setting); 0 or a negative
+//                         value makes the server wait for every reply
+//                         (synchronous: no tick ever runs on a stale command)
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <string>
+
+#include <car.h>
+#include <raceman.h>
+#include <robot.h>
+#include <robottools.h>
+#include <tgf.h>
+#include <track.h>
+
+#include "rays.h"
+#include "wire.h"
+
+namespace {
+
+constexpr int kBots = 10;
+constexpr double kTrackRange = 200.0;     // m, range finders and opponents
+constexpr double kFocusCooldown = 1.0;    // s of simulated time between focus readings
+constexpr int kOpponentSectors = 36;
+
+const char* kBotNames[kBots] = {"scr_server 1", "scr_server 2", "scr_server 3", "scr_server 4",
+                                "scr_server 5", "scr_server 6", "scr_server 7", "scr_server 8",
+                                "scr_server 9", "scr_server 10"};
+
+struct Link {
+    int fd = -1;
+    sockaddr_in client{};
+    bool has_client = false;
+};
+
+struct Driver {
+    Link link;
+    double angles[19];         // range-finder angles, degrees, negative = left
+    scr::Command cmd;          // last command received
+    double prev_dist = -1.0;   // distFromStart at the previous tick, m
+    double dist_raced = 0.0;   // m
+    double next_focus = 0.0;   // simulated time of the next allowed focus reading
+    bool restarting = false;
+    long timeout_us = 10000;
+};
+
+Driver g_drivers[kBots];
+tTrack* g_track = nullptr;
+
+long env_long(const char* name, long fallback) {
+    const char* v = std::getenv(name);
+    if (v == nullptr || *v == '\0') return fallback;
+    char* end = nullptr;
+    long x = std::strtol(v, &end, 10);
+    if (*end != '\0') {
+        std::fprintf(stderr, "scr_server: %s=%s is not an integer; using %ld\n", name, v, fallback);
+        return fallback;
+    }
+    return x;
+}
+
+void die(const char* what, int index) {
+    std::fprintf(stderr, "scr_server %d: %s\n", index, what);
+    std::exit(1);
+}
+
+void send_text(Link& link, const char* data, std::size_t len) {
+    if (!link.has_client) return;
+    // len + 1: every server datagram ends with one NUL byte.
+    sendto(link.fd, data, len + 1, 0, reinterpret_cast<sockaddr*>(&link.client), sizeof link.client);
+}
+
+void open_socket(int index) {
+    Link& link = g_drivers[index].link;
+    const char* bind_addr = std::getenv("RACER_SCR_BIND");
+    if (bind_addr == nullptr || *bind_addr == '\0') bind_addr = "127.0.0.1";
+    long port = env_long("RACER_SCR_PORT", 3001) + index;
+    link.fd = socket(AF_INET, SOCK_DGRAM, 0);
+    if (link.fd < 0) die("cannot create a UDP socket", index);
+    sockaddr_in addr{};
+    addr.sin_family = AF_INET;
+    addr.sin_port = htons(static_cast<uint16_t>(port));
+    if (inet_pton(AF_INET, bind_addr, &addr.sin_addr) != 1) {
+        std::fprintf(stderr, "scr_server %d: RACER_SCR_BIND=%s is not an IPv4 address\n", index, bind_addr);
+        std::exit(1);
+    }
+    if (bind(link.fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) < 0) {
+        std::fprintf(stderr,
+                     "scr_server %d: cannot bind UDP %s:%ld: %s. Another TORCS instance or program holds "
+                     "this port; stop it or give this instance another port (RACER_SCR_PORT).\n",
+                     index, bind_addr, port, std::strerror(errno));
+        std::exit(1);
+    }
+    link.has_client = false;
+    std::printf("scr_server %d: waiting for a client on %s:%ld\n", index, bind_addr, port);
+    std::fflush(stdout);
+}
+
+// Block until a datagram starting with "SCR" arrives; other datagrams are ignored.
+void identify(int index) {
+    Driver& d = g_drivers[index];
+    char buf[scr::kMaxDatagram];
+    for (;;) {
+        socklen_t alen = sizeof d.link.client;
+        ssize_t n = recvfrom(d.link.fd, buf, sizeof buf, 0, reinterpret_cast<sockaddr*>(&d.link.client), &alen);
+        if (n < 0) {
+            if (errno == EINTR) continue;
+            die("receive failed while waiting for identification", index);
+        }
+        if (n < 3 || std::strncmp(buf, "SCR", 3) != 0) continue;
+        if (!scr::parse_init_angles(buf, static_cast<std::size_t>(n), d.angles)) {
+            for (int i = 0; i < 19; ++i) d.angles[i] = -90.0 + 10.0 * i;
+        }
+        d.link.has_client = true;
+        static const char kIdentified[] = "***identified***";
+        send_text(d.link, kIdentified, sizeof kIdentified - 1);
+        return;
+    }
+}
+
+// Wait for one reply within the timeout (forever when synchronous) and parse it.
+// Returns false when no reply came in time.
+bool receive_command(Driver& d, scr::Command* out) {
+    pollfd p{d.link.fd, POLLIN, 0};
+    timespec ts{d.timeout_us / 1000000L, (d.timeout_us % 1000000L) * 1000L};
+    for (;;) {
+        int r = ppoll(&p, 1, d.timeout_us > 0 ? &ts : nullptr, nullptr);
+        if (r < 0 && errno == EINTR) continue;
+        if (r <= 0) return false;
+        break;
+    }
+    char buf[scr::kMaxDatagram];
+    ssize_t n = recv(d.link.fd, buf, sizeof buf, 0);  // longer datagrams are truncated
+    if (n < 0) return false;
+    *out = scr::parse_command(buf, static_cast<std::size_t>(n));
+    return true;
+}
+
+double track_pos(const tCarElt* car) { return 2.0 * car->_trkPos.toMiddle / car->_trkPos.seg->width; }
+
+void opponents(const tCarElt* car, const tSituation* s, double out[kOpponentSectors]) {
+    for (int i = 0; i < kOpponentSectors; ++i) out[i] = kTrackRange;
+    for (int i = 0; i < s->_ncars; ++i) {
+        const tCarElt* o = s->cars[i];
+        if (o == car) continue;
+        double dx = o->_pos_X - car->_pos_X, dy = o->_pos_Y - car->_pos_Y;
+        double dist = std::sqrt(dx * dx + dy * dy);
+        if (dist <= 0.0 || dist >= kTrackRange) continue;
+        // Bearing relative to the car's heading, degrees in (-180, 180], negative = left.
+        double rel = car->_yaw * 180.0 / M_PI - std::atan2(dy, dx) * 180.0 / M_PI;
+        while (rel >= 180.0) rel -= 360.0;
+        while (rel <= -180.0) rel += 360.0;
+        int sector = static_cast<int>((180.0 + rel) / (360.0 / kOpponentSectors));
+        if (sector >= 0 && sector < kOpponentSectors && dist < out[sector]) out[sector] = dist;
+    }
+}
+
+void range_finders(const tCarElt* car, const double* angles_deg, int count, double* out) {
+    tTrkLocPos pos = car->_trkPos;
+    // Car heading relative to the track direction, rad, positive to the left.
+    double yaw_rel = car->_yaw - RtTrackSideTgAngleL(&pos);
+    for (int i = 0; i < count; ++i) {
+        double phi = yaw_rel - angles_deg[i] * M_PI / 180.0;
+        NORM_PI_PI(phi);
+        out[i] = scr::ray_to_edge(pos.seg, pos.toLeft, pos.toStart, phi, kTrackRange);
+    }
+}
+
+std::string sensor_message(Driver& d, const tCarElt* car, const tSituation* s) {
+    double tp = track_pos(car);
+    bool on_track = tp >= -1.0 && tp <= 1.0;
+
+    double angle = RtTrackSideTgAngleL(const_cast<tTrkLocPos*>(&car->_trkPos)) - car->_yaw;
+    NORM_PI_PI(angle);
+
+    double dist = car->race.distFromStartLine;
+    if (d.prev_dist < 0) d.prev_dist = dist;
+    double step = dist - d.prev_dist;
+    if (step > 100) step -= g_track->length;
+    if (step < -100) step += g_track->length;
+    d.dist_raced += step;
+    d.prev_dist = dist;
+
+    double track[19], focus[5], opp[kOpponentSectors], spin[4];
+    for (int i = 0; i < 19; ++i) track[i] = -1.0;
+    for (int i = 0; i < 5; ++i) focus[i] = -1.0;
+    if (on_track) {
+        range_finders(car, d.angles, 19, track);
+        bool requested = d.cmd.focus >= -90.0 && d.cmd.focus <= 90.0;
+        double now = car->_curLapTime;
+        if (requested && now >= d.next_focus && now >= 0.0) {
+            double beams[5];
+            for (int i = 0; i < 5; ++i) beams[i] = d.cmd.focus + (i - 2);
+            range_finders(car, beams, 5, focus);
+            d.next_focus = now + kFocusCooldown;
+        }
+    }
+    opponents(car, s, opp);
+    for (int i = 0; i < 4; ++i) spin[i] = car->_wheelSpinVel(i);
+
+    std::string m;
+    m.reserve(1024);
+    scr::append_field(m, "angle", angle);
+    scr::append_field(m, "curLapTime", car->_curLapTime);
+    scr::append_field(m, "damage", car->_dammage);
+    scr::append_field(m, "distFromStart", dist);
+    scr::append_field(m, "distRaced", d.dist_raced);
+    scr::append_field(m, "fuel", car->_fuel);
+    scr::append_field(m, "gear", car->_gear);
+    scr::append_field(m, "lastLapTime", car->_lastLapTime);
+    scr::append_field(m, "opponents", opp, kOpponentSectors);
+    scr::append_field(m, "racePos", car->race.pos);
+    scr::append_field(m, "rpm", car->_enginerpm * 10.0);
+    scr::append_field(m, "speedX", car->_speed_x * 3.6);
+    scr::append_field(m, "speedY", car->_speed_y * 3.6);
+    scr::append_field(m, "speedZ", car->_speed_z * 3.6);
+    scr::append_field(m, "track", track, 19);
+    scr::append_field(m, "trackPos", tp);
+    scr::append_field(m, "wheelSpinVel", spin, 4);
+    scr::append_field(m, "z", car->_pos_Z - RtTrackHeightL(const_cast<tTrkLocPos*>(&car->_trkPos)));
+    scr::append_field(m, "focus", focus, 5);
+    return m;
+}
+
+void apply(const scr::Command& c, tCarElt* car) {
+    int top_gear = car->_gearNb - 2;  // gearNb counts reverse and neutral
+    car->_accelCmd = static_cast<tdble>(c.accel);
+    car->_brakeCmd = static_cast<tdble>(c.brake);
+    car->_gearCmd = c.gear > top_gear ? top_gear : c.gear;
+    car->_steerCmd = static_cast<tdble>(c.steer);
+    car->_clutchCmd = static_cast<tdble>(c.clutch);
+}
+
+void new_track(int, tTrack* track, void*, void** car_params, tSituation*) {
+    g_track = track;
+    *car_params = nullptr;
+}
+
+void new_race(int index, tCarElt*, tSituation*) {
+    Driver& d = g_drivers[index];
+    Link keep = d.link;
+    d = Driver();
+    d.link = keep;
+    d.timeout_us = env_long("RACER_SCR_TIMEOUT_US", 10000);
+    open_socket(index);
+    identify(index);
+}
+
+void drive(int index, tCarElt* car, tSituation* s) {
+    Driver& d = g_drivers[index];
+    if (!d.restarting) {
+        std::string m = sensor_message(d, car, s);
+        send_text(d.link, m.data(), m.size());
+        scr::Command c;
+        if (receive_command(d, &c)) {
+            d.cmd = c;
+            if (c.meta == 1) {
+                static const char kRestart[] = "***restart***";
+                send_text(d.link, kRestart, sizeof kRestart - 1);
+                d.restarting = true;
+                // An unpatched engine cannot restart in place: end this race; the
+                // next race of the race file starts at the grid and waits for a client.
+                s->_raceState = RM_RACE_ENDED;
+            }
+        }
+    }
+    apply(d.cmd, car);
+}
+
+void end_race(int, tCarElt*, tSituation*) {}
+
+void shutdown_driver(int index) {
+    Driver& d = g_drivers[index];
+    if (!d.restarting) {
+        static const char kShutdown[] = "***shutdown***";
+        send_text(d.link, kShutdown, sizeof kShutdown - 1);
+    }
+    if (d.link.fd >= 0) close(d.link.fd);
+    d.link = Link();
+}
+
+int init_interface(int index, void* pt) {
+    tRobotItf* itf = static_cast<tRobotItf*>(pt);
+    itf->rbNewTrack = new_track;
+    itf->rbNewRace = new_race;
+    itf->rbDrive = drive;
+    itf->rbPitCmd = nullptr;
+    itf->rbEndRace = end_race;
+    itf->rbShutdown = shutdown_driver;
+    itf->index = index;
+    return 0;
+}
+
+}  // namespace
+
+extern "C" int scr_server(tModInfo* info) {
+    std::memset(info, 0, kBots * sizeof(tModInfo));
+    for (int i = 0; i < kBots; ++i) {
+        info[i].name = const_cast<char*>(kBotNames[i]);
+        info[i].desc = const_cast<char*>("racer SCR server");
+        info[i].fctInit = init_interface;
+        info[i].gfId = ROB_IDENT;
+        info[i].index = i;
+    }
+    return 0;
+}
