@@ -12,6 +12,7 @@
 #include <netinet/in.h>
 #include <poll.h>
 #include <sys/socket.h>
+#include <time.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -134,21 +135,35 @@ void identify(int index) {
 }
 
 // Wait for one reply within the timeout (forever when synchronous) and parse it.
-// Returns false when no reply came in time.
+// Returns false when no reply came in time. A repeated identification that
+// arrives after the client was identified is not a reply: it is skipped, so a
+// client that retried its identification does not end up one tick behind.
 bool receive_command(Driver& d, scr::Command* out) {
     pollfd p{d.link.fd, POLLIN, 0};
-    timespec ts{d.timeout_us / 1000000L, (d.timeout_us % 1000000L) * 1000L};
+    timespec left{d.timeout_us / 1000000L, (d.timeout_us % 1000000L) * 1000L};
+    timespec start;
+    clock_gettime(CLOCK_MONOTONIC, &start);
+    char buf[scr::kMaxDatagram];
     for (;;) {
-        int r = ppoll(&p, 1, d.timeout_us > 0 ? &ts : nullptr, nullptr);
+        int r = ppoll(&p, 1, d.timeout_us > 0 ? &left : nullptr, nullptr);
         if (r < 0 && errno == EINTR) continue;
         if (r <= 0) return false;
-        break;
+        ssize_t n = recv(d.link.fd, buf, sizeof buf, 0);  // longer datagrams are truncated
+        if (n < 0) return false;
+        if (n >= 3 && std::strncmp(buf, "SCR", 3) == 0) {
+            if (d.timeout_us > 0) {
+                timespec now;
+                clock_gettime(CLOCK_MONOTONIC, &now);
+                long spent_ns = (now.tv_sec - start.tv_sec) * 1000000000L + (now.tv_nsec - start.tv_nsec);
+                long rest_ns = d.timeout_us * 1000L - spent_ns;
+                if (rest_ns <= 0) return false;
+                left = {rest_ns / 1000000000L, rest_ns % 1000000000L};
+            }
+            continue;
+        }
+        *out = scr::parse_command(buf, static_cast<std::size_t>(n));
+        return true;
     }
-    char buf[scr::kMaxDatagram];
-    ssize_t n = recv(d.link.fd, buf, sizeof buf, 0);  // longer datagrams are truncated
-    if (n < 0) return false;
-    *out = scr::parse_command(buf, static_cast<std::size_t>(n));
-    return true;
 }
 
 double track_pos(const tCarElt* car) { return 2.0 * car->_trkPos.toMiddle / car->_trkPos.seg->width; }
@@ -246,6 +261,15 @@ void apply(const scr::Command& c, tCarElt* car) {
     car->_clutchCmd = static_cast<tdble>(c.clutch);
 }
 
+// An unpatched engine cannot restart a race in place, so a restart ends the
+// race; the next race of the race file starts at the grid and waits for a
+// client. During the countdown (negative time) the engine resets the race
+// state every step, so the clock is moved to the green light as well.
+void end_race_now(tSituation* s) {
+    if (s->currentTime < 0) s->currentTime = 0;
+    s->_raceState = RM_RACE_ENDED;
+}
+
 void new_track(int, tTrack* track, void*, void** car_params, tSituation*) {
     g_track = track;
     *car_params = nullptr;
@@ -273,12 +297,10 @@ void drive(int index, tCarElt* car, tSituation* s) {
                 static const char kRestart[] = "***restart***";
                 send_text(d.link, kRestart, sizeof kRestart - 1);
                 d.restarting = true;
-                // An unpatched engine cannot restart in place: end this race; the
-                // next race of the race file starts at the grid and waits for a client.
-                s->_raceState = RM_RACE_ENDED;
             }
         }
     }
+    if (d.restarting) end_race_now(s);
     apply(d.cmd, car);
 }
 
@@ -311,8 +333,8 @@ int init_interface(int index, void* pt) {
 extern "C" int scr_server(tModInfo* info) {
     std::memset(info, 0, kBots * sizeof(tModInfo));
     for (int i = 0; i < kBots; ++i) {
-        info[i].name = const_cast<char*>(kBotNames[i]);
-        info[i].desc = const_cast<char*>("racer SCR server");
+        info[i].name = strdup(kBotNames[i]);  // the engine frees these on unload
+        info[i].desc = strdup("racer SCR server");
         info[i].fctInit = init_interface;
         info[i].gfId = ROB_IDENT;
         info[i].index = i;

@@ -1,0 +1,83 @@
+"""A Gymnasium view of :class:`racer.envs.TorcsEnv`, registered as ``racer/Torcs-v0``.
+
+    import gymnasium as gym, racer.envs
+    env = gym.make("racer/Torcs-v0", port=3001)
+
+Observations are a ``Dict`` of float32 boxes, one per SCR field (names as in
+``protocol.SENSOR_FIELDS``); the action is a ``Dict`` with ``accel``, ``brake``,
+``clutch`` (Box [0, 1]), ``steer`` (Box [-1, 1]) and ``gear`` (Discrete, -1..7).
+``info`` carries ``end_reason``, ``lap_time``, ``stale_ticks`` and the episode totals.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+from tensordict import TensorDict
+
+from racer.envs.termination import EndReason
+from racer.envs.torcs import protocol
+from racer.envs.torcs_env import TorcsEnv, TorcsEnvConfig
+
+ENV_ID = "racer/Torcs-v0"
+
+
+class TorcsGymEnv(gym.Env):
+    """Gymnasium environment over real TORCS; keyword arguments as for :class:`TorcsEnv`."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, config: TorcsEnvConfig | None = None, **overrides) -> None:
+        self.env = TorcsEnv(config, **overrides)
+        self.observation_space = spaces.Dict(
+            {name: spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32) for name, n in protocol.SENSOR_FIELDS.items()}
+        )
+        unit = dict(shape=(1,), dtype=np.float32)
+        self.action_space = spaces.Dict(
+            accel=spaces.Box(0.0, 1.0, **unit),
+            brake=spaces.Box(0.0, 1.0, **unit),
+            steer=spaces.Box(-1.0, 1.0, **unit),
+            clutch=spaces.Box(0.0, 1.0, **unit),
+            gear=spaces.Discrete(9, start=-1),
+        )
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        td = self.env.reset()
+        return self._obs(td), self._info(td)
+
+    def step(self, action):
+        command = {k: torch.as_tensor(np.asarray(v, dtype=np.float32).reshape(1)) for k, v in action.items() if k != "gear"}
+        command["gear"] = torch.tensor([int(action.get("gear", 1))])
+        td = self.env.step(TensorDict(command=TensorDict(command, batch_size=[]), batch_size=[]))["next"]
+        return (
+            self._obs(td),
+            float(td["reward"]),
+            bool(td["terminated"]),
+            bool(td["truncated"]),
+            self._info(td),
+        )
+
+    def close(self) -> None:
+        self.env.close()
+
+    @staticmethod
+    def _obs(td) -> dict[str, np.ndarray]:
+        return {name: td["scr", name].numpy() for name in protocol.SENSOR_FIELDS}
+
+    @staticmethod
+    def _info(td) -> dict:
+        return {
+            "end_reason": EndReason(int(td["end_reason"])).name,
+            "lap_time": float(td["lap_time"]),
+            "stale_ticks": int(td["stale_ticks"]),
+            **{f"episode_{k}": v.item() for k, v in td["episode"].items()},
+        }
+
+
+def register() -> None:
+    """Register :data:`ENV_ID` with Gymnasium (idempotent)."""
+    if ENV_ID not in gym.registry:
+        gym.register(ENV_ID, entry_point="racer.envs.gym_adapter:TorcsGymEnv")

@@ -1,0 +1,83 @@
+"""The stage-1 time-trial reward of seed 004 (Eq. 3 and the lap bonus of Eq. 4).
+
+Pure functions of one tick's raw SCR fields and the tick before; no state.
+Fields are read from mappings of numpy arrays or floats keyed by SCR names
+(``racer.envs.torcs.protocol.SENSOR_FIELDS``).
+
+    r_t = dd - 0.1 - 0.05 rho^2 - 0.05 |psi| - 0.1 |steer_t - steer_{t-1}|
+          + 0.2 vx/300 K[straight] + vx/300 |cos psi| (1 - |rho|) tau
+          - 0.025 min(d_damage, 200) + events
+
+dd: increment of distRaced in m, clamped to [0, 50]; rho: trackPos; psi: angle
+(rad); vx: speedX (km/h); K[straight]: the three central beams (8, 9, 10) all
+beyond 150 m; tau = max(0, 1 - min(track[7:12]) / 150), the corner gate over
+beams 7-11 (a -1 beam counts as 0 m); events: -1 per tick with |rho| > 1, -10
+per tick with cos psi < 0, and 500 + max(0, 90 - T_lap) per completed lap.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+#: Names of the terms :func:`reward_terms` returns, in order.
+TERMS = (
+    "progress", "time", "lateral", "heading", "steer_rate", "straight",
+    "corner", "damage", "off_track", "backwards", "lap",
+)  # fmt: skip
+
+
+def lap_bonus(lap_time: float) -> float:
+    """Eq. 4: 500 + max(0, 90 - T_lap), T_lap in seconds."""
+    return 500.0 + max(0.0, 90.0 - lap_time)
+
+
+def reward_terms(
+    cur: Mapping[str, np.ndarray],
+    prev: Mapping[str, np.ndarray],
+    steer: float,
+    prev_steer: float,
+    lap_time: float | None = None,
+) -> dict[str, float]:
+    """Each term of Eq. 3 for the tick ``prev`` -> ``cur``; their sum is the reward.
+
+    Args:
+        cur, prev: raw SCR fields of this tick and the one before.
+        steer, prev_steer: the steering commands sent at the two ticks, [-1, 1].
+        lap_time: seconds of the lap completed at this tick, or None.
+    """
+    rho = float(cur["trackPos"][0])
+    psi = float(cur["angle"][0])
+    vx = float(cur["speedX"][0])
+    track = cur["track"]
+    dd = min(max(float(cur["distRaced"][0] - prev["distRaced"][0]), 0.0), 50.0)
+    d_damage = max(float(cur["damage"][0] - prev["damage"][0]), 0.0)
+    straight = bool(np.all(track[8:11] > 150.0))
+    tau = max(0.0, 1.0 - max(float(np.min(track[7:12])), 0.0) / 150.0)
+    cos_psi = math.cos(psi)
+    return {
+        "progress": dd,
+        "time": -0.1,
+        "lateral": -0.05 * rho * rho,
+        "heading": -0.05 * abs(psi),
+        "steer_rate": -0.1 * abs(steer - prev_steer),
+        "straight": 0.2 * vx / 300.0 if straight else 0.0,
+        "corner": vx / 300.0 * abs(cos_psi) * (1.0 - abs(rho)) * tau,
+        "damage": -0.025 * min(d_damage, 200.0),
+        "off_track": -1.0 if abs(rho) > 1.0 else 0.0,
+        "backwards": -10.0 if cos_psi < 0.0 else 0.0,
+        "lap": lap_bonus(lap_time) if lap_time is not None else 0.0,
+    }
+
+
+def reward(
+    cur: Mapping[str, np.ndarray],
+    prev: Mapping[str, np.ndarray],
+    steer: float,
+    prev_steer: float,
+    lap_time: float | None = None,
+) -> float:
+    """The scalar reward of Eq. 3 (the sum of :func:`reward_terms`)."""
+    return sum(reward_terms(cur, prev, steer, prev_steer, lap_time).values())

@@ -1,0 +1,149 @@
+"""The SCR wire protocol: pure conversions between bytes and fields.
+
+Nothing here touches a socket. A sensor message is a run of groups
+``(name v1 v2 ...)``; :func:`parse_sensors` accepts them in any order, ignores
+names it does not know and raises :class:`ProtocolError` naming the field when a
+known one is missing or malformed. Units are those of the standard server
+(``shared/scr/PROTOCOL.md``): metres, km/h, rad, rad/s, and rpm reported as the
+engine's rad/s times 10.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Sensor fields of a standard server and their value counts, in message order.
+SENSOR_FIELDS: dict[str, int] = {
+    "angle": 1,
+    "curLapTime": 1,
+    "damage": 1,
+    "distFromStart": 1,
+    "distRaced": 1,
+    "fuel": 1,
+    "gear": 1,
+    "lastLapTime": 1,
+    "opponents": 36,
+    "racePos": 1,
+    "rpm": 1,
+    "speedX": 1,
+    "speedY": 1,
+    "speedZ": 1,
+    "track": 19,
+    "trackPos": 1,
+    "wheelSpinVel": 4,
+    "z": 1,
+    "focus": 5,
+}
+
+#: Offsets of each field in the flat vector that :func:`parse_sensors` fills.
+SENSOR_SLICES: dict[str, slice] = {}
+_offset = 0
+for _name, _count in SENSOR_FIELDS.items():
+    SENSOR_SLICES[_name] = slice(_offset, _offset + _count)
+    _offset += _count
+#: Length of the flat sensor vector (79 for the standard fields).
+SENSOR_SIZE = _offset
+del _offset, _name, _count
+
+#: The standard range-finder angles (degrees, negative to the left), as sent in
+#: the identification by the reference clients and the golden run.
+DEFAULT_ANGLES = (-90, -75, -60, -45, -30, -20, -15, -10, -5, 0, 5, 10, 15, 20, 30, 45, 60, 75, 90)
+
+IDENTIFIED = b"***identified***"
+SHUTDOWN = b"***shutdown***"
+RESTART = b"***restart***"
+
+_GROUP = re.compile(rb"\(([A-Za-z_][A-Za-z0-9_]*)((?:\s+[^()\s]+)*)\s*\)")
+
+
+class ProtocolError(ValueError):
+    """A datagram that does not follow the SCR protocol; the message names the field."""
+
+
+@dataclass(frozen=True)
+class Command:
+    """One SCR command, as sent by the client each tick.
+
+    accel, brake, clutch in [0, 1]; steer in [-1, 1] (+1 full left); gear from
+    -1 (reverse) to the car's top gear, 0 neutral; focus in degrees [-90, 90]
+    (360 asks for no reading); meta 1 asks the server to restart the race.
+    """
+
+    accel: float = 0.0
+    brake: float = 0.0
+    gear: int = 1
+    steer: float = 0.0
+    clutch: float = 0.0
+    focus: float = 360.0
+    meta: int = 0
+
+
+def format_identify(angles: tuple[float, ...] = DEFAULT_ANGLES, client_id: str = "SCR") -> bytes:
+    """The identification datagram ``SCR(init a1 ... a19)``."""
+    if len(angles) != 19:
+        raise ValueError(f"range-finder angles: got {len(angles)}, the protocol needs exactly 19")
+    for a in angles:
+        if not -180 <= a <= 180:
+            raise ValueError(f"range-finder angle {a} is outside [-180, 180] degrees")
+    return f"{client_id}(init {' '.join(_fmt(a) for a in angles)})".encode()
+
+
+def format_command(cmd: Command) -> bytes:
+    """The command datagram, fields in the standard order."""
+    for name in ("accel", "brake", "steer", "clutch", "focus"):
+        value = getattr(cmd, name)
+        if not math.isfinite(value):
+            raise ProtocolError(f"command field {name!r} is {value}; send a finite number")
+    return (
+        f"(accel {_fmt(cmd.accel)})(brake {_fmt(cmd.brake)})(gear {int(cmd.gear)})"
+        f"(steer {_fmt(cmd.steer)})(clutch {_fmt(cmd.clutch)})(focus {_fmt(cmd.focus)})"
+        f"(meta {int(cmd.meta)})"
+    ).encode()
+
+
+def parse_sensors(data: bytes, out: np.ndarray | None = None) -> np.ndarray:
+    """Parse a sensor message into a flat float64 vector laid out by :data:`SENSOR_SLICES`.
+
+    ``data`` may end with the NUL byte the server appends. Unknown fields are
+    ignored and the order of groups is not assumed. ``out``, when given, is
+    filled in place (shape ``(SENSOR_SIZE,)``).
+
+    Raises :class:`ProtocolError` naming the field for a missing field, a wrong
+    number of values or a value that is not a number.
+    """
+    if out is None:
+        out = np.empty(SENSOR_SIZE, dtype=np.float64)
+    seen = set()
+    for match in _GROUP.finditer(data):
+        name = match.group(1).decode()
+        count = SENSOR_FIELDS.get(name)
+        if count is None:
+            continue
+        values = match.group(2).split()
+        if len(values) != count:
+            raise ProtocolError(f"sensor field {name!r} has {len(values)} values, expected {count}")
+        try:
+            out[SENSOR_SLICES[name]] = [float(v) for v in values]
+        except ValueError:
+            raise ProtocolError(
+                f"sensor field {name!r} holds a value that is not a number: {match.group(2).decode(errors='replace').strip()!r}"
+            ) from None
+        seen.add(name)
+    if len(seen) != len(SENSOR_FIELDS):
+        missing = [n for n in SENSOR_FIELDS if n not in seen]
+        preview = data[:80].decode(errors="replace")
+        raise ProtocolError(f"sensor message lacks field {missing[0]!r} (all missing: {missing}); got {preview!r}")
+    return out
+
+
+def sensors_as_dict(flat: np.ndarray) -> dict[str, np.ndarray]:
+    """Views of a flat sensor vector, one array per field."""
+    return {name: flat[s] for name, s in SENSOR_SLICES.items()}
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}"
