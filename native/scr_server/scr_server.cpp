@@ -8,6 +8,9 @@
 //                         (default 10000, the league setting); 0 or a negative
 //                         value makes the server wait for every reply
 //                         (synchronous: no tick ever runs on a stale command)
+//   RACER_SCR_EXTRA_FIELDS  1 appends x, y (m), roll, pitch, yaw (rad) and
+//                         speedGlobalX, speedGlobalY (km/h) after focus, as
+//                         some server builds do (default 0: standard fields only)
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <poll.h>
@@ -58,6 +61,7 @@ struct Driver {
     double next_focus = 0.0;   // simulated time of the next allowed focus reading
     bool restarting = false;
     long timeout_us = 10000;
+    bool extra_fields = false;
 };
 
 Driver g_drivers[kBots];
@@ -249,6 +253,15 @@ std::string sensor_message(Driver& d, const tCarElt* car, const tSituation* s) {
     scr::append_field(m, "wheelSpinVel", spin, 4);
     scr::append_field(m, "z", car->_pos_Z - RtTrackHeightL(const_cast<tTrkLocPos*>(&car->_trkPos)));
     scr::append_field(m, "focus", focus, 5);
+    if (d.extra_fields) {
+        scr::append_field(m, "x", car->_pos_X);
+        scr::append_field(m, "y", car->_pos_Y);
+        scr::append_field(m, "roll", car->_roll);
+        scr::append_field(m, "pitch", car->_pitch);
+        scr::append_field(m, "yaw", car->_yaw);
+        scr::append_field(m, "speedGlobalX", car->_speed_X * 3.6);
+        scr::append_field(m, "speedGlobalY", car->_speed_Y * 3.6);
+    }
     return m;
 }
 
@@ -281,6 +294,7 @@ void new_race(int index, tCarElt*, tSituation*) {
     d = Driver();
     d.link = keep;
     d.timeout_us = env_long("RACER_SCR_TIMEOUT_US", 10000);
+    d.extra_fields = env_long("RACER_SCR_EXTRA_FIELDS", 0) == 1;
     open_socket(index);
     identify(index);
 }

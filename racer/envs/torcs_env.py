@@ -16,9 +16,8 @@ Observation
                            command during this step (always 0 when synchronous).
     ``"lap_time"``         float32 (1): seconds of the lap completed at this
                            step, 0 otherwise.
-    ``("episode", ...)``   running totals of the episode: ``laps`` (int64),
-                           ``best_lap_time`` (float32, s, 0 until a lap),
-                           ``stale_ticks`` (int64), ``ticks`` (int64).
+Per-episode totals (laps, best lap, stale ticks, return) come from the
+:class:`racer.transforms.EpisodeStats` transform.
 Action (the SCR command)
     ``("command", "accel")``, ``"brake"``, ``"clutch"``: float32 in [0, 1];
     ``("command", "steer")``: float32 in [-1, 1], +1 full left;
@@ -81,6 +80,14 @@ class TorcsEnvConfig:
     angles: tuple[float, ...] = protocol.DEFAULT_ANGLES
 
 
+_REWARD_FIELDS = {name: protocol.SENSOR_SLICES[name] for name in ("angle", "damage", "distRaced", "speedX", "track", "trackPos")}
+
+
+def _reward_view(flat: np.ndarray) -> dict[str, np.ndarray]:
+    """The fields the reward reads, as views of a flat sensor vector."""
+    return {name: flat[s] for name, s in _REWARD_FIELDS.items()}
+
+
 def _scalar(spec_cls, dtype, **kw):
     return spec_cls(shape=(1,), dtype=dtype, **kw)
 
@@ -126,12 +133,6 @@ class TorcsEnv(EnvBase):
             end_reason=_scalar(Unbounded, torch.int64),
             stale_ticks=_scalar(Unbounded, torch.int64),
             lap_time=_scalar(Unbounded, torch.float32),
-            episode=Composite(
-                laps=_scalar(Unbounded, torch.int64),
-                best_lap_time=_scalar(Unbounded, torch.float32),
-                stale_ticks=_scalar(Unbounded, torch.int64),
-                ticks=_scalar(Unbounded, torch.int64),
-            ),
         )
         unit = dict(shape=(1,), dtype=torch.float32)
         self.action_spec = Composite(
@@ -185,9 +186,6 @@ class TorcsEnv(EnvBase):
         self.tracker.reset()
         self._obs = flat.copy()
         self._prev_steer = 0.0
-        self._laps = 0
-        self._best_lap = 0.0
-        self._stale_total = 0
         return self._output(self._obs, EndReason.NONE, reward=None, lap_time=0.0, stale=0)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -209,14 +207,11 @@ class TorcsEnv(EnvBase):
             return self._output(prev, EndReason.SERVER_LOST, reward=0.0, lap_time=0.0, stale=0)
         cur = flat.copy()
         stale = self.client.stale_ticks - stale_before
-        self._stale_total += stale
         f = protocol.SENSOR_SLICES
         lap_time = None
         if cur[f["curLapTime"]][0] < prev[f["curLapTime"]][0] and cur[f["lastLapTime"]][0] > 0:
             lap_time = float(cur[f["lastLapTime"]][0])
-            self._laps += 1
-            self._best_lap = lap_time if self._best_lap == 0 else min(self._best_lap, lap_time)
-        r = compute_reward(protocol.sensors_as_dict(cur), protocol.sensors_as_dict(prev), cmd.steer, self._prev_steer, lap_time)
+        r = compute_reward(_reward_view(cur), _reward_view(prev), cmd.steer, self._prev_steer, lap_time)
         reason = self.tracker.update(
             cur[f["trackPos"]][0], cur[f["angle"]][0], cur[f["damage"]][0], cur[f["distRaced"]][0]
         )
@@ -225,52 +220,53 @@ class TorcsEnv(EnvBase):
         return self._output(cur, reason, reward=r, lap_time=lap_time or 0.0, stale=stale)
 
     def _command(self, td: TensorDictBase) -> protocol.Command:
+        command = td.get("command", None)
+        if command is None:
+            raise KeyError(
+                f"the action lacks the 'command' entry; TorcsEnv takes the SCR command {COMMAND_FIELDS} under "
+                "'command' (use the driving-aids transform to map a 2-dim policy action to it)"
+            )
         values = {}
         for name in COMMAND_FIELDS:
-            key = ("command", name)
-            v = td.get(key, None)
+            v = command.get(name, None)
             if v is None:
-                raise KeyError(
-                    f"the action lacks {key}; TorcsEnv takes the SCR command {COMMAND_FIELDS} under 'command' "
-                    "(use the driving-aids transform to map a 2-dim policy action to it)"
-                )
-            x = float(v.reshape(-1)[0])
+                raise KeyError(f"the action lacks ('command', {name!r}); TorcsEnv needs all of {COMMAND_FIELDS}")
+            x = v.item()
             if not math.isfinite(x):
-                raise ValueError(f"action {key} is {x}; the policy produced a non-finite value (check for NaN weights or inputs)")
+                raise ValueError(
+                    f"action ('command', {name!r}) is {x}; the policy produced a non-finite value "
+                    "(check the policy's weights and inputs for NaN)"
+                )
             values[name] = x
-        focus = td.get(("command", "focus"), None)
+        focus = command.get("focus", None)
         return protocol.Command(
             accel=min(max(values["accel"], 0.0), 1.0),
             brake=min(max(values["brake"], 0.0), 1.0),
             steer=min(max(values["steer"], -1.0), 1.0),
             clutch=min(max(values["clutch"], 0.0), 1.0),
             gear=int(round(values["gear"])),
-            focus=float(focus.reshape(-1)[0]) if focus is not None else 360.0,
+            focus=focus.item() if focus is not None else 360.0,
         )
 
     def _output(self, flat: np.ndarray, reason: EndReason, reward, lap_time: float, stale: int) -> TensorDictBase:
-        fields = torch.from_numpy(flat.astype(np.float32)).split(_SIZES)
         done = reason != EndReason.NONE
         truncated = done and reason.truncates
+        fields = torch.from_numpy(flat.astype(np.float32)).split(_SIZES)
+        ints = torch.tensor([int(reason), stale]).split(1)
+        floats = torch.tensor([lap_time, reward or 0.0], dtype=torch.float32).split(1)
+        flags = torch.tensor([done, done and not truncated, truncated]).split(1)
         out = {
-            "scr": TensorDict(dict(zip(_NAMES, fields)), batch_size=[]),
-            "end_reason": torch.tensor([int(reason)]),
-            "stale_ticks": torch.tensor([stale]),
-            "lap_time": torch.tensor([lap_time], dtype=torch.float32),
-            "episode": TensorDict(
-                laps=torch.tensor([self._laps]),
-                best_lap_time=torch.tensor([self._best_lap], dtype=torch.float32),
-                stale_ticks=torch.tensor([self._stale_total]),
-                ticks=torch.tensor([self.tracker.ticks]),
-                batch_size=[],
-            ),
-            "done": torch.tensor([done]),
-            "terminated": torch.tensor([done and not truncated]),
-            "truncated": torch.tensor([truncated]),
+            "scr": TensorDict._new_unsafe(dict(zip(_NAMES, fields)), batch_size=torch.Size([])),
+            "end_reason": ints[0],
+            "stale_ticks": ints[1],
+            "lap_time": floats[0],
+            "done": flags[0],
+            "terminated": flags[1],
+            "truncated": flags[2],
         }
         if reward is not None:
-            out["reward"] = torch.tensor([reward], dtype=torch.float32)
-        return TensorDict(out, batch_size=[])
+            out["reward"] = floats[1]
+        return TensorDict._new_unsafe(out, batch_size=torch.Size([]))
 
     def _set_seed(self, seed: int | None) -> None:
         """TORCS physics is deterministic: there is nothing to seed."""

@@ -14,6 +14,7 @@ a fresh process.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import shutil
 import signal
@@ -21,6 +22,7 @@ import socket
 import subprocess
 import tempfile
 import time
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
@@ -178,6 +180,26 @@ def robot_xml(car: str) -> str:
 """
 
 
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    """Have the kernel send SIGTERM to TORCS when the process that started it dies."""
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def _stop_group(proc: subprocess.Popen, grace: float = 2.0) -> None:
+    """SIGTERM the process group led by ``proc``, SIGKILL after ``grace`` s, and reap it."""
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)
+            proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        except ProcessLookupError:
+            pass
+    proc.wait()
+
+
 def port_is_free(port: int, host: str = "127.0.0.1") -> bool:
     """True when a UDP socket can bind ``host:port`` right now."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -202,6 +224,8 @@ class TorcsInstance:
         bind: address the server binds (loopback by default).
         workdir: folder for the race file, TORCS home and log; a temporary
             folder (removed by :meth:`close`) when None.
+        extra_fields: append x, y, roll, pitch, yaw, speedGlobalX and
+            speedGlobalY to every sensor message (for tests and telemetry).
     """
 
     race: RaceConfig = field(default_factory=RaceConfig)
@@ -209,6 +233,7 @@ class TorcsInstance:
     timeout_us: int = SYNC
     bind: str = "127.0.0.1"
     workdir: Path | None = None
+    extra_fields: bool = False
     paths: TorcsPaths = field(default_factory=torcs_paths)
 
     def __post_init__(self) -> None:
@@ -264,6 +289,7 @@ class TorcsInstance:
             RACER_SCR_PORT=str(self.port - self.race.driver_index),
             RACER_SCR_TIMEOUT_US=str(int(self.timeout_us)),
             RACER_SCR_BIND=self.bind,
+            RACER_SCR_EXTRA_FIELDS="1" if self.extra_fields else "0",
         )
         local = self.workdir / "home" / ".torcs"
         argv = [
@@ -282,7 +308,9 @@ class TorcsInstance:
             stdout=self._log,
             stderr=subprocess.STDOUT,
             start_new_session=True,  # its own process group, stopped as a group
+            preexec_fn=_die_with_parent,
         )
+        self._finalizer = weakref.finalize(self, _stop_group, self._proc)
         self.starts += 1
 
     def check_health(self) -> None:
@@ -306,17 +334,9 @@ class TorcsInstance:
     def stop(self, grace: float = 2.0) -> None:
         """Stop the process group this instance started (SIGTERM, then SIGKILL after ``grace`` s)."""
         proc, self._proc = self._proc, None
-        if proc is not None and proc.poll() is None:
-            try:
-                os.killpg(proc.pid, signal.SIGTERM)
-                proc.wait(timeout=grace)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-            except ProcessLookupError:
-                pass
-        elif proc is not None:
-            proc.wait()
+        if proc is not None:
+            self._finalizer.detach()
+            _stop_group(proc, grace)
         if self._log is not None:
             self._log.close()
             self._log = None
