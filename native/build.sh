@@ -3,15 +3,15 @@
 #
 #   native/build.sh [OVERLAY_DIR]     (default: <repo>/build/torcs)
 #
-# 1. Headers: Debian's torcs source package (enables deb-src for the configured
-#    suite when missing, then `apt-get source torcs`). Only the header folders
-#    are kept, cached in ${RACER_CACHE:-~/.cache/racer}, so later builds need
-#    no network.
+# 1. Headers: Debian's torcs source package (`apt-get source torcs`; the
+#    deb-src entry is enabled by scripts/setup.sh). Only the header folders are
+#    kept, cached in ${RACER_CACHE:-~/.cache/racer}, so later builds need no
+#    network.
 # 2. Compiles native/scr_server/*.cpp against them and links the installed
 #    libtgf.so and librobottools.so.
 # 3. OVERLAY_DIR/lib mirrors /usr/lib/x86_64-linux-gnu/torcs with symlinks and
 #    adds drivers/scr_server/scr_server.so; racer passes it to torcs-bin as -L.
-#    Nothing is written to system folders except the apt source entry.
+#    Nothing is written to system folders.
 # Idempotent: a second run with unchanged sources does nothing.
 set -euo pipefail
 
@@ -28,19 +28,9 @@ fetch_headers() {
     local work
     work="$(mktemp -d)"
     trap 'rm -rf "$work"' RETURN
-    if ! apt-get source --print-uris torcs >/dev/null 2>&1 || \
-       [ -z "$(apt-get source --print-uris torcs 2>/dev/null | grep -F .dsc)" ]; then
-        local suite
-        suite="$(. /etc/os-release && echo "${VERSION_CODENAME:?}")"
-        echo "build.sh: enabling deb-src for $suite in /etc/apt/sources.list.d/racer-deb-src.sources"
-        cat > /etc/apt/sources.list.d/racer-deb-src.sources <<SRC
-Types: deb-src
-URIs: http://deb.debian.org/debian
-Suites: $suite
-Components: main
-Signed-By: /usr/share/keyrings/debian-archive-keyring.gpg
-SRC
-        apt-get update -q >/dev/null
+    if ! apt-get source --print-uris torcs 2>/dev/null | grep -qF .dsc; then
+        echo "build.sh: apt has no deb-src entry for torcs; run scripts/setup.sh (it enables one)" >&2
+        exit 1
     fi
     echo "build.sh: fetching Debian's torcs source package (once; about 400 MB)"
     (cd "$work" && apt-get source -q torcs >/dev/null 2>&1) || {
