@@ -6,7 +6,8 @@
 Observations are a ``Dict`` of float32 boxes, one per SCR field (names as in
 ``protocol.SENSOR_FIELDS``); the action is a ``Dict`` with ``accel``, ``brake``,
 ``clutch`` (Box [0, 1]), ``steer`` (Box [-1, 1]) and ``gear`` (Discrete, -1..7).
-``info`` carries ``end_reason``, ``lap_time``, ``stale_ticks`` and the episode totals.
+``info`` carries ``end_reason``, ``lap_time`` and ``stale_ticks`` of the step, and
+the episode's ``laps``, ``best_lap_time`` and ``episode_stale_ticks`` so far.
 """
 
 from __future__ import annotations
@@ -46,12 +47,18 @@ class TorcsGymEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         td = self.env.reset()
+        self._laps, self._best_lap, self._stale = 0, 0.0, 0
         return self._obs(td), self._info(td)
 
     def step(self, action):
         command = {k: torch.as_tensor(np.asarray(v, dtype=np.float32).reshape(1)) for k, v in action.items() if k != "gear"}
         command["gear"] = torch.tensor([int(action.get("gear", 1))])
         td = self.env.step(TensorDict(command=TensorDict(command, batch_size=[]), batch_size=[]))["next"]
+        lap = float(td["lap_time"])
+        if lap > 0:
+            self._laps += 1
+            self._best_lap = lap if self._best_lap == 0 else min(lap, self._best_lap)
+        self._stale += int(td["stale_ticks"])
         return (
             self._obs(td),
             float(td["reward"]),
@@ -67,13 +74,14 @@ class TorcsGymEnv(gym.Env):
     def _obs(td) -> dict[str, np.ndarray]:
         return {name: td["scr", name].numpy() for name in protocol.SENSOR_FIELDS}
 
-    @staticmethod
-    def _info(td) -> dict:
+    def _info(self, td) -> dict:
         return {
             "end_reason": EndReason(int(td["end_reason"])).name,
             "lap_time": float(td["lap_time"]),
             "stale_ticks": int(td["stale_ticks"]),
-            **{f"episode_{k}": v.item() for k, v in td["episode"].items()},
+            "laps": self._laps,
+            "best_lap_time": self._best_lap,
+            "episode_stale_ticks": self._stale,
         }
 
 

@@ -98,8 +98,9 @@ class RaceConfig:
                 known = sorted(p.name for p in (paths.datadir / "cars").iterdir())
                 raise ValueError(f"car {self.car!r} is not installed; known cars: {known}")
             for o in self.opponents:
-                if not (paths.libdir / "drivers" / o.module).is_dir():
-                    raise ValueError(f"opponent robot {o.module!r} is not installed in {paths.libdir / 'drivers'}")
+                if not (paths.overlay / "drivers" / o.module).is_dir():
+                    known = sorted(p.name for p in (paths.overlay / "drivers").iterdir())
+                    raise ValueError(f"opponent robot {o.module!r} is not installed; known robots: {known}")
 
 
 def race_xml(cfg: RaceConfig) -> str:

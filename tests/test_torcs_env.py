@@ -1,0 +1,113 @@
+"""TorcsEnv over real headless TORCS: specs, resets, a full lap, batched instances, Gymnasium."""
+
+import functools
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from torchrl.envs import ParallelEnv, TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+import racer.envs  # noqa: F401  (registers racer/Torcs-v0)
+from racer.envs import EndReason, RaceConfig, TorcsEnv
+from racer.envs.simple_driver import SimpleDriver
+from racer.transforms import EpisodeStats
+
+from conftest import command
+
+pytestmark = pytest.mark.torcs
+
+
+def test_check_env_specs(port):
+    env = TransformedEnv(TorcsEnv(port=port), EpisodeStats())
+    try:
+        check_env_specs(env)
+    finally:
+        env.close()
+
+
+def test_reset_gives_the_same_standing_start(port):
+    env = TorcsEnv(port=port)
+    try:
+        firsts = []
+        for accel in (1.0, 0.3, 0.0):
+            td = env.reset()
+            firsts.append(td["scr"].clone())
+            env.rollout(120, lambda td: td.update(command(accel=accel)), auto_reset=False, tensordict=td)
+        for other in firsts[1:]:
+            for name, value in other.items():
+                torch.testing.assert_close(value, firsts[0][name], rtol=0, atol=0, msg=name)
+        assert firsts[0]["curLapTime"].item() == pytest.approx(-0.982)
+        assert firsts[0]["distRaced"].item() == 0.0
+    finally:
+        env.close()
+
+
+def test_simple_driver_completes_a_lap(port):
+    env = TransformedEnv(TorcsEnv(port=port, race=RaceConfig(laps=3)), EpisodeStats())
+    try:
+        td = env.rollout(9000, SimpleDriver(), break_when_any_done=False)
+    finally:
+        env.close()
+    laps = td["next", "lap_time"].flatten()
+    done_at = laps.nonzero().flatten()
+    assert len(done_at) >= 1, "no lap completed in 9,000 ticks"
+    first = laps[done_at[0]].item()
+    assert 60.0 < first < 180.0
+    assert td["next", "episode", "laps"][done_at[0]].item() == 1
+    assert td["next", "episode", "best_lap_time"][-1].item() == pytest.approx(laps[done_at].min().item())
+    # the lap time agrees with the simulation clock: 50 ticks per second plus the countdown
+    assert td["next", "scr", "distRaced"][done_at[0]].item() > 3500
+    assert td["next", "reward"][done_at[0]].item() > 500  # the lap bonus of Eq. 4
+
+
+def test_two_instances_at_once(port):
+    ports = [port, port + 1]
+    env = ParallelEnv(2, [functools.partial(TorcsEnv, port=p) for p in ports], mp_start_method="fork")
+    try:
+        td = env.rollout(200, lambda td: td.update(command(accel=0.5, batch=(2,))))
+    finally:
+        env.close()
+    assert td.batch_size == torch.Size([2, 200])
+    dist = td["next", "scr", "distRaced"][:, -1, 0]
+    assert torch.all(dist > 5.0), dist
+    # same race, same commands: the two instances simulate identically
+    torch.testing.assert_close(td["next", "scr", "speedX"][0], td["next", "scr", "speedX"][1])
+
+
+def test_nan_action_is_refused_with_the_key(port):
+    env = TorcsEnv(port=port)
+    try:
+        td = env.reset().update(command(steer=float("nan")))
+        with pytest.raises(ValueError, match=r"'steer'.*non-finite"):
+            env.step(td)
+    finally:
+        env.close()
+
+
+def test_gymnasium_adapter(port):
+    env = gym.make("racer/Torcs-v0", port=port)
+    try:
+        obs, info = env.reset()
+        assert obs["track"].shape == (19,) and info["end_reason"] == "NONE"
+        action = {"accel": np.array([1.0]), "brake": np.array([0.0]), "steer": np.array([0.0]),
+                  "clutch": np.array([0.0]), "gear": 1}  # fmt: skip
+        for _ in range(100):
+            obs, reward, terminated, truncated, info = env.step(action)
+        assert obs["distRaced"][0] > 0 and not terminated and not truncated
+        assert isinstance(reward, float)
+    finally:
+        env.close()
+
+
+def test_failure_terminates_and_reports_why(port):
+    env = TorcsEnv(port=port)
+    try:
+        # full throttle and full left lock: the car leaves the track or spins out
+        td = env.rollout(3000, lambda td: td.update(command(accel=1.0, steer=1.0)), break_when_any_done=True)
+    finally:
+        env.close()
+    reason = EndReason(td["next", "end_reason"][-1].item())
+    assert reason in (EndReason.OFF_TRACK, EndReason.REVERSED, EndReason.STUCK)
+    assert td["next", "terminated"][-1].item() and not td["next", "truncated"][-1].item()
