@@ -5,6 +5,7 @@ environment works drives real TORCS (tests/test_torcs_*.py).
 """
 
 import socket
+import threading
 import time
 
 import pytest
@@ -60,21 +61,41 @@ def test_no_server_at_identification_has_a_deadline():
         client.identify(deadline=0.3)
 
 
-def test_queued_messages_are_drained_to_the_newest(peer):
+def message(lap_time: float) -> bytes:
+    return TICK1.replace("(curLapTime -0.982)", f"(curLapTime {lap_time})").encode() + b"\0"
+
+
+def answer_next_command(peer, addr, replies):
+    """Stand in for the server's next tick: wait for the command, then send ``replies``."""
+
+    def run():
+        peer.recvfrom(4096)
+        for r in replies:
+            peer.sendto(r, addr)
+
+    t = threading.Thread(target=run)
+    t.start()
+    return t
+
+
+def test_messages_queued_during_a_stall_are_dropped_as_stale(peer):
     client, addr = identified_client(peer)
-    for i in range(5):
-        peer.sendto(TICK1.replace("(curLapTime -0.982)", f"(curLapTime {i})").encode() + b"\0", addr)
+    for i in range(5):  # the server simulated 5 ticks on while the client stalled
+        peer.sendto(message(i), addr)
     time.sleep(0.05)
+    t = answer_next_command(peer, addr, [message(9)])
     flat = client.exchange(Command())
-    assert flat[1] == 4.0  # curLapTime of the newest
-    assert client.stale_ticks == 4
+    t.join()
+    assert flat[1] == 9.0  # the message sent after our command, not a queued one
+    assert client.stale_ticks == 5
 
 
 def test_garbage_from_the_server_names_the_problem(peer):
     client, addr = identified_client(peer)
-    peer.sendto(b"(angle 0.1)(track 1 2 3)\0", addr)
+    t = answer_next_command(peer, addr, [b"(angle 0.1)(track 1 2 3)\0"])
     with pytest.raises(ProtocolError, match="track"):
         client.exchange(Command())
+    t.join()
 
 
 def test_shutdown_ends_the_race(peer):

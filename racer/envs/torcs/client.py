@@ -93,15 +93,19 @@ class ScrClient:
                 return None
             raise
 
-    def _drain(self, first: bytes) -> bytes:
-        """Return the newest queued datagram, counting dropped sensor messages as stale."""
+    def _drain(self, first: bytes | None) -> bytes | None:
+        """Return the newest queued datagram (``first`` if none is queued).
+
+        Every sensor message passed over counts as a stale tick: the server
+        sent it and simulated on without a reply to it.
+        """
         newest = first
         while True:
             try:
                 data = self._sock.recv(_MAX_DATAGRAM)
             except (BlockingIOError, ConnectionRefusedError):
                 return newest
-            if newest.startswith(b"("):
+            if newest is not None and newest.startswith(b"("):
                 self.stale_ticks += 1
             newest = data
 
@@ -132,10 +136,22 @@ class ScrClient:
     def exchange(self, cmd: Command) -> np.ndarray:
         """Send ``cmd`` and return the newest sensor vector (shape ``(protocol.SENSOR_SIZE,)``).
 
+        A sensor message already queued before ``cmd`` goes out means the
+        server gave up waiting (reply timeout) and simulated on with the old
+        command: such messages are dropped, counted in :attr:`stale_ticks`, and
+        ``cmd`` answers the newest one, so the client is back in step with the
+        server after a single exchange, however long the caller stalled.
+
         The returned array is reused by the next call; copy it to keep it.
         Raises :class:`RaceOver` on ``***shutdown***`` and :class:`ServerLost`
         when no message arrives within ``server_timeout`` seconds.
         """
+        pending = self._drain(None)
+        if pending is not None:
+            if pending.startswith(protocol.SHUTDOWN):
+                raise RaceOver("the race is over (***shutdown***)")
+            if pending.startswith(b"("):
+                self.stale_ticks += 1
         self._send(protocol.format_command(cmd))
         return self._next_sensors(time.monotonic() + self.server_timeout)
 

@@ -1,0 +1,99 @@
+"""Faults on real TORCS: a killed instance, a stalled client, garbage datagrams, a busy port."""
+
+import os
+import signal
+import socket
+import time
+
+import pytest
+
+from racer.envs import LEAGUE_TIMEOUT_US, EndReason, TorcsEnv
+from racer.envs.torcs.instance import PortBusy, TorcsCrashed
+
+from conftest import command
+
+pytestmark = pytest.mark.torcs
+
+
+def drive(env, td, n, **cmd):
+    for _ in range(n):
+        td = env.step(td.update(command(**cmd)))["next"]
+    return td
+
+
+def test_killed_torcs_raises_a_clear_error(port):
+    env = TorcsEnv(port=port)
+    try:
+        td = drive(env, env.reset(), 60, accel=0.5)
+        os.killpg(env.instance.pid, signal.SIGKILL)
+        t0 = time.monotonic()
+        with pytest.raises(TorcsCrashed, match="on_crash='restart'"):
+            drive(env, td, 5, accel=0.5)
+        assert time.monotonic() - t0 < env.config.server_timeout + 1.0
+    finally:
+        env.close()
+
+
+def test_killed_torcs_recovers_when_configured(port):
+    env = TorcsEnv(port=port, on_crash="restart")
+    try:
+        first = env.reset()
+        td = drive(env, first.clone(), 60, accel=0.5)
+        os.killpg(env.instance.pid, signal.SIGKILL)
+        td = env.step(td.update(command(accel=0.5)))["next"]
+        assert td["end_reason"].item() == EndReason.SERVER_LOST and td["terminated"].item()
+        again = env.reset()
+        assert env.instance.starts == 2 and env.instance.running
+        assert again["scr", "curLapTime"].item() == first["scr", "curLapTime"].item()
+        drive(env, again, 20, accel=0.5)
+    finally:
+        env.close()
+
+
+def test_stalled_client_is_drained_without_lasting_lag(port):
+    env = TorcsEnv(port=port, timeout_us=LEAGUE_TIMEOUT_US)
+    try:
+        td = drive(env, env.reset(), 80, accel=0.3)
+        before = td["scr", "curLapTime"].item()
+        time.sleep(1.0)  # the learner stalls; the server simulates on with the old command
+        td = env.step(td.update(command(accel=0.3)))["next"]
+        stale = td["stale_ticks"].item()
+        jumped = td["scr", "curLapTime"].item() - before
+        assert stale >= 40, f"only {stale} stale ticks in a 1 s stall"
+        assert jumped == pytest.approx(0.02 * (stale + 1), abs=0.1)
+        # afterwards each exchange is one fresh tick again: no lasting lag
+        for _ in range(20):
+            prev = td["scr", "curLapTime"].item()
+            td = env.step(td.update(command(accel=0.3)))["next"]
+            assert td["stale_ticks"].item() == 0
+            assert td["scr", "curLapTime"].item() - prev == pytest.approx(0.02, abs=0.0025)
+    finally:
+        env.close()
+
+
+def test_garbage_and_oversized_datagrams_do_not_crash_torcs(port):
+    env = TorcsEnv(port=port)
+    try:
+        td = drive(env, env.reset(), 30, accel=0.5)
+        # stand in for the client's reply: garbage, then a datagram far beyond any buffer
+        env.client._send(b"\xff\x00(accel (steer nan)(gear 99)" + b"x" * 100)
+        env.client._next_sensors(time.monotonic() + 2.0)
+        env.client._send(b"(accel 1)" * 7000)
+        env.client._next_sensors(time.monotonic() + 2.0)
+        td = drive(env, td, 30, accel=0.5)
+        assert env.instance.running
+        assert td["scr", "distRaced"].item() > 0
+    finally:
+        env.close()
+
+
+def test_busy_port_is_a_clear_error(port):
+    holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    holder.bind(("127.0.0.1", port))
+    env = TorcsEnv(port=port)
+    try:
+        with pytest.raises(PortBusy, match=f"UDP port {port}.*already in use"):
+            env.reset()
+    finally:
+        env.close()
+        holder.close()
