@@ -55,7 +55,7 @@ _BOUNDS = {"angle": (-math.pi, math.pi), "track": (-1.0, 200.0), "opponents": (0
 
 @dataclass
 class TorcsEnvConfig:
-    """Everything a :class:`TorcsEnv` needs; Hydra's ``env`` group maps onto it.
+    """Everything a :class:`TorcsEnv` needs.
 
     Attributes:
         race: the race (track, car, laps, fuel/damage factors, opponents).

@@ -11,7 +11,6 @@ engine's rad/s times 10.
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,7 +56,7 @@ IDENTIFIED = b"***identified***"
 SHUTDOWN = b"***shutdown***"
 RESTART = b"***restart***"
 
-_GROUP = re.compile(rb"\(([A-Za-z_][A-Za-z0-9_]*)((?:\s+[^()\s]+)*)\s*\)")
+_FIELDS_BY_BYTES = {name.encode(): (SENSOR_SLICES[name], n) for name, n in SENSOR_FIELDS.items()}
 
 
 class ProtocolError(ValueError):
@@ -117,24 +116,27 @@ def parse_sensors(data: bytes, out: np.ndarray | None = None) -> np.ndarray:
     """
     if out is None:
         out = np.empty(SENSOR_SIZE, dtype=np.float64)
-    seen = set()
-    for match in _GROUP.finditer(data):
-        name = match.group(1).decode()
-        count = SENSOR_FIELDS.get(name)
-        if count is None:
+    seen = 0
+    for group in data.rstrip(b"\0").split(b")("):
+        name, _, values = group.strip(b"()").partition(b" ")
+        known = _FIELDS_BY_BYTES.get(name)
+        if known is None:
             continue
-        values = match.group(2).split()
+        where, count = known
+        values = values.split()
         if len(values) != count:
-            raise ProtocolError(f"sensor field {name!r} has {len(values)} values, expected {count}")
+            raise ProtocolError(f"sensor field {name.decode()!r} has {len(values)} values, expected {count}")
         try:
-            out[SENSOR_SLICES[name]] = [float(v) for v in values]
+            out[where] = values
         except ValueError:
-            raise ProtocolError(
-                f"sensor field {name!r} holds a value that is not a number: {match.group(2).decode(errors='replace').strip()!r}"
-            ) from None
-        seen.add(name)
-    if len(seen) != len(SENSOR_FIELDS):
-        missing = [n for n in SENSOR_FIELDS if n not in seen]
+            shown = b" ".join(values).decode(errors="replace")
+            raise ProtocolError(f"sensor field {name.decode()!r} holds a value that is not a number: {shown!r}") from None
+        seen += 1
+    if seen != len(SENSOR_FIELDS):
+        names = {g.strip(b"()").partition(b" ")[0] for g in data.rstrip(b"\0").split(b")(")}
+        missing = [n for n in SENSOR_FIELDS if n.encode() not in names]
+        if not missing:
+            raise ProtocolError("sensor message repeats a field")
         preview = data[:80].decode(errors="replace")
         raise ProtocolError(f"sensor message lacks field {missing[0]!r} (all missing: {missing}); got {preview!r}")
     return out

@@ -1,0 +1,188 @@
+"""Ticks per second over real headless TORCS, side by side in one run.
+
+    python benchmarks/env_throughput.py [--episodes 4] [--ticks 2000]
+
+Every measurement runs the same schedule on a fresh TORCS instance: EPISODES
+standing starts of TICKS ticks each, with one constant command (the car held
+on the grid with the brake, so every variant simulates the same physics), and
+a restart between episodes. Measured, in this order:
+
+  bare        a minimal stdlib loop (socket.sendto / recvfrom) over the same server
+  client      racer's ScrClient alone (parsing, draining, stale counting)
+  env         TorcsEnv.rollout with a constant policy (TorchRL step, specs, reward)
+  bare x2     two bare loops at once, in two processes, on two instances
+  env x2      ParallelEnv of two TorcsEnv at once
+
+and reset() wall time of TorcsEnv. Prints a table with ratios; take figures
+from one run only (the machine is shared and noisy).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import multiprocessing as mp
+import socket
+import statistics
+import time
+
+import torch
+from tensordict import TensorDict
+from torchrl.envs import ParallelEnv
+
+from racer.envs import TerminationConfig, TorcsEnv
+from racer.envs.torcs.client import ScrClient
+from racer.envs.torcs.instance import RaceConfig, TorcsInstance, port_is_free
+from racer.envs.torcs.protocol import Command, format_command, format_identify
+
+COMMAND = Command(accel=0.0, brake=1.0, gear=0, steer=0.0)
+# The benchmark holds the car still: the stuck and time-limit predicates would end its episodes.
+NO_END = TerminationConfig(stuck_ticks=10**9, max_ticks=0)
+
+
+def free_ports(n: int, start: int = 3500) -> list[int]:
+    ports = [p for p in range(start, start + 400) if port_is_free(p)]
+    return ports[:n]
+
+
+def bare_loop(port: int, episodes: int, ticks: int) -> tuple[int, float]:
+    """Minimal stdlib client: identify, exchange, restart with meta 1. Returns (ticks, seconds)."""
+    ident, cmd = format_identify(), format_command(COMMAND)
+    restart = format_command(Command(meta=1))
+    with TorcsInstance(RaceConfig(), port=port), socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        addr = ("127.0.0.1", port)
+
+        def identify() -> None:
+            s.settimeout(0.05)
+            while True:
+                s.sendto(ident, addr)
+                try:
+                    if s.recvfrom(65536)[0].startswith(b"***identified***"):
+                        break
+                except (TimeoutError, ConnectionRefusedError):
+                    time.sleep(0.02)
+            s.settimeout(5.0)
+            s.recvfrom(65536)  # first sensor message
+
+        identify()
+        t0 = time.perf_counter()
+        for e in range(episodes):
+            if e:
+                s.sendto(restart, addr)
+                while not s.recvfrom(65536)[0].startswith(b"***restart***"):
+                    pass
+                identify()
+            for _ in range(ticks):
+                s.sendto(cmd, addr)
+                s.recvfrom(65536)
+        return episodes * ticks, time.perf_counter() - t0
+
+
+def client_loop(port: int, episodes: int, ticks: int) -> tuple[int, float]:
+    with TorcsInstance(RaceConfig(), port=port), ScrClient(port) as client:
+        client.identify()
+        t0 = time.perf_counter()
+        for e in range(episodes):
+            if e:
+                client.restart()
+            for _ in range(ticks):
+                client.exchange(COMMAND)
+        return episodes * ticks, time.perf_counter() - t0
+
+
+def constant_policy(batch: tuple[int, ...] = ()):
+    cmd = TensorDict(
+        command=TensorDict(
+            accel=torch.full(batch + (1,), COMMAND.accel),
+            brake=torch.full(batch + (1,), COMMAND.brake),
+            steer=torch.full(batch + (1,), COMMAND.steer),
+            clutch=torch.full(batch + (1,), COMMAND.clutch),
+            gear=torch.full(batch + (1,), COMMAND.gear),
+            batch_size=batch,
+        ),
+        batch_size=batch,
+    )
+
+    def policy(tensordict):
+        return tensordict.update(cmd)
+
+    return policy
+
+
+def env_rollout(port: int, episodes: int, ticks: int) -> tuple[int, float, list[float]]:
+    env = TorcsEnv(port=port, termination=NO_END)
+    policy = constant_policy()
+    resets = []
+    try:
+        env.reset()
+        t0 = time.perf_counter()
+        for _ in range(episodes):
+            r0 = time.perf_counter()
+            td = env.reset()
+            resets.append(time.perf_counter() - r0)
+            env.rollout(ticks, policy, auto_reset=False, tensordict=td)
+        return episodes * ticks, time.perf_counter() - t0, resets
+    finally:
+        env.close()
+
+
+def parallel_env_rollout(ports: list[int], episodes: int, ticks: int) -> tuple[int, float]:
+    env = ParallelEnv(len(ports), [functools.partial(TorcsEnv, port=p, termination=NO_END) for p in ports])
+    policy = constant_policy((len(ports),))
+    try:
+        env.reset()
+        t0 = time.perf_counter()
+        for _ in range(episodes):
+            env.rollout(ticks, policy)  # resets at the start of each rollout
+        return len(ports) * episodes * ticks, time.perf_counter() - t0
+    finally:
+        env.close()
+
+
+def _bare_worker(args):
+    return bare_loop(*args)
+
+
+def two_bare(ports: list[int], episodes: int, ticks: int) -> tuple[int, float]:
+    with mp.get_context("fork").Pool(2) as pool:
+        results = pool.map(_bare_worker, [(p, episodes, ticks) for p in ports])
+    # aggregate rate: all ticks over the slower of the two loops' own timed spans
+    return sum(n for n, _ in results), max(t for _, t in results)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=4)
+    parser.add_argument("--ticks", type=int, default=2000)
+    args = parser.parse_args()
+    e, n = args.episodes, args.ticks
+    ports = free_ports(2)
+
+    rows = {}
+    rows["bare"] = bare_loop(ports[0], e, n)
+    rows["client"] = client_loop(ports[0], e, n)
+    ticks, secs, resets = env_rollout(ports[0], e, n)
+    rows["env"] = (ticks, secs)
+    rows["bare x2"] = two_bare(ports, e, n)
+    rows["env x2"] = parallel_env_rollout(ports, e, n)
+
+    rate = {k: t / s for k, (t, s) in rows.items()}
+    print(f"schedule: {e} episodes x {n} ticks per instance, constant command, restart between episodes")
+    print(f"{'variant':<10} {'ticks':>8} {'seconds':>8} {'ticks/s':>9}  ratio")
+    ratios = {
+        "bare": "1.00 (reference)",
+        "client": f"{rate['client'] / rate['bare']:.2f} of bare",
+        "env": f"{rate['env'] / rate['bare']:.2f} of bare",
+        "bare x2": f"{rate['bare x2'] / rate['bare']:.2f} x one bare",
+        "env x2": f"{rate['env x2'] / rate['env']:.2f} x one env",
+    }
+    for k, (t, s) in rows.items():
+        print(f"{k:<10} {t:>8} {s:>8.2f} {rate[k]:>9.0f}  {ratios[k]}")
+    print(
+        f"TorcsEnv.reset(): mean {statistics.mean(resets) * 1000:.1f} ms, "
+        f"max {max(resets) * 1000:.1f} ms over {len(resets)} resets"
+    )
+
+
+if __name__ == "__main__":
+    main()
