@@ -268,6 +268,18 @@ class TorcsEnv(EnvBase):
             out["reward"] = floats[1]
         return TensorDict._new_unsafe(out, batch_size=torch.Size([]))
 
+    def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
+        """Skip EnvBase's per-step completion of missing done keys and reward reshapes.
+
+        :meth:`_output` always writes the reward and every done key in their
+        spec shapes, so the generic pass (a walk over the done spec on every
+        step, a large share of the step's cost) has nothing to do. With
+        ``run_type_checks`` on, EnvBase's checking version runs instead.
+        """
+        if self.run_type_checks:
+            return super()._step_proc_data(next_tensordict_out)
+        return next_tensordict_out
+
     def _set_seed(self, seed: int | None) -> None:
         """TORCS physics is deterministic: there is nothing to seed."""
 
