@@ -44,22 +44,28 @@ def test_reset_gives_the_same_standing_start(port):
         env.close()
 
 
-def test_simple_driver_completes_a_lap(port):
-    env = TransformedEnv(TorcsEnv(port=port, race=RaceConfig(laps=3)), EpisodeStats())
+def test_simple_driver_completes_a_lap_and_the_race_ends(port):
+    env = TransformedEnv(TorcsEnv(port=port, race=RaceConfig(laps=1)), EpisodeStats())
     try:
-        td = env.rollout(9000, SimpleDriver(), break_when_any_done=False)
+        td = env.rollout(9000, SimpleDriver(), break_when_any_done=True)
+        again = env.reset()  # the next race of the race file, at the grid
     finally:
         env.close()
     laps = td["next", "lap_time"].flatten()
     done_at = laps.nonzero().flatten()
-    assert len(done_at) >= 1, "no lap completed in 9,000 ticks"
-    first = laps[done_at[0]].item()
-    assert 60.0 < first < 180.0
-    assert td["next", "episode", "laps"][done_at[0]].item() == 1
-    assert td["next", "episode", "best_lap_time"][-1].item() == pytest.approx(laps[done_at].min().item())
-    # the lap time agrees with the simulation clock: 50 ticks per second plus the countdown
+    assert len(done_at) == 1, "the simple driver did not complete its lap"
+    lap = laps[done_at[0]].item()
+    assert 60.0 < lap < 180.0
+    assert td["next", "scr", "lastLapTime"][done_at[0]].item() == pytest.approx(lap)
     assert td["next", "scr", "distRaced"][done_at[0]].item() > 3500
     assert td["next", "reward"][done_at[0]].item() > 500  # the lap bonus of Eq. 4
+    last = td["next"][-1]
+    assert last["episode", "laps"].item() == 1
+    assert last["episode", "best_lap_time"].item() == pytest.approx(lap)
+    # the 1-lap race is over: a time limit, so truncated rather than terminated
+    assert EndReason(last["end_reason"].item()) == EndReason.RACE_OVER
+    assert last["truncated"].item() and not last["terminated"].item()
+    assert again["scr", "curLapTime"].item() == pytest.approx(-0.982)
 
 
 def test_two_instances_at_once(port):

@@ -8,6 +8,7 @@ import time
 import pytest
 
 from racer.envs import LEAGUE_TIMEOUT_US, EndReason, TorcsEnv
+from racer.envs.torcs import protocol
 from racer.envs.torcs.instance import PortBusy, TorcsCrashed
 
 from conftest import command
@@ -83,6 +84,19 @@ def test_garbage_and_oversized_datagrams_do_not_crash_torcs(port):
         td = drive(env, td, 30, accel=0.5)
         assert env.instance.running
         assert td["scr", "distRaced"].item() > 0
+    finally:
+        env.close()
+
+
+def test_missing_command_fields_take_the_defaults(port):
+    env = TorcsEnv(port=port)
+    try:
+        td = drive(env, env.reset(), 150, accel=1.0, gear=2)
+        assert td["scr", "gear"].item() == 2
+        for _ in range(5):  # a command without a gear field: the server drives gear 1
+            env.client._send(b"(accel 0.5)(steer 0)")
+            flat = env.client._next_sensors(time.monotonic() + 2.0)
+        assert flat[protocol.SENSOR_SLICES["gear"]][0] == 1
     finally:
         env.close()
 
