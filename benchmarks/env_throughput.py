@@ -11,7 +11,11 @@ a restart between episodes. Measured, in this order:
   client      racer's ScrClient alone (parsing, draining, stale counting)
   env         TorcsEnv.rollout with a constant policy (TorchRL step, specs, reward)
   bare x2     two bare loops at once, in two processes, on two instances
-  env x2      ParallelEnv of two TorcsEnv at once
+  env x2      ParallelEnv of two TorcsEnv at once (policy in the main process)
+  env[2]      TorcsEnv(num_envs=2): two instances batched in one process
+  env[4]      TorcsEnv(num_envs=4)
+  collector   TorchRL's Collector over one TorcsEnv (frames per batch = TICKS)
+  coll. x2    MultiSyncCollector over two TorcsEnv, one worker process each
 
 and reset() wall time of TorcsEnv. Prints a table with ratios; take figures
 from one run only (the machine is shared and noisy).
@@ -41,8 +45,11 @@ NO_END = TerminationConfig(stuck_ticks=10**9, max_ticks=0)
 
 
 def free_ports(n: int, start: int = 3500) -> list[int]:
-    ports = [p for p in range(start, start + 400) if port_is_free(p)]
-    return ports[:n]
+    """The first run of n consecutive free UDP ports from ``start`` (a batched env needs consecutive ones)."""
+    for p in range(start, start + 400):
+        if all(port_is_free(p + i) for i in range(n)):
+            return list(range(p, p + n))
+    raise RuntimeError(f"no {n} consecutive free UDP ports in {start}-{start + 400}")
 
 
 def bare_loop(port: int, episodes: int, ticks: int) -> tuple[int, float]:
@@ -109,9 +116,10 @@ def constant_policy(batch: tuple[int, ...] = ()):
     return policy
 
 
-def env_rollout(port: int, episodes: int, ticks: int) -> tuple[int, float, list[float]]:
-    env = TorcsEnv(port=port, termination=NO_END)
-    policy = constant_policy()
+def env_rollout(port: int, episodes: int, ticks: int, num_envs: int | None = None) -> tuple[int, float, list[float]]:
+    """TorcsEnv.rollout per episode; with num_envs, one batched env over that many instances."""
+    env = TorcsEnv(port=port, termination=NO_END, num_envs=num_envs)
+    policy = constant_policy(tuple(env.batch_size))
     resets = []
     try:
         env.reset()
@@ -121,7 +129,7 @@ def env_rollout(port: int, episodes: int, ticks: int) -> tuple[int, float, list[
             td = env.reset()
             resets.append(time.perf_counter() - r0)
             env.rollout(ticks, policy, auto_reset=False, tensordict=td)
-        return episodes * ticks, time.perf_counter() - t0, resets
+        return (num_envs or 1) * episodes * ticks, time.perf_counter() - t0, resets
     finally:
         env.close()
 
@@ -137,6 +145,39 @@ def parallel_env_rollout(ports: list[int], episodes: int, ticks: int) -> tuple[i
         return len(ports) * episodes * ticks, time.perf_counter() - t0
     finally:
         env.close()
+
+
+class _ConstantCommand(torch.nn.Module):
+    """The benchmark's command as a module, for the collectors (which need a TensorDictModule)."""
+
+    def forward(self, angle: torch.Tensor):
+        zero = torch.zeros_like(angle)
+        return zero + COMMAND.accel, zero + COMMAND.brake, zero + COMMAND.steer, zero, (zero + COMMAND.gear).long()
+
+
+def collect(ports: list[int], episodes: int, ticks: int) -> tuple[int, float]:
+    """Frames per second of TorchRL's collectors: Collector for one port, MultiSyncCollector for several."""
+    from tensordict.nn import TensorDictModule
+    from torchrl.collectors import Collector, MultiSyncCollector
+
+    policy = TensorDictModule(
+        _ConstantCommand(), in_keys=[("scr", "angle")], out_keys=[("command", k) for k in ("accel", "brake", "steer", "clutch", "gear")]
+    )
+    makers = [functools.partial(TorcsEnv, port=p, termination=NO_END) for p in ports]
+    per_batch = ticks * len(ports)
+    total = per_batch * (episodes + 1)
+    if len(ports) == 1:
+        collector = Collector(makers[0], policy, frames_per_batch=per_batch, total_frames=total)
+    else:
+        collector = MultiSyncCollector(makers, policy, frames_per_batch=per_batch, total_frames=total)
+    try:
+        batches = iter(collector)
+        next(batches)  # start-up: worker processes, TORCS, the first batch
+        t0 = time.perf_counter()
+        frames = sum(batch.numel() for batch in batches)
+        return frames, time.perf_counter() - t0
+    finally:
+        collector.shutdown()
 
 
 def _bare_worker(args):
@@ -156,15 +197,19 @@ def main() -> None:
     parser.add_argument("--ticks", type=int, default=2000)
     args = parser.parse_args()
     e, n = args.episodes, args.ticks
-    ports = free_ports(2)
+    ports = free_ports(4)
 
     rows = {}
     rows["bare"] = bare_loop(ports[0], e, n)
     rows["client"] = client_loop(ports[0], e, n)
     ticks, secs, resets = env_rollout(ports[0], e, n)
     rows["env"] = (ticks, secs)
-    rows["bare x2"] = two_bare(ports, e, n)
-    rows["env x2"] = parallel_env_rollout(ports, e, n)
+    rows["bare x2"] = two_bare(ports[:2], e, n)
+    rows["env x2"] = parallel_env_rollout(ports[:2], e, n)
+    rows["env[2]"] = env_rollout(ports[0], e, n, num_envs=2)[:2]
+    rows["env[4]"] = env_rollout(ports[0], e, n, num_envs=4)[:2]
+    rows["collector"] = collect(ports[:1], e, n)
+    rows["coll. x2"] = collect(ports[:2], e, n)
 
     rate = {k: t / s for k, (t, s) in rows.items()}
     print(f"schedule: {e} episodes x {n} ticks per instance, constant command, restart between episodes")
@@ -175,6 +220,10 @@ def main() -> None:
         "env": f"{rate['env'] / rate['bare']:.2f} of bare",
         "bare x2": f"{rate['bare x2'] / rate['bare']:.2f} x one bare",
         "env x2": f"{rate['env x2'] / rate['env']:.2f} x one env",
+        "env[2]": f"{rate['env[2]'] / rate['env']:.2f} x one env, {rate['env[2]'] / rate['bare']:.2f} of bare",
+        "env[4]": f"{rate['env[4]'] / rate['env']:.2f} x one env, {rate['env[4]'] / rate['bare']:.2f} of bare",
+        "collector": f"{rate['collector'] / rate['bare']:.2f} of bare",
+        "coll. x2": f"{rate['coll. x2'] / rate['collector']:.2f} x one collector",
     }
     for k, (t, s) in rows.items():
         print(f"{k:<10} {t:>8} {s:>8.2f} {rate[k]:>9.0f}  {ratios[k]}")

@@ -117,3 +117,32 @@ def test_failure_terminates_and_reports_why(port):
     reason = EndReason(td["next", "end_reason"][-1].item())
     assert reason in (EndReason.OFF_TRACK, EndReason.REVERSED, EndReason.STUCK)
     assert td["next", "terminated"][-1].item() and not td["next", "truncated"][-1].item()
+
+
+def test_batched_env_resets_lanes_independently(port):
+    env = TorcsEnv(port=port, num_envs=2)
+    try:
+        check_env_specs(env)
+        assert env.batch_size == torch.Size([2])
+        # lane 1 follows the simple driver; lane 0 overrides it with full throttle and
+        # full left lock, and fails early
+        driver = SimpleDriver()
+
+        def policy(td):
+            td = driver(td)
+            td["command", "steer"][0] = 1.0
+            td["command", "accel"][0] = 1.0
+            return td
+
+        td = env.rollout(700, policy, break_when_any_done=False)
+    finally:
+        env.close()
+    done = td["next", "done"][..., 0]
+    assert done[0].any(), "lane 0 should have ended an episode"
+    first_end = int(done[0].nonzero()[0])
+    # after lane 0's end, its next step starts again from the grid ...
+    assert td["scr", "curLapTime"][0, first_end + 1].item() == pytest.approx(-0.982)
+    # ... while lane 1 drove on, untouched by lane 0's reset
+    assert not done[1].any()
+    dist = td["next", "scr", "distRaced"][1, :, 0]
+    assert torch.all(dist[1:] >= dist[:-1]) and dist[-1] > 10

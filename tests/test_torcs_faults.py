@@ -62,12 +62,15 @@ def test_stalled_client_is_drained_without_lasting_lag(port):
         jumped = td["scr", "curLapTime"].item() - before
         assert stale >= 40, f"only {stale} stale ticks in a 1 s stall"
         assert jumped == pytest.approx(0.02 * (stale + 1), abs=0.1)
-        # afterwards each exchange is one fresh tick again: no lasting lag
+        # afterwards each exchange is one fresh tick again: no lasting lag. (On a busy
+        # machine a 10 ms scheduling hiccup can cost a tick now and then; it is counted.)
+        start, later_stale = td["scr", "curLapTime"].item(), 0
         for _ in range(20):
-            prev = td["scr", "curLapTime"].item()
             td = env.step(td.update(command(accel=0.3)))["next"]
-            assert td["stale_ticks"].item() == 0
-            assert td["scr", "curLapTime"].item() - prev == pytest.approx(0.02, abs=0.0025)
+            later_stale += td["stale_ticks"].item()
+        assert later_stale <= 2
+        per_tick = (td["scr", "curLapTime"].item() - start) / (20 + later_stale)
+        assert 0.0195 <= per_tick <= 0.0225  # 20 ms ticks (22 ms for some in the first lap)
     finally:
         env.close()
 

@@ -1,6 +1,12 @@
-"""``TorcsEnv``: a TorchRL environment over one real headless TORCS instance.
+"""``TorcsEnv``: a TorchRL environment over real headless TORCS.
 
-Keys (batch size ``[]``; every leaf has shape ``(n,)``):
+``TorcsEnv()`` drives one instance (batch size ``[]``); ``TorcsEnv(num_envs=N)``
+drives N instances on ports ``port .. port + N - 1`` as one batched env (batch
+size ``[N]``, partial resets through ``"_reset"``): every step sends all N
+commands before it waits for any reply, so the TORCS processes simulate side
+by side while TorchRL's per-step work is paid once for all N.
+
+Keys (every leaf has shape ``batch + (n,)``):
 
 Observation
     ``("scr", NAME)``      raw SCR sensor fields, float32, in the standard
@@ -33,7 +39,6 @@ A policy's 2-dim action reaches the command through the driving-aids transform.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -41,55 +46,18 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from racer.envs.reward import reward as compute_reward
-from racer.envs.termination import EndReason, TerminationConfig, TerminationTracker
+from racer.envs.termination import EndReason
 from racer.envs.torcs import protocol
-from racer.envs.torcs.client import RaceOver, ScrClient, ServerLost
-from racer.envs.torcs.instance import SYNC, RaceConfig, TorcsCrashed, TorcsInstance
+from racer.envs.torcs.client import ScrClient
+from racer.envs.torcs.instance import TorcsInstance
+from racer.envs.torcs_lane import Tick, TorcsEnvConfig, TorcsLane
+
+__all__ = ["COMMAND_FIELDS", "TorcsEnv", "TorcsEnvConfig"]
 
 COMMAND_FIELDS = ("accel", "brake", "steer", "clutch", "gear")
 _SIZES = list(protocol.SENSOR_FIELDS.values())
 _NAMES = list(protocol.SENSOR_FIELDS)
 _BOUNDS = {"angle": (-math.pi, math.pi), "track": (-1.0, 200.0), "opponents": (0.0, 200.0), "focus": (-1.0, 200.0)}
-
-
-@dataclass
-class TorcsEnvConfig:
-    """Everything a :class:`TorcsEnv` needs.
-
-    Attributes:
-        race: the race (track, car, laps, fuel/damage factors, opponents).
-        port: UDP port of the SCR driver; distinct per instance.
-        timeout_us: server reply timeout, µs of wall time; 0 = synchronous
-            (training default), 10000 = league conditions.
-        bind: address the server binds.
-        termination: thresholds of the episode-ending predicates.
-        on_crash: ``"raise"`` stops with :class:`TorcsCrashed`; ``"restart"``
-            ends the episode (SERVER_LOST) and starts TORCS again at reset.
-        server_timeout: s without a message before the server counts as lost.
-        angles: the 19 range-finder angles, degrees, negative to the left.
-    """
-
-    race: RaceConfig = field(default_factory=RaceConfig)
-    port: int = 3001
-    timeout_us: int = SYNC
-    bind: str = "127.0.0.1"
-    termination: TerminationConfig = field(default_factory=TerminationConfig)
-    on_crash: str = "raise"
-    server_timeout: float = 2.0
-    angles: tuple[float, ...] = protocol.DEFAULT_ANGLES
-
-
-_REWARD_FIELDS = {name: protocol.SENSOR_SLICES[name] for name in ("angle", "damage", "distRaced", "speedX", "track", "trackPos")}
-
-
-def _reward_view(flat: np.ndarray) -> dict[str, np.ndarray]:
-    """The fields the reward reads, as views of a flat sensor vector."""
-    return {name: flat[s] for name, s in _REWARD_FIELDS.items()}
-
-
-def _scalar(spec_cls, dtype, **kw):
-    return spec_cls(shape=(1,), dtype=dtype, **kw)
 
 
 class TorcsEnv(EnvBase):
@@ -98,13 +66,18 @@ class TorcsEnv(EnvBase):
     Args:
         config: a :class:`TorcsEnvConfig`; keyword arguments override its fields
             (``TorcsEnv(port=3002, timeout_us=10000)``).
+        num_envs: None for one instance (batch size ``[]``), or N instances
+            batched in this process (batch size ``[N]``, ports ``port + i``).
 
     TORCS starts lazily at the first ``reset()``; ``close()`` stops it.
     ``reset()`` restarts the race at the grid (same first observation every time).
     """
 
-    def __init__(self, config: TorcsEnvConfig | None = None, **overrides) -> None:
-        super().__init__(device="cpu", batch_size=torch.Size([]))
+    def __init__(self, config: TorcsEnvConfig | None = None, *, num_envs: int | None = None, **overrides) -> None:
+        if num_envs is not None and num_envs < 1:
+            raise ValueError(f"num_envs={num_envs}: use None for one unbatched instance or a count >= 1")
+        batch = torch.Size([] if num_envs is None else [num_envs])
+        super().__init__(device="cpu", batch_size=batch)
         cfg = config or TorcsEnvConfig()
         for k, v in overrides.items():
             if not hasattr(cfg, k):
@@ -113,150 +86,119 @@ class TorcsEnv(EnvBase):
         if cfg.on_crash not in ("raise", "restart"):
             raise ValueError(f"on_crash={cfg.on_crash!r}: use 'raise' or 'restart'")
         self.config = cfg
-        self.instance = TorcsInstance(race=cfg.race, port=cfg.port, timeout_us=cfg.timeout_us, bind=cfg.bind)
-        self.client: ScrClient | None = None
-        self.tracker = TerminationTracker(cfg.termination)
-        self._in_race = False
+        self.lanes = [TorcsLane(cfg, cfg.port + i) for i in range(num_envs or 1)]
         self._make_specs()
+
+    @property
+    def instance(self) -> TorcsInstance:
+        """The first (or only) lane's TORCS instance."""
+        return self.lanes[0].instance
+
+    @property
+    def client(self) -> ScrClient | None:
+        """The first (or only) lane's SCR client (None before the first reset)."""
+        return self.lanes[0].client
 
     # -- specs ---------------------------------------------------------------
 
     def _make_specs(self) -> None:
+        b = tuple(self.batch_size)
+
+        def leaf(spec_cls, n, dtype, *bounds):
+            return spec_cls(*bounds, shape=b + (n,), dtype=dtype)
+
         scr = {}
         for name, n in protocol.SENSOR_FIELDS.items():
             if name in _BOUNDS:
-                scr[name] = Bounded(*_BOUNDS[name], shape=(n,), dtype=torch.float32)
+                scr[name] = leaf(Bounded, n, torch.float32, *_BOUNDS[name])
             else:
-                scr[name] = Unbounded(shape=(n,), dtype=torch.float32)
+                scr[name] = leaf(Unbounded, n, torch.float32)
         self.observation_spec = Composite(
-            scr=Composite(scr),
-            end_reason=_scalar(Unbounded, torch.int64),
-            stale_ticks=_scalar(Unbounded, torch.int64),
-            lap_time=_scalar(Unbounded, torch.float32),
+            scr=Composite(scr, shape=b),
+            end_reason=leaf(Unbounded, 1, torch.int64),
+            stale_ticks=leaf(Unbounded, 1, torch.int64),
+            lap_time=leaf(Unbounded, 1, torch.float32),
+            shape=b,
         )
-        unit = dict(shape=(1,), dtype=torch.float32)
         self.action_spec = Composite(
             command=Composite(
-                accel=Bounded(0.0, 1.0, **unit),
-                brake=Bounded(0.0, 1.0, **unit),
-                steer=Bounded(-1.0, 1.0, **unit),
-                clutch=Bounded(0.0, 1.0, **unit),
-                gear=Bounded(-1, 7, shape=(1,), dtype=torch.int64),
-            )
+                accel=leaf(Bounded, 1, torch.float32, 0.0, 1.0),
+                brake=leaf(Bounded, 1, torch.float32, 0.0, 1.0),
+                steer=leaf(Bounded, 1, torch.float32, -1.0, 1.0),
+                clutch=leaf(Bounded, 1, torch.float32, 0.0, 1.0),
+                gear=leaf(Bounded, 1, torch.int64, -1, 7),
+                shape=b,
+            ),
+            shape=b,
         )
-        self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32)
+        self.reward_spec = leaf(Unbounded, 1, torch.float32)
         self.done_spec = Composite(
-            done=Categorical(2, shape=(1,), dtype=torch.bool),
-            terminated=Categorical(2, shape=(1,), dtype=torch.bool),
-            truncated=Categorical(2, shape=(1,), dtype=torch.bool),
+            done=Categorical(2, shape=b + (1,), dtype=torch.bool),
+            terminated=Categorical(2, shape=b + (1,), dtype=torch.bool),
+            truncated=Categorical(2, shape=b + (1,), dtype=torch.bool),
+            shape=b,
         )
 
-    # -- lifecycle -----------------------------------------------------------
-
-    def _connect(self) -> np.ndarray:
-        """Start (or restart) TORCS and identify; returns the first sensor vector."""
-        if self.instance.running:
-            self.instance.restart_process()
-        else:
-            self.instance.start()
-        if self.client is None:
-            host = "127.0.0.1" if self.config.bind in ("0.0.0.0", "") else self.config.bind
-            self.client = ScrClient(
-                self.config.port, host, angles=self.config.angles, server_timeout=self.config.server_timeout
-            )
-        try:
-            return self.client.identify(deadline=10.0)
-        except ServerLost as e:
-            self.instance.check_health()  # a precise error when TORCS died (busy port, bad race)
-            raise TorcsCrashed(f"{e}; TORCS log {self.instance.log_path}:\n{self.instance.log_tail()}") from None
-
-    def _new_race(self) -> np.ndarray:
-        if self.client is None or not self.instance.running:
-            return self._connect()
-        try:
-            if self._in_race:
-                return self.client.restart()
-            return self.client.identify(deadline=2.0)  # the next race of the file waits for us
-        except ServerLost:
-            return self._connect()  # the race file ran out of races, or TORCS died between episodes
+    # -- EnvBase -------------------------------------------------------------
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        flat = self._new_race()
-        self._in_race = True
-        self.tracker.reset()
-        self._obs = flat.copy()
-        self._prev_steer = 0.0
-        return self._output(self._obs, EndReason.NONE, reward=None, lap_time=0.0, stale=0)
+        mask = tensordict.get("_reset", None) if tensordict is not None else None
+        which = [True] * len(self.lanes) if mask is None else mask.reshape(-1).tolist()
+        ticks = [Tick(lane.start_episode() if reset else lane.obs) for lane, reset in zip(self.lanes, which)]
+        return self._output(ticks, with_reward=False)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        cmd = self._command(tensordict)
-        prev = self._obs
-        stale_before = self.client.stale_ticks
-        try:
-            flat = self.client.exchange(cmd)
-        except RaceOver:
-            self._in_race = False
-            return self._output(prev, EndReason.RACE_OVER, reward=0.0, lap_time=0.0, stale=0)
-        except ServerLost as e:
-            self._in_race = False
-            if self.config.on_crash == "raise":
-                raise TorcsCrashed(
-                    f"{e}. TORCS log {self.instance.log_path}:\n{self.instance.log_tail()}\n"
-                    "Pass on_crash='restart' to end the episode and restart TORCS instead."
-                ) from None
-            return self._output(prev, EndReason.SERVER_LOST, reward=0.0, lap_time=0.0, stale=0)
-        cur = flat.copy()
-        stale = self.client.stale_ticks - stale_before
-        f = protocol.SENSOR_SLICES
-        lap_time = None
-        if cur[f["curLapTime"]][0] < prev[f["curLapTime"]][0] and cur[f["lastLapTime"]][0] > 0:
-            lap_time = float(cur[f["lastLapTime"]][0])
-        r = compute_reward(_reward_view(cur), _reward_view(prev), cmd.steer, self._prev_steer, lap_time)
-        reason = self.tracker.update(
-            cur[f["trackPos"]][0], cur[f["angle"]][0], cur[f["damage"]][0], cur[f["distRaced"]][0]
-        )
-        self._obs = cur
-        self._prev_steer = cmd.steer
-        return self._output(cur, reason, reward=r, lap_time=lap_time or 0.0, stale=stale)
+        for lane, cmd in zip(self.lanes, self._commands(tensordict)):
+            lane.send(cmd)
+        return self._output([lane.receive() for lane in self.lanes], with_reward=True)
 
-    def _command(self, td: TensorDictBase) -> protocol.Command:
+    def _commands(self, td: TensorDictBase) -> list[protocol.Command]:
+        """One SCR command per lane from the ``("command", ...)`` entries, clamped to their ranges."""
         command = td.get("command", None)
         if command is None:
             raise KeyError(
                 f"the action lacks the 'command' entry; TorcsEnv takes the SCR command {COMMAND_FIELDS} under "
                 "'command' (use the driving-aids transform to map a 2-dim policy action to it)"
             )
-        values = {}
+        columns = {}
         for name in COMMAND_FIELDS:
             v = command.get(name, None)
             if v is None:
                 raise KeyError(f"the action lacks ('command', {name!r}); TorcsEnv needs all of {COMMAND_FIELDS}")
-            x = v.item()
-            if not math.isfinite(x):
+            values = v.reshape(-1).tolist()
+            bad = [x for x in values if not math.isfinite(x)]
+            if bad:
                 raise ValueError(
-                    f"action ('command', {name!r}) is {x}; the policy produced a non-finite value "
+                    f"action ('command', {name!r}) is {bad[0]}; the policy produced a non-finite value "
                     "(check the policy's weights and inputs for NaN)"
                 )
-            values[name] = x
+            columns[name] = values
         focus = command.get("focus", None)
-        return protocol.Command(
-            accel=min(max(values["accel"], 0.0), 1.0),
-            brake=min(max(values["brake"], 0.0), 1.0),
-            steer=min(max(values["steer"], -1.0), 1.0),
-            clutch=min(max(values["clutch"], 0.0), 1.0),
-            gear=int(round(values["gear"])),
-            focus=focus.item() if focus is not None else 360.0,
-        )
+        focus = focus.reshape(-1).tolist() if focus is not None else [360.0] * len(self.lanes)
+        return [
+            protocol.Command(
+                accel=min(max(accel, 0.0), 1.0),
+                brake=min(max(brake, 0.0), 1.0),
+                steer=min(max(steer, -1.0), 1.0),
+                clutch=min(max(clutch, 0.0), 1.0),
+                gear=int(round(gear)),
+                focus=f,
+            )
+            for accel, brake, steer, clutch, gear, f in zip(*(columns[n] for n in COMMAND_FIELDS), focus)
+        ]
 
-    def _output(self, flat: np.ndarray, reason: EndReason, reward, lap_time: float, stale: int) -> TensorDictBase:
-        done = reason != EndReason.NONE
-        truncated = done and reason.truncates
-        fields = torch.from_numpy(flat.astype(np.float32)).split(_SIZES)
-        ints = torch.tensor([int(reason), stale]).split(1)
-        floats = torch.tensor([lap_time, reward or 0.0], dtype=torch.float32).split(1)
-        flags = torch.tensor([done, done and not truncated, truncated]).split(1)
+    def _output(self, ticks: list[Tick], with_reward: bool) -> TensorDictBase:
+        b = self.batch_size
+        flats = ticks[0].obs if not b else np.stack([t.obs for t in ticks])
+        fields = torch.from_numpy(flats.astype(np.float32)).split(_SIZES, dim=-1)
+        ints = torch.tensor([[int(t.reason), t.stale] for t in ticks]).reshape(*b, 2).split(1, dim=-1)
+        floats = torch.tensor([[t.lap_time, t.reward] for t in ticks], dtype=torch.float32).reshape(*b, 2).split(1, dim=-1)
+        flags = torch.tensor(
+            [[t.reason != EndReason.NONE, t.reason != EndReason.NONE and not t.reason.truncates, t.reason.truncates]
+             for t in ticks]
+        ).reshape(*b, 3).split(1, dim=-1)  # fmt: skip
         out = {
-            "scr": TensorDict._new_unsafe(dict(zip(_NAMES, fields)), batch_size=torch.Size([])),
+            "scr": TensorDict._new_unsafe(dict(zip(_NAMES, fields)), batch_size=b),
             "end_reason": ints[0],
             "stale_ticks": ints[1],
             "lap_time": floats[0],
@@ -264,9 +206,9 @@ class TorcsEnv(EnvBase):
             "terminated": flags[1],
             "truncated": flags[2],
         }
-        if reward is not None:
+        if with_reward:
             out["reward"] = floats[1]
-        return TensorDict._new_unsafe(out, batch_size=torch.Size([]))
+        return TensorDict._new_unsafe(out, batch_size=b)
 
     def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
         """Skip EnvBase's per-step completion of missing done keys and reward reshapes.
@@ -284,9 +226,7 @@ class TorcsEnv(EnvBase):
         """TORCS physics is deterministic: there is nothing to seed."""
 
     def close(self, *, raise_if_closed: bool = True) -> None:
-        """Stop TORCS (by its own process group) and release the socket."""
-        if self.client is not None:
-            self.client.close()
-            self.client = None
-        self.instance.close()
+        """Stop every TORCS instance (by its own process group) and release the sockets."""
+        for lane in self.lanes:
+            lane.close()
         super().close(raise_if_closed=raise_if_closed)

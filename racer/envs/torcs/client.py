@@ -134,17 +134,19 @@ class ScrClient:
         return self._next_sensors(time.monotonic() + self.server_timeout)
 
     def exchange(self, cmd: Command) -> np.ndarray:
-        """Send ``cmd`` and return the newest sensor vector (shape ``(protocol.SENSOR_SIZE,)``).
+        """Send ``cmd`` and return the newest sensor vector: :meth:`send_command` then :meth:`receive`."""
+        self.send_command(cmd)
+        return self.receive()
+
+    def send_command(self, cmd: Command) -> None:
+        """Send this tick's command.
 
         A sensor message already queued before ``cmd`` goes out means the
         server gave up waiting (reply timeout) and simulated on with the old
         command: such messages are dropped, counted in :attr:`stale_ticks`, and
         ``cmd`` answers the newest one, so the client is back in step with the
         server after a single exchange, however long the caller stalled.
-
-        The returned array is reused by the next call; copy it to keep it.
-        Raises :class:`RaceOver` on ``***shutdown***`` and :class:`ServerLost`
-        when no message arrives within ``server_timeout`` seconds.
+        Raises :class:`RaceOver` when ``***shutdown***`` was queued.
         """
         pending = self._drain(None)
         if pending is not None:
@@ -153,6 +155,14 @@ class ScrClient:
             if pending.startswith(b"("):
                 self.stale_ticks += 1
         self._send(protocol.format_command(cmd))
+
+    def receive(self) -> np.ndarray:
+        """The next sensor vector (shape ``(protocol.SENSOR_SIZE,)``), drained to the newest.
+
+        The returned array is reused by the next call; copy it to keep it.
+        Raises :class:`RaceOver` on ``***shutdown***`` and :class:`ServerLost`
+        when no message arrives within ``server_timeout`` seconds.
+        """
         return self._next_sensors(time.monotonic() + self.server_timeout)
 
     def restart(self, deadline: float = 10.0) -> np.ndarray:
