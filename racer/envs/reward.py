@@ -1,8 +1,9 @@
 """The stage-1 time-trial reward of seed 004 (Eq. 3 and the lap bonus of Eq. 4).
 
 Pure functions of one tick's raw SCR fields and the tick before; no state.
-Fields are read from mappings of numpy arrays or floats keyed by SCR names
-(``racer.envs.torcs.protocol.SENSOR_FIELDS``).
+Fields are read from mappings keyed by SCR names
+(``racer.envs.torcs.protocol.SENSOR_FIELDS``) whose values are sequences
+(numpy arrays or lists) of that field's values.
 
     r_t = dd - 0.1 - 0.05 rho^2 - 0.05 |psi| - 0.1 |steer_t - steer_{t-1}|
           + 0.2 vx/300 K[straight] + vx/300 |cos psi| (1 - |rho|) tau
@@ -18,9 +19,7 @@ per tick with cos psi < 0, and 500 + max(0, 90 - T_lap) per completed lap.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-
-import numpy as np
+from collections.abc import Mapping, Sequence
 
 #: Names of the terms :func:`reward_terms` returns, in order.
 TERMS = (
@@ -35,8 +34,8 @@ def lap_bonus(lap_time: float) -> float:
 
 
 def reward_terms(
-    cur: Mapping[str, np.ndarray],
-    prev: Mapping[str, np.ndarray],
+    cur: Mapping[str, Sequence[float]],
+    prev: Mapping[str, Sequence[float]],
     steer: float,
     prev_steer: float,
     lap_time: float | None = None,
@@ -54,8 +53,8 @@ def reward_terms(
     track = cur["track"]
     dd = min(max(float(cur["distRaced"][0] - prev["distRaced"][0]), 0.0), 50.0)
     d_damage = max(float(cur["damage"][0] - prev["damage"][0]), 0.0)
-    straight = bool(np.all(track[8:11] > 150.0))
-    tau = max(0.0, 1.0 - max(float(np.min(track[7:12])), 0.0) / 150.0)
+    straight = all(beam > 150.0 for beam in track[8:11])
+    tau = max(0.0, 1.0 - max(float(min(track[7:12])), 0.0) / 150.0)
     cos_psi = math.cos(psi)
     return {
         "progress": dd,
@@ -73,8 +72,8 @@ def reward_terms(
 
 
 def reward(
-    cur: Mapping[str, np.ndarray],
-    prev: Mapping[str, np.ndarray],
+    cur: Mapping[str, Sequence[float]],
+    prev: Mapping[str, Sequence[float]],
     steer: float,
     prev_steer: float,
     lap_time: float | None = None,

@@ -24,9 +24,10 @@ _F = protocol.SENSOR_SLICES
 _REWARD_FIELDS = {name: _F[name] for name in ("angle", "damage", "distRaced", "speedX", "track", "trackPos")}
 
 
-def _reward_view(flat: np.ndarray) -> dict[str, np.ndarray]:
-    """The fields the reward reads, as views of a flat sensor vector."""
-    return {name: flat[s] for name, s in _REWARD_FIELDS.items()}
+def _reward_view(flat: np.ndarray) -> dict[str, list[float]]:
+    """The fields the reward reads, as lists of Python floats (cheaper than numpy scalars here)."""
+    values = flat.tolist()
+    return {name: values[s] for name, s in _REWARD_FIELDS.items()}
 
 
 @dataclass
