@@ -14,6 +14,7 @@ a restart between episodes. Measured, in this order:
   env x2      ParallelEnv of two TorcsEnv at once (policy in the main process)
   env[2]      TorcsEnv(num_envs=2): two instances batched in one process
   env[4]      TorcsEnv(num_envs=4)
+  env[8]      TorcsEnv(num_envs=8)
   collector   TorchRL's Collector over one TorcsEnv (frames per batch = TICKS)
   coll. x2    MultiSyncCollector over two TorcsEnv, one worker process each
 
@@ -197,8 +198,9 @@ def main() -> None:
     parser.add_argument("--ticks", type=int, default=2000)
     args = parser.parse_args()
     e, n = args.episodes, args.ticks
-    ports = free_ports(4)
+    ports = free_ports(8)
 
+    bare_loop(ports[0], 1, n)  # warm-up (first TORCS start, CPU clocks); not reported
     rows = {}
     rows["bare"] = bare_loop(ports[0], e, n)
     rows["client"] = client_loop(ports[0], e, n)
@@ -208,6 +210,7 @@ def main() -> None:
     rows["env x2"] = parallel_env_rollout(ports[:2], e, n)
     rows["env[2]"] = env_rollout(ports[0], e, n, num_envs=2)[:2]
     rows["env[4]"] = env_rollout(ports[0], e, n, num_envs=4)[:2]
+    rows["env[8]"] = env_rollout(ports[0], e, n, num_envs=8)[:2]
     rows["collector"] = collect(ports[:1], e, n)
     rows["coll. x2"] = collect(ports[:2], e, n)
 
@@ -222,6 +225,7 @@ def main() -> None:
         "env x2": f"{rate['env x2'] / rate['env']:.2f} x one env",
         "env[2]": f"{rate['env[2]'] / rate['env']:.2f} x one env, {rate['env[2]'] / rate['bare']:.2f} of bare",
         "env[4]": f"{rate['env[4]'] / rate['env']:.2f} x one env, {rate['env[4]'] / rate['bare']:.2f} of bare",
+        "env[8]": f"{rate['env[8]'] / rate['env']:.2f} x one env, {rate['env[8]'] / rate['bare']:.2f} of bare",
         "collector": f"{rate['collector'] / rate['bare']:.2f} of bare",
         "coll. x2": f"{rate['coll. x2'] / rate['collector']:.2f} x one collector",
     }

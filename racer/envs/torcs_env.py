@@ -191,23 +191,24 @@ class TorcsEnv(EnvBase):
         b = self.batch_size
         flats = ticks[0].obs if not b else np.stack([t.obs for t in ticks])
         fields = torch.from_numpy(flats.astype(np.float32)).split(_SIZES, dim=-1)
-        ints = torch.tensor([[int(t.reason), t.stale] for t in ticks]).reshape(*b, 2).split(1, dim=-1)
-        floats = torch.tensor([[t.lap_time, t.reward] for t in ticks], dtype=torch.float32).reshape(*b, 2).split(1, dim=-1)
+        ints = torch.tensor([[int(t.reason), t.stale] for t in ticks]).reshape(*b, 2)
+        floats = torch.tensor([[t.lap_time, t.reward] for t in ticks], dtype=torch.float32).reshape(*b, 2)
         flags = torch.tensor(
             [[t.reason != EndReason.NONE, t.reason != EndReason.NONE and not t.reason.truncates, t.reason.truncates]
              for t in ticks]
-        ).reshape(*b, 3).split(1, dim=-1)  # fmt: skip
+        ).reshape(*b, 3)  # fmt: skip
+        # slices rather than split(): views either way, slicing is the cheaper call
         out = {
             "scr": TensorDict._new_unsafe(dict(zip(_NAMES, fields)), batch_size=b),
-            "end_reason": ints[0],
-            "stale_ticks": ints[1],
-            "lap_time": floats[0],
-            "done": flags[0],
-            "terminated": flags[1],
-            "truncated": flags[2],
+            "end_reason": ints[..., 0:1],
+            "stale_ticks": ints[..., 1:2],
+            "lap_time": floats[..., 0:1],
+            "done": flags[..., 0:1],
+            "terminated": flags[..., 1:2],
+            "truncated": flags[..., 2:3],
         }
         if with_reward:
-            out["reward"] = floats[1]
+            out["reward"] = floats[..., 1:2]
         return TensorDict._new_unsafe(out, batch_size=b)
 
     def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
