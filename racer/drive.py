@@ -16,6 +16,7 @@ from torchrl.envs import TransformedEnv
 
 from racer.envs import EndReason, RaceConfig, TorcsEnv
 from racer.envs.simple_driver import SimpleDriver
+from racer.keys import END_REASON, EPISODE, LAP_TIME, SCR
 from racer.transforms import EpisodeStats
 
 
@@ -40,17 +41,17 @@ def main(argv: list[str] | None = None) -> int:
         while True:
             td = env.step(driver(td))
             nxt = td["next"]
-            top_speed = max(top_speed, nxt["scr", "speedX"].item())
-            if nxt["lap_time"].item() > 0:
+            top_speed = max(top_speed, nxt[SCR, "speedX"].item())
+            if nxt[LAP_TIME].item() > 0:
                 laps += 1
-                print(f"lap {laps}: {nxt['lap_time'].item():.3f} s, top speed {top_speed:.1f} km/h, "
-                      f"damage {nxt['scr', 'damage'].item():.0f}")  # fmt: skip
+                lap, damage = nxt[LAP_TIME].item(), nxt[SCR, "damage"].item()
+                print(f"lap {laps}: {lap:.3f} s, top speed {top_speed:.1f} km/h, damage {damage:.0f}")
             if nxt["done"].item() or laps >= args.laps:
-                reason = EndReason(nxt["end_reason"].item())
+                reason = EndReason(nxt[END_REASON].item())
                 break
             td = nxt
-        print(f"done: {laps} lap(s), best {nxt['episode', 'best_lap_time'].item():.3f} s, "
-              f"{nxt['episode', 'ticks'].item()} ticks, end: {reason.name}")  # fmt: skip
+        best, ticks = nxt[EPISODE, "best_lap_time"].item(), nxt[EPISODE, "ticks"].item()
+        print(f"done: {laps} lap(s), best {best:.3f} s, {ticks} ticks, end: {reason.name}")
         return 0 if laps >= args.laps else 1
     finally:
         env.close()

@@ -21,6 +21,7 @@ from tensordict import TensorDict
 from racer.envs.termination import EndReason
 from racer.envs.torcs import protocol
 from racer.envs.torcs_env import TorcsEnv, TorcsEnvConfig
+from racer.keys import END_REASON, LAP_TIME, SCR, STALE_TICKS
 
 ENV_ID = "racer/Torcs-v0"
 
@@ -54,11 +55,11 @@ class TorcsGymEnv(gym.Env):
         command = {k: torch.as_tensor(np.asarray(v, dtype=np.float32).reshape(1)) for k, v in action.items() if k != "gear"}
         command["gear"] = torch.tensor([int(action.get("gear", 1))])
         td = self.env.step(TensorDict(command=TensorDict(command, batch_size=[]), batch_size=[]))["next"]
-        lap = float(td["lap_time"])
+        lap = float(td[LAP_TIME])
         if lap > 0:
             self._laps += 1
             self._best_lap = lap if self._best_lap == 0 else min(lap, self._best_lap)
-        self._stale += int(td["stale_ticks"])
+        self._stale += int(td[STALE_TICKS])
         return (
             self._obs(td),
             float(td["reward"]),
@@ -72,13 +73,13 @@ class TorcsGymEnv(gym.Env):
 
     @staticmethod
     def _obs(td) -> dict[str, np.ndarray]:
-        return {name: td["scr", name].numpy() for name in protocol.SENSOR_FIELDS}
+        return {name: td[SCR, name].numpy() for name in protocol.SENSOR_FIELDS}
 
     def _info(self, td) -> dict:
         return {
-            "end_reason": EndReason(int(td["end_reason"])).name,
-            "lap_time": float(td["lap_time"]),
-            "stale_ticks": int(td["stale_ticks"]),
+            END_REASON: EndReason(int(td[END_REASON])).name,
+            LAP_TIME: float(td[LAP_TIME]),
+            STALE_TICKS: int(td[STALE_TICKS]),
             "laps": self._laps,
             "best_lap_time": self._best_lap,
             "episode_stale_ticks": self._stale,

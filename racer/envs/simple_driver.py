@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDictBase
 
+from racer.keys import COMMAND, SCR
+
 
 @dataclass
 class SimpleDriver:
@@ -37,7 +39,7 @@ class SimpleDriver:
     steer_throttle_cut: float = 0.8
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
-        scr = td.get("scr")
+        scr = td.get(SCR)
         angle, pos = scr.get("angle"), scr.get("trackPos")
         track, speed = scr.get("track"), scr.get("speedX")
         rpm, gear = scr.get("rpm"), scr.get("gear")
@@ -50,9 +52,9 @@ class SimpleDriver:
         gear = gear.round().long().clamp(min=1)
         gear = torch.where(rpm > self.upshift_rpm, gear + 1, gear)
         gear = torch.where((rpm < self.downshift_rpm) & (gear > 1), gear - 1, gear).clamp(1, 6)
-        td.set(("command", "steer"), steer)
-        td.set(("command", "accel"), accel)
-        td.set(("command", "brake"), brake)
-        td.set(("command", "clutch"), torch.zeros_like(accel))
-        td.set(("command", "gear"), gear)
+        td.set((COMMAND, "steer"), steer)
+        td.set((COMMAND, "accel"), accel)
+        td.set((COMMAND, "brake"), brake)
+        td.set((COMMAND, "clutch"), torch.zeros_like(accel))
+        td.set((COMMAND, "gear"), gear)
         return td

@@ -33,7 +33,8 @@ Reward ``"reward"`` (1): seed 004's Eq. 3-4 (:mod:`racer.envs.reward`).
 Done ``"done"``, ``"terminated"``, ``"truncated"`` (1): failures terminate,
 time limits and the end of the race truncate (:mod:`racer.envs.termination`).
 
-A policy's 2-dim action reaches the command through the driving-aids transform.
+A policy's 2-dim action is to reach the command through a driving-aids
+transform (the transforms issue); until then a policy writes the command.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ from racer.envs.torcs import protocol
 from racer.envs.torcs.client import ScrClient
 from racer.envs.torcs.instance import TorcsInstance
 from racer.envs.torcs_lane import Tick, TorcsEnvConfig, TorcsLane
+from racer.keys import COMMAND, END_REASON, LAP_TIME, SCR, STALE_TICKS
 
 __all__ = ["COMMAND_FIELDS", "TorcsEnv", "TorcsEnvConfig"]
 
@@ -114,23 +116,23 @@ class TorcsEnv(EnvBase):
             else:
                 scr[name] = leaf(Unbounded, n, torch.float32)
         self.observation_spec = Composite(
-            scr=Composite(scr, shape=b),
-            end_reason=leaf(Unbounded, 1, torch.int64),
-            stale_ticks=leaf(Unbounded, 1, torch.int64),
-            lap_time=leaf(Unbounded, 1, torch.float32),
+            {
+                SCR: Composite(scr, shape=b),
+                END_REASON: leaf(Unbounded, 1, torch.int64),
+                STALE_TICKS: leaf(Unbounded, 1, torch.int64),
+                LAP_TIME: leaf(Unbounded, 1, torch.float32),
+            },
             shape=b,
         )
-        self.action_spec = Composite(
-            command=Composite(
-                accel=leaf(Bounded, 1, torch.float32, 0.0, 1.0),
-                brake=leaf(Bounded, 1, torch.float32, 0.0, 1.0),
-                steer=leaf(Bounded, 1, torch.float32, -1.0, 1.0),
-                clutch=leaf(Bounded, 1, torch.float32, 0.0, 1.0),
-                gear=leaf(Bounded, 1, torch.int64, -1, 7),
-                shape=b,
-            ),
+        command = Composite(
+            accel=leaf(Bounded, 1, torch.float32, 0.0, 1.0),
+            brake=leaf(Bounded, 1, torch.float32, 0.0, 1.0),
+            steer=leaf(Bounded, 1, torch.float32, -1.0, 1.0),
+            clutch=leaf(Bounded, 1, torch.float32, 0.0, 1.0),
+            gear=leaf(Bounded, 1, torch.int64, -1, 7),
             shape=b,
         )
+        self.action_spec = Composite({COMMAND: command}, shape=b)
         self.reward_spec = leaf(Unbounded, 1, torch.float32)
         self.done_spec = Composite(
             done=Categorical(2, shape=b + (1,), dtype=torch.bool),
@@ -154,7 +156,7 @@ class TorcsEnv(EnvBase):
 
     def _commands(self, td: TensorDictBase) -> list[protocol.Command]:
         """One SCR command per lane from the ``("command", ...)`` entries, clamped to their ranges."""
-        command = td.get("command", None)
+        command = td.get(COMMAND, None)
         if command is None:
             raise KeyError(
                 f"the action lacks the 'command' entry; TorcsEnv takes the SCR command {COMMAND_FIELDS} under "
@@ -199,10 +201,10 @@ class TorcsEnv(EnvBase):
         ).reshape(*b, 3)  # fmt: skip
         # slices rather than split(): views either way, slicing is the cheaper call
         out = {
-            "scr": TensorDict._new_unsafe(dict(zip(_NAMES, fields)), batch_size=b),
-            "end_reason": ints[..., 0:1],
-            "stale_ticks": ints[..., 1:2],
-            "lap_time": floats[..., 0:1],
+            SCR: TensorDict._new_unsafe(dict(zip(_NAMES, fields)), batch_size=b),
+            END_REASON: ints[..., 0:1],
+            STALE_TICKS: ints[..., 1:2],
+            LAP_TIME: floats[..., 0:1],
             "done": flags[..., 0:1],
             "terminated": flags[..., 1:2],
             "truncated": flags[..., 2:3],

@@ -20,10 +20,12 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
+from racer.keys import EPISODE, LAP_TIME, STALE_TICKS
+
 _FIELDS = {
     "laps": torch.int64,
     "best_lap_time": torch.float32,
-    "stale_ticks": torch.int64,
+    STALE_TICKS: torch.int64,
     "ticks": torch.int64,
     "return": torch.float32,
 }
@@ -37,29 +39,29 @@ class EpisodeStats(Transform):
     """
 
     def __init__(self) -> None:
-        super().__init__(in_keys=[], out_keys=[("episode", k) for k in _FIELDS])
+        super().__init__(in_keys=[], out_keys=[(EPISODE, k) for k in _FIELDS])
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         shape = tensordict_reset.batch_size + (1,)
         for name, dtype in _FIELDS.items():
-            tensordict_reset.set(("episode", name), torch.zeros(shape, dtype=dtype))
+            tensordict_reset.set((EPISODE, name), torch.zeros(shape, dtype=dtype))
         return tensordict_reset
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        lap = next_tensordict.get("lap_time")
-        laps = tensordict.get(("episode", "laps")) + (lap > 0).long()
-        best = tensordict.get(("episode", "best_lap_time"))
+        lap = next_tensordict.get(LAP_TIME)
+        laps = tensordict.get((EPISODE, "laps")) + (lap > 0).long()
+        best = tensordict.get((EPISODE, "best_lap_time"))
         best = torch.where((lap > 0) & ((best == 0) | (lap < best)), lap, best)
-        next_tensordict.set(("episode", "laps"), laps)
-        next_tensordict.set(("episode", "best_lap_time"), best)
-        next_tensordict.set(("episode", "stale_ticks"), tensordict.get(("episode", "stale_ticks")) + next_tensordict.get("stale_ticks"))
-        next_tensordict.set(("episode", "ticks"), tensordict.get(("episode", "ticks")) + 1)
-        next_tensordict.set(("episode", "return"), tensordict.get(("episode", "return")) + next_tensordict.get("reward"))
+        next_tensordict.set((EPISODE, "laps"), laps)
+        next_tensordict.set((EPISODE, "best_lap_time"), best)
+        next_tensordict.set((EPISODE, STALE_TICKS), tensordict.get((EPISODE, STALE_TICKS)) + next_tensordict.get(STALE_TICKS))
+        next_tensordict.set((EPISODE, "ticks"), tensordict.get((EPISODE, "ticks")) + 1)
+        next_tensordict.set((EPISODE, "return"), tensordict.get((EPISODE, "return")) + next_tensordict.get("reward"))
         return next_tensordict
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         shape = observation_spec.shape + (1,)
-        observation_spec["episode"] = Composite(
+        observation_spec[EPISODE] = Composite(
             {name: Unbounded(shape=shape, dtype=dtype) for name, dtype in _FIELDS.items()}, shape=observation_spec.shape
         )
         return observation_spec
