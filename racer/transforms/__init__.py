@@ -1,5 +1,19 @@
-"""TensorDict transforms for TorcsEnv (TorchRL ``Transform`` subclasses)."""
+"""TensorDict transforms for TorcsEnv (TorchRL ``Transform`` subclasses).
 
+- :class:`DrivingAids` with :class:`AidsConfig`: the policy's 2-dim action to the SCR command.
+- :class:`ObservationVector`: seed 004's 32/68-dim observation from raw fields.
+- :class:`PrevSteerNoise`: anti-copycat noise on index 31, training mode only.
+- :class:`EpisodeStats`: laps, best lap, stale ticks, return per episode.
+- :func:`build_transforms` with :class:`TransformsConfig`: the whole stack.
+"""
+
+from racer.transforms.aids import AidsConfig, DrivingAids, apply_aids
 from racer.transforms.episode_stats import EpisodeStats
+from racer.transforms.observation import ObservationVector, observation_vector
+from racer.transforms.stack import TransformsConfig, build_transforms
+from racer.transforms.steer_noise import PrevSteerNoise, perturb_prev_steer
 
-__all__ = ["EpisodeStats"]
+__all__ = [
+    "AidsConfig", "DrivingAids", "EpisodeStats", "ObservationVector", "PrevSteerNoise",
+    "TransformsConfig", "apply_aids", "build_transforms", "observation_vector", "perturb_prev_steer",
+]  # fmt: skip

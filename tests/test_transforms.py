@@ -1,0 +1,119 @@
+"""Driving aids, observation vector and previous-steer noise on hand-made TensorDicts (no TORCS)."""
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from racer.transforms import AidsConfig, PrevSteerNoise, apply_aids, observation_vector, perturb_prev_steer
+from racer.transforms.aids import SCR_RPM_PER_RPM, gear_box, traction_factor
+
+
+def raw(batch=(), **values):
+    """Raw SCR fields with neutral defaults: a car at speed on the axis, gear 3 at 12,000 rpm."""
+    fields = {
+        "angle": [0.0], "curLapTime": [10.0], "damage": [0.0], "distFromStart": [1801.0], "distRaced": [1801.0],
+        "fuel": [90.0], "gear": [3.0], "lastLapTime": [0.0], "opponents": [200.0] * 36, "racePos": [1.0],
+        "rpm": [12000 * SCR_RPM_PER_RPM], "speedX": [150.0], "speedY": [0.0], "speedZ": [0.0],
+        "track": [50.0] * 19, "trackPos": [0.0], "wheelSpinVel": [100.0] * 4, "z": [0.3], "focus": [-1.0] * 5,
+    }  # fmt: skip
+    fields.update(values)
+    return TensorDict(
+        {k: torch.tensor(v, dtype=torch.float32).expand(batch + (len(v),)).clone() for k, v in fields.items()},
+        batch_size=batch,
+    )
+
+
+def test_eq1_accel_brake_split():
+    cmd = apply_aids(torch.tensor([[0.2, 0.6], [0.0, -0.7], [0.0, 0.0]]), raw((3,)), AidsConfig())
+    torch.testing.assert_close(cmd["accel"].flatten(), torch.tensor([0.6, 0.0, 0.0]))
+    torch.testing.assert_close(cmd["brake"].flatten(), torch.tensor([0.0, 0.7, 0.0]))
+    assert cmd["gear"].dtype == torch.int64 and cmd["accel"].shape == (3, 1)
+
+
+def test_eq2_traction_control_hand_computed():
+    cfg = AidsConfig()
+    # rear 2 x 30, front 2 x 25: sigma = 10 > 5 -> kappa = 5/10 = 0.5
+    spin = torch.tensor([[25.0, 25.0, 30.0, 30.0]])
+    assert traction_factor(spin, cfg).item() == pytest.approx(0.5)
+    # sigma = 200: 5/200 = 0.025, floored at 0.1
+    assert traction_factor(torch.tensor([[0.0, 0.0, 100.0, 100.0]]), cfg).item() == pytest.approx(0.1)
+    # sigma = 4 <= 5: no intervention
+    assert traction_factor(torch.tensor([[10.0, 10.0, 12.0, 12.0]]), cfg).item() == 1.0
+    cmd = apply_aids(torch.tensor([0.0, 0.8]), raw(wheelSpinVel=[25.0, 25.0, 30.0, 30.0]), cfg)
+    assert cmd["accel"].item() == pytest.approx(0.4)
+
+
+def test_gearbox_in_true_rpm():
+    cfg = AidsConfig()
+    to_scr = lambda rpm: torch.tensor([rpm * SCR_RPM_PER_RPM])  # noqa: E731
+    # 17,900 rpm reads 18,745 in the SCR field: above the 17,800 rpm upshift point
+    assert gear_box(torch.tensor([3.0]), to_scr(17900), cfg).item() == 4
+    # 17,500 rpm reads 18,326: an unconverted comparison against 17,800 would shift here
+    assert gear_box(torch.tensor([3.0]), to_scr(17500), cfg).item() == 3
+    assert gear_box(torch.tensor([3.0]), to_scr(8900), cfg).item() == 2
+    assert gear_box(torch.tensor([6.0]), to_scr(19000), cfg).item() == 6  # top of the range
+    assert gear_box(torch.tensor([0.0]), to_scr(5000), cfg).item() == 1  # neutral at the start
+    assert gear_box(torch.tensor([1.0]), to_scr(5000), cfg).item() == 1
+    narrow = AidsConfig(max_gear=4)
+    assert gear_box(torch.tensor([4.0]), to_scr(19000), narrow).item() == 4
+    with pytest.raises(ValueError, match="downshift_rpm"):
+        AidsConfig(upshift_rpm=8000, downshift_rpm=9000)
+
+
+def test_launch_assist_steers_toward_the_axis():
+    cfg = AidsConfig()
+    left = raw(speedX=[10.0], curLapTime=[0.5], trackPos=[0.333])
+    cmd = apply_aids(torch.tensor([0.7, 1.0]), left, cfg)
+    assert cmd["steer"].item() == pytest.approx(-0.0999, abs=1e-3)  # right, toward the axis
+    far_right = raw(speedX=[10.0], curLapTime=[0.5], trackPos=[-2.0])
+    assert apply_aids(torch.tensor([0.0, 1.0]), far_right, cfg)["steer"].item() == pytest.approx(0.4)  # clipped
+    fast = raw(speedX=[45.0], curLapTime=[0.5], trackPos=[0.333])
+    assert apply_aids(torch.tensor([0.7, 1.0]), fast, cfg)["steer"].item() == pytest.approx(0.7)
+    late = raw(speedX=[10.0], curLapTime=[30.0], trackPos=[0.333])
+    assert apply_aids(torch.tensor([0.7, 1.0]), late, cfg)["steer"].item() == pytest.approx(0.7)
+
+
+def test_abs_releases_a_locked_wheel_only_when_enabled():
+    locked = raw(speedX=[100.0], wheelSpinVel=[0.0, 80.0, 84.0, 84.0])  # 100 km/h = 27.8 m/s; 84 rad/s x 0.33 = 27.7
+    off = apply_aids(torch.tensor([0.0, -1.0]), locked, AidsConfig())
+    on = apply_aids(torch.tensor([0.0, -1.0]), locked, AidsConfig(abs_enabled=True))
+    rolling = apply_aids(torch.tensor([0.0, -1.0]), raw(speedX=[100.0], wheelSpinVel=[84.0] * 4), AidsConfig(abs_enabled=True))
+    assert off["brake"].item() == 1.0 and on["brake"].item() == 0.5 and rolling["brake"].item() == 1.0
+
+
+def test_observation_vector_index_by_index():
+    scr = raw(
+        track=[-1.0] + [100.0] * 17 + [400.0], speedX=[150.0], speedY=[-30.0], angle=[math.pi / 2], trackPos=[1.4],
+        rpm=[25000.0], gear=[5.0], wheelSpinVel=[50.0, 50.0, 60.0, 60.0], distFromStart=[1801.0], curLapTime=[60.0],
+    )  # fmt: skip
+    obs = observation_vector(scr, torch.tensor([0.25]))
+    assert obs.shape == (32,) and obs.dtype == torch.float32
+    assert obs[0] == 0.0 and obs[1] == 0.5 and obs[18] == 1.0  # -1 beam -> 0, 400 m clipped to 1
+    assert obs[19] == 0.5 and obs[20] == pytest.approx(-0.1)
+    assert obs[21] == pytest.approx(0.5) and obs[22] == 1.0  # trackPos clipped
+    assert obs[23] == 1.0 and obs[24] == pytest.approx(5 / 7)  # rpm / 1e4 clipped
+    torch.testing.assert_close(obs[25:29], torch.tensor([0.5, 0.5, 0.6, 0.6]))
+    assert obs[29] == pytest.approx(0.5) and obs[30] == pytest.approx(0.5) and obs[31] == 0.25
+    stage2 = observation_vector(raw(opponents=[20.0] + [200.0] * 35), torch.zeros(1), stage=2)
+    assert stage2.shape == (68,) and stage2[32] == pytest.approx(0.1) and stage2[67] == 1.0
+
+
+def test_prev_steer_noise_training_only_and_same_code_offline():
+    g = torch.Generator().manual_seed(0)
+    obs = torch.zeros(10_000, 32)
+    obs[:, 31] = 0.9
+    noisy = perturb_prev_steer(obs, 0.15, generator=g)
+    assert noisy[:, :31].eq(0).all()  # only index 31 moves
+    assert noisy[:, 31].max() <= 1.0  # clipped
+    assert (noisy[:, 31] - 0.9).std().item() == pytest.approx(0.15 * 0.82, rel=0.15)  # clipping trims the upper tail
+    t = PrevSteerNoise(0.15)
+    batch = TensorDict(observation=obs.clone(), batch_size=[10_000])
+    t.eval()
+    assert t(batch.clone())["observation"].equal(obs)
+    t.train()
+    out = t(batch.clone())["observation"]
+    assert not out.equal(obs) and out[:, :31].eq(0).all()
+    with pytest.raises(ValueError, match="sigma"):
+        PrevSteerNoise(-0.1)
