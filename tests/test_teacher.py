@@ -1,0 +1,60 @@
+"""The analytic teacher: parameters and determinism on TensorDicts, and a clean lap on real TORCS."""
+
+import json
+
+import pytest
+import torch
+from torchrl.envs import TransformedEnv
+
+from racer.envs import RaceConfig, TorcsEnv
+from racer.teacher import SPACE, Teacher, TeacherParams
+from racer.transforms import build_transforms
+
+from test_transforms import raw
+
+
+def test_parameter_space_in_one_place(tmp_path):
+    assert set(SPACE) == set(TeacherParams().to_dict())
+    for name, (default, low, high) in SPACE.items():
+        assert low <= default <= high, name
+    with pytest.raises(ValueError, match="apex_coeff"):
+        TeacherParams(apex_coeff=1000.0)
+    path = tmp_path / "best.json"
+    path.write_text(json.dumps({"top_speed": 250.0}))
+    assert TeacherParams.load(path).top_speed == 250.0
+    path.write_text(json.dumps({"no_such_knob": 1.0}))
+    with pytest.raises(ValueError, match="no_such_knob"):
+        TeacherParams.load(path)
+
+
+def test_teacher_is_a_deterministic_batched_policy():
+    td = raw((3,))
+    td = td.empty().set("scr", td)
+    a = Teacher()(td.clone())["action"]
+    b = Teacher()(td.clone())["action"]
+    assert a.shape == (3, 2) and torch.equal(a, b)
+    assert a.abs().max() <= 1.0
+    # a tight corner close ahead at 150 km/h: brake
+    corner = raw(track=[5.0] * 19, speedX=[150.0])
+    assert Teacher()(corner.empty().set("scr", corner))["action"][1].item() < 0
+    # an open straight at 100 km/h: throttle
+    straight = raw(track=[200.0] * 19, speedX=[100.0])
+    assert Teacher()(straight.empty().set("scr", straight))["action"][1].item() > 0
+
+
+@pytest.mark.torcs
+def test_teacher_laps_corkscrew_cleanly_and_repeatably(port):
+    times = []
+    for _ in range(2):
+        env = TransformedEnv(TorcsEnv(port=port, race=RaceConfig(laps=1)), build_transforms())
+        try:
+            td = env.rollout(9000, Teacher(), break_when_any_done=True)
+        finally:
+            env.close()
+        laps = td["next", "lap_time"].flatten()
+        assert (laps > 0).sum() == 1, "the teacher did not complete its lap"
+        assert (td["next", "scr", "trackPos"].abs() > 1).sum() == 0, "the teacher left the track"
+        assert td["next", "scr", "damage"][-1].item() == 0
+        times.append(laps.max().item())
+    assert times[0] == times[1]  # deterministic physics, deterministic controller
+    assert times[0] < 100.0
