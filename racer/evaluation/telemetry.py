@@ -1,0 +1,146 @@
+"""Per-tick telemetry of an evaluation run, per-lap figures, and atomic writers.
+
+One row per tick with every raw SCR field (vector fields as ``track_0`` ..
+``track_18``), the policy's action (``action_steer``, ``action_accel_brake``),
+the driving aids' outputs (``cmd_accel`` .. ``cmd_gear``), the reward terms
+(``r_progress`` .. ``r_lap``) and the env's reward (``reward``, their sum). Laps are cut where the SCR lap clock restarts.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from racer.envs.torcs import protocol
+
+TICK_SECONDS = 0.02
+
+
+def sensor_columns(name: str) -> list[str]:
+    n = protocol.SENSOR_FIELDS[name]
+    return [name] if n == 1 else [f"{name}_{i}" for i in range(n)]
+
+
+SENSOR_COLUMNS = [c for name in protocol.SENSOR_FIELDS for c in sensor_columns(name)]
+
+
+@dataclass
+class LapSummary:
+    """Figures of one lap: time (s), top speed (km/h), damage at its end, time off track (s, |trackPos| > 1)."""
+
+    lap: int
+    time: float
+    top_speed: float
+    damage: float
+    off_track_time: float
+    start_tick: int
+    end_tick: int
+
+
+class TelemetryRecorder:
+    """Collects rows; :meth:`laps` cuts them into laps from the ``lastLapTime`` reported at each lap's end."""
+
+    def __init__(self) -> None:
+        self.rows: list[dict[str, float]] = []
+        self.lap_ends: list[tuple[int, float]] = []  # (row index, lap time)
+
+    def add(self, scr: dict[str, list[float]], action: list[float], command: dict[str, float], terms: dict[str, float],
+            reward: float, lap_time: float) -> None:  # fmt: skip
+        """One tick: raw fields, the policy's action, the aids' command, the reward terms and the env's reward."""
+        row: dict[str, float] = {"tick": len(self.rows)}
+        for name, values in scr.items():
+            row.update(zip(sensor_columns(name), values))
+        row["action_steer"], row["action_accel_brake"] = action
+        row.update({f"cmd_{k}": v for k, v in command.items()})
+        row.update({f"r_{k}": v for k, v in terms.items()})
+        row["reward"] = reward
+        self.rows.append(row)
+        if lap_time > 0:
+            self.lap_ends.append((len(self.rows) - 1, lap_time))
+
+    def laps(self) -> list[LapSummary]:
+        out, start = [], 0
+        for n, (end, time) in enumerate(self.lap_ends, start=1):
+            rows = self.rows[start : end + 1]
+            out.append(
+                LapSummary(
+                    lap=n,
+                    time=time,
+                    top_speed=max(r["speedX"] for r in rows),
+                    damage=rows[-1]["damage"],
+                    off_track_time=sum(abs(r["trackPos"]) > 1.0 for r in rows) * TICK_SECONDS,
+                    start_tick=start,
+                    end_tick=end,
+                )
+            )
+            start = end + 1
+        return out
+
+    def lap_rows(self, lap: LapSummary) -> list[dict[str, float]]:
+        return self.rows[lap.start_tick : lap.end_tick + 1]
+
+
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """A temporary path beside ``path``, renamed onto it when the block succeeds (removed otherwise)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_text(path: Path, text: str) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+
+
+def write_json(path: Path, data: dict) -> None:
+    write_text(path, json.dumps(data, indent=2, default=_plain))
+
+
+def write_rows(path: Path, rows: list[dict[str, float]]) -> Path:
+    """Write rows as Parquet (``.parquet``, through pyarrow) or CSV (``.csv``); returns ``path``."""
+    if not rows:
+        raise ValueError(f"no telemetry rows to write to {path}")
+    with atomic_path(path) as tmp:
+        if path.suffix == ".parquet":
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+
+            pq.write_table(pa.Table.from_pylist(rows), tmp)
+        elif path.suffix == ".csv":
+            with tmp.open("w", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+                writer.writeheader()
+                writer.writerows(rows)
+        else:
+            raise ValueError(f"telemetry format {path.suffix!r}: use .parquet or .csv")
+    return path
+
+
+def read_rows(path: Path) -> list[dict[str, float]]:
+    """Read telemetry written by :func:`write_rows`."""
+    path = Path(path)
+    if path.suffix == ".parquet":
+        import pyarrow.parquet as pq
+
+        return pq.read_table(path).to_pylist()
+    with path.open() as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def _plain(obj):
+    if hasattr(obj, "__dataclass_fields__"):
+        return asdict(obj)
+    raise TypeError(f"cannot write {type(obj).__name__} to JSON")

@@ -1,0 +1,81 @@
+"""The distilled student network of seed 004 (Table 4) and its checkpoint format.
+
+    32 -> 256 -> 256 -> 128 -> 2, LayerNorm and ReLU after every hidden layer, tanh output
+    (108,674 parameters for a 32-dim input).
+
+A checkpoint is a ``torch.save`` of ``{"format": "racer.student/1", "obs_dim": int,
+"hidden": [int, ...], "state_dict": {...}}``, loaded with ``weights_only=True``.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+
+FORMAT = "racer.student/1"
+HIDDEN = (256, 256, 128)
+
+
+def mlp(in_dim: int, out_dim: int, hidden: tuple[int, ...] = HIDDEN) -> nn.Sequential:
+    """Linear layers with LayerNorm and ReLU after each hidden one; no output activation."""
+    layers: list[nn.Module] = []
+    for width in hidden:
+        layers += [nn.Linear(in_dim, width), nn.LayerNorm(width), nn.ReLU()]
+        in_dim = width
+    layers.append(nn.Linear(in_dim, out_dim))
+    return nn.Sequential(*layers)
+
+
+class Student(nn.Module):
+    """Observation (``batch + (obs_dim,)``) to action (``batch + (2,)``, in [-1, 1] through tanh)."""
+
+    def __init__(self, obs_dim: int = 32, hidden: tuple[int, ...] = HIDDEN) -> None:
+        super().__init__()
+        self.obs_dim, self.hidden = obs_dim, tuple(hidden)
+        self.net = mlp(obs_dim, 2, self.hidden)
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.net(observation))
+
+    def save(self, path: str | Path) -> None:
+        """Write the checkpoint atomically (a temporary file renamed into place)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        payload = {"format": FORMAT, "obs_dim": self.obs_dim, "hidden": list(self.hidden), "state_dict": self.state_dict()}
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        os.close(fd)
+        try:
+            torch.save(payload, tmp)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+    @classmethod
+    def load(cls, path: str | Path) -> Student:
+        """Read a checkpoint written by :meth:`save` (``weights_only=True``)."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no student checkpoint at {path}")
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+        if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+            raise ValueError(f"{path} is not a racer student checkpoint (expected format {FORMAT!r})")
+        model = cls(payload["obs_dim"], tuple(payload["hidden"]))
+        model.load_state_dict(payload["state_dict"])
+        return model.eval()
+
+
+class StudentPolicy:
+    """A :class:`Student` as a policy: reads ``"observation"``, writes ``"action"``, no gradients."""
+
+    def __init__(self, model: Student) -> None:
+        self.model = model.eval()
+
+    @torch.no_grad()
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        return td.set("action", self.model(td.get("observation")))

@@ -1,0 +1,63 @@
+"""python -m racer.evaluate on real TORCS: files, repeatability, a failed lap, one aids configuration."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from racer.evaluation.telemetry import SENSOR_COLUMNS, read_rows
+from racer.transforms import AidsConfig, DrivingAids, TransformsConfig, build_transforms
+
+pytestmark = pytest.mark.torcs
+
+
+def evaluate(tmp_path, name, *overrides):
+    out = tmp_path / name
+    cmd = [sys.executable, "-m", "racer.evaluate", f"hydra.run.dir={out}", *overrides]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return json.loads((out / "summary.json").read_text()), out, proc.stdout
+
+
+def test_teacher_lap_files_and_repeatability(tmp_path, port):
+    args = (f"env.port={port}", "env.timeout_us=0", "telemetry.format=csv")
+    first, out, stdout = evaluate(tmp_path, "a", *args)
+    again, _, _ = evaluate(tmp_path, "b", *args)
+    assert first["outcome"] == "complete" and len(first["laps"]) == 1
+    lap = first["laps"][0]
+    assert lap["time"] == again["laps"][0]["time"]  # same policy, same lap time
+    assert lap["time"] < 100 and lap["damage"] == 0 and lap["off_track_time"] == 0
+    assert f"{lap['time']:.3f} s" in stdout
+    for name in ("telemetry.csv", "speed.png", "line.png", "corners.txt"):
+        assert (out / name).stat().st_size > 0, name
+    rows = read_rows(out / "telemetry.csv")
+    assert set(SENSOR_COLUMNS) <= set(rows[0]) and {"action_steer", "cmd_gear", "r_progress"} <= set(rows[0])
+    for row in rows:  # the recorded terms are the env's own reward, term by term
+        terms = sum(v for k, v in row.items() if k.startswith("r_"))
+        assert terms == pytest.approx(row["reward"], abs=1e-3)
+    assert len(first["corners"]) >= 5  # corkscrew has a dozen
+
+
+def test_failed_lap_keeps_its_telemetry_and_reason(tmp_path, port):
+    reckless = tmp_path / "reckless.json"
+    reckless.write_text(json.dumps({"apex_coeff": 40.0, "reach_coeff": 800.0, "brake_gain": 0.01}))
+    summary, out, _ = evaluate(tmp_path, "c", f"env.port={port}", "env.timeout_us=0", f"teacher.params={reckless}",
+                               "telemetry.plots=false")  # fmt: skip
+    assert summary["outcome"].startswith("failed") and summary["laps"] == []
+    assert summary["end_reason"] in ("OFF_TRACK", "REVERSED", "STUCK", "DAMAGE")
+    assert len(read_rows(out / "telemetry.parquet")) == summary["ticks"] > 100
+
+
+def test_one_aids_configuration_serves_every_path(tmp_path, port):
+    aids = AidsConfig(upshift_rpm=8200, downshift_rpm=4500)
+    stack = build_transforms(TransformsConfig(aids=aids))
+    assert next(t for t in stack if isinstance(t, DrivingAids)).config is aids
+    summary, out, _ = evaluate(tmp_path, "d", f"env.port={port}", "env.timeout_us=0", "+aids.upshift_rpm=8200",
+                               "+aids.downshift_rpm=4500",
+                               "max_ticks=1500", "telemetry.plots=false")  # fmt: skip
+    assert summary["aids"]["upshift_rpm"] == 8200
+    rows = read_rows(out / "telemetry.parquet")
+    # with the short-shift schedule the engine stays under 9,000 rpm (SCR field 9,425) below top gear
+    assert max(r["rpm"] for r in rows if 2 <= r["gear"] < 6) < 9425
+    assert max(r["gear"] for r in rows) >= 3
