@@ -40,6 +40,8 @@ def make_policy(cfg: DictConfig):
 
         return StudentPolicy(Student.load(cfg.checkpoint))
     if cfg.policy == "simple":
+        import torch
+
         from racer.envs.simple_driver import SimpleDriver
         from racer.transforms.aids import ACTION
 
@@ -48,7 +50,7 @@ def make_policy(cfg: DictConfig):
         def simple(td):  # the scripted driver's command, expressed as a policy action
             td = driver(td)
             command = td.get("command")
-            return td.set(ACTION, command["steer"].cat(command["accel"] - command["brake"], dim=-1))
+            return td.set(ACTION, torch.cat([command["steer"], command["accel"] - command["brake"]], dim=-1))
 
         return simple
     raise ValueError(f"policy={cfg.policy!r}: choose one of {POLICIES}")
