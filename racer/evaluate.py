@@ -13,6 +13,8 @@ Prints each lap's time, top speed, damage and time off track, and writes
 
 from __future__ import annotations
 
+import dataclasses
+
 from pathlib import Path
 
 import hydra
@@ -26,13 +28,18 @@ from racer.transforms import AidsConfig, TransformsConfig
 POLICIES = ("teacher", "checkpoint", "simple")
 
 
+def teacher_params(cfg: DictConfig):
+    from racer.teacher import TeacherParams
+
+    return TeacherParams.load(cfg.teacher.params) if cfg.teacher.params else TeacherParams()
+
+
 def make_policy(cfg: DictConfig):
     """The policy named by ``cfg.policy``, with a message naming the fix for a bad choice."""
     if cfg.policy == "teacher":
-        from racer.teacher import Teacher, TeacherParams
+        from racer.teacher import Teacher
 
-        params = TeacherParams.load(cfg.teacher.params) if cfg.teacher.params else TeacherParams()
-        return Teacher(params)
+        return Teacher(teacher_params(cfg))
     if cfg.policy == "checkpoint":
         if not cfg.checkpoint:
             raise ValueError("policy=checkpoint needs checkpoint=PATH (a student checkpoint, see racer.models.Student)")
@@ -62,7 +69,10 @@ def configs(cfg: DictConfig) -> tuple[TorcsEnvConfig, TransformsConfig]:
     env = TorcsEnvConfig(
         race=RaceConfig(laps=cfg.laps + 1, races=1, **race), port=cfg.env.port, timeout_us=cfg.env.timeout_us
     )
-    aids = AidsConfig(**OmegaConf.to_container(cfg.aids, resolve=True))
+    # one AidsConfig: the defaults, then the teacher's tuned knobs (shift points,
+    # traction, ABS, launch) when a teacher runs, then the command line's aids.* overrides
+    base = teacher_params(cfg).aids() if cfg.policy == "teacher" else AidsConfig()
+    aids = dataclasses.replace(base, **OmegaConf.to_container(cfg.aids, resolve=True))
     return env, TransformsConfig(aids=aids, stage=cfg.stage)
 
 

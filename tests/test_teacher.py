@@ -14,14 +14,17 @@ from test_transforms import raw
 
 
 def test_parameter_space_in_one_place(tmp_path):
-    assert set(SPACE) == set(TeacherParams().to_dict())
+    assert len(SPACE) == 50 and set(SPACE) == set(TeacherParams().to_flat())
     for name, (default, low, high) in SPACE.items():
         assert low <= default <= high, name
     with pytest.raises(ValueError, match="apex_coeff"):
-        TeacherParams(apex_coeff=1000.0)
+        TeacherParams.from_flat({"apex_coeff": 1000.0})
     path = tmp_path / "best.json"
-    path.write_text(json.dumps({"top_speed": 250.0}))
-    assert TeacherParams.load(path).top_speed == 250.0
+    TeacherParams.from_flat({"top_speed": 250.0, "seg_03": 1.1, "upshift_rpm": 17500.0}).save(path)
+    loaded = TeacherParams.load(path)
+    assert loaded.top_speed == 250.0 and loaded.segments[3] == 1.1
+    # the aids' knobs travel into the one AidsConfig
+    assert loaded.aids().upshift_rpm == 17500.0 and loaded.aids().downshift_rpm == 9000.0
     path.write_text(json.dumps({"no_such_knob": 1.0}))
     with pytest.raises(ValueError, match="no_such_knob"):
         TeacherParams.load(path)

@@ -12,7 +12,7 @@ import bisect
 from dataclasses import dataclass
 from pathlib import Path
 
-from racer.evaluation.telemetry import atomic_path
+from racer.atomic import atomic_path
 
 
 @dataclass

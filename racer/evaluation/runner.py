@@ -29,7 +29,8 @@ from torchrl.envs.utils import step_mdp
 from racer.envs import EndReason, TorcsEnv, TorcsEnvConfig
 from racer.envs.reward import reward_terms
 from racer.evaluation.report import corner_table, find_corners, plot_lap
-from racer.evaluation.telemetry import TelemetryRecorder, read_rows, write_json, write_rows, write_text
+from racer.atomic import write_json, write_text
+from racer.evaluation.telemetry import TelemetryRecorder, read_rows, write_rows
 from racer.envs.torcs import protocol
 from racer.keys import END_REASON, LAP_TIME, SCR, STALE_TICKS
 from racer.transforms import TransformsConfig, apply_aids, build_transforms

@@ -9,14 +9,10 @@ the driving aids' outputs (``cmd_accel`` .. ``cmd_gear``), the reward terms
 from __future__ import annotations
 
 import csv
-import json
-import os
-import tempfile
-from collections.abc import Iterator
-from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
+from racer.atomic import atomic_path
 from racer.envs.torcs import protocol
 
 TICK_SECONDS = 0.02
@@ -86,29 +82,6 @@ class TelemetryRecorder:
         return self.rows[lap.start_tick : lap.end_tick + 1]
 
 
-@contextmanager
-def atomic_path(path: Path) -> Iterator[Path]:
-    """A temporary path beside ``path``, renamed onto it when the block succeeds (removed otherwise)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def write_text(path: Path, text: str) -> None:
-    with atomic_path(path) as tmp:
-        tmp.write_text(text)
-
-
-def write_json(path: Path, data: dict) -> None:
-    write_text(path, json.dumps(data, indent=2, default=_plain))
-
-
 def write_rows(path: Path, rows: list[dict[str, float]]) -> Path:
     """Write rows as Parquet (``.parquet``, through pyarrow) or CSV (``.csv``); returns ``path``."""
     if not rows:
@@ -138,9 +111,3 @@ def read_rows(path: Path) -> list[dict[str, float]]:
         return pq.read_table(path).to_pylist()
     with path.open() as f:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
-
-
-def _plain(obj):
-    if hasattr(obj, "__dataclass_fields__"):
-        return asdict(obj)
-    raise TypeError(f"cannot write {type(obj).__name__} to JSON")

@@ -9,13 +9,13 @@ A checkpoint is a ``torch.save`` of ``{"format": "racer.student/1", "obs_dim": i
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
 from torch import nn
+
+from racer.atomic import atomic_path
 
 FORMAT = "racer.student/1"
 HIDDEN = (256, 256, 128)
@@ -44,17 +44,9 @@ class Student(nn.Module):
 
     def save(self, path: str | Path) -> None:
         """Write the checkpoint atomically (a temporary file renamed into place)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         payload = {"format": FORMAT, "obs_dim": self.obs_dim, "hidden": list(self.hidden), "state_dict": self.state_dict()}
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        os.close(fd)
-        try:
+        with atomic_path(Path(path)) as tmp:
             torch.save(payload, tmp)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
 
     @classmethod
     def load(cls, path: str | Path) -> Student:

@@ -4,8 +4,8 @@ A compact v5/v6 controller of seed 004 (section 4.4.1):
 
 - speed target, decoupled: v_apex = apex_coeff * sqrt(sev) from the tightest
   forward reading ``sev``; v* = sqrt(v_apex^2 + reach_coeff * (fwd - reach_margin))
-  from the most open reading ``fwd`` (the braking reach), clamped to
-  [min_speed, top_speed];
+  from the most open reading ``fwd`` (the braking reach), times the segment
+  speed of the current 24th of the lap, clamped to [min_speed, top_speed];
 - predictive braking: brake in proportion to the overspeed beyond brake_margin;
   throttle in proportion to the underspeed, cut while steering hard;
 - out-in-out line: target trackPos rho* = -line_entry * turn * sharp while the
@@ -40,10 +40,17 @@ _FAN_ANGLES = torch.tensor(DEFAULT_ANGLES[4:15], dtype=torch.float64) * (math.pi
 
 
 class Teacher:
-    """The analytic controller as a policy: ``td -> td`` with ``"action"`` set."""
+    """The analytic controller as a policy: ``td -> td`` with ``"action"`` set.
 
-    def __init__(self, params: TeacherParams | None = None) -> None:
+    Args:
+        params: a point of the parameter space (defaults: hand-set values).
+        track_length: m of a lap, to place distFromStart in a segment (corkscrew: 3,608).
+    """
+
+    def __init__(self, params: TeacherParams | None = None, track_length: float = 3608.0) -> None:
         self.params = params or TeacherParams()
+        self.track_length = track_length
+        self._segments = torch.tensor(self.params.segments)
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
         p = self.params
@@ -56,7 +63,8 @@ class Teacher:
 
         v_apex = p.apex_coeff * sev.sqrt()
         target = (v_apex**2 + p.reach_coeff * (fwd - p.reach_margin).clamp(min=0.0)).sqrt()
-        target = target.clamp(p.min_speed, p.top_speed)
+        segment = (scr.get("distFromStart") / self.track_length * len(self._segments)).long() % len(self._segments)
+        target = (target * self._segments.to(target.dtype)[segment]).clamp(p.min_speed, p.top_speed)
 
         turn = ((track[..., _LEFT].mean(-1, keepdim=True) - track[..., _RIGHT].mean(-1, keepdim=True)) / 20.0).clamp(-1, 1)
         sharp = (1.0 - sev / p.sharp_scale).clamp(0.0, 1.0)
