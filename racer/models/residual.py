@@ -1,0 +1,64 @@
+"""The residual policy of seed 004, Eq. 5: a = base(s) + delta * r, r ~ TanhNormal over [-1, 1]^2.
+
+The base is a frozen network (``"observation"`` -> ``"base_action"``, no
+gradients); the residual's trunk and heads are the SAC actor's. The clip of
+Eq. 5 to [-1, 1] is the driving aids' (they clamp every action), so the
+distribution stays invertible and its log-probability exact:
+log p(a) = log p_r((a - base) / delta) - sum(log delta).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import distributions as D
+from torchrl.modules import ProbabilisticActor, TanhNormal
+
+from racer.models.actor_critic import ACTION_DIM, GaussianHeads, action_spec, frozen
+from racer.models.student import HIDDEN
+
+DELTA = (0.15, 0.50)  # steer, accel-brake
+
+
+class ResidualTanhNormal(D.TransformedDistribution):
+    """TanhNormal(loc, scale) on [-1, 1], shifted by ``base`` and scaled by ``delta``."""
+
+    arg_constraints: dict = {}
+
+    def __init__(self, loc: torch.Tensor, scale: torch.Tensor, base: torch.Tensor, delta) -> None:
+        self.residual = TanhNormal(loc, scale, low=-1.0, high=1.0)
+        self.base = base
+        self.delta = torch.as_tensor(delta, dtype=loc.dtype)
+        super().__init__(self.residual, [D.AffineTransform(base, self.delta, event_dim=1)], validate_args=False)
+
+    @property
+    def deterministic_sample(self) -> torch.Tensor:
+        return self.base + self.delta * self.residual.deterministic_sample
+
+    @property
+    def mode(self) -> torch.Tensor:
+        return self.deterministic_sample
+
+    def log_prob(self, value: torch.Tensor) -> torch.Tensor:
+        r = (value - self.base) / self.delta
+        return self.residual.log_prob(r) - self.delta.log().sum()
+
+
+def make_residual_actor(
+    base: TensorDictModule, obs_dim: int = 32, delta=DELTA, hidden: tuple[int, ...] = HIDDEN
+) -> ProbabilisticActor:
+    """A residual SAC actor over a frozen ``base`` (``"observation"`` -> ``"base_action"``)."""
+    heads = TensorDictModule(GaussianHeads(obs_dim, ACTION_DIM, hidden), in_keys=["observation"], out_keys=["loc", "scale"])
+    return ProbabilisticActor(
+        TensorDictSequential(frozen(base), heads),
+        in_keys={"loc": "loc", "scale": "scale", "base": "base_action"},
+        spec=action_spec(),
+        distribution_class=ResidualTanhNormal,
+        distribution_kwargs={"delta": tuple(delta)},
+        return_log_prob=False,
+    )
+
+
+def student_base(model: torch.nn.Module) -> TensorDictModule:
+    """Wrap a student network (``racer.models.Student``) as the frozen base module."""
+    return TensorDictModule(model, in_keys=["observation"], out_keys=["base_action"])

@@ -1,0 +1,149 @@
+"""Loss modules on synthetic TensorDicts: where gradients go, lambda, beta_BC, the BC weighting, DA-RB's rule."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from racer.losses import BCLoss, LinearDecay, ResidualSACLoss, SACLoss, critical_states
+from racer.models import Student
+from racer.models.actor_critic import make_actor, make_critic
+from racer.models.residual import make_residual_actor, student_base
+
+B = 32
+
+
+def batch(obs_dim=32, demo=False, reward_scale=1.0):
+    g = torch.Generator().manual_seed(0)
+    td = TensorDict(
+        {
+            "observation": torch.randn(B, obs_dim, generator=g),
+            "action": torch.rand(B, 2, generator=g) * 2 - 1,
+            "next": TensorDict(
+                {
+                    "observation": torch.randn(B, obs_dim, generator=g),
+                    "reward": torch.randn(B, 1, generator=g) * reward_scale,
+                    "done": torch.zeros(B, 1, dtype=torch.bool),
+                    "terminated": torch.zeros(B, 1, dtype=torch.bool),
+                },
+                batch_size=[B],
+            ),
+        },
+        batch_size=[B],
+    )
+    if demo:
+        td["demo_observation"] = torch.randn(B, obs_dim, generator=g)
+    return td
+
+
+def test_sac_networks_and_defaults():
+    actor, critic = make_actor(), make_critic()
+    # Table 4: 256-256-128 with LayerNorm
+    widths = [m.normalized_shape[0] for m in actor.modules() if isinstance(m, torch.nn.LayerNorm)]
+    assert widths == [256, 256, 128]
+    loss = SACLoss(actor, critic)
+    assert loss.target_entropy.item() == -2.0
+    out = loss(batch())
+    assert {"loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"} <= set(out.keys())
+    assert loss.value_estimator.gamma == pytest.approx(0.99)
+
+
+def residual_loss(**kw):
+    base = Student()
+    actor = make_residual_actor(student_base(base))
+    return base, actor, ResidualSACLoss(actor, make_critic(), **kw)
+
+
+def grads_of(module):
+    return {n: (p.grad is not None and p.grad.abs().sum().item() > 0) for n, p in module.named_parameters()}
+
+
+def test_residual_base_gets_no_gradient():
+    base, actor, loss = residual_loss()
+    out = loss(batch(demo=True))
+    (out["loss_actor"] + out["loss_qvalue"]).backward()
+    assert all(p.grad is None for p in base.parameters())
+    heads = actor.module[0][1].module
+    assert any(p.grad is not None for p in heads.parameters())
+
+
+def test_anchor_touches_the_mean_only():
+    _, actor, loss = residual_loss(beta=LinearDecay(100.0, 0.0, 1000))
+    with_demo, without = batch(demo=True), batch()
+    torch.manual_seed(1)
+    total = loss(with_demo)["loss_actor"]
+    torch.manual_seed(1)  # the same action samples: the actor terms cancel
+    anchor = total - loss(without)["loss_actor"]
+    assert anchor.item() > 0
+    heads = actor.module[0][1].module
+    for p in heads.parameters():
+        p.grad = None
+    anchor.backward()
+    assert heads.log_std.weight.grad is None or heads.log_std.weight.grad.abs().sum() == 0
+    assert heads.log_std.bias.grad is None or heads.log_std.bias.grad.abs().sum() == 0
+    assert heads.loc.weight.grad.abs().sum() > 0
+
+
+def test_lambda_follows_one_over_mean_abs_q():
+    _, _, loss = residual_loss()
+    td = batch()
+    torch.manual_seed(2)
+    lam1 = loss(td)["lambda"].item()
+    # scale every Q value by 10 (the critic's last layer): lambda drops by 10
+    last = loss.qvalue_network_params["module", "net", "9"]  # the critic's output Linear
+    last["weight"].data.mul_(10)
+    last["bias"].data.mul_(10)
+    torch.manual_seed(2)  # the same action samples
+    lam10 = loss(td)["lambda"].item()
+    assert lam10 == pytest.approx(lam1 / 10, rel=1e-3)
+    assert loss.alpha_n == 2.5
+
+
+def test_beta_schedule():
+    beta = LinearDecay(100.0, 0.0, 400_000)
+    assert beta(0) == 100.0 and beta(200_000) == 50.0 and beta(400_000) == 0.0 and beta(10**7) == 0.0
+    _, _, loss = residual_loss(beta=LinearDecay(100.0, 0.0, 1000))
+    loss.set_step(250)
+    assert loss(batch(demo=True))["beta_bc"].item() == pytest.approx(75.0)
+    with pytest.raises(ValueError, match="steps"):
+        LinearDecay(steps=0)
+
+
+def test_bc_corner_weighting_hand_computed():
+    class Zero(torch.nn.Module):
+        def forward(self, obs):
+            return torch.zeros(obs.shape[:-1] + (2,))
+
+    loss = BCLoss(Zero(), corner_weight=4.0, steer_noise=0.0)
+    td = TensorDict(observation=torch.zeros(2, 32), action=torch.tensor([[0.5, 0.2], [0.0, 0.4]]), batch_size=[2])
+    # (1 + 4 * 0.5) * (0.25 + 0.04) = 0.87 and (1 + 0) * 0.16 = 0.16 -> mean 0.515
+    assert loss(td)["loss_bc"].item() == pytest.approx(0.515)
+
+
+def test_bc_noise_only_in_training_mode():
+    seen = []
+
+    class Spy(torch.nn.Module):
+        def forward(self, obs):
+            seen.append(obs.clone())
+            return torch.zeros(obs.shape[:-1] + (2,))
+
+    loss = BCLoss(Spy())
+    td = TensorDict(observation=torch.zeros(64, 32), action=torch.zeros(64, 2), batch_size=[64])
+    loss.eval()
+    loss(td)
+    loss.train()
+    loss(td)
+    assert seen[0].eq(0).all()
+    assert seen[1][:, :31].eq(0).all() and seen[1][:, 31].abs().max() > 0
+
+
+def test_da_rb_selection_rule_on_a_hand_made_batch():
+    teacher = torch.tensor([[0.0, -1.0], [0.0, -0.5], [0.0, 0.5], [0.1, 0.0]])
+    learner = torch.tensor([[0.0, 0.0], [0.0, -0.4], [0.0, 1.0], [0.9, 0.0]])
+    # brake errors: 1.0, 0.1, 0.0, 0.0 -> above 0.5 * 1.0: only the first
+    assert critical_states(learner, teacher, 0.5, "brake").tolist() == [True, False, False, False]
+    # all controls: 1.0, 0.1, 0.5, 0.8 -> above 0.5: first and last
+    assert critical_states(learner, teacher, 0.5, "all").tolist() == [True, False, False, True]
+    assert not critical_states(teacher, teacher, 0.5).any()
+    with pytest.raises(ValueError, match="criterion"):
+        critical_states(learner, teacher, 0.5, "steer")
