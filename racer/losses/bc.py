@@ -11,7 +11,6 @@ Output: ``"loss_bc"`` (scalar).
 
 from __future__ import annotations
 
-import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from torchrl.objectives import LossModule
