@@ -1,0 +1,3 @@
+schedule: between_episodes # collect an episode while the car drives, then one gradient step per collected step
+warmup_steps: 10000
+utd: 1

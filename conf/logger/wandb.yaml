@@ -1,0 +1,3 @@
+backend: wandb
+project: racer
+log_every: 1000

@@ -1,0 +1,27 @@
+# python -m racer.train +exp=NAME [group=option] [key=value ...]
+defaults:
+  - env: torcs
+  - transforms: default
+  - model: sac
+  - loss: sac
+  - collector: per_step
+  - replay: memmap
+  - logger: csv
+  - _self_
+
+total_steps: 100000        # environment steps of the whole run
+seed: 0
+resume: null               # a run folder to continue (its last checkpoint)
+checkpoint_every: 5000     # environment steps between checkpoints
+eval_every: 0              # environment steps between deterministic evaluation episodes (0 = never)
+eval_max_ticks: 6000
+base: null                 # residual_sac: the frozen base (a student checkpoint)
+
+hydra:
+  run:
+    dir: outputs/train/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/train/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

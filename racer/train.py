@@ -1,0 +1,48 @@
+"""``python -m racer.train +exp=NAME``: train on real TORCS (Hydra).
+
+    python -m racer.train +exp=sac total_steps=200000
+    python -m racer.train +exp=residual_sac base=student.pt
+    python -m racer.train +exp=sac collector=between_episodes loss.lr=1e-4
+    python -m racer.train -m +exp=sac loss.lr=1e-4,3e-4          # a sweep, one folder per run
+    python -m racer.train +exp=sac resume=outputs/train/2026-12-13_15-00-00
+
+Presets (``conf/exp/``): ``sac``, ``residual_sac``. Config groups: env,
+transforms, model, loss, collector, replay, logger. Each run writes into its
+Hydra folder: CSV logs (metrics, episodes, laps, evals), ``checkpoint/``
+(networks, optimisers, replay buffer, counters, random states; atomic) and
+the memmap replay storage.
+"""
+
+from __future__ import annotations
+
+import random
+from pathlib import Path
+
+import hydra
+import numpy as np
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from racer.training.config import settings_from
+from racer.training.off_policy import OffPolicyTrainer
+
+
+@hydra.main(config_path="../conf", config_name="train", version_base="1.3")
+def main(cfg: DictConfig) -> dict:
+    settings = settings_from(cfg)
+    run_dir = Path(cfg.resume) if cfg.resume else Path(HydraConfig.get().runtime.output_dir)
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    random.seed(cfg.seed)
+    trainer = OffPolicyTrainer(settings, run_dir)
+    if cfg.resume:
+        trainer.restore()
+        print(f"resumed {run_dir} at {trainer.counters['env_steps']} steps, {len(trainer.buffer)} transitions")
+    counters = trainer.run()
+    print(f"done: {counters}; files in {run_dir}")
+    return counters
+
+
+if __name__ == "__main__":
+    main()

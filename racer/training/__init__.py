@@ -1,0 +1,1 @@
+"""Training loops and their configuration (used by ``python -m racer.train``)."""

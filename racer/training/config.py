@@ -1,0 +1,88 @@
+"""From the Hydra configuration (``conf/train.yaml`` and its groups) to the settings the trainer reads."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from racer.envs import RaceConfig, TerminationConfig, TorcsEnvConfig
+from racer.transforms import AidsConfig, TransformsConfig
+
+BASE_HINT = (
+    "residual_sac trains on top of a frozen base network: give base=PATH, a student checkpoint "
+    "(racer.models.Student.save). The distillation that makes one from the teacher (+exp=bc / +exp=dagger) "
+    "is not built yet (see the issues)."
+)
+
+
+@dataclass
+class RunSettings:
+    """Everything one training run needs, resolved and validated."""
+
+    env: TorcsEnvConfig
+    transforms: TransformsConfig
+    loss: str
+    hidden: tuple[int, ...]
+    lr: float
+    gamma: float
+    tau: float
+    alpha_init: float
+    fixed_alpha: bool
+    schedule: str
+    warmup_steps: int
+    utd: int
+    replay_size: int
+    batch_size: int
+    total_steps: int
+    checkpoint_every: int
+    eval_every: int
+    eval_max_ticks: int
+    logger_backend: str
+    project: str
+    log_every: int
+    base: Path | None = None
+    alpha_n: float = 2.5
+    beta_start: float = 100.0
+    beta_steps: int = 400_000
+    delta: tuple[float, float] = (0.15, 0.50)
+
+
+def settings_from(cfg: DictConfig) -> RunSettings:
+    """Validate and convert; errors name the bad value and what to do."""
+    if cfg.total_steps < 1:
+        raise ValueError(f"total_steps={cfg.total_steps}: give a positive number of environment steps")
+    e = cfg.env
+    race = RaceConfig(
+        track=e.track, category=e.category, car=e.car, laps=e.laps, fuel_factor=e.fuel_factor,
+        damage_factor=e.damage_factor,
+    )  # fmt: skip
+    env = TorcsEnvConfig(race=race, port=e.port, timeout_us=e.timeout_us, termination=TerminationConfig(max_ticks=e.max_ticks))
+    t = cfg.transforms
+    aids = dataclasses.replace(AidsConfig(), **OmegaConf.to_container(t.aids, resolve=True))
+    transforms = TransformsConfig(
+        aids=aids, stage=t.stage, steer_noise=t.steer_noise, vecnorm=t.vecnorm, reward_scale=t.reward_scale,
+        reward_clip=t.reward_clip,
+    )  # fmt: skip
+    loss = cfg.loss
+    extra = {}
+    if loss.name == "residual_sac":
+        if not cfg.base:
+            raise SystemExit(BASE_HINT)
+        base = Path(cfg.base)
+        if not base.is_file():
+            raise SystemExit(f"base={base}: no such file. {BASE_HINT}")
+        extra = dict(base=base, alpha_n=loss.alpha_n, beta_start=loss.beta_start, beta_steps=loss.beta_steps,
+                     delta=tuple(loss.delta))  # fmt: skip
+    elif loss.name != "sac":
+        raise ValueError(f"loss={loss.name!r}: the off-policy trainer runs 'sac' and 'residual_sac'")
+    return RunSettings(
+        env=env, transforms=transforms, loss=loss.name, hidden=tuple(cfg.model.hidden), lr=loss.lr, gamma=loss.gamma,
+        tau=loss.tau, alpha_init=loss.alpha_init, fixed_alpha=loss.fixed_alpha, schedule=cfg.collector.schedule,
+        warmup_steps=cfg.collector.warmup_steps, utd=cfg.collector.utd, replay_size=cfg.replay.size,
+        batch_size=cfg.replay.batch_size, total_steps=cfg.total_steps, checkpoint_every=cfg.checkpoint_every,
+        eval_every=cfg.eval_every, eval_max_ticks=cfg.eval_max_ticks, logger_backend=cfg.logger.backend,
+        project=cfg.logger.project, log_every=cfg.logger.log_every, **extra,
+    )  # fmt: skip

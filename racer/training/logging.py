@@ -1,0 +1,72 @@
+"""Training logs: CSV files in the run folder, and wandb when asked for (offline unless configured).
+
+    metrics.csv    every ``log_every`` steps: counters, every loss term, alpha, entropy, Q mean,
+                   lambda and beta_bc (residual SAC)
+    episodes.csv   every episode: return, length, end reason
+    laps.csv       every completed lap: its time
+    evals.csv      every evaluation: the deterministic episode's lap time
+Rows are flushed as they are written, so a killed run keeps everything logged so far.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+
+from racer.envs import EndReason
+
+
+class MetricsLogger:
+    """Appends rows to the CSV files (and wandb.log when ``backend == "wandb"``)."""
+
+    def __init__(self, run_dir: Path, backend: str = "csv", project: str = "racer", log_every: int = 1000) -> None:
+        if backend not in ("csv", "wandb"):
+            raise ValueError(f"logger.backend={backend!r}: use 'csv' or 'wandb'")
+        self.run_dir = Path(run_dir)
+        self.log_every = log_every
+        self._files: dict[str, tuple] = {}
+        self.wandb = None
+        if backend == "wandb":
+            import wandb
+
+            mode = os.environ.get("WANDB_MODE") or ("online" if os.environ.get("WANDB_API_KEY") else "offline")
+            self.wandb = wandb.init(project=project, dir=str(self.run_dir), mode=mode, resume="allow")
+
+    def _write(self, name: str, row: dict) -> None:
+        if name not in self._files:
+            path = self.run_dir / f"{name}.csv"
+            new = not path.exists()
+            f = path.open("a", newline="")
+            writer = csv.DictWriter(f, fieldnames=list(row), extrasaction="ignore")
+            if new:
+                writer.writeheader()
+            self._files[name] = (f, writer)
+        f, writer = self._files[name]
+        writer.writerow(row)
+        f.flush()
+        if self.wandb is not None:
+            self.wandb.log({f"{name}/{k}": v for k, v in row.items()}, step=row["env_steps"])
+
+    def losses(self, counters: dict, out, q_mean: float) -> None:
+        row = dict(counters)
+        for key in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy", "lambda", "beta_bc", "loss_anchor"):
+            row[key] = out.get(key).item() if key in out.keys() else ""
+        row["q_mean"] = q_mean
+        self._write("metrics", row)
+
+    def episode(self, counters: dict, ret: float, length: int, reason: int) -> None:
+        self._write("episodes", {**counters, "return": ret, "length": length, "end_reason": EndReason(reason).name})
+
+    def lap(self, counters: dict, lap_time: float) -> None:
+        self._write("laps", {**counters, "lap_time": lap_time})
+
+    def evaluation(self, counters: dict, lap_time: float | None) -> None:
+        self._write("evals", {**counters, "lap_time": lap_time if lap_time is not None else ""})
+
+    def close(self) -> None:
+        for f, _ in self._files.values():
+            f.close()
+        self._files.clear()
+        if self.wandb is not None:
+            self.wandb.finish()

@@ -1,0 +1,84 @@
+"""python -m racer.train on real TORCS: smoke runs of the presets, a killed run resumed, a sweep, the base check."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from racer.models import Student
+
+pytestmark = pytest.mark.torcs
+SMALL = ("collector.warmup_steps=150", "replay.size=5000", "logger.log_every=50")
+
+
+def train(run_dir, port, *overrides, check=True, timeout=300):
+    cmd = [sys.executable, "-m", "racer.train", f"hydra.run.dir={run_dir}", f"env.port={port}", *SMALL, *overrides]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    if check:
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc
+
+
+def rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_sac_smoke_run(tmp_path, port):
+    run = tmp_path / "sac"
+    train(run, port, "+exp=sac", "total_steps=300", "checkpoint_every=150")
+    metrics = rows(run / "metrics.csv")
+    assert metrics and {"loss_actor", "loss_qvalue", "alpha", "entropy", "q_mean"} <= set(metrics[0])
+    state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)
+    assert state["counters"]["env_steps"] == 300 and state["counters"]["updates"] > 0
+
+
+def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
+    base = tmp_path / "student.pt"
+    Student().save(base)
+    run = tmp_path / "residual"
+    train(run, port, "+exp=residual_sac", f"base={base}", "total_steps=450", "env.max_ticks=200", "checkpoint_every=0")
+    metrics = rows(run / "metrics.csv")
+    assert metrics and float(metrics[-1]["lambda"]) > 0 and float(metrics[-1]["beta_bc"]) > 99
+    assert rows(run / "episodes.csv")  # between-episodes updates run after each episode
+
+
+def test_residual_sac_without_base_names_the_fix(tmp_path, port):
+    proc = train(tmp_path / "nobase", port, "+exp=residual_sac", "total_steps=10", check=False)
+    assert proc.returncode != 0 and "base=PATH" in proc.stdout + proc.stderr
+
+
+def test_killed_run_resumes_with_its_counters_and_buffer(tmp_path, port):
+    run = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "racer.train", f"hydra.run.dir={run}", f"env.port={port}", *SMALL, "+exp=sac",
+           "total_steps=100000", "checkpoint_every=200"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (run / "checkpoint" / "state.pt").exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(1.0)  # let it run past the checkpoint
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # its own process group (the trainer and its TORCS)
+        proc.wait()
+    saved = torch.load(run / "checkpoint" / "state.pt", weights_only=True)["counters"]
+    assert saved["env_steps"] % 200 == 0 and saved["env_steps"] >= 200
+    out = train(tmp_path / "resume-log", port, "+exp=sac", f"resume={run}", f"total_steps={saved['env_steps'] + 100}",
+                "checkpoint_every=0")  # fmt: skip
+    assert f"resumed {run} at {saved['env_steps']} steps, {saved['env_steps']} transitions" in out.stdout
+    final = torch.load(run / "checkpoint" / "state.pt", weights_only=True)["counters"]
+    assert final["env_steps"] == saved["env_steps"] + 100 and final["updates"] > saved["updates"]
+
+
+def test_multirun_sweep_gives_each_run_its_folder(tmp_path, port):
+    cmd = [sys.executable, "-m", "racer.train", "-m", f"hydra.sweep.dir={tmp_path / 'sweep'}", f"env.port={port}",
+           *SMALL, "+exp=sac", "total_steps=60", "checkpoint_every=0", "loss.lr=1e-4,3e-4"]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    for n in ("0", "1"):
+        assert (tmp_path / "sweep" / n / "checkpoint" / "state.pt").exists()
