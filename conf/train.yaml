@@ -16,6 +16,7 @@ checkpoint_every: 5000     # environment steps between checkpoints
 eval_every: 0              # environment steps between deterministic evaluation episodes (0 = never)
 eval_max_ticks: 6000
 base: null                 # residual_sac: the frozen base (a student checkpoint)
+teacher_params: null       # bc / dagger / da_rb: the teacher's parameter file (null = hand-set defaults)
 
 hydra:
   run:

@@ -6,7 +6,8 @@
     python -m racer.train -m +exp=sac loss.lr=1e-4,3e-4          # a sweep, one folder per run
     python -m racer.train +exp=sac resume=outputs/train/2026-12-13_15-00-00
 
-Presets (``conf/exp/``): ``sac``, ``residual_sac``. Config groups: env,
+Presets (``conf/exp/``): ``sac``, ``residual_sac``, ``bc``, ``dagger``, ``da_rb``
+(the last three distil the teacher into ``student.pt``, the base of residual_sac). Config groups: env,
 transforms, model, loss, collector, replay, logger. Each run writes into its
 Hydra folder: CSV logs (metrics, episodes, laps, evals), ``checkpoint/``
 (networks, optimisers, replay buffer, counters, random states; atomic) and
@@ -24,18 +25,24 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from racer.training.config import settings_from
+from racer.training.config import IMITATION, imitation_settings_from, settings_from
+from racer.training.imitation import ImitationTrainer
 from racer.training.off_policy import OffPolicyTrainer
 
 
 @hydra.main(config_path="../conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
-    settings = settings_from(cfg)
     run_dir = Path(cfg.resume) if cfg.resume else Path(HydraConfig.get().runtime.output_dir)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     random.seed(cfg.seed)
-    trainer = OffPolicyTrainer(settings, run_dir)
+    if cfg.loss.name in IMITATION:
+        if cfg.resume:
+            raise SystemExit(f"resume is for sac and residual_sac; re-run +exp={cfg.loss.name} instead (it takes minutes)")
+        result = ImitationTrainer(imitation_settings_from(cfg), run_dir).run()
+        print(f"done: {result}")
+        return result
+    trainer = OffPolicyTrainer(settings_from(cfg), run_dir)
     if cfg.resume:
         trainer.restore()
         print(f"resumed {run_dir} at {trainer.counters['env_steps']} steps, {len(trainer.buffer)} transitions")

@@ -82,3 +82,21 @@ def test_multirun_sweep_gives_each_run_its_folder(tmp_path, port):
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     for n in ("0", "1"):
         assert (tmp_path / "sweep" / n / "checkpoint" / "state.pt").exists()
+
+
+@pytest.mark.parametrize("preset", ["bc", "dagger", "da_rb"])
+def test_distillation_presets_smoke(tmp_path, port, preset):
+    run = tmp_path / preset
+    out = train(run, port, f"+exp={preset}", "loss.demo_steps=600", "loss.epochs=2", "loss.iterations=1",
+                "loss.steps_per_iter=300", "eval_max_ticks=300")  # fmt: skip
+    stages = rows(run / "distill.csv")
+    assert [r["stage"] for r in stages] == (["bc"] if preset == "bc" else ["bc", f"{preset} 1"])
+    assert all(float(r["val_loss"]) > 0 for r in stages)
+    assert int(stages[-1]["transitions"]) >= 600
+    if preset == "dagger":
+        assert int(stages[-1]["transitions"]) == 900  # DAgger aggregates every visited state
+    if preset == "da_rb":
+        assert int(stages[-1]["transitions"]) < 900  # DA-RB keeps only the critical ones
+    model = Student.load(run / "student.pt")
+    assert sum(p.numel() for p in model.parameters()) == 108_674
+    assert "validation loss" in out.stdout

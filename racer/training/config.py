@@ -50,10 +50,34 @@ class RunSettings:
     delta: tuple[float, float] = (0.15, 0.50)
 
 
-def settings_from(cfg: DictConfig) -> RunSettings:
-    """Validate and convert; errors name the bad value and what to do."""
-    if cfg.total_steps < 1:
-        raise ValueError(f"total_steps={cfg.total_steps}: give a positive number of environment steps")
+@dataclass
+class ImitationSettings:
+    """A distillation run (bc, dagger, da_rb): see ``racer.training.imitation``."""
+
+    env: TorcsEnvConfig
+    transforms: TransformsConfig
+    mode: str
+    teacher_params: Path | None
+    demo_steps: int
+    iterations: int
+    steps_per_iter: int
+    mix: float
+    alpha: float
+    criterion: str
+    epochs: int
+    batch_size: int
+    lr: float
+    val_fraction: float
+    patience: int
+    corner_weight: float
+    steer_noise: float
+    lap_max_ticks: int
+
+
+IMITATION = ("bc", "dagger", "da_rb")
+
+
+def _env_and_transforms(cfg: DictConfig) -> tuple[TorcsEnvConfig, TransformsConfig]:
     e = cfg.env
     race = RaceConfig(
         track=e.track, category=e.category, car=e.car, laps=e.laps, fuel_factor=e.fuel_factor,
@@ -66,6 +90,26 @@ def settings_from(cfg: DictConfig) -> RunSettings:
         aids=aids, stage=t.stage, steer_noise=t.steer_noise, vecnorm=t.vecnorm, reward_scale=t.reward_scale,
         reward_clip=t.reward_clip,
     )  # fmt: skip
+    return env, transforms
+
+
+def imitation_settings_from(cfg: DictConfig) -> ImitationSettings:
+    env, transforms = _env_and_transforms(cfg)
+    i = cfg.loss
+    return ImitationSettings(
+        env=env, transforms=transforms, mode=i.name, teacher_params=Path(cfg.teacher_params) if cfg.teacher_params else None,
+        demo_steps=i.demo_steps, iterations=i.iterations, steps_per_iter=i.steps_per_iter, mix=i.mix, alpha=i.alpha,
+        criterion=i.criterion, epochs=i.epochs, batch_size=i.batch_size, lr=i.lr, val_fraction=i.val_fraction,
+        patience=i.patience, corner_weight=i.corner_weight, steer_noise=cfg.transforms.steer_noise,
+        lap_max_ticks=cfg.eval_max_ticks,
+    )  # fmt: skip
+
+
+def settings_from(cfg: DictConfig) -> RunSettings:
+    """Validate and convert; errors name the bad value and what to do."""
+    if cfg.total_steps < 1:
+        raise ValueError(f"total_steps={cfg.total_steps}: give a positive number of environment steps")
+    env, transforms = _env_and_transforms(cfg)
     loss = cfg.loss
     extra = {}
     if loss.name == "residual_sac":

@@ -1,0 +1,161 @@
+"""Distilling the analytic teacher into the student: BC, DAgger and DA-RB on real TORCS.
+
+bc      record ``demo_steps`` teacher transitions through the same aids, train the
+        student with BCLoss (corner weighting, previous-steer noise) on an 80/20
+        split with early stopping, then drive one closed-loop lap.
+dagger  bc first (the aggregate is seeded with teacher demonstrations over the
+        full lap), then ``iterations`` of: the learner drives ``steps_per_iter``
+        steps (the teacher's action is executed instead with probability
+        ``mix ** iteration``), the teacher relabels every visited state, the
+        data joins the aggregate, the student retrains; a lap after each.
+da_rb   as dagger, but only DA-RB's critical states of each iteration
+        (criterion above ``alpha`` times its maximum) join, and they stay in a
+        replay buffer across iterations.
+Writes ``student.pt`` (the best validation loss; the base for residual_sac),
+``distill.csv`` (one row per stage) and ``dataset/`` (the aggregate, memmap).
+"""
+
+from __future__ import annotations
+
+import csv
+import random
+import shutil
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+from torchrl.envs import TransformedEnv
+from torchrl.envs.utils import step_mdp
+from tqdm import tqdm
+
+from racer.envs import TorcsEnv
+from racer.losses import BCLoss, critical_states
+from racer.models import Student, StudentPolicy
+from racer.teacher import Teacher, TeacherParams
+from racer.transforms import build_transforms
+from racer.transforms.observation import SIZES
+
+MODES = ("bc", "dagger", "da_rb")
+
+
+class ImitationTrainer:
+    """Runs one of :data:`MODES` from :class:`racer.training.config.ImitationSettings`."""
+
+    def __init__(self, settings, run_dir: Path) -> None:
+        s = self.s = settings
+        if s.mode not in MODES:
+            raise ValueError(f"loss={s.mode!r}: the imitation trainer runs {MODES}")
+        self.run_dir = Path(run_dir)
+        params = TeacherParams.load(s.teacher_params) if s.teacher_params else TeacherParams()
+        self.teacher = Teacher(params)
+        self.env = TransformedEnv(TorcsEnv(s.env), build_transforms(s.transforms))
+        self.env.transform.eval()  # stored observations carry no noise; BCLoss perturbs each batch
+        self.student = Student(SIZES[s.transforms.stage])
+        self.rows: list[dict] = []
+
+    # -- data ----------------------------------------------------------------
+
+    def drive(self, steps: int, learner: bool, teacher_prob: float, desc: str) -> TensorDict:
+        """Drive ``steps`` steps, restarting after each episode; label every state with the teacher's action.
+
+        The executed action is the teacher's (``learner=False``, or with probability
+        ``teacher_prob``) or the student's. Returns ``observation`` (``(steps, obs)``),
+        ``action`` (teacher labels) and ``learner_action``.
+        """
+        policy = StudentPolicy(self.student)
+        obs, labels, mine = [], [], []
+        td = self.env.reset()
+        for _ in tqdm(range(steps), desc=desc, unit="step", leave=False):
+            label = self.teacher(td.clone())["action"]
+            own = policy(td.clone())["action"] if learner else label
+            executed = label if (not learner or random.random() < teacher_prob) else own
+            obs.append(td["observation"])
+            labels.append(label)
+            mine.append(own)
+            td = self.env.step(td.set("action", executed))
+            td = self.env.reset() if td["next", "done"].item() else step_mdp(td)
+        return TensorDict(
+            observation=torch.stack(obs), action=torch.stack(labels), learner_action=torch.stack(mine),
+            batch_size=[steps],
+        )  # fmt: skip
+
+    # -- training --------------------------------------------------------------
+
+    def fit(self, data: TensorDict) -> float:
+        """Train the student on ``data`` (80/20 split, early stopping); returns the best validation loss."""
+        s = self.s
+        n = len(data)
+        order = torch.randperm(n)
+        n_val = max(1, int(n * s.val_fraction))
+        val, train = data[order[:n_val]], data[order[n_val:]]
+        loss = BCLoss(self.student, corner_weight=s.corner_weight, steer_noise=s.steer_noise)
+        opt = torch.optim.Adam(self.student.parameters(), lr=s.lr)
+        best, best_state, bad = float("inf"), None, 0
+        for _ in range(s.epochs):
+            loss.train()
+            for idx in torch.randperm(len(train)).split(s.batch_size):
+                opt.zero_grad()
+                loss(train[idx])["loss_bc"].backward()
+                opt.step()
+            loss.eval()
+            with torch.no_grad():
+                v = loss(val)["loss_bc"].item()
+            if v < best - 1e-6:
+                best, best_state, bad = v, {k: t.clone() for k, t in self.student.state_dict().items()}, 0
+            else:
+                bad += 1
+                if bad >= s.patience:
+                    break
+        self.student.load_state_dict(best_state)
+        return best
+
+    def closed_loop_lap(self) -> tuple[float | None, float]:
+        """One deterministic standing-start attempt: (lap time or None, distance driven in m)."""
+        policy = StudentPolicy(self.student)
+        td = self.env.reset()
+        dist = 0.0
+        for _ in range(self.s.lap_max_ticks):
+            td = self.env.step(policy(td))
+            nxt = td["next"]
+            dist = nxt["scr", "distRaced"].item()
+            if nxt["lap_time"].item() > 0:
+                return nxt["lap_time"].item(), dist
+            if nxt["done"].item():
+                break
+            td = step_mdp(td)
+        return None, dist
+
+    def record(self, stage: str, data_size: int, val_loss: float) -> None:
+        lap, dist = self.closed_loop_lap()
+        row = {"stage": stage, "transitions": data_size, "val_loss": val_loss, "lap_time": lap if lap else "",
+               "distance": round(dist, 1)}  # fmt: skip
+        self.rows.append(row)
+        print(f"{stage}: {data_size} transitions, validation loss {val_loss:.5f}, "
+              + (f"lap {lap:.3f} s" if lap else f"no lap (drove {dist:.0f} m)"))  # fmt: skip
+        path = self.run_dir / "distill.csv"
+        with path.open("w", newline="") as f:  # rewritten whole each stage: small
+            writer = csv.DictWriter(f, fieldnames=list(row))
+            writer.writeheader()
+            writer.writerows(self.rows)
+
+    def run(self) -> dict:
+        s = self.s
+        try:
+            aggregate = self.drive(s.demo_steps, learner=False, teacher_prob=1.0, desc="teacher demonstrations")
+            self.record("bc", len(aggregate), self.fit(aggregate))
+            for it in range(1, s.iterations + 1 if s.mode != "bc" else 1):
+                visited = self.drive(s.steps_per_iter, learner=True, teacher_prob=s.mix**it, desc=f"iteration {it}")
+                if s.mode == "da_rb":
+                    keep = critical_states(visited["learner_action"], visited["action"], s.alpha, s.criterion)
+                    visited = visited[keep]
+                aggregate = torch.cat([aggregate, visited]) if len(visited) else aggregate
+                self.record(f"{s.mode} {it}", len(aggregate), self.fit(aggregate))
+            self.student.save(self.run_dir / "student.pt")
+            tmp = self.run_dir / "dataset.tmp"
+            shutil.rmtree(tmp, ignore_errors=True)
+            aggregate.memmap_(tmp)
+            shutil.rmtree(self.run_dir / "dataset", ignore_errors=True)
+            tmp.rename(self.run_dir / "dataset")
+        finally:
+            self.env.close()
+        return {"stages": len(self.rows), "student": str(self.run_dir / "student.pt")}
