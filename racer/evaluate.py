@@ -69,9 +69,18 @@ def configs(cfg: DictConfig) -> tuple[TorcsEnvConfig, TransformsConfig]:
     env = TorcsEnvConfig(
         race=RaceConfig(laps=cfg.laps + 1, races=1, **race), port=cfg.env.port, timeout_us=cfg.env.timeout_us
     )
-    # one AidsConfig: the defaults, then the teacher's tuned knobs (shift points,
-    # traction, ABS, launch) when a teacher runs, then the command line's aids.* overrides
-    base = teacher_params(cfg).aids() if cfg.policy == "teacher" else AidsConfig()
+    # one AidsConfig: the defaults, then the teacher's tuned knobs (shift points, traction,
+    # ABS, launch) when a teacher runs, or the aids a student was trained through, then
+    # the command line's aids.* overrides
+    if cfg.policy == "teacher":
+        base = teacher_params(cfg).aids()
+    elif cfg.policy == "checkpoint" and cfg.checkpoint:
+        from racer.models import Student
+
+        trained_with = Student.load(cfg.checkpoint).aids
+        base = AidsConfig(**trained_with) if trained_with else AidsConfig()
+    else:
+        base = AidsConfig()
     aids = dataclasses.replace(base, **OmegaConf.to_container(cfg.aids, resolve=True))
     return env, TransformsConfig(aids=aids, stage=cfg.stage)
 

@@ -100,3 +100,23 @@ def test_distillation_presets_smoke(tmp_path, port, preset):
     model = Student.load(run / "student.pt")
     assert sum(p.numel() for p in model.parameters()) == 108_674
     assert "validation loss" in out.stdout
+
+
+def test_one_aids_configuration_from_teacher_to_student_to_evaluation(tmp_path, port):
+    """The teacher's tuned shift point reaches the data collection, the student's checkpoint and its evaluation."""
+    import json
+
+    params = tmp_path / "teacher.json"
+    params.write_text(json.dumps({"upshift_rpm": 17000.0}))
+    run = tmp_path / "bc"
+    train(run, port, "+exp=bc", f"teacher_params={params}", "loss.demo_steps=400", "loss.epochs=1",
+          "eval_max_ticks=100")  # fmt: skip
+    student = Student.load(run / "student.pt")
+    assert student.aids["upshift_rpm"] == 17000.0
+    out = tmp_path / "eval"
+    cmd = [sys.executable, "-m", "racer.evaluate", f"hydra.run.dir={out}", f"env.port={port}", "env.timeout_us=0",
+           "policy=checkpoint", f"checkpoint={run / 'student.pt'}", "max_ticks=100", "telemetry.plots=false"]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["aids"]["upshift_rpm"] == 17000.0

@@ -4,7 +4,10 @@
     (108,674 parameters for a 32-dim input).
 
 A checkpoint is a ``torch.save`` of ``{"format": "racer.student/1", "obs_dim": int,
-"hidden": [int, ...], "state_dict": {...}}``, loaded with ``weights_only=True``.
+"hidden": [int, ...], "state_dict": {...}, "aids": {...} | None}``, loaded with
+``weights_only=True``. ``aids`` holds the driving aids' settings the student
+was trained through (an ``AidsConfig`` as a dict): evaluation and residual
+training drive it through the same ones.
 """
 
 from __future__ import annotations
@@ -34,9 +37,10 @@ def mlp(in_dim: int, out_dim: int, hidden: tuple[int, ...] = HIDDEN) -> nn.Seque
 class Student(nn.Module):
     """Observation (``batch + (obs_dim,)``) to action (``batch + (2,)``, in [-1, 1] through tanh)."""
 
-    def __init__(self, obs_dim: int = 32, hidden: tuple[int, ...] = HIDDEN) -> None:
+    def __init__(self, obs_dim: int = 32, hidden: tuple[int, ...] = HIDDEN, aids: dict | None = None) -> None:
         super().__init__()
         self.obs_dim, self.hidden = obs_dim, tuple(hidden)
+        self.aids = aids  # the AidsConfig (as a dict) of the data it learnt from
         self.net = mlp(obs_dim, 2, self.hidden)
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
@@ -44,7 +48,10 @@ class Student(nn.Module):
 
     def save(self, path: str | Path) -> None:
         """Write the checkpoint atomically (a temporary file renamed into place)."""
-        payload = {"format": FORMAT, "obs_dim": self.obs_dim, "hidden": list(self.hidden), "state_dict": self.state_dict()}
+        payload = {
+            "format": FORMAT, "obs_dim": self.obs_dim, "hidden": list(self.hidden), "state_dict": self.state_dict(),
+            "aids": self.aids,
+        }  # fmt: skip
         with atomic_path(Path(path)) as tmp:
             torch.save(payload, tmp)
 
@@ -57,7 +64,7 @@ class Student(nn.Module):
         payload = torch.load(path, map_location="cpu", weights_only=True)
         if not isinstance(payload, dict) or payload.get("format") != FORMAT:
             raise ValueError(f"{path} is not a racer student checkpoint (expected format {FORMAT!r})")
-        model = cls(payload["obs_dim"], tuple(payload["hidden"]))
+        model = cls(payload["obs_dim"], tuple(payload["hidden"]), payload.get("aids"))
         model.load_state_dict(payload["state_dict"])
         return model.eval()
 

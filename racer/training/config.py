@@ -77,7 +77,8 @@ class ImitationSettings:
 IMITATION = ("bc", "dagger", "da_rb")
 
 
-def _env_and_transforms(cfg: DictConfig) -> tuple[TorcsEnvConfig, TransformsConfig]:
+def _env_and_transforms(cfg: DictConfig, aids_base: AidsConfig | None = None) -> tuple[TorcsEnvConfig, TransformsConfig]:
+    """The env and the transform stack; the aids are ``aids_base`` (default: AidsConfig()) with transforms.aids on top."""
     e = cfg.env
     race = RaceConfig(
         track=e.track, category=e.category, car=e.car, laps=e.laps, fuel_factor=e.fuel_factor,
@@ -85,7 +86,7 @@ def _env_and_transforms(cfg: DictConfig) -> tuple[TorcsEnvConfig, TransformsConf
     )  # fmt: skip
     env = TorcsEnvConfig(race=race, port=e.port, timeout_us=e.timeout_us, termination=TerminationConfig(max_ticks=e.max_ticks))
     t = cfg.transforms
-    aids = dataclasses.replace(AidsConfig(), **OmegaConf.to_container(t.aids, resolve=True))
+    aids = dataclasses.replace(aids_base or AidsConfig(), **OmegaConf.to_container(t.aids, resolve=True))
     transforms = TransformsConfig(
         aids=aids, stage=t.stage, steer_noise=t.steer_noise, vecnorm=t.vecnorm, reward_scale=t.reward_scale,
         reward_clip=t.reward_clip,
@@ -94,7 +95,11 @@ def _env_and_transforms(cfg: DictConfig) -> tuple[TorcsEnvConfig, TransformsConf
 
 
 def imitation_settings_from(cfg: DictConfig) -> ImitationSettings:
-    env, transforms = _env_and_transforms(cfg)
+    from racer.teacher import TeacherParams
+
+    teacher = TeacherParams.load(cfg.teacher_params) if cfg.teacher_params else TeacherParams()
+    # the teacher's tuned aids knobs (shift points, traction, ABS, launch) are the run's aids
+    env, transforms = _env_and_transforms(cfg, teacher.aids())
     i = cfg.loss
     return ImitationSettings(
         env=env, transforms=transforms, mode=i.name, teacher_params=Path(cfg.teacher_params) if cfg.teacher_params else None,
@@ -109,19 +114,24 @@ def settings_from(cfg: DictConfig) -> RunSettings:
     """Validate and convert; errors name the bad value and what to do."""
     if cfg.total_steps < 1:
         raise ValueError(f"total_steps={cfg.total_steps}: give a positive number of environment steps")
-    env, transforms = _env_and_transforms(cfg)
     loss = cfg.loss
     extra = {}
+    aids_base = None
     if loss.name == "residual_sac":
         if not cfg.base:
             raise SystemExit(BASE_HINT)
         base = Path(cfg.base)
         if not base.is_file():
             raise SystemExit(f"base={base}: no such file. {BASE_HINT}")
+        from racer.models import Student
+
+        trained_with = Student.load(base).aids
+        aids_base = AidsConfig(**trained_with) if trained_with else None  # drive the base through its own aids
         extra = dict(base=base, alpha_n=loss.alpha_n, beta_start=loss.beta_start, beta_steps=loss.beta_steps,
                      delta=tuple(loss.delta))  # fmt: skip
     elif loss.name != "sac":
         raise ValueError(f"loss={loss.name!r}: the off-policy trainer runs 'sac' and 'residual_sac'")
+    env, transforms = _env_and_transforms(cfg, aids_base)
     return RunSettings(
         env=env, transforms=transforms, loss=loss.name, hidden=tuple(cfg.model.hidden), lr=loss.lr, gamma=loss.gamma,
         tau=loss.tau, alpha_init=loss.alpha_init, fixed_alpha=loss.fixed_alpha, schedule=cfg.collector.schedule,

@@ -50,7 +50,7 @@ class ImitationTrainer:
         self.teacher = Teacher(params)
         self.env = TransformedEnv(TorcsEnv(s.env), build_transforms(s.transforms))
         self.env.transform.eval()  # stored observations carry no noise; BCLoss perturbs each batch
-        self.student = Student(SIZES[s.transforms.stage])
+        self.student = Student(SIZES[s.transforms.stage], aids=s.transforms.aids.to_dict())
         self.rows: list[dict] = []
 
     # -- data ----------------------------------------------------------------
