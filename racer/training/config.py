@@ -12,9 +12,9 @@ from racer.envs import RaceConfig, TerminationConfig, TorcsEnvConfig
 from racer.transforms import AidsConfig, TransformsConfig
 
 BASE_HINT = (
-    "residual_sac trains on top of a frozen base network: give base=PATH, a student checkpoint "
-    "(racer.models.Student.save). The distillation that makes one from the teacher (+exp=bc / +exp=dagger) "
-    "is not built yet (see the issues)."
+    "residual_sac trains on top of a frozen base network: give base=PATH, a student checkpoint. Make one by "
+    "distilling the teacher: `python -m racer.train +exp=dagger teacher_params=conf/teacher/hillclimb.json` "
+    "(writes <run folder>/student.pt)."
 )
 
 
