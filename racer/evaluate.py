@@ -13,7 +13,6 @@ Prints each lap's time, top speed, damage and time off track, and writes
 
 from __future__ import annotations
 
-import dataclasses
 
 from pathlib import Path
 
@@ -81,7 +80,7 @@ def configs(cfg: DictConfig) -> tuple[TorcsEnvConfig, TransformsConfig]:
         base = AidsConfig(**trained_with) if trained_with else AidsConfig()
     else:
         base = AidsConfig()
-    aids = dataclasses.replace(base, **OmegaConf.to_container(cfg.aids, resolve=True))
+    aids = base.with_overrides(**OmegaConf.to_container(cfg.aids, resolve=True))
     return env, TransformsConfig(aids=aids, stage=cfg.stage)
 
 

@@ -62,15 +62,15 @@ def test_stalled_client_is_drained_without_lasting_lag(port):
         jumped = td["scr", "curLapTime"].item() - before
         assert stale >= 40, f"only {stale} stale ticks in a 1 s stall"
         assert jumped == pytest.approx(0.02 * (stale + 1), abs=0.1)
-        # afterwards each exchange is one fresh tick again: no lasting lag. (On a busy
-        # machine a 10 ms scheduling hiccup can cost a tick now and then; it is counted.)
-        start, later_stale = td["scr", "curLapTime"].item(), 0
+        # afterwards every exchange returns the newest message: the simulated time each
+        # step advances is one tick plus the stale ticks it counted (on this shared machine
+        # an OS hiccup over 10 ms costs a tick now and then; it is counted, not lagged behind)
         for _ in range(20):
+            before = td["scr", "curLapTime"].item()
             td = env.step(td.update(command(accel=0.3)))["next"]
-            later_stale += td["stale_ticks"].item()
-        assert later_stale <= 2
-        per_tick = (td["scr", "curLapTime"].item() - start) / (20 + later_stale)
-        assert 0.0195 <= per_tick <= 0.0225  # 20 ms ticks (22 ms for some in the first lap)
+            ticks = 1 + td["stale_ticks"].item()
+            per_tick = (td["scr", "curLapTime"].item() - before) / ticks
+            assert 0.0195 <= per_tick <= 0.0225, (ticks, per_tick)  # 20 ms ticks, 22 ms for some in the first lap
     finally:
         env.close()
 

@@ -117,3 +117,9 @@ def test_prev_steer_noise_training_only_and_same_code_offline():
     assert not out.equal(obs) and out[:, :31].eq(0).all()
     with pytest.raises(ValueError, match="sigma"):
         PrevSteerNoise(-0.1)
+
+
+def test_aids_overrides_name_unknown_settings():
+    assert AidsConfig().with_overrides(upshift_rpm=17000.0).upshift_rpm == 17000.0
+    with pytest.raises(ValueError, match="upshift.*known"):
+        AidsConfig().with_overrides(upshift=17000.0)

@@ -16,7 +16,6 @@ Speeds are km/h, distances m, angles rad, steering in command units.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -111,7 +110,7 @@ class TeacherParams:
 
     def aids(self, base: AidsConfig | None = None) -> AidsConfig:
         """``base`` (default: the defaults) with this point's shift, traction, ABS and launch settings."""
-        return dataclasses.replace(base or AidsConfig(), **self.aids_knobs)
+        return (base or AidsConfig()).with_overrides(**self.aids_knobs)
 
     @classmethod
     def load(cls, path: str | Path) -> TeacherParams:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -86,7 +85,7 @@ def _env_and_transforms(cfg: DictConfig, aids_base: AidsConfig | None = None) ->
     )  # fmt: skip
     env = TorcsEnvConfig(race=race, port=e.port, timeout_us=e.timeout_us, termination=TerminationConfig(max_ticks=e.max_ticks))
     t = cfg.transforms
-    aids = dataclasses.replace(aids_base or AidsConfig(), **OmegaConf.to_container(t.aids, resolve=True))
+    aids = (aids_base or AidsConfig()).with_overrides(**OmegaConf.to_container(t.aids, resolve=True))
     transforms = TransformsConfig(
         aids=aids, stage=t.stage, steer_noise=t.steer_noise, vecnorm=t.vecnorm, reward_scale=t.reward_scale,
         reward_clip=t.reward_clip,

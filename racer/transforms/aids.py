@@ -27,7 +27,7 @@ function and :class:`DrivingAids` the TorchRL transform around it.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields, replace
 
 import torch
 from tensordict import TensorDictBase
@@ -89,6 +89,13 @@ class AidsConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    def with_overrides(self, **overrides) -> AidsConfig:
+        """A copy with ``overrides`` applied; an unknown name is an error that lists the known ones."""
+        unknown = sorted(set(overrides) - {f.name for f in fields(self)})
+        if unknown:
+            raise ValueError(f"unknown driving-aids setting(s) {unknown}; known: {[f.name for f in fields(self)]}")
+        return replace(self, **overrides)
 
 
 def traction_factor(wheel_spin: torch.Tensor, cfg: AidsConfig) -> torch.Tensor:
