@@ -5,7 +5,8 @@
 Each trial perturbs 3 random knobs of the best point so far by a factor in
 [0.8, 1.25] (clipped to their bounds), drives one standing-start lap of
 corkscrew under scoring conditions (fuel and damage 1, synchronous) and keeps
-the point when the lap is clean (no tick off track) and faster. Prints every
+the point when the lap is clean (no tick off track) and faster. The trial is
+``racer.tune``'s (``racer.tuning.objective.run_trial``) with one lap. Prints every
 trial; writes the best point as a teacher parameter file
 (``python -m racer.evaluate teacher.params=FILE`` loads it).
 """
@@ -15,23 +16,14 @@ from __future__ import annotations
 import argparse
 import random
 
-from torchrl.envs import TransformedEnv
-
-from racer.envs import RaceConfig, TorcsEnv
-from racer.teacher import SPACE, Teacher, TeacherParams
-from racer.transforms import TransformsConfig, build_transforms
+from racer.teacher import SPACE, TeacherParams
+from racer.tuning.objective import TrialConditions, run_trial
 
 
 def clean_lap(params: TeacherParams, port: int) -> float | None:
-    """Lap time of a clean standing-start lap, or None (off track, crashed, or no lap in 140 s)."""
-    env = TransformedEnv(TorcsEnv(port=port, race=RaceConfig(laps=1)), build_transforms(TransformsConfig(aids=params.aids())))
-    try:
-        td = env.rollout(7000, Teacher(params), break_when_any_done=True)
-    finally:
-        env.close()
-    laps = td["next", "lap_time"].flatten()
-    off = (td["next", "scr", "trackPos"].abs() > 1).any()
-    return laps.max().item() if (laps > 0).any() and not off else None
+    """Lap time of a clean standing-start lap, or None (the trial of ``racer.tune`` with one lap)."""
+    result = run_trial(params, port, TrialConditions(laps=1, score="first"))
+    return result.laps[0] if result.failure is None and result.laps else None
 
 
 def main() -> None:

@@ -1,0 +1,44 @@
+"""``python -m racer.tune``: search the teacher's parameters with Optuna (Hydra).
+
+    python -m racer.tune n_trials=200
+    python -m racer.tune storage=postgresql://racer@db/racer workers=10
+    python -m racer.tune trial.score=first trial.laps=1
+    optuna-dashboard sqlite:///outputs/tune/teacher.db
+
+Each worker races the teacher on its own TORCS instance and port; failed laps
+score as failures; the study lives in ``storage`` and resumes. At the end the
+best parameters are written to ``export`` (``python -m racer.evaluate
+teacher.params=FILE`` and ``python -m racer.train +exp=dagger teacher_params=FILE``
+read it) and the trials per hour are printed.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+from racer.teacher import TeacherParams
+from racer.tuning.objective import TrialConditions
+from racer.tuning.study import run_study
+
+
+@hydra.main(config_path="../conf", config_name="tune", version_base="1.3")
+def main(cfg: DictConfig) -> dict:
+    cond = TrialConditions(**cfg.trial)
+    workers = cfg.workers or os.cpu_count() or 1
+    if cfg.n_trials < 1:
+        raise ValueError(f"n_trials={cfg.n_trials}: ask for at least one trial")
+    study = run_study(cfg.storage, cfg.study, cfg.n_trials, workers, cfg.port, cond, cfg.seed)
+    best = study.best_trial
+    params = TeacherParams.from_flat(best.params)
+    params.save(Path(cfg.export))
+    laps = best.user_attrs.get("laps", [])
+    print(f"best trial {best.number}: score {best.value:.3f} (laps {[round(x, 3) for x in laps]}) -> {cfg.export}")
+    return {"best": best.value, "trials": len(study.trials)}
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,93 @@
+"""The Optuna study over the teacher's parameter space, run by N worker processes.
+
+Each worker owns one TORCS instance on its own port and pulls trials from the
+shared storage until the study holds ``n_trials`` finished trials. Storage:
+a SQLite file in WAL mode by default (several processes write to it), or any
+Optuna RDB URL (``postgresql://...``) to share one study across machines.
+Studies resume: a second run on the same storage continues the same study.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import sqlite3
+import time
+from pathlib import Path
+
+import optuna
+
+from racer.teacher import SPACE, TeacherParams
+from racer.tuning.objective import TrialConditions, run_trial
+
+
+def prepare_storage(url: str) -> str:
+    """Create a SQLite file's folder and switch it to WAL mode; other URLs pass through."""
+    if url.startswith("sqlite:///"):
+        path = Path(url[len("sqlite:///") :])
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with sqlite3.connect(path) as con:
+            con.execute("PRAGMA journal_mode=WAL")
+    return url
+
+
+def storage(url: str) -> optuna.storages.RDBStorage:
+    kwargs = {"connect_args": {"timeout": 60}} if url.startswith("sqlite") else {"pool_size": 1, "max_overflow": 0}
+    return optuna.storages.RDBStorage(url, engine_kwargs=kwargs)
+
+
+def suggest(trial: optuna.Trial) -> TeacherParams:
+    return TeacherParams.from_flat({name: trial.suggest_float(name, low, high) for name, (_, low, high) in SPACE.items()})
+
+
+def _finished(study: optuna.Study) -> int:
+    states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)
+    return len(study.get_trials(deepcopy=False, states=states))
+
+
+def worker(url: str, name: str, port: int, cond: TrialConditions, n_trials: int, seed: int) -> None:
+    """Run trials on ``port`` until the study has ``n_trials`` finished ones."""
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.load_study(study_name=name, storage=storage(url), sampler=optuna.samplers.TPESampler(seed=seed))
+
+    def objective(trial: optuna.Trial) -> float:
+        result = run_trial(suggest(trial), port, cond)
+        trial.set_user_attr("laps", result.laps)
+        trial.set_user_attr("failure", result.failure)
+        trial.set_user_attr("distance", result.distance)
+        return result.score(cond.score)
+
+    while _finished(study) < n_trials:
+        study.optimize(objective, n_trials=1, catch=(Exception,))
+
+
+def run_study(
+    url: str, name: str, n_trials: int, workers: int, port: int, cond: TrialConditions, seed: int = 0,
+    echo=print,
+) -> optuna.Study:  # fmt: skip
+    """Create or resume the study, run ``workers`` processes, and return the study."""
+    url = prepare_storage(url)
+    study = optuna.create_study(study_name=name, storage=storage(url), direction="minimize", load_if_exists=True)
+    if not study.trials:  # start the search from the hand-set teacher
+        study.enqueue_trial({k: v[0] for k, v in SPACE.items()})
+    before = _finished(study)
+    target = before + n_trials
+    t0 = time.monotonic()
+    ctx = mp.get_context("spawn")
+    procs = [
+        ctx.Process(target=worker, args=(url, name, port + i, cond, target, seed + i), daemon=False)
+        for i in range(workers)
+    ]
+    for p in procs:
+        p.start()
+    try:
+        for p in procs:
+            p.join()
+    finally:
+        for p in procs:
+            if p.is_alive():
+                p.terminate()  # our own worker processes, by their own handles
+                p.join()
+    hours = (time.monotonic() - t0) / 3600
+    done = _finished(study) - before
+    echo(f"{done} trials in {hours * 60:.1f} min with {workers} worker(s): {done / hours:.0f} trials/hour")
+    return study

@@ -1,0 +1,41 @@
+"""python -m racer.tune on real TORCS: a small study on SQLite (WAL), resumed, with the best parameters exported."""
+
+import sqlite3
+import subprocess
+import sys
+
+import optuna
+import pytest
+
+from racer.teacher import TeacherParams
+from racer.tuning.objective import FAILURE, TrialResult
+
+pytestmark = pytest.mark.torcs
+
+
+def test_failed_trials_score_as_failures_that_still_rank_progress():
+    far, near = TrialResult([], "OFF_TRACK", 2400.0), TrialResult([], "STUCK", 50.0)
+    assert near.score("best") > far.score("best") > 900 and far.score("best") < FAILURE
+    assert TrialResult([90.0, 85.0], None, 10000.0).score("best") == 85.0
+    assert TrialResult([90.0, 85.0], None, 10000.0).score("first") == 90.0
+
+
+def test_small_study_resumes_and_exports(tmp_path, port):
+    db = tmp_path / "study.db"
+    best = tmp_path / "best.json"
+    args = [sys.executable, "-m", "racer.tune", f"storage=sqlite:///{db}", f"export={best}", f"port={port}", "workers=2",
+            "trial.laps=1", "trial.score=first", f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
+    first = subprocess.run([*args, "n_trials=3"], capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
+    assert "trials/hour" in first.stdout
+    with sqlite3.connect(db) as con:
+        assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    study = optuna.load_study(study_name="racer-teacher", storage=f"sqlite:///{db}")
+    n = len(study.trials)
+    assert n >= 3
+    # trial 0 is the hand-set teacher: a clean standing-start lap under 100 s
+    assert study.trials[0].value < 100 and study.trials[0].user_attrs["failure"] is None
+    again = subprocess.run([*args, "n_trials=2"], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert len(optuna.load_study(study_name="racer-teacher", storage=f"sqlite:///{db}").trials) >= n + 2
+    assert TeacherParams.load(best).to_flat().keys() == TeacherParams().to_flat().keys()
