@@ -23,7 +23,7 @@ from racer.tuning.objective import TrialConditions, run_trial
 def clean_lap(params: TeacherParams, port: int) -> float | None:
     """Lap time of a clean standing-start lap, or None (the trial of ``racer.tune`` with one lap)."""
     result = run_trial(params, port, TrialConditions(laps=1, score="first"))
-    return result.laps[0] if result.failure is None and result.laps else None
+    return result.laps[0] if result.laps else None
 
 
 def main() -> None:

@@ -2,11 +2,12 @@
 
 A trial drives ``laps`` laps from a standing start through the usual transform
 stack (the aids built from the parameters' own aids knobs) and is scored by
-its best lap or by its standing-start lap. A car that leaves the track, spins,
-crashes or stops making progress ends the trial early (TorcsEnv's predicates:
-the stuck detector is the no-progress bail-out); such a trial is a *failure*:
-it scores ``FAILURE - metres driven / 100`` so the search still prefers
-attempts that got further, and never crashes the study.
+its best clean lap or by its standing-start lap. A car that leaves the track,
+spins, crashes or stops making progress ends the race there (TorcsEnv's
+predicates; the stuck detector is the no-progress bail-out): the lap it was on
+fails and the laps completed before it still count. A trial without a clean
+(first) lap is a *failure*: it scores ``FAILURE - metres driven / 100``, so the
+search still prefers attempts that got further, and it never crashes the study.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from dataclasses import dataclass
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import step_mdp
 
-from racer.envs import EndReason, RaceConfig, TorcsEnv
+from racer.envs import EndReason, RaceConfig, TerminationConfig, TorcsEnv
 from racer.teacher import Teacher, TeacherParams
 from racer.transforms import TransformsConfig, build_transforms
 
@@ -61,7 +62,7 @@ class TrialResult:
     distance: float
 
     def score(self, how: str) -> float:
-        if self.failure is not None or not self.laps:
+        if not self.laps:
             return FAILURE - self.distance / 100.0
         return min(self.laps) if how == "best" else self.laps[0]
 
@@ -72,7 +73,9 @@ def run_trial(params: TeacherParams, port: int, cond: TrialConditions) -> TrialR
         track=cond.track, category=cond.category, car=cond.car, laps=cond.laps + 1, races=1,
         fuel_factor=cond.fuel_factor, damage_factor=cond.damage_factor,
     )  # fmt: skip
-    env = TransformedEnv(TorcsEnv(port=port, race=race), build_transforms(TransformsConfig(aids=params.aids())))
+    # the race itself is the time limit: the env's 180 s truncation would cut a 3-lap race
+    ending = TerminationConfig(max_ticks=cond.max_ticks)
+    env = TransformedEnv(TorcsEnv(port=port, race=race, termination=ending), build_transforms(TransformsConfig(aids=params.aids())))
     env.transform.eval()
     teacher = Teacher(params)
     laps: list[float] = []
