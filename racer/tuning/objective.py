@@ -15,11 +15,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from torchrl.envs import TransformedEnv
-from torchrl.envs.utils import step_mdp
 
 from racer.envs import EndReason, RaceConfig, TerminationConfig, TorcsEnv
 from racer.teacher import Teacher, TeacherParams
-from racer.transforms import TransformsConfig, build_transforms
+from racer.transforms import DrivingAids
 
 FAILURE = 1000.0
 SCORES = ("best", "first")
@@ -75,8 +74,8 @@ def run_trial(params: TeacherParams, port: int, cond: TrialConditions) -> TrialR
     )  # fmt: skip
     # the race itself is the time limit: the env's 180 s truncation would cut a 3-lap race
     ending = TerminationConfig(max_ticks=cond.max_ticks)
-    env = TransformedEnv(TorcsEnv(port=port, race=race, termination=ending), build_transforms(TransformsConfig(aids=params.aids())))
-    env.transform.eval()
+    # the teacher reads raw fields: of the stack it needs only the aids (the same ones as every path)
+    env = TransformedEnv(TorcsEnv(port=port, race=race, termination=ending), DrivingAids(params.aids()))
     teacher = Teacher(params)
     laps: list[float] = []
     failure, distance = None, 0.0
@@ -97,7 +96,7 @@ def run_trial(params: TeacherParams, port: int, cond: TrialConditions) -> TrialR
             if nxt["done"].item():
                 failure = EndReason(nxt["end_reason"].item()).name
                 break
-            td = step_mdp(td)
+            td = nxt  # the next step starts from this observation (cheaper than step_mdp here)
         else:
             failure = "tick limit"
     finally:
