@@ -15,7 +15,12 @@ resume: null               # a run folder to continue (its last checkpoint)
 checkpoint_every: 5000     # environment steps between checkpoints
 eval_every: 0              # environment steps between deterministic evaluation episodes (0 = never)
 eval_max_ticks: 6000
-base: null                 # residual_sac: the frozen base (a student checkpoint)
+base: null                 # residual_sac: the frozen base (a student checkpoint); null = build or reuse one:
+base_build:                # ... by BC from the shipped teacher parameters, cached by its settings
+  teacher_params: conf/teacher/hillclimb.json
+  demo_steps: 20000
+  epochs: 30
+  cache: null              # null = ~/.cache/racer/bases
 teacher_params: null       # bc / dagger / da_rb: the teacher's parameter file (null = hand-set defaults)
 
 hydra:

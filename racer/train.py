@@ -1,6 +1,7 @@
 """``python -m racer.train +exp=NAME``: train on real TORCS (Hydra).
 
     python -m racer.train +exp=sac total_steps=200000
+    python -m racer.train +exp=residual_sac                       # builds (or reuses) a base first
     python -m racer.train +exp=residual_sac base=student.pt
     python -m racer.train +exp=sac collector=between_episodes loss.lr=1e-4
     python -m racer.train -m +exp=sac loss.lr=1e-4,3e-4          # a sweep, one folder per run
@@ -25,6 +26,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
+from racer.training.base import ensure_base
 from racer.training.config import IMITATION, imitation_settings_from, settings_from
 from racer.training.imitation import ImitationTrainer
 from racer.training.off_policy import OffPolicyTrainer
@@ -42,6 +44,8 @@ def main(cfg: DictConfig) -> dict:
         result = ImitationTrainer(imitation_settings_from(cfg), run_dir).run()
         print(f"done: {result}")
         return result
+    if cfg.loss.name == "residual_sac" and not cfg.base:
+        cfg.base = str(ensure_base(cfg))
     trainer = OffPolicyTrainer(settings_from(cfg), run_dir)
     if cfg.resume:
         trainer.restore()

@@ -48,8 +48,20 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     assert rows(run / "episodes.csv")  # between-episodes updates run after each episode
 
 
-def test_residual_sac_without_base_names_the_fix(tmp_path, port):
-    proc = train(tmp_path / "nobase", port, "+exp=residual_sac", "total_steps=10", check=False)
+def test_residual_sac_without_base_builds_and_then_reuses_one(tmp_path, port):
+    build = ("base_build.demo_steps=400", "base_build.epochs=1", f"base_build.cache={tmp_path / 'bases'}",
+             "eval_max_ticks=100", "+exp=residual_sac", "total_steps=200", "checkpoint_every=0")  # fmt: skip
+    first = train(tmp_path / "r1", port, *build)
+    assert "building one by BC" in first.stdout
+    built = list((tmp_path / "bases").glob("*/student.pt"))
+    assert len(built) == 1 and Student.load(built[0]).aids["upshift_rpm"] != 17800.0  # the shipped teacher's aids
+    second = train(tmp_path / "r2", port, *build)
+    assert "reusing the cached base" in second.stdout
+
+
+def test_residual_sac_with_a_missing_base_file_names_the_fix(tmp_path, port):
+    proc = train(tmp_path / "nobase", port, "+exp=residual_sac", f"base={tmp_path / 'nope.pt'}", "total_steps=10",
+                 check=False)  # fmt: skip
     assert proc.returncode != 0 and "base=PATH" in proc.stdout + proc.stderr
 
 

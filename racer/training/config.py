@@ -11,9 +11,9 @@ from racer.envs import RaceConfig, TerminationConfig, TorcsEnvConfig
 from racer.transforms import AidsConfig, TransformsConfig
 
 BASE_HINT = (
-    "residual_sac trains on top of a frozen base network: give base=PATH, a student checkpoint. Make one by "
-    "distilling the teacher: `python -m racer.train +exp=dagger teacher_params=conf/teacher/hillclimb.json` "
-    "(writes <run folder>/student.pt)."
+    "residual_sac trains on top of a frozen base network: give base=PATH, a student checkpoint, or leave base "
+    "unset to build one. Make one by distilling the teacher: "
+    "`python -m racer.train +exp=dagger teacher_params=conf/teacher/hillclimb.json` (writes <run folder>/student.pt)."
 )
 
 
@@ -105,6 +105,21 @@ def imitation_settings_from(cfg: DictConfig) -> ImitationSettings:
         demo_steps=i.demo_steps, iterations=i.iterations, steps_per_iter=i.steps_per_iter, mix=i.mix, alpha=i.alpha,
         criterion=i.criterion, epochs=i.epochs, batch_size=i.batch_size, lr=i.lr, val_fraction=i.val_fraction,
         patience=i.patience, corner_weight=i.corner_weight, steer_noise=cfg.transforms.steer_noise,
+        lap_max_ticks=cfg.eval_max_ticks,
+    )  # fmt: skip
+
+
+def base_build_settings(cfg: DictConfig) -> ImitationSettings:
+    """BC of the shipped teacher, the automatic base of residual_sac (``cfg.base_build``)."""
+    from racer.teacher import TeacherParams
+
+    b = cfg.base_build
+    teacher = TeacherParams.load(b.teacher_params)
+    env, transforms = _env_and_transforms(cfg, teacher.aids())
+    return ImitationSettings(
+        env=env, transforms=transforms, mode="bc", teacher_params=Path(b.teacher_params), demo_steps=b.demo_steps,
+        iterations=0, steps_per_iter=0, mix=0.5, alpha=0.5, criterion="brake", epochs=b.epochs, batch_size=1024,
+        lr=1e-3, val_fraction=0.2, patience=10, corner_weight=4.0, steer_noise=cfg.transforms.steer_noise,
         lap_max_ticks=cfg.eval_max_ticks,
     )  # fmt: skip
 
