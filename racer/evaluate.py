@@ -76,8 +76,7 @@ def configs(cfg: DictConfig) -> tuple[TorcsEnvConfig, TransformsConfig]:
     elif cfg.policy == "checkpoint" and cfg.checkpoint:
         from racer.models import Student
 
-        trained_with = Student.load(cfg.checkpoint).aids
-        base = AidsConfig(**trained_with) if trained_with else AidsConfig()
+        base = AidsConfig.from_dict(Student.load(cfg.checkpoint).aids)
     else:
         base = AidsConfig()
     aids = base.with_overrides(**OmegaConf.to_container(cfg.aids, resolve=True))

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from racer.atomic import atomic_dir
 from racer.training.config import base_build_settings
 from racer.training.imitation import ImitationTrainer
 
@@ -42,9 +42,6 @@ def ensure_base(cfg: DictConfig) -> Path:
         print(f"reusing the cached base {student}")
         return student
     print(f"no base given: building one by BC of {cfg.base_build.teacher_params} into {folder} (once)")
-    tmp = folder.with_name(folder.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    ImitationTrainer(base_build_settings(cfg), tmp).run()
-    tmp.rename(folder)
+    with atomic_dir(folder) as tmp:
+        ImitationTrainer(base_build_settings(cfg), tmp).run()
     return student

@@ -139,8 +139,7 @@ def settings_from(cfg: DictConfig) -> RunSettings:
             raise SystemExit(f"base={base}: no such file. {BASE_HINT}")
         from racer.models import Student
 
-        trained_with = Student.load(base).aids
-        aids_base = AidsConfig(**trained_with) if trained_with else None  # drive the base through its own aids
+        aids_base = AidsConfig.from_dict(Student.load(base).aids)  # drive the base through its own aids
         extra = dict(base=base, alpha_n=loss.alpha_n, beta_start=loss.beta_start, beta_steps=loss.beta_steps,
                      delta=tuple(loss.delta))  # fmt: skip
     elif loss.name != "sac":

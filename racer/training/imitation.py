@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import csv
 import random
-import shutil
 from pathlib import Path
 
 import torch
@@ -28,6 +27,7 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import step_mdp
 from tqdm import tqdm
 
+from racer.atomic import atomic_dir
 from racer.envs import TorcsEnv
 from racer.losses import BCLoss, critical_states
 from racer.models import Student, StudentPolicy
@@ -151,11 +151,8 @@ class ImitationTrainer:
                 aggregate = torch.cat([aggregate, visited]) if len(visited) else aggregate
                 self.record(f"{s.mode} {it}", len(aggregate), self.fit(aggregate))
             self.student.save(self.run_dir / "student.pt")
-            tmp = self.run_dir / "dataset.tmp"
-            shutil.rmtree(tmp, ignore_errors=True)
-            aggregate.memmap_(tmp)
-            shutil.rmtree(self.run_dir / "dataset", ignore_errors=True)
-            tmp.rename(self.run_dir / "dataset")
+            with atomic_dir(self.run_dir / "dataset") as tmp:
+                aggregate.memmap_(tmp)
         finally:
             self.env.close()
         return {"stages": len(self.rows), "student": str(self.run_dir / "student.pt")}

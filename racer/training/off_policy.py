@@ -26,6 +26,7 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from tqdm import tqdm
 
+from racer.atomic import atomic_dir
 from racer.envs import TorcsEnv
 from racer.losses import LinearDecay, ResidualSACLoss, SACLoss, soft_update
 from racer.models import Student
@@ -186,26 +187,18 @@ class OffPolicyTrainer:
     def checkpoint(self) -> Path:
         """Write ``checkpoint/`` atomically: a complete new folder renamed over the old one."""
         final = self.run_dir / "checkpoint"
-        tmp = self.run_dir / "checkpoint.tmp"
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
-        torch.save(
-            {
-                "loss": self.loss.state_dict(),
-                "optimisers": {k: o.state_dict() for k, o in self.optimisers.items()},
-                "counters": dict(self.counters),
-                "rng": _rng_state(),
-                "time": time.time(),
-            },
-            tmp / "state.pt",
-        )
-        self.buffer.dumps(tmp / "replay")
-        old = self.run_dir / "checkpoint.old"
-        shutil.rmtree(old, ignore_errors=True)
-        if final.exists():
-            final.rename(old)
-        tmp.rename(final)
-        shutil.rmtree(old, ignore_errors=True)
+        with atomic_dir(final) as tmp:
+            torch.save(
+                {
+                    "loss": self.loss.state_dict(),
+                    "optimisers": {k: o.state_dict() for k, o in self.optimisers.items()},
+                    "counters": dict(self.counters),
+                    "rng": _rng_state(),
+                    "time": time.time(),
+                },
+                tmp / "state.pt",
+            )
+            self.buffer.dumps(tmp / "replay")
         return final
 
     def restore(self) -> None:

@@ -90,6 +90,11 @@ class AidsConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    @classmethod
+    def from_dict(cls, values: dict | None) -> AidsConfig:
+        """The inverse of :meth:`to_dict`; None (e.g. a checkpoint without aids) gives the defaults."""
+        return cls().with_overrides(**(values or {}))
+
     def with_overrides(self, **overrides) -> AidsConfig:
         """A copy with ``overrides`` applied; an unknown name is an error that lists the known ones."""
         unknown = sorted(set(overrides) - {f.name for f in fields(self)})
