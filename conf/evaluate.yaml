@@ -17,7 +17,7 @@ race:
 env:
   port: 3001
   timeout_us: 10000        # league conditions; 0 = synchronous
-aids: {}                   # overrides of racer.transforms.AidsConfig, e.g. {upshift_rpm: 8200}
+aids: {}                   # overrides of racer.transforms.AidsConfig, added with +: +aids.upshift_rpm=8200
 stage: 1                   # observation stage of the policy (1: 32 values, 2: 68)
 telemetry:
   format: parquet          # parquet | csv

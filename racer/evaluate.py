@@ -3,7 +3,7 @@
     python -m racer.evaluate                                  # the analytic teacher, defaults
     python -m racer.evaluate teacher.params=best.json laps=3
     python -m racer.evaluate policy=checkpoint checkpoint=runs/bc/student.pt
-    python -m racer.evaluate race.track=g-track-1 aids.upshift_rpm=8200
+    python -m racer.evaluate race.track=g-track-1 +aids.upshift_rpm=8200 +aids.downshift_rpm=4500
 
 Prints each lap's time, top speed, damage and time off track, and writes
 ``summary.json``, ``telemetry.parquet``, ``speed.png``, ``line.png`` and

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One-command setup of racer on Debian/Ubuntu:
-#   1. Debian packages: torcs, torcs-data (1.3.7), libplib-dev, g++, dpkg-dev
+#   1. Debian packages: torcs, torcs-data (1.3.7), libplib-dev, g++, dpkg-dev,
+#      postgresql (the tests start a throwaway server of it for racer.tune's shared storage)
 #   2. racer's scr_server robot, built from native/ against Debian's torcs
 #      headers (native/build.sh; the source package is fetched once and cached)
 #   3. the Python package in .venv (torch pinned to the 2.13.0 CPU build)
@@ -17,7 +18,7 @@ as_root() {
     fi
 }
 
-packages=(torcs torcs-data libplib-dev g++ dpkg-dev python3-venv)
+packages=(torcs torcs-data libplib-dev g++ dpkg-dev python3-venv postgresql)
 missing=()
 for p in "${packages[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -1,6 +1,12 @@
-"""Shared fixtures: free UDP ports for real TORCS instances, constant commands."""
+"""Shared fixtures: free UDP ports for real TORCS instances, constant commands, a real PostgreSQL server."""
 
 import itertools
+import os
+import shutil
+import socket
+import subprocess
+import tempfile
+from pathlib import Path
 
 import pytest
 import torch
@@ -8,6 +14,7 @@ from tensordict import TensorDict
 
 from racer.envs.torcs.instance import port_is_free
 
+ROOT = Path(__file__).resolve().parents[1]
 _ports = itertools.count(3101)
 
 
@@ -28,3 +35,27 @@ def command(accel=0.0, brake=0.0, steer=0.0, gear=1, clutch=0.0, batch=()):
         gear=torch.full(batch + (1,), int(gear)), batch_size=batch,
     )  # fmt: skip
     return TensorDict(command=cmd, batch_size=batch)
+
+
+@pytest.fixture(scope="session")
+def postgres_url():
+    """A real PostgreSQL database: ``RACER_TEST_POSTGRES_URL`` (``.ci/run`` starts a local server and sets it),
+    else a throwaway server started here with ``scripts/postgres.sh`` and stopped after the session."""
+    if os.environ.get("RACER_TEST_POSTGRES_URL"):
+        yield os.environ["RACER_TEST_POSTGRES_URL"]
+        return
+    script = str(ROOT / "scripts" / "postgres.sh")
+    folder = tempfile.mkdtemp(prefix="racer-pg-")  # under /tmp, reachable by the postgres user when run as root
+    pg_port = next(p for p in range(5490, 5600) if _tcp_free(p))
+    out = subprocess.run(["bash", script, "start", folder, str(pg_port)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, f"could not start PostgreSQL: {out.stderr}"
+    try:
+        yield out.stdout.strip().splitlines()[-1]
+    finally:
+        subprocess.run(["bash", script, "stop", folder], timeout=60)
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _tcp_free(p: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", p)) != 0

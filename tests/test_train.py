@@ -9,6 +9,7 @@ import time
 
 import pytest
 import torch
+from tensordict import TensorDict
 
 from racer.models import Student
 
@@ -42,9 +43,13 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     base = tmp_path / "student.pt"
     Student().save(base)
     run = tmp_path / "residual"
+    missing = train(run, port, "+exp=residual_sac", f"base={base}", "total_steps=10", check=False)
+    assert missing.returncode != 0 and "loss.demo=" in missing.stdout + missing.stderr  # no D_demo: named
+    TensorDict(observation=torch.rand(64, 32), batch_size=[64]).memmap_(tmp_path / "dataset")
     train(run, port, "+exp=residual_sac", f"base={base}", "total_steps=450", "env.max_ticks=200", "checkpoint_every=0")
     metrics = rows(run / "metrics.csv")
     assert metrics and float(metrics[-1]["lambda"]) > 0 and float(metrics[-1]["beta_bc"]) > 99
+    assert float(metrics[-1]["loss_anchor"]) > 0  # the anchor sees the demonstration states
     assert rows(run / "episodes.csv")  # between-episodes updates run after each episode
 
 

@@ -43,6 +43,7 @@ class RunSettings:
     project: str
     log_every: int
     base: Path | None = None
+    demo: Path | None = None
     alpha_n: float = 2.5
     beta_start: float = 100.0
     beta_steps: int = 400_000
@@ -140,7 +141,13 @@ def settings_from(cfg: DictConfig) -> RunSettings:
         from racer.models import Student
 
         aids_base = AidsConfig.from_dict(Student.load(base).aids)  # drive the base through its own aids
-        extra = dict(base=base, alpha_n=loss.alpha_n, beta_start=loss.beta_start, beta_steps=loss.beta_steps,
+        demo = Path(loss.demo) if loss.get("demo") else base.parent / "dataset"
+        if not (demo / "meta.json").is_file():
+            raise SystemExit(
+                f"loss.demo={demo}: no demonstration dataset there. The anchor of Eq. 6 samples its states from one: "
+                "give loss.demo=FOLDER, the dataset/ a distillation run (+exp=bc|dagger|da_rb) writes next to student.pt"
+            )
+        extra = dict(base=base, demo=demo, alpha_n=loss.alpha_n, beta_start=loss.beta_start, beta_steps=loss.beta_steps,
                      delta=tuple(loss.delta))  # fmt: skip
     elif loss.name != "sac":
         raise ValueError(f"loss={loss.name!r}: the off-policy trainer runs 'sac' and 'residual_sac'")

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
@@ -74,6 +74,7 @@ class OffPolicyTrainer:
         }
         if not s.fixed_alpha:
             self.optimisers["alpha"] = torch.optim.Adam([self.loss.log_alpha], lr=s.lr)
+        self.demo = _demo_observations(s.demo, obs_dim) if s.loss == "residual_sac" else None
         self.buffer = self._new_buffer()
         self.counters = {"env_steps": 0, "updates": 0, "episodes": 0}
         self.logger = MetricsLogger(self.run_dir, s.logger_backend, s.project, s.log_every)
@@ -89,10 +90,9 @@ class OffPolicyTrainer:
         out = None
         for _ in range(n):
             batch = self.buffer.sample()
-            if isinstance(self.loss, ResidualSACLoss):
+            if self.demo is not None:
                 self.loss.set_step(self.counters["env_steps"])
-                # the anchor's demonstration states: the base's own behaviour, i.e. the buffer's states
-                batch["demo_observation"] = self.buffer.sample()["observation"]
+                batch["demo_observation"] = self.demo[torch.randint(len(self.demo), (self.s.batch_size,))]
             out = self.loss(batch)
             for opt in self.optimisers.values():
                 opt.zero_grad()
@@ -107,7 +107,8 @@ class OffPolicyTrainer:
     # -- the loop ------------------------------------------------------------
 
     def act(self, td: TensorDictBase) -> TensorDictBase:
-        if self.counters["env_steps"] < self.s.warmup_steps:
+        """Warm-up: uniform random actions for sac; the untrained residual (base plus noise) for residual_sac."""
+        if self.s.loss == "sac" and self.counters["env_steps"] < self.s.warmup_steps:
             return td.set("action", torch.rand(2) * 2 - 1)
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
             return self.actor(td)
@@ -115,9 +116,11 @@ class OffPolicyTrainer:
     def run(self) -> dict:
         s, c = self.s, self.counters
         bar = tqdm(total=s.total_steps, initial=c["env_steps"], desc=s.loss, unit="step", dynamic_ncols=True)
-        td = self.env.reset()
-        episode_return, episode_steps, out = 0.0, 0, None
         try:
+            if s.eval_every and c["env_steps"] == 0:
+                self.logger.evaluation(c, self.evaluate())  # the curve starts at the untrained policy
+            td = self.env.reset()
+            episode_return, episode_steps, out = 0.0, 0, None
             while c["env_steps"] < s.total_steps:
                 td = self.env.step(self.act(td))
                 self.buffer.add(td.select(*KEEP).clone())
@@ -216,6 +219,15 @@ class OffPolicyTrainer:
         shutil.rmtree(self.run_dir / "replay", ignore_errors=True)
         self.buffer = self._new_buffer()
         self.buffer.loads(folder / "replay")
+
+
+def _demo_observations(folder: Path, obs_dim: int) -> torch.Tensor:
+    """The ``observation`` column (``(N, obs_dim)``) of a distillation ``dataset/`` folder: D_demo of Eq. 6."""
+    obs = TensorDict.load_memmap(folder)["observation"]
+    if obs.ndim != 2 or obs.shape[1] != obs_dim or len(obs) == 0:
+        raise SystemExit(f"loss.demo={folder}: observations of shape {tuple(obs.shape)}, the run needs (N, {obs_dim}); "
+                         "use the dataset of a distillation run with the same transforms.stage")  # fmt: skip
+    return obs.clone()
 
 
 def _rng_state() -> dict:

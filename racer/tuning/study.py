@@ -31,7 +31,14 @@ def prepare_storage(url: str) -> str:
 
 
 def storage(url: str) -> optuna.storages.RDBStorage:
-    kwargs = {"connect_args": {"timeout": 60}} if url.startswith("sqlite") else {"pool_size": 1, "max_overflow": 0}
+    """Optuna's RDB storage; a server database gets no connection pool (a worker holds no idle
+    connection between trials, so many machines' workers stay under the server's connection limit)."""
+    if url.startswith("sqlite"):
+        kwargs = {"connect_args": {"timeout": 60}}
+    else:
+        from sqlalchemy.pool import NullPool
+
+        kwargs = {"poolclass": NullPool}
     return optuna.storages.RDBStorage(url, engine_kwargs=kwargs)
 
 

@@ -1,0 +1,130 @@
+"""What the experiment scripts share: running racer's commands as resumable runs, reading their CSVs, tables.
+
+Each experiment is one command that runs several ``python -m racer.*`` jobs,
+each in its own folder under the experiment's output folder. A job that
+finished leaves ``done.json`` there and is skipped when the experiment runs
+again, so an interrupted experiment resumes where it stopped. Jobs run up to
+``jobs`` at a time, each on its own port (TORCS instance). The result is a
+table (``NAME.csv`` and ``NAME.md``, written atomically) and a plot.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
+
+from racer.atomic import write_text  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass
+class Job:
+    """One ``python -m MODULE hydra.run.dir=FOLDER overrides...`` run; ``port`` is set when it starts."""
+
+    name: str
+    module: str
+    overrides: tuple[str, ...]
+    folder: Path = field(default=Path())
+
+
+def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1) -> None:
+    """Run the jobs not yet done (``parallel`` at a time, ports ``port .. port + parallel - 1``).
+
+    Output of each job goes to ``FOLDER/stdout.log``; a failed job stops the
+    experiment with the end of its log and the command to rerun it.
+    """
+    for job in jobs:
+        job.folder = out / job.name
+    todo = [j for j in jobs if not (j.folder / "done.json").is_file()]
+    skipped = len(jobs) - len(todo)
+    if skipped:
+        print(f"{skipped} of {len(jobs)} runs already done in {out} (delete their folders to redo them)")
+    free = list(range(port, port + parallel))
+
+    def run(job: Job) -> None:
+        p = free.pop()
+        try:
+            _run_one(job, p)
+        finally:
+            free.append(p)
+
+    with ThreadPoolExecutor(max_workers=parallel) as pool:
+        for fut in [pool.submit(run, j) for j in todo]:
+            fut.result()
+
+
+def _run_one(job: Job, port: int) -> None:
+    job.folder.mkdir(parents=True, exist_ok=True)
+    cmd = [sys.executable, "-m", job.module, f"hydra.run.dir={job.folder}", f"env.port={port}", *job.overrides]
+    print(f"[{job.name}] started: {' '.join(cmd[1:])}", flush=True)
+    t0 = time.monotonic()
+    with (job.folder / "stdout.log").open("w") as log:
+        rc = subprocess.run(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT).returncode
+    if rc != 0:
+        tail = (job.folder / "stdout.log").read_text()[-2000:]
+        raise SystemExit(f"[{job.name}] failed (exit {rc}); its log ends:\n{tail}\nrerun: {' '.join(cmd)}")
+    minutes = (time.monotonic() - t0) / 60
+    write_text(job.folder / "done.json", json.dumps({"command": cmd, "minutes": round(minutes, 2)}))
+    print(f"[{job.name}] done in {minutes:.1f} min", flush=True)
+
+
+def read_csv(path: Path) -> list[dict]:
+    """The rows of a CSV file; none when the file does not exist (e.g. a run without a finished episode)."""
+    if not Path(path).is_file():
+        return []
+    with Path(path).open() as f:
+        return list(csv.DictReader(f))
+
+
+def number(value) -> float | None:
+    """A CSV cell as a float, or None when it is empty (e.g. no lap)."""
+    return float(value) if value not in ("", None) else None
+
+
+def mean_std(values: list[float]) -> tuple[float, float]:
+    """Mean and sample standard deviation (0 for one value); (nan, nan) for none."""
+    if not values:
+        return math.nan, math.nan
+    m = sum(values) / len(values)
+    var = sum((v - m) ** 2 for v in values) / (len(values) - 1) if len(values) > 1 else 0.0
+    return m, math.sqrt(var)
+
+
+def write_table(rows: list[dict], out: Path, name: str, title: str) -> str:
+    """Write ``NAME.csv`` and ``NAME.md`` (a Markdown table under ``title``) atomically; returns the Markdown."""
+    cols = list(rows[0])
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=cols)
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text(out / f"{name}.csv", buf.getvalue())
+
+    def cell(v) -> str:
+        if isinstance(v, float):
+            return "" if math.isnan(v) else f"{v:.3f}"
+        return "" if v is None else str(v)
+
+    lines = [f"# {title}", "", "| " + " | ".join(cols) + " |", "|" + " --- |" * len(cols)]
+    lines += ["| " + " | ".join(cell(r[c]) for c in cols) + " |" for r in rows]
+    md = "\n".join(lines) + "\n"
+    write_text(out / f"{name}.md", md)
+    return md
+
+
+def save_plot(fig, path: Path) -> None:
+    """Save a matplotlib figure atomically (temporary file in the same folder, then rename)."""
+    from racer.atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, bbox_inches="tight", format=path.suffix.lstrip("."))

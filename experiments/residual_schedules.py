@@ -1,0 +1,103 @@
+"""Residual SAC on a frozen BC base: the per-step schedule against the between-episodes schedule.
+
+    python experiments/residual_schedules.py                 # writes outputs/experiments/residual_schedules/
+    python experiments/residual_schedules.py --steps 20000 --seeds 0 1
+
+First distils the shipped teacher (``conf/teacher/hillclimb.json``) into a BC
+base (``+exp=bc``, its closed-loop lap is the base's figure), then trains
+``+exp=residual_sac`` on it with ``collector=per_step`` (one gradient step
+after every environment step, inside the control loop) and
+``collector=between_episodes`` (the same number of gradient steps, run while
+the car is parked after each episode; seed 004, section 4.3), same seeds,
+same step budget. The anchor's beta decays to 0 over the run (``--steps``).
+Every ``--steps / 10`` steps, and before learning, a deterministic standing-start
+lap is driven (synchronous, fuel and damage 1).
+
+Writes ``residual_schedules.csv|md`` (per run: base lap, lap before learning,
+best and last evaluation lap, clean evaluation laps, episodes, wall minutes)
+and ``residual_schedules.png`` (evaluation lap time and episode return against
+environment steps). Finished runs are kept and skipped on a rerun.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from common import Job, number, read_csv, run_jobs, save_plot, write_table
+
+SCHEDULES = ("per_step", "between_episodes")
+
+
+def base_job(demo_steps: int) -> Job:
+    return Job("base", "racer.train", ("+exp=bc", "teacher_params=conf/teacher/hillclimb.json",
+                                       f"loss.demo_steps={demo_steps}", "loss.epochs=30"))  # fmt: skip
+
+
+def residual_job(base: Path, schedule: str, seed: int, steps: int) -> Job:
+    return Job(f"{schedule}-seed{seed}", "racer.train", (
+        "+exp=residual_sac", f"base={base}", f"collector={schedule}", f"seed={seed}", f"total_steps={steps}",
+        f"loss.beta_steps={steps}", f"eval_every={steps // 10}", f"checkpoint_every={steps // 4}",
+        f"replay.size={steps}", f"collector.warmup_steps={min(5000, steps // 10)}",
+    ))  # fmt: skip
+
+
+def summarise(job: Job, schedule: str, seed: int, base_lap: float | None) -> dict:
+    evals = [number(r["lap_time"]) for r in read_csv(job.folder / "evals.csv")]
+    clean = [t for t in evals if t is not None]
+    episodes = read_csv(job.folder / "episodes.csv")
+    minutes = json.loads((job.folder / "done.json").read_text())["minutes"]
+    return {
+        "schedule": schedule, "seed": seed, "base_lap_s": base_lap, "before_learning_s": evals[0],
+        "best_eval_s": min(clean) if clean else None, "last_eval_s": evals[-1],
+        "clean_evals": f"{len(clean)}/{len(evals)}", "episodes": len(episodes), "wall_min": minutes,
+        "better_than_base": bool(clean and base_lap and min(clean) < base_lap),
+    }  # fmt: skip
+
+
+def plot(runs: list[tuple[str, Job]], base_lap: float | None, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_lap, ax_ret) = plt.subplots(1, 2, figsize=(12, 4.5))
+    for label, job in runs:
+        ev = [(int(r["env_steps"]), number(r["lap_time"])) for r in read_csv(job.folder / "evals.csv")]
+        ax_lap.plot([s for s, t in ev if t], [t for s, t in ev if t], marker="o", label=label)
+        ep = read_csv(job.folder / "episodes.csv")
+        ax_ret.plot([int(r["env_steps"]) for r in ep], [float(r["return"]) for r in ep], marker=".", label=label)
+    if base_lap:
+        ax_lap.axhline(base_lap, color="k", ls="--", label=f"BC base {base_lap:.2f} s")
+    ax_lap.set(xlabel="environment steps", ylabel="deterministic standing-start lap, s", title="evaluation laps")
+    ax_ret.set(xlabel="environment steps", ylabel="episode return", title="training episodes")
+    ax_lap.legend()
+    ax_ret.legend()
+    save_plot(fig, path)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=50_000, help="environment steps per run")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--demo-steps", type=int, default=20_000, help="teacher transitions of the BC base")
+    parser.add_argument("--parallel", type=int, default=2, help="runs at a time (each has its own TORCS)")
+    parser.add_argument("--port", type=int, default=3301)
+    parser.add_argument("--out", type=Path, default=Path("outputs/experiments/residual_schedules"))
+    args = parser.parse_args()
+    out = args.out.resolve()
+    base = base_job(args.demo_steps)
+    run_jobs([base], out, args.port)
+    base_lap = number(read_csv(base.folder / "distill.csv")[-1]["lap_time"])
+    student = base.folder / "student.pt"
+    jobs = [(sch, seed, residual_job(student, sch, seed, args.steps)) for seed in args.seeds for sch in SCHEDULES]
+    run_jobs([j for _, _, j in jobs], out, args.port, args.parallel)
+    rows = [summarise(j, sch, seed, base_lap) for sch, seed, j in jobs]
+    print(write_table(rows, out, "residual_schedules", f"Residual SAC schedules, {args.steps} steps per run"))
+    plot([(f"{sch} seed {seed}", j) for sch, seed, j in jobs], base_lap, out / "residual_schedules.png")
+    print(f"table and plot in {out}")
+
+
+if __name__ == "__main__":
+    main()
