@@ -13,7 +13,7 @@ total_steps: 100000        # environment steps of the whole run
 seed: 0
 resume: null               # a run folder to continue (its last checkpoint)
 checkpoint_every: 5000     # environment steps between checkpoints
-eval_every: 0              # environment steps between deterministic evaluation episodes (0 = never)
+eval_every: 0              # a deterministic evaluation episode at the first episode end after every eval_every steps (0 = never)
 eval_max_ticks: 6000
 base: null                 # residual_sac: the frozen base (a student checkpoint); null = build or reuse one:
 base_build:                # ... by BC from the shipped teacher parameters, cached by its settings

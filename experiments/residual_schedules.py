@@ -10,7 +10,7 @@ after every environment step, inside the control loop) and
 ``collector=between_episodes`` (the same number of gradient steps, run while
 the car is parked after each episode; seed 004, section 4.3), same seeds,
 same step budget. The anchor's beta decays to 0 over the run (``--steps``).
-Every ``--steps / 10`` steps, and before learning, a deterministic standing-start
+Before learning, and at the first episode end after every ``--steps / 10`` steps, a deterministic standing-start
 lap is driven (synchronous, fuel and damage 1).
 
 Writes ``residual_schedules.csv|md`` (per run: base lap, lap before learning,

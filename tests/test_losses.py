@@ -3,6 +3,7 @@
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from racer.losses import BCLoss, LinearDecay, ResidualSACLoss, SACLoss, critical_states
 from racer.models import Student
@@ -48,9 +49,21 @@ def test_sac_networks_and_defaults():
 
 
 def residual_loss(**kw):
+    """A residual actor that has moved off pi_R = 0 (its mean head perturbed), and its loss."""
     base = Student()
     actor = make_residual_actor(student_base(base))
+    with torch.no_grad():
+        actor.module[0][1].module.loc.weight.normal_(0.0, 0.1)
     return base, actor, ResidualSACLoss(actor, make_critic(), **kw)
+
+
+def test_untrained_residual_policy_is_the_base():
+    base = Student()
+    actor = make_residual_actor(student_base(base))
+    td = batch()
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        action = actor(td.clone())["action"]
+    assert torch.equal(action, base(td["observation"]))
 
 
 def grads_of(module):

@@ -46,11 +46,16 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     missing = train(run, port, "+exp=residual_sac", f"base={base}", "total_steps=10", check=False)
     assert missing.returncode != 0 and "loss.demo=" in missing.stdout + missing.stderr  # no D_demo: named
     TensorDict(observation=torch.rand(64, 32), batch_size=[64]).memmap_(tmp_path / "dataset")
-    train(run, port, "+exp=residual_sac", f"base={base}", "total_steps=450", "env.max_ticks=200", "checkpoint_every=0")
+    train(run, port, "+exp=residual_sac", f"base={base}", "total_steps=450", "env.max_ticks=200", "checkpoint_every=0",
+          "eval_every=150", "eval_max_ticks=50")  # fmt: skip
     metrics = rows(run / "metrics.csv")
     assert metrics and float(metrics[-1]["lambda"]) > 0 and float(metrics[-1]["beta_bc"]) > 99
     assert float(metrics[-1]["loss_anchor"]) > 0  # the anchor sees the demonstration states
-    assert rows(run / "episodes.csv")  # between-episodes updates run after each episode
+    episodes = rows(run / "episodes.csv")
+    assert episodes  # between-episodes updates run after each episode
+    evals = [int(r["env_steps"]) for r in rows(run / "evals.csv")]
+    # one before learning, then only at episode ends, so no training episode is cut short
+    assert evals[0] == 0 and len(evals) >= 2 and set(evals[1:]) <= {int(r["env_steps"]) for r in episodes}
 
 
 def test_residual_sac_without_base_builds_and_then_reuses_one(tmp_path, port):

@@ -18,6 +18,7 @@ from racer.models.actor_critic import ACTION_DIM, GaussianHeads, action_spec, fr
 from racer.models.student import HIDDEN
 
 DELTA = (0.15, 0.50)  # steer, accel-brake
+INITIAL_LOG_STD = -1.0  # pre-tanh std 0.37 of the untrained residual: +-0.05 steer, +-0.17 accel-brake typical
 
 
 class ResidualTanhNormal(D.TransformedDistribution):
@@ -47,8 +48,18 @@ class ResidualTanhNormal(D.TransformedDistribution):
 def make_residual_actor(
     base: TensorDictModule, obs_dim: int = 32, delta=DELTA, hidden: tuple[int, ...] = HIDDEN
 ) -> ProbabilisticActor:
-    """A residual SAC actor over a frozen ``base`` (``"observation"`` -> ``"base_action"``)."""
-    heads = TensorDictModule(GaussianHeads(obs_dim, ACTION_DIM, hidden), in_keys=["observation"], out_keys=["loc", "scale"])
+    """A residual SAC actor over a frozen ``base`` (``"observation"`` -> ``"base_action"``).
+
+    The residual starts as pi_R = 0 with a modest spread: its mean head is zero
+    (weights and bias), so the deterministic policy is exactly the base before
+    learning, and its log-std head puts out ``INITIAL_LOG_STD`` everywhere.
+    """
+    net = GaussianHeads(obs_dim, ACTION_DIM, hidden)
+    with torch.no_grad():
+        for layer, bias in ((net.loc, 0.0), (net.log_std, INITIAL_LOG_STD)):
+            layer.weight.zero_()
+            layer.bias.fill_(bias)
+    heads = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
     return ProbabilisticActor(
         TensorDictSequential(frozen(base), heads),
         in_keys={"loc": "loc", "scale": "scale", "base": "base_action"},

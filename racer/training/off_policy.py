@@ -120,7 +120,7 @@ class OffPolicyTrainer:
             if s.eval_every and c["env_steps"] == 0:
                 self.logger.evaluation(c, self.evaluate())  # the curve starts at the untrained policy
             td = self.env.reset()
-            episode_return, episode_steps, out = 0.0, 0, None
+            episode_return, episode_steps, out, eval_due = 0.0, 0, None, False
             while c["env_steps"] < s.total_steps:
                 td = self.env.step(self.act(td))
                 self.buffer.add(td.select(*KEEP).clone())
@@ -136,11 +136,15 @@ class OffPolicyTrainer:
                     self.last_lap = nxt["lap_time"].item()
                     self.logger.lap(c, self.last_lap)
                     bar.set_postfix(last_lap=f"{self.last_lap:.2f} s")
+                eval_due |= bool(s.eval_every) and c["env_steps"] % s.eval_every == 0
                 if nxt["done"].item():
                     c["episodes"] += 1
                     self.logger.episode(c, episode_return, episode_steps, nxt["end_reason"].item())
                     if learning and s.schedule == "between_episodes":
                         out = self.update(episode_steps * s.utd)
+                    if eval_due:  # at an episode's end, so no training episode is cut short
+                        self.logger.evaluation(c, self.evaluate())
+                        eval_due = False
                     episode_return, episode_steps = 0.0, 0
                     td = self.env.reset()
                 else:
@@ -149,10 +153,6 @@ class OffPolicyTrainer:
                     self.logger.losses(c, out, self.q_mean())
                 if s.checkpoint_every and c["env_steps"] % s.checkpoint_every == 0:
                     self.checkpoint()
-                if s.eval_every and c["env_steps"] % s.eval_every == 0:
-                    self.logger.evaluation(c, self.evaluate())
-                    td = self.env.reset()
-                    episode_return, episode_steps = 0.0, 0
             self.checkpoint()
         finally:
             bar.close()
