@@ -54,12 +54,50 @@ from racer.envs.torcs.instance import TorcsInstance
 from racer.envs.torcs_lane import Tick, TorcsEnvConfig, TorcsLane
 from racer.keys import COMMAND, END_REASON, LAP_TIME, SCR, STALE_TICKS
 
-__all__ = ["COMMAND_FIELDS", "TorcsEnv", "TorcsEnvConfig"]
+__all__ = ["COMMAND_FIELDS", "TorcsEnv", "TorcsEnvConfig", "commands_from", "scr_fields"]
 
 COMMAND_FIELDS = ("accel", "brake", "steer", "clutch", "gear")
 _SIZES = list(protocol.SENSOR_FIELDS.values())
 _NAMES = list(protocol.SENSOR_FIELDS)
 _BOUNDS = {"angle": (-math.pi, math.pi), "track": (-1.0, 200.0), "opponents": (0.0, 200.0), "focus": (-1.0, 200.0)}
+
+
+def scr_fields(flats: np.ndarray, batch: torch.Size | tuple = ()) -> TensorDict:
+    """The ``("scr", NAME)`` TensorDict (float32, ``batch + (n,)`` per field) of raw sensor vectors
+    (``flats``: ``batch + (protocol.SENSOR_SIZE,)``)."""
+    fields = torch.from_numpy(flats.astype(np.float32)).split(_SIZES, dim=-1)
+    return TensorDict._new_unsafe(dict(zip(_NAMES, fields)), batch_size=batch)
+
+
+def commands_from(command, n: int) -> list[protocol.Command]:
+    """``n`` SCR commands from a mapping of :data:`COMMAND_FIELDS` (and optionally ``focus``) to tensors
+    holding ``n`` values each, clamped to their ranges; a missing field or a non-finite value is an error."""
+    columns = {}
+    for name in COMMAND_FIELDS:
+        v = command.get(name, None)
+        if v is None:
+            raise KeyError(f"the action lacks ('command', {name!r}); TorcsEnv needs all of {COMMAND_FIELDS}")
+        values = v.reshape(-1).tolist()
+        bad = [x for x in values if not math.isfinite(x)]
+        if bad:
+            raise ValueError(
+                f"action ('command', {name!r}) is {bad[0]}; the policy produced a non-finite value "
+                "(check the policy's weights and inputs for NaN)"
+            )
+        columns[name] = values
+    focus = command.get("focus", None)
+    focus = focus.reshape(-1).tolist() if focus is not None else [360.0] * n
+    return [
+        protocol.Command(
+            accel=min(max(accel, 0.0), 1.0),
+            brake=min(max(brake, 0.0), 1.0),
+            steer=min(max(steer, -1.0), 1.0),
+            clutch=min(max(clutch, 0.0), 1.0),
+            gear=int(round(gear)),
+            focus=f,
+        )
+        for accel, brake, steer, clutch, gear, f in zip(*(columns[k] for k in COMMAND_FIELDS), focus)
+    ]
 
 
 class TorcsEnv(EnvBase):
@@ -155,44 +193,17 @@ class TorcsEnv(EnvBase):
         return self._output([lane.receive() for lane in self.lanes], with_reward=True)
 
     def _commands(self, td: TensorDictBase) -> list[protocol.Command]:
-        """One SCR command per lane from the ``("command", ...)`` entries, clamped to their ranges."""
         command = td.get(COMMAND, None)
         if command is None:
             raise KeyError(
                 f"the action lacks the 'command' entry; TorcsEnv takes the SCR command {COMMAND_FIELDS} under "
                 "'command' (use the driving-aids transform to map a 2-dim policy action to it)"
             )
-        columns = {}
-        for name in COMMAND_FIELDS:
-            v = command.get(name, None)
-            if v is None:
-                raise KeyError(f"the action lacks ('command', {name!r}); TorcsEnv needs all of {COMMAND_FIELDS}")
-            values = v.reshape(-1).tolist()
-            bad = [x for x in values if not math.isfinite(x)]
-            if bad:
-                raise ValueError(
-                    f"action ('command', {name!r}) is {bad[0]}; the policy produced a non-finite value "
-                    "(check the policy's weights and inputs for NaN)"
-                )
-            columns[name] = values
-        focus = command.get("focus", None)
-        focus = focus.reshape(-1).tolist() if focus is not None else [360.0] * len(self.lanes)
-        return [
-            protocol.Command(
-                accel=min(max(accel, 0.0), 1.0),
-                brake=min(max(brake, 0.0), 1.0),
-                steer=min(max(steer, -1.0), 1.0),
-                clutch=min(max(clutch, 0.0), 1.0),
-                gear=int(round(gear)),
-                focus=f,
-            )
-            for accel, brake, steer, clutch, gear, f in zip(*(columns[n] for n in COMMAND_FIELDS), focus)
-        ]
+        return commands_from(command, len(self.lanes))
 
     def _output(self, ticks: list[Tick], with_reward: bool) -> TensorDictBase:
         b = self.batch_size
         flats = ticks[0].obs if not b else np.stack([t.obs for t in ticks])
-        fields = torch.from_numpy(flats.astype(np.float32)).split(_SIZES, dim=-1)
         ints = torch.tensor([[int(t.reason), t.stale] for t in ticks]).reshape(*b, 2)
         floats = torch.tensor([[t.lap_time, t.reward] for t in ticks], dtype=torch.float32).reshape(*b, 2)
         flags = torch.tensor(
@@ -201,7 +212,7 @@ class TorcsEnv(EnvBase):
         ).reshape(*b, 3)  # fmt: skip
         # slices rather than split(): views either way, slicing is the cheaper call
         out = {
-            SCR: TensorDict._new_unsafe(dict(zip(_NAMES, fields)), batch_size=b),
+            SCR: scr_fields(flats, b),
             END_REASON: ints[..., 0:1],
             STALE_TICKS: ints[..., 1:2],
             LAP_TIME: floats[..., 0:1],

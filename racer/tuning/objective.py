@@ -1,7 +1,7 @@
 """One teacher trial: a headless race of the teacher with given parameters, and its score.
 
-A trial drives ``laps`` laps from a standing start through the usual transform
-stack (the aids built from the parameters' own aids knobs) and is scored by
+A trial drives ``laps`` laps from a standing start through the driving aids
+(built from the parameters' own aids knobs, as on every path) and is scored by
 its best clean lap or by its standing-start lap. A car that leaves the track,
 spins, crashes or stops making progress ends the race there (TorcsEnv's
 predicates; the stuck detector is the no-progress bail-out): the lap it was on
@@ -14,13 +14,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from torchrl.envs import TransformedEnv
+from tensordict import TensorDict
 
-from racer.envs import EndReason, RaceConfig, TerminationConfig, TorcsEnv
+from racer.envs import EndReason, RaceConfig, TerminationConfig, TorcsEnvConfig
+from racer.envs.torcs import protocol
+from racer.envs.torcs_env import commands_from, scr_fields
+from racer.envs.torcs_lane import TorcsLane
+from racer.keys import SCR
 from racer.teacher import Teacher, TeacherParams
-from racer.transforms import DrivingAids
+from racer.transforms.aids import ACTION, apply_aids
 
 FAILURE = 1000.0
+_DIST_RACED = protocol.SENSOR_SLICES["distRaced"].start
+_TRACK_POS = protocol.SENSOR_SLICES["trackPos"].start
 SCORES = ("best", "first")
 
 
@@ -67,38 +73,46 @@ class TrialResult:
 
 
 def run_trial(params: TeacherParams, port: int, cond: TrialConditions) -> TrialResult:
-    """Race the teacher once on ``port`` (synchronous server; deterministic)."""
+    """Race the teacher once on ``port`` (synchronous server; deterministic).
+
+    The trial drives a :class:`racer.envs.TorcsLane` (TorcsEnv's core: the same
+    race, reward, lap detection and end predicates) directly, with the teacher
+    and :func:`racer.transforms.aids.apply_aids` (the function behind the
+    DrivingAids transform) on the parameters' own aids: without TorchRL's
+    per-step machinery a trial costs about half (``benchmarks/tune_trial.py``).
+    """
     race = RaceConfig(
         track=cond.track, category=cond.category, car=cond.car, laps=cond.laps + 1, races=1,
         fuel_factor=cond.fuel_factor, damage_factor=cond.damage_factor,
     )  # fmt: skip
     # the race itself is the time limit: the env's 180 s truncation would cut a 3-lap race
-    ending = TerminationConfig(max_ticks=cond.max_ticks)
-    # the teacher reads raw fields: of the stack it needs only the aids (the same ones as every path)
-    env = TransformedEnv(TorcsEnv(port=port, race=race, termination=ending), DrivingAids(params.aids()))
-    teacher = Teacher(params)
+    config = TorcsEnvConfig(race=race, port=port, termination=TerminationConfig(max_ticks=cond.max_ticks))
+    lane = TorcsLane(config, port)
+    teacher, aids = Teacher(params), params.aids()
+    wanted = 1 if cond.score == "first" else cond.laps
     laps: list[float] = []
     failure, distance = None, 0.0
     try:
-        td = env.reset()
+        flat = lane.start_episode()
         for _ in range(cond.max_ticks):
-            td = env.step(teacher(td))
-            nxt = td["next"]
-            distance = nxt["scr", "distRaced"].item()
-            lap = nxt["lap_time"].item()
-            if lap > 0:
-                laps.append(lap)
-                if len(laps) >= (1 if cond.score == "first" else cond.laps):
+            scr = scr_fields(flat)
+            action = teacher(TensorDict._new_unsafe({SCR: scr}, batch_size=()))[ACTION]
+            lane.send(commands_from(apply_aids(action, scr, aids), 1)[0])
+            tick = lane.receive()
+            flat = tick.obs
+            distance = float(flat[_DIST_RACED])
+            if tick.lap_time > 0:
+                laps.append(tick.lap_time)
+                if len(laps) >= wanted:
                     break
-            if (nxt["scr", "trackPos"].abs() > 1).item():
+            if abs(flat[_TRACK_POS]) > 1:
                 failure = "off track"  # a clean lap never leaves the track
                 break
-            if nxt["done"].item():
-                failure = EndReason(nxt["end_reason"].item()).name
+            if tick.reason != EndReason.NONE:
+                failure = tick.reason.name
                 break
-            td = nxt  # the next step starts from this observation (cheaper than step_mdp here)
         else:
             failure = "tick limit"
     finally:
-        env.close()
+        lane.close()
     return TrialResult(laps, failure, distance)

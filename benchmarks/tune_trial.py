@@ -1,0 +1,99 @@
+"""Teacher trials per hour: racer.tune's trial beside the same trial driven through TorchRL's TorcsEnv, in one run.
+
+    python benchmarks/tune_trial.py [--trials 6] [--workers 2] [--laps 3] [--rounds 2]
+
+Both variants race the shipped teacher (``conf/teacher/hillclimb.json``) for a
+``--laps``-lap trial under scoring conditions, synchronous: ``lane`` is
+``racer.tuning.objective.run_trial`` (a TorcsLane driven directly, aids by
+``apply_aids``); ``env`` is the TorchRL path it replaced
+(``TransformedEnv(TorcsEnv, DrivingAids)``, one ``env.step`` per tick). Each
+round runs ``--trials`` trials of one variant on ``--workers`` processes (each
+with its own TORCS instance), then the other, alternating which goes first, so
+both share the machine's noise. Reported: lap times of each (they must
+agree) and trials per hour.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import statistics
+import time
+
+from racer.envs import EndReason, RaceConfig, TerminationConfig, TorcsEnv
+from racer.teacher import Teacher, TeacherParams
+from racer.transforms import DrivingAids
+from racer.tuning.objective import TrialConditions, TrialResult, run_trial
+
+PARAMS = "conf/teacher/hillclimb.json"
+
+
+def env_trial(params: TeacherParams, port: int, cond: TrialConditions) -> TrialResult:
+    """The reference: the same trial through TorchRL (TransformedEnv, env.step per tick)."""
+    from torchrl.envs import TransformedEnv
+
+    race = RaceConfig(laps=cond.laps + 1, races=1, fuel_factor=cond.fuel_factor, damage_factor=cond.damage_factor)
+    env = TransformedEnv(
+        TorcsEnv(port=port, race=race, termination=TerminationConfig(max_ticks=cond.max_ticks)),
+        DrivingAids(params.aids()),
+    )
+    teacher, laps, failure, distance = Teacher(params), [], None, 0.0
+    try:
+        td = env.reset()
+        for _ in range(cond.max_ticks):
+            nxt = env.step(teacher(td))["next"]
+            distance = nxt["scr", "distRaced"].item()
+            if nxt["lap_time"].item() > 0:
+                laps.append(nxt["lap_time"].item())
+                if len(laps) >= cond.laps:
+                    break
+            if nxt["done"].item():
+                failure = EndReason(nxt["end_reason"].item()).name
+                break
+            td = nxt
+    finally:
+        env.close()
+    return TrialResult(laps, failure, distance)
+
+
+def worker(variant: str, port: int, n: int, laps: int, out) -> None:
+    trial = run_trial if variant == "lane" else env_trial
+    params, cond = TeacherParams.load(PARAMS), TrialConditions(laps=laps)
+    out.put([trial(params, port, cond).laps for _ in range(n)])
+
+
+def measure(variant: str, trials: int, workers: int, laps: int, port: int) -> tuple[float, list]:
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    share = [trials // workers + (i < trials % workers) for i in range(workers)]
+    procs = [ctx.Process(target=worker, args=(variant, port + i, share[i], laps, q)) for i in range(workers)]
+    t0 = time.monotonic()
+    for p in procs:
+        p.start()
+    results = [q.get() for _ in procs]
+    for p in procs:
+        p.join()
+    return trials / ((time.monotonic() - t0) / 3600), [lap for r in results for lap in r]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=6, help="trials per variant and round")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--laps", type=int, default=3)
+    parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--port", type=int, default=3801)
+    args = parser.parse_args()
+    rates: dict[str, list[float]] = {"lane": [], "env": []}
+    for r in range(args.rounds):
+        for variant in (("lane", "env") if r % 2 == 0 else ("env", "lane")):
+            rate, laps = measure(variant, args.trials, args.workers, args.laps, args.port)
+            rates[variant].append(rate)
+            print(f"round {r} {variant:4s}: {rate:6.0f} trials/hour; laps of its first trial {[round(x, 3) for x in laps[0]]}",
+                  flush=True)  # fmt: skip
+    lane, env = statistics.mean(rates["lane"]), statistics.mean(rates["env"])
+    print(f"{args.workers} workers, {args.laps}-lap trials: lane {lane:.0f}/h, env {env:.0f}/h -> {lane / env:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
