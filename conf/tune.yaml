@@ -5,6 +5,9 @@ n_trials: 100                                  # trials to add in this run (the 
 workers: null                                  # null = one per CPU core
 port: 3201                                     # worker i uses port + i
 seed: 0
+heartbeat:                                     # a killed worker's trial: silent for grace s -> failed, run again once
+  interval: 10
+  grace: 60
 export: outputs/tune/best_teacher.json         # the best parameters, for teacher.params=FILE
 trial:
   laps: 3

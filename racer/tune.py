@@ -31,7 +31,8 @@ def main(cfg: DictConfig) -> dict:
     workers = cfg.workers or os.cpu_count() or 1
     if cfg.n_trials < 1:
         raise ValueError(f"n_trials={cfg.n_trials}: ask for at least one trial")
-    study = run_study(cfg.storage, cfg.study, cfg.n_trials, workers, cfg.port, cond, cfg.seed)
+    beat = (cfg.heartbeat.interval, cfg.heartbeat.grace)
+    study = run_study(cfg.storage, cfg.study, cfg.n_trials, workers, cfg.port, cond, cfg.seed, beat)
     best = study.best_trial
     params = TeacherParams.from_flat(best.params)
     params.save(Path(cfg.export))

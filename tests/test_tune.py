@@ -1,8 +1,11 @@
 """python -m racer.tune on real TORCS: a small study on SQLite (WAL), resumed, with the best parameters exported."""
 
+import os
+import signal
 import sqlite3
 import subprocess
 import sys
+import time
 
 import optuna
 import pytest
@@ -56,3 +59,38 @@ def test_study_on_postgresql_is_shared_and_resumes(tmp_path, port, postgres_url)
     finished = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     assert len(finished) >= 3 and finished[0].value < 100  # trial 0: the hand-set teacher's lap
     assert TeacherParams.load(tmp_path / "best.json").to_flat() == TeacherParams.from_flat(study.best_params).to_flat()
+
+
+def test_trial_of_a_killed_worker_fails_by_heartbeat_and_runs_again(tmp_path, port):
+    db = tmp_path / "study.db"
+    url = f"sqlite:///{db}"
+    args = [sys.executable, "-m", "racer.tune", f"storage={url}", f"port={port}", "workers=1", "trial.laps=3",
+            "heartbeat.interval=1", "heartbeat.grace=3", f"export={tmp_path / 'best.json'}",
+            f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
+    proc = subprocess.Popen([*args, "n_trials=5"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        running = []
+        while not running and time.monotonic() < deadline:
+            time.sleep(0.5)
+            try:
+                study = optuna.load_study(study_name="racer-teacher", storage=url)
+            except KeyError:  # the study is not created yet
+                continue
+            running = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
+        assert running, "no trial started within 120 s"
+        time.sleep(2.0)  # mid-trial (a 3-lap trial takes several seconds)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # racer.tune, its worker and TORCS: their own process group
+        proc.wait()
+    killed = running[0].number
+    time.sleep(4.0)  # past the grace period
+    again = subprocess.run([*args, "n_trials=1", "trial.laps=1", "trial.score=first"], capture_output=True, text=True,
+                           timeout=300)  # fmt: skip
+    assert again.returncode == 0, again.stdout[-2000:] + again.stderr[-2000:]
+    trials = optuna.load_study(study_name="racer-teacher", storage=url).trials
+    assert trials[killed].state == optuna.trial.TrialState.FAIL
+    retried = [t for t in trials if t.system_attrs.get("failed_trial") == killed]
+    assert retried and retried[0].params == trials[killed].params
+    assert retried[0].state == optuna.trial.TrialState.COMPLETE  # this run's trial was the retry

@@ -4,7 +4,9 @@ Each worker owns one TORCS instance on its own port and pulls trials from the
 shared storage until the study holds ``n_trials`` finished trials. Storage:
 a SQLite file in WAL mode by default (several processes write to it), or any
 Optuna RDB URL (``postgresql://...``) to share one study across machines.
-Studies resume: a second run on the same storage continues the same study.
+Studies resume: a second run on the same storage continues the same study,
+and a trial whose worker was killed is failed by its missing heartbeat and
+run again once.
 """
 
 from __future__ import annotations
@@ -30,16 +32,22 @@ def prepare_storage(url: str) -> str:
     return url
 
 
-def storage(url: str) -> optuna.storages.RDBStorage:
-    """Optuna's RDB storage; a server database gets no connection pool (a worker holds no idle
-    connection between trials, so many machines' workers stay under the server's connection limit)."""
+def storage(url: str, heartbeat: int = 10, grace: int = 60) -> optuna.storages.RDBStorage:
+    """Optuna's RDB storage with heartbeats: a running trial reports every ``heartbeat`` s; one
+    silent for ``grace`` s (its worker was killed) is marked failed when a worker next starts a
+    trial, and run again once with the same parameters. A server database gets no connection
+    pool (a worker holds no idle connection between trials, so many machines' workers stay under
+    the server's connection limit)."""
     if url.startswith("sqlite"):
         kwargs = {"connect_args": {"timeout": 60}}
     else:
         from sqlalchemy.pool import NullPool
 
         kwargs = {"poolclass": NullPool}
-    return optuna.storages.RDBStorage(url, engine_kwargs=kwargs)
+    return optuna.storages.RDBStorage(
+        url, engine_kwargs=kwargs, heartbeat_interval=heartbeat, grace_period=grace,
+        failed_trial_callback=optuna.storages.RetryFailedTrialCallback(max_retry=1),
+    )  # fmt: skip
 
 
 def suggest(trial: optuna.Trial) -> TeacherParams:
@@ -51,10 +59,11 @@ def _finished(study: optuna.Study) -> int:
     return len(study.get_trials(deepcopy=False, states=states))
 
 
-def worker(url: str, name: str, port: int, cond: TrialConditions, n_trials: int, seed: int) -> None:
+def worker(url: str, name: str, port: int, cond: TrialConditions, n_trials: int, seed: int, beat: tuple[int, int]) -> None:
     """Run trials on ``port`` until the study has ``n_trials`` finished ones."""
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.load_study(study_name=name, storage=storage(url), sampler=optuna.samplers.TPESampler(seed=seed))
+    sampler = optuna.samplers.TPESampler(seed=seed)
+    study = optuna.load_study(study_name=name, storage=storage(url, *beat), sampler=sampler)
 
     def objective(trial: optuna.Trial) -> float:
         result = run_trial(suggest(trial), port, cond)
@@ -69,19 +78,23 @@ def worker(url: str, name: str, port: int, cond: TrialConditions, n_trials: int,
 
 def run_study(
     url: str, name: str, n_trials: int, workers: int, port: int, cond: TrialConditions, seed: int = 0,
-    echo=print,
+    beat: tuple[int, int] = (10, 60), echo=print,
 ) -> optuna.Study:  # fmt: skip
-    """Create or resume the study, run ``workers`` processes, and return the study."""
+    """Create or resume the study, run ``workers`` processes, and return the study.
+
+    ``beat`` is (heartbeat interval, grace period) in s, see :func:`storage`.
+    """
     url = prepare_storage(url)
-    study = optuna.create_study(study_name=name, storage=storage(url), direction="minimize", load_if_exists=True)
+    study = optuna.create_study(study_name=name, storage=storage(url, *beat), direction="minimize", load_if_exists=True)
     if not study.trials:  # start the search from the hand-set teacher
         study.enqueue_trial({k: v[0] for k, v in SPACE.items()})
+    optuna.storages.fail_stale_trials(study)  # a killed worker's trial: failed now, its retry queued for this run
     before = _finished(study)
     target = before + n_trials
     t0 = time.monotonic()
     ctx = mp.get_context("spawn")
     procs = [
-        ctx.Process(target=worker, args=(url, name, port + i, cond, target, seed + i), daemon=False)
+        ctx.Process(target=worker, args=(url, name, port + i, cond, target, seed + i, beat), daemon=False)
         for i in range(workers)
     ]
     for p in procs:
