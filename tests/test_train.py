@@ -59,8 +59,7 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
 
 
 def test_residual_sac_without_base_builds_and_then_reuses_one(tmp_path, port):
-    build = ("base_build.demo_steps=400", "base_build.epochs=1", f"base_build.cache={tmp_path / 'bases'}",
-             "eval_max_ticks=100", "+exp=residual_sac", "total_steps=200", "checkpoint_every=0")  # fmt: skip
+    build = ("+exp=residual_sac_smoke", f"base_build.cache={tmp_path / 'bases'}")  # the README's smoke run
     first = train(tmp_path / "r1", port, *build)
     assert "building one by BC" in first.stdout
     built = list((tmp_path / "bases").glob("*/student.pt"))
