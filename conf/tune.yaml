@@ -5,6 +5,7 @@ n_trials: 100                                  # trials to add in this run (the 
 workers: null                                  # null = one per CPU core
 port: 3201                                     # worker i uses port + i
 seed: 0
+start: null                                    # a teacher parameter file: a new study's first trial (null = hand-set)
 heartbeat:                                     # a killed worker's trial: silent for grace s -> failed, run again once
   interval: 10
   grace: 60

@@ -3,6 +3,7 @@
     python -m racer.tune n_trials=200
     python -m racer.tune storage=postgresql://racer@db/racer workers=10
     python -m racer.tune trial.score=first trial.laps=1
+    python -m racer.tune start=conf/teacher/hillclimb.json      # a new study's first trial
     optuna-dashboard sqlite:///outputs/tune/teacher.db
 
 Each worker races the teacher on its own TORCS instance and port; failed laps
@@ -32,7 +33,8 @@ def main(cfg: DictConfig) -> dict:
     if cfg.n_trials < 1:
         raise ValueError(f"n_trials={cfg.n_trials}: ask for at least one trial")
     beat = (cfg.heartbeat.interval, cfg.heartbeat.grace)
-    study = run_study(cfg.storage, cfg.study, cfg.n_trials, workers, cfg.port, cond, cfg.seed, beat)
+    start = TeacherParams.load(cfg.start) if cfg.start else None
+    study = run_study(cfg.storage, cfg.study, cfg.n_trials, workers, cfg.port, cond, cfg.seed, beat, start)
     best = study.best_trial
     params = TeacherParams.from_flat(best.params)
     params.save(Path(cfg.export))

@@ -50,14 +50,15 @@ def test_study_on_postgresql_is_shared_and_resumes(tmp_path, port, postgres_url)
     """storage=postgresql://...: two runs (two workers, then one) add to one study on a real server."""
     name = f"racer-pg-{tmp_path.name}"
     args = [sys.executable, "-m", "racer.tune", f"storage={postgres_url}", f"study={name}", f"port={port}",
-            "trial.laps=1", "trial.score=first", f"export={tmp_path / 'best.json'}", f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
+            "trial.laps=1", "trial.score=first", f"export={tmp_path / 'best.json'}", f"hydra.run.dir={tmp_path / 'run'}",
+            "start=conf/teacher/hillclimb.json"]  # fmt: skip
     first = subprocess.run([*args, "workers=2", "n_trials=2"], capture_output=True, text=True, timeout=300)
     assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
     again = subprocess.run([*args, "workers=1", "n_trials=1"], capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stdout[-2000:] + again.stderr[-2000:]
     study = optuna.load_study(study_name=name, storage=postgres_url)
     finished = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    assert len(finished) >= 3 and finished[0].value < 100  # trial 0: the hand-set teacher's lap
+    assert len(finished) >= 3 and finished[0].value == pytest.approx(84.768, abs=0.01)  # trial 0: start= (hill-climb)
     assert TeacherParams.load(tmp_path / "best.json").to_flat() == TeacherParams.from_flat(study.best_params).to_flat()
 
 

@@ -78,16 +78,17 @@ def worker(url: str, name: str, port: int, cond: TrialConditions, n_trials: int,
 
 def run_study(
     url: str, name: str, n_trials: int, workers: int, port: int, cond: TrialConditions, seed: int = 0,
-    beat: tuple[int, int] = (10, 60), echo=print,
+    beat: tuple[int, int] = (10, 60), start: TeacherParams | None = None, echo=print,
 ) -> optuna.Study:  # fmt: skip
     """Create or resume the study, run ``workers`` processes, and return the study.
 
-    ``beat`` is (heartbeat interval, grace period) in s, see :func:`storage`.
+    ``beat`` is (heartbeat interval, grace period) in s, see :func:`storage`;
+    ``start`` is the first trial of a new study (default: the hand-set teacher).
     """
     url = prepare_storage(url)
     study = optuna.create_study(study_name=name, storage=storage(url, *beat), direction="minimize", load_if_exists=True)
-    if not study.trials:  # start the search from the hand-set teacher
-        study.enqueue_trial({k: v[0] for k, v in SPACE.items()})
+    if not study.trials:  # start the search from the given point (default: the hand-set teacher)
+        study.enqueue_trial((start or TeacherParams()).to_flat())
     optuna.storages.fail_stale_trials(study)  # a killed worker's trial: failed now, its retry queued for this run
     before = _finished(study)
     target = before + n_trials
