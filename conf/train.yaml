@@ -16,10 +16,12 @@ checkpoint_every: 5000     # environment steps between checkpoints
 eval_every: 0              # a deterministic evaluation episode at the first episode end after every eval_every steps (0 = never)
 eval_max_ticks: 6000
 base: null                 # residual_sac: the frozen base (a student checkpoint); null = build or reuse one:
-base_build:                # ... by BC from the shipped teacher parameters, cached by its settings
+base_build:                # ... by DAgger from the shipped teacher parameters, cached by its settings
   teacher_params: conf/teacher/hillclimb.json
   demo_steps: 20000
   epochs: 30
+  iterations: 2            # DAgger iterations after BC (0 = BC only)
+  steps_per_iter: 5000
   cache: null              # null = ~/.cache/racer/bases
 teacher_params: null       # bc / dagger / da_rb: the teacher's parameter file (null = hand-set defaults)
 

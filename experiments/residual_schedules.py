@@ -3,8 +3,10 @@
     python experiments/residual_schedules.py                 # writes outputs/experiments/residual_schedules/
     python experiments/residual_schedules.py --steps 20000 --seeds 0 1
 
-First distils the shipped teacher (``conf/teacher/hillclimb.json``) into a BC
-base (``+exp=bc``, its closed-loop lap is the base's figure), then trains
+First distils the shipped teacher (``conf/teacher/hillclimb.json``) into a
+DAgger base (``+exp=dagger``, 2 iterations; its last closed-loop lap is the
+base's figure: a BC-only base is fragile off its demonstrations and crashes
+under exploration noise), then trains
 ``+exp=residual_sac`` on it with ``collector=per_step`` (one gradient step
 after every environment step, inside the control loop) and
 ``collector=between_episodes`` (the same number of gradient steps, run while
@@ -31,8 +33,10 @@ SCHEDULES = ("per_step", "between_episodes")
 
 
 def base_job(demo_steps: int) -> Job:
-    return Job("base", "racer.train", ("+exp=bc", "teacher_params=conf/teacher/hillclimb.json",
-                                       f"loss.demo_steps={demo_steps}", "loss.epochs=30"))  # fmt: skip
+    return Job("base", "racer.train", (
+        "+exp=dagger", "teacher_params=conf/teacher/hillclimb.json", f"loss.demo_steps={demo_steps}", "loss.epochs=30",
+        "loss.iterations=2", "loss.steps_per_iter=5000",
+    ))  # fmt: skip
 
 
 def residual_job(base: Path, schedule: str, seed: int, steps: int) -> Job:
@@ -69,7 +73,7 @@ def plot(runs: list[tuple[str, Job]], base_lap: float | None, path: Path) -> Non
         ep = read_csv(job.folder / "episodes.csv")
         ax_ret.plot([int(r["env_steps"]) for r in ep], [float(r["return"]) for r in ep], marker=".", label=label)
     if base_lap:
-        ax_lap.axhline(base_lap, color="k", ls="--", label=f"BC base {base_lap:.2f} s")
+        ax_lap.axhline(base_lap, color="k", ls="--", label=f"DAgger base {base_lap:.2f} s")
     ax_lap.set(xlabel="environment steps", ylabel="deterministic standing-start lap, s", title="evaluation laps")
     ax_ret.set(xlabel="environment steps", ylabel="episode return", title="training episodes")
     ax_lap.legend()
@@ -81,7 +85,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=50_000, help="environment steps per run")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--demo-steps", type=int, default=20_000, help="teacher transitions of the BC base")
+    parser.add_argument("--demo-steps", type=int, default=20_000, help="teacher transitions of the base")
     parser.add_argument("--parallel", type=int, default=2, help="runs at a time (each has its own TORCS)")
     parser.add_argument("--port", type=int, default=3301)
     parser.add_argument("--out", type=Path, default=Path("outputs/experiments/residual_schedules"))

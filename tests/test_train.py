@@ -61,7 +61,7 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
 def test_residual_sac_without_base_builds_and_then_reuses_one(tmp_path, port):
     build = ("+exp=residual_sac_smoke", f"base_build.cache={tmp_path / 'bases'}")  # the README's smoke run
     first = train(tmp_path / "r1", port, *build)
-    assert "building one by BC" in first.stdout
+    assert "building one by distilling" in first.stdout
     built = list((tmp_path / "bases").glob("*/student.pt"))
     assert len(built) == 1 and Student.load(built[0]).aids["upshift_rpm"] != 17800.0  # the shipped teacher's aids
     second = train(tmp_path / "r2", port, *build)

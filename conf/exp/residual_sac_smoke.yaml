@@ -1,6 +1,6 @@
 # @package _global_
 # A minute-long smoke run of the main job: +exp=residual_sac_smoke
-# (a tiny base of 400 teacher steps, cached apart from the real one, then 300 residual steps).
+# (a tiny BC base of 400 teacher steps, cached apart from the real one, then 300 residual steps).
 defaults:
   - residual_sac
 total_steps: 300
@@ -13,3 +13,4 @@ replay:
 base_build:
   demo_steps: 400
   epochs: 1
+  iterations: 0

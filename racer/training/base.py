@@ -1,4 +1,4 @@
-"""The automatic base of ``+exp=residual_sac``: a BC student of the shipped teacher, built once and cached.
+"""The automatic base of ``+exp=residual_sac``: a DAgger student of the shipped teacher, built once and cached.
 
 The cache key is a hash of everything that shapes the student: the teacher's
 parameter file, the build settings, the race and the aids overrides. A build
@@ -41,7 +41,7 @@ def ensure_base(cfg: DictConfig) -> Path:
     if student.is_file():
         print(f"reusing the cached base {student}")
         return student
-    print(f"no base given: building one by BC of {cfg.base_build.teacher_params} into {folder} (once)")
+    print(f"no base given: building one by distilling {cfg.base_build.teacher_params} into {folder} (once)")
     with atomic_dir(folder) as tmp:
         ImitationTrainer(base_build_settings(cfg), tmp).run()
     return student

@@ -111,15 +111,16 @@ def imitation_settings_from(cfg: DictConfig) -> ImitationSettings:
 
 
 def base_build_settings(cfg: DictConfig) -> ImitationSettings:
-    """BC of the shipped teacher, the automatic base of residual_sac (``cfg.base_build``)."""
+    """DAgger (BC when ``iterations`` is 0) of the shipped teacher, the automatic base of residual_sac
+    (``cfg.base_build``)."""
     from racer.teacher import TeacherParams
 
     b = cfg.base_build
     teacher = TeacherParams.load(b.teacher_params)
     env, transforms = _env_and_transforms(cfg, teacher.aids())
     return ImitationSettings(
-        env=env, transforms=transforms, mode="bc", teacher_params=Path(b.teacher_params), demo_steps=b.demo_steps,
-        iterations=0, steps_per_iter=0, mix=0.5, alpha=0.5, criterion="brake", epochs=b.epochs, batch_size=1024,
+        env=env, transforms=transforms, mode="dagger", teacher_params=Path(b.teacher_params), demo_steps=b.demo_steps,
+        iterations=b.iterations, steps_per_iter=b.steps_per_iter, mix=0.5, alpha=0.5, criterion="brake", epochs=b.epochs, batch_size=1024,
         lr=1e-3, val_fraction=0.2, patience=10, corner_weight=4.0, steer_noise=cfg.transforms.steer_noise,
         lap_max_ticks=cfg.eval_max_ticks,
     )  # fmt: skip
