@@ -10,6 +10,7 @@ table (``NAME.csv`` and ``NAME.md``, written atomically) and a plot.
 
 from __future__ import annotations
 
+import argparse
 import csv
 import io
 import json
@@ -37,6 +38,15 @@ class Job:
     module: str
     overrides: tuple[str, ...]
     folder: Path = field(default=Path())
+
+
+def arguments(doc: str, name: str, port: int) -> argparse.ArgumentParser:
+    """The options every experiment has: ``--parallel``, ``--port``, ``--out`` (``outputs/experiments/NAME``)."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--parallel", type=int, default=2, help="runs at a time (each with its own TORCS instance)")
+    parser.add_argument("--port", type=int, default=port, help="UDP port of the first run's TORCS")
+    parser.add_argument("--out", type=Path, default=Path("outputs/experiments") / name, help="the experiment's folder")
+    return parser
 
 
 def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1) -> None:

@@ -19,10 +19,9 @@ kept and skipped on a rerun.
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
-from common import Job, mean_std, number, read_csv, run_jobs, save_plot, write_table
+from common import Job, arguments, mean_std, number, read_csv, run_jobs, save_plot, write_table
 
 NOISE = (0.15, 0.0)
 
@@ -66,13 +65,10 @@ def plot(rows: list[dict], path: Path) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = arguments(__doc__, "copycat", 3501)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--demo-steps", type=int, default=20_000)
     parser.add_argument("--epochs", type=int, default=30)
-    parser.add_argument("--parallel", type=int, default=2)
-    parser.add_argument("--port", type=int, default=3501)
-    parser.add_argument("--out", type=Path, default=Path("outputs/experiments/copycat"))
     args = parser.parse_args()
     out = args.out.resolve()
     runs = [(noise, seed, job(noise, seed, args.demo_steps, args.epochs)) for seed in args.seeds for noise in NOISE]

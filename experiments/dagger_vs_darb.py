@@ -18,10 +18,9 @@ are kept and skipped on a rerun.
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
-from common import Job, mean_std, number, read_csv, run_jobs, save_plot, write_table
+from common import Job, arguments, mean_std, number, read_csv, run_jobs, save_plot, write_table
 
 METHODS = ("dagger", "da_rb")
 
@@ -75,15 +74,12 @@ def plot(stages: dict[str, list[list[dict]]], path: Path) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = arguments(__doc__, "dagger_vs_darb", 3601)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--demo-steps", type=int, default=20_000)
     parser.add_argument("--iterations", type=int, default=3)
     parser.add_argument("--steps-per-iter", type=int, default=5_000)
     parser.add_argument("--epochs", type=int, default=30)
-    parser.add_argument("--parallel", type=int, default=2)
-    parser.add_argument("--port", type=int, default=3601)
-    parser.add_argument("--out", type=Path, default=Path("outputs/experiments/dagger_vs_darb"))
     args = parser.parse_args()
     out = args.out.resolve()
     jobs = {m: [job(m, seed, args) for seed in args.seeds] for m in METHODS}

@@ -18,11 +18,10 @@ gear against distance for each schedule). Finished runs are kept and skipped.
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
-from common import Job, run_jobs, save_plot, write_table
+from common import Job, arguments, run_jobs, save_plot, write_table
 
 from racer.teacher import TeacherParams
 from racer.transforms import AidsConfig
@@ -70,12 +69,9 @@ def plot(runs: list[tuple[str, Job]], path: Path) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = arguments(__doc__, "gear_schedule", 3401)
     parser.add_argument("--teacher", type=Path, default=Path("conf/teacher/hillclimb.json"))
     parser.add_argument("--laps", type=int, default=1)
-    parser.add_argument("--port", type=int, default=3401)
-    parser.add_argument("--parallel", type=int, default=2)
-    parser.add_argument("--out", type=Path, default=Path("outputs/experiments/gear_schedule"))
     args = parser.parse_args()
     out = args.out.resolve()
     teacher = args.teacher.resolve()

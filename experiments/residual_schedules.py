@@ -23,11 +23,10 @@ environment steps). Finished runs are kept and skipped on a rerun.
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
-from common import Job, number, read_csv, run_jobs, save_plot, write_table
+from common import Job, arguments, number, read_csv, run_jobs, save_plot, write_table
 
 SCHEDULES = ("per_step", "between_episodes")
 
@@ -82,13 +81,10 @@ def plot(runs: list[tuple[str, Job]], base_lap: float | None, path: Path) -> Non
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=50_000, help="environment steps per run")
+    parser = arguments(__doc__, "residual_schedules", 3301)
+    parser.add_argument("--steps", type=int, default=40_000, help="environment steps per run")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--demo-steps", type=int, default=20_000, help="teacher transitions of the base")
-    parser.add_argument("--parallel", type=int, default=2, help="runs at a time (each has its own TORCS)")
-    parser.add_argument("--port", type=int, default=3301)
-    parser.add_argument("--out", type=Path, default=Path("outputs/experiments/residual_schedules"))
     args = parser.parse_args()
     out = args.out.resolve()
     base = base_job(args.demo_steps)

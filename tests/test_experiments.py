@@ -1,0 +1,40 @@
+"""The experiment scripts: their shared helpers, and one whole experiment on real TORCS (the gear schedule)."""
+
+import csv
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "experiments"))
+
+from common import mean_std, number, write_table  # noqa: E402
+
+
+def test_table_helpers(tmp_path):
+    assert mean_std([1.0, 3.0]) == (2.0, pytest.approx(math.sqrt(2.0)))
+    assert mean_std([5.0]) == (5.0, 0.0) and all(math.isnan(v) for v in mean_std([]))
+    assert number("") is None and number("84.5") == 84.5
+    md = write_table([{"a": 1, "b": 0.12345, "c": None}, {"a": 2, "b": math.nan, "c": "x"}], tmp_path, "t", "T")
+    assert "| 1 | 0.123 |  |" in md and "| 2 |  | x |" in md
+    assert (tmp_path / "t.md").read_text() == md
+    assert [r["a"] for r in csv.DictReader((tmp_path / "t.csv").open())] == ["1", "2"]
+    assert not list(tmp_path.glob(".*"))  # no temporary files left behind
+
+
+@pytest.mark.torcs
+def test_gear_schedule_experiment_finds_the_short_shift_cost_and_resumes(tmp_path, port):
+    cmd = [sys.executable, str(ROOT / "experiments" / "gear_schedule.py"), f"--out={tmp_path}", f"--port={port}"]
+    first = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
+    rows = {r["upshift_rpm"]: r for r in csv.DictReader((tmp_path / "gear_schedule.csv").open())}
+    short, proper = rows["8200"], rows["17800"]
+    assert short["outcome"] == proper["outcome"] == "complete"
+    assert float(short["first_lap_s"]) > float(proper["first_lap_s"]) + 2  # short-shifting costs seconds
+    assert float(short["top_speed_kmh"]) < float(proper["top_speed_kmh"])
+    assert (tmp_path / "gear_schedule.png").stat().st_size > 10_000
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert again.returncode == 0 and "3 of 3 runs already done" in again.stdout
