@@ -1,8 +1,9 @@
-# python -m racer.evaluate [policy=teacher|checkpoint|simple] [checkpoint=PATH] [key=value ...]
+# python -m racer.evaluate [policy=teacher|checkpoint|simple|run] [checkpoint=PATH] [run=DIR] [key=value ...]
 # Standing-start laps under scoring conditions (fuel and damage factor 1, the
 # standard 10 ms reply timeout) on corkscrew with car1-ow1 by default.
-policy: teacher            # teacher | checkpoint | simple
+policy: teacher            # teacher | checkpoint | simple | run
 checkpoint: null           # a student checkpoint, for policy=checkpoint
+run: null                  # a racer.train sac / residual_sac run folder, for policy=run (its last checkpoint)
 teacher:
   params: null             # JSON of teacher parameters (e.g. the Optuna export); null = hand-set defaults
 laps: 1

@@ -3,6 +3,7 @@
     python -m racer.evaluate                                  # the analytic teacher, defaults
     python -m racer.evaluate teacher.params=best.json laps=3
     python -m racer.evaluate policy=checkpoint checkpoint=runs/bc/student.pt
+    python -m racer.evaluate policy=run run=outputs/train/2026-12-13_16-00-00    # a sac / residual_sac run
     python -m racer.evaluate race.track=g-track-1 +aids.upshift_rpm=8200 +aids.downshift_rpm=4500
 
 Prints each lap's time, top speed, damage and time off track, and writes
@@ -24,7 +25,7 @@ from racer.envs import Opponent, RaceConfig, TorcsEnvConfig
 from racer.evaluation import run_laps
 from racer.transforms import AidsConfig, TransformsConfig
 
-POLICIES = ("teacher", "checkpoint", "simple")
+POLICIES = ("teacher", "checkpoint", "simple", "run")
 
 
 def teacher_params(cfg: DictConfig):
@@ -59,10 +60,17 @@ def make_policy(cfg: DictConfig):
             return td.set(ACTION, torch.cat([command["steer"], command["accel"] - command["brake"]], dim=-1))
 
         return simple
+    if cfg.policy == "run":
+        if not cfg.run:
+            raise ValueError("policy=run needs run=DIR (the folder of a racer.train sac or residual_sac run)")
+        from racer.training.run_policy import RunPolicy
+
+        return RunPolicy(cfg.run)
     raise ValueError(f"policy={cfg.policy!r}: choose one of {POLICIES}")
 
 
-def configs(cfg: DictConfig) -> tuple[TorcsEnvConfig, TransformsConfig]:
+def configs(cfg: DictConfig, policy=None) -> tuple[TorcsEnvConfig, TransformsConfig]:
+    """The race and the transform stack; ``policy`` is :func:`make_policy`'s (a trained run brings its own aids)."""
     race = OmegaConf.to_container(cfg.race, resolve=True)
     race["opponents"] = tuple(Opponent(**o) for o in race.get("opponents", []))
     env = TorcsEnvConfig(
@@ -70,8 +78,11 @@ def configs(cfg: DictConfig) -> tuple[TorcsEnvConfig, TransformsConfig]:
     )
     # one AidsConfig: the defaults, then the teacher's tuned knobs (shift points, traction,
     # ABS, launch) when a teacher runs, or the aids a student was trained through, then
-    # the command line's aids.* overrides
-    if cfg.policy == "teacher":
+    # the command line's aids.* overrides; a trained run also brings its observation stage
+    stage = cfg.stage
+    if cfg.policy == "run":
+        base, stage = policy.settings.transforms.aids, policy.settings.transforms.stage
+    elif cfg.policy == "teacher":
         base = teacher_params(cfg).aids()
     elif cfg.policy == "checkpoint" and cfg.checkpoint:
         from racer.models import Student
@@ -80,16 +91,17 @@ def configs(cfg: DictConfig) -> tuple[TorcsEnvConfig, TransformsConfig]:
     else:
         base = AidsConfig()
     aids = base.with_overrides(**OmegaConf.to_container(cfg.aids, resolve=True))
-    return env, TransformsConfig(aids=aids, stage=cfg.stage)
+    return env, TransformsConfig(aids=aids, stage=stage)
 
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
     out_dir = Path(HydraConfig.get().runtime.output_dir)
-    env_config, transforms = configs(cfg)
-    label = cfg.policy if cfg.policy != "checkpoint" else f"checkpoint {cfg.checkpoint}"
+    policy = make_policy(cfg)
+    env_config, transforms = configs(cfg, policy)
+    label = {"checkpoint": f"checkpoint {cfg.checkpoint}", "run": f"run {cfg.run}"}.get(cfg.policy, cfg.policy)
     summary = run_laps(
-        make_policy(cfg), env_config, transforms, out_dir, laps=cfg.laps, max_ticks=cfg.max_ticks,
+        policy, env_config, transforms, out_dir, laps=cfg.laps, max_ticks=cfg.max_ticks,
         telemetry_format=cfg.telemetry.format, plots=cfg.telemetry.plots,
         reference=Path(cfg.reference) if cfg.reference else None, label=label,
     )  # fmt: skip

@@ -10,7 +10,7 @@
 Presets (``conf/exp/``): ``sac``, ``residual_sac``, ``bc``, ``dagger``, ``da_rb``
 (the last three distil the teacher into ``student.pt``, the base of residual_sac). Config groups: env,
 transforms, model, loss, collector, replay, logger. Each run writes into its
-Hydra folder: CSV logs (metrics, episodes, laps, evals), ``checkpoint/``
+Hydra folder: ``config.yaml`` (the resolved configuration), CSV logs (metrics, episodes, laps, evals), ``checkpoint/``
 (networks, optimisers, replay buffer, counters, random states; atomic) and
 the memmap replay storage.
 """
@@ -24,7 +24,9 @@ import hydra
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
+
+from racer.atomic import write_text
 
 from racer.training.base import ensure_base
 from racer.training.config import IMITATION, imitation_settings_from, settings_from
@@ -47,6 +49,8 @@ def main(cfg: DictConfig) -> dict:
     if cfg.loss.name == "residual_sac" and not cfg.base:
         cfg.base = str(ensure_base(cfg))
     trainer = OffPolicyTrainer(settings_from(cfg), run_dir)
+    if not cfg.resume:  # the resolved configuration (base included): racer.evaluate policy=run reads it
+        write_text(run_dir / "config.yaml", OmegaConf.to_yaml(cfg))
     if cfg.resume:
         trainer.restore()
         print(f"resumed {run_dir} at {trainer.counters['env_steps']} steps, {len(trainer.buffer)} transitions")

@@ -1,6 +1,7 @@
 """python -m racer.train on real TORCS: smoke runs of the presets, a killed run resumed, a sweep, the base check."""
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -12,6 +13,7 @@ import torch
 from tensordict import TensorDict
 
 from racer.models import Student
+from racer.transforms import AidsConfig
 
 pytestmark = pytest.mark.torcs
 SMALL = ("collector.warmup_steps=150", "replay.size=5000", "logger.log_every=50")
@@ -41,7 +43,7 @@ def test_sac_smoke_run(tmp_path, port):
 
 def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     base = tmp_path / "student.pt"
-    Student().save(base)
+    Student(aids=AidsConfig(upshift_rpm=17000.0).to_dict()).save(base)
     run = tmp_path / "residual"
     missing = train(run, port, "+exp=residual_sac", f"base={base}", "total_steps=10", check=False)
     assert missing.returncode != 0 and "loss.demo=" in missing.stdout + missing.stderr  # no D_demo: named
@@ -56,6 +58,15 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     evals = [int(r["env_steps"]) for r in rows(run / "evals.csv")]
     # one before learning, then only at episode ends, so no training episode is cut short
     assert evals[0] == 0 and len(evals) >= 2 and set(evals[1:]) <= {int(r["env_steps"]) for r in episodes}
+    # the trained run drives racer.evaluate as a deterministic policy, through the base's aids
+    out = tmp_path / "eval"
+    cmd = [sys.executable, "-m", "racer.evaluate", f"hydra.run.dir={out}", f"env.port={port}", "env.timeout_us=0",
+           "policy=run", f"run={run}", "max_ticks=100", "telemetry.plots=false"]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["policy"] == f"run {run}" and summary["ticks"] > 0
+    assert summary["aids"]["upshift_rpm"] == 17000.0
 
 
 def test_residual_sac_without_base_builds_and_then_reuses_one(tmp_path, port):
@@ -125,7 +136,6 @@ def test_distillation_presets_smoke(tmp_path, port, preset):
 
 def test_one_aids_configuration_from_teacher_to_student_to_evaluation(tmp_path, port):
     """The teacher's tuned shift point reaches the data collection, the student's checkpoint and its evaluation."""
-    import json
 
     params = tmp_path / "teacher.json"
     params.write_text(json.dumps({"upshift_rpm": 17000.0}))

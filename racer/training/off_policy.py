@@ -24,6 +24,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+from torchrl.modules import ProbabilisticActor
 from tqdm import tqdm
 
 from racer.atomic import atomic_dir
@@ -38,6 +39,21 @@ from racer.transforms.observation import SIZES
 
 KEEP = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"), ("next", "terminated"))
 SCHEDULES = ("per_step", "between_episodes")
+
+
+def build_actor_and_loss(s) -> tuple[ProbabilisticActor, SACLoss]:
+    """The actor (SAC, or residual on the frozen base ``s.base``) and its loss, from a run's settings."""
+    obs_dim = SIZES[s.transforms.stage]
+    critic = make_critic(obs_dim, s.hidden)
+    if s.loss == "residual_sac":
+        actor = make_residual_actor(student_base(Student.load(s.base)), obs_dim, s.delta, s.hidden)
+        loss = ResidualSACLoss(
+            actor, critic, alpha_n=s.alpha_n, beta=LinearDecay(s.beta_start, 0.0, s.beta_steps), gamma=s.gamma,
+            alpha_init=s.alpha_init, fixed_alpha=s.fixed_alpha,
+        )  # fmt: skip
+        return actor, loss
+    actor = make_actor(obs_dim, s.hidden)
+    return actor, SACLoss(actor, critic, gamma=s.gamma, alpha_init=s.alpha_init, fixed_alpha=s.fixed_alpha)
 
 
 class OffPolicyTrainer:
@@ -56,17 +72,7 @@ class OffPolicyTrainer:
         self.env = TransformedEnv(TorcsEnv(s.env), build_transforms(s.transforms))
         self.env.transform.train()
         obs_dim = SIZES[s.transforms.stage]
-        critic = make_critic(obs_dim, s.hidden)
-        if s.loss == "residual_sac":
-            base = student_base(Student.load(s.base))
-            self.actor = make_residual_actor(base, obs_dim, s.delta, s.hidden)
-            self.loss = ResidualSACLoss(
-                self.actor, critic, alpha_n=s.alpha_n, beta=LinearDecay(s.beta_start, 0.0, s.beta_steps),
-                gamma=s.gamma, alpha_init=s.alpha_init, fixed_alpha=s.fixed_alpha,
-            )  # fmt: skip
-        else:
-            self.actor = make_actor(obs_dim, s.hidden)
-            self.loss = SACLoss(self.actor, critic, gamma=s.gamma, alpha_init=s.alpha_init, fixed_alpha=s.fixed_alpha)
+        self.actor, self.loss = build_actor_and_loss(s)
         self.updater = soft_update(self.loss, s.tau)
         self.optimisers = {
             "actor": torch.optim.Adam(self.loss.actor_network_params.values(True, True), lr=s.lr),
