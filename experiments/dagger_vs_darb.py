@@ -56,19 +56,22 @@ def plot(stages: dict[str, list[list[dict]]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
+    laps = [number(s["lap_time"]) for runs in stages.values() for run in runs for s in run]
+    floor = min((v for v in laps if v is not None), default=80.0) - 0.6  # where a failed attempt is drawn
     for k, (method, runs) in enumerate(stages.items()):
         for seed, run in enumerate(runs):
             x = [i + 0.08 * (k - 0.5) for i in range(len(run))]
             y = [number(s["lap_time"]) for s in run]
             ax.plot(x, [v if v is not None else float("nan") for v in y], marker="o", color=f"C{k}", alpha=0.6,
                     label=method if seed == 0 else None)  # fmt: skip
-            for xi, yi, s in zip(x, y, run):
-                if yi is None:
-                    ax.annotate(f"{float(s['distance']):.0f} m", (xi, ax.get_ylim()[0]), color=f"C{k}", fontsize=7)
-                    ax.scatter([xi], [ax.get_ylim()[0]], marker="x", color=f"C{k}")
+            fails = [(xi, s) for xi, yi, s in zip(x, y, run) if yi is None]
+            ax.scatter([xi for xi, _ in fails], [floor] * len(fails), marker="x", color=f"C{k}")
+            for xi, s in fails:
+                ax.annotate(f"{float(s['distance']):.0f} m", (xi, floor), xytext=(3, -10 - 8 * seed),
+                            textcoords="offset points", color=f"C{k}", fontsize=6)  # fmt: skip
     ax.set_xticks(range(len(runs[0])), [s["stage"].split()[-1] if " " in s["stage"] else "bc" for s in runs[0]])
     ax.set(xlabel="stage (bc, then iteration)", ylabel="closed-loop standing-start lap, s",
-           title="DAgger against DA-RB, one line per seed (x: no lap)")  # fmt: skip
+           title="DAgger against DA-RB, one line per seed (x at the bottom: no lap, metres driven)")  # fmt: skip
     ax.legend()
     save_plot(fig, path)
 
