@@ -129,7 +129,7 @@ def write_table(rows: list[dict], out: Path, name: str, title: str) -> str:
 
     def cell(v) -> str:
         if isinstance(v, float):
-            return "" if math.isnan(v) else f"{v:.3f}"
+            return "" if math.isnan(v) else f"{v:.5g}"
         return "" if v is None else str(v)
 
     lines = [f"# {title}", "", "| " + " | ".join(cols) + " |", "|" + " --- |" * len(cols)]

@@ -18,8 +18,8 @@ def test_table_helpers(tmp_path):
     assert mean_std([1.0, 3.0]) == (2.0, pytest.approx(math.sqrt(2.0)))
     assert mean_std([5.0]) == (5.0, 0.0) and all(math.isnan(v) for v in mean_std([]))
     assert number("") is None and number("84.5") == 84.5
-    md = write_table([{"a": 1, "b": 0.12345, "c": None}, {"a": 2, "b": math.nan, "c": "x"}], tmp_path, "t", "T")
-    assert "| 1 | 0.123 |  |" in md and "| 2 |  | x |" in md
+    md = write_table([{"a": 1, "b": 0.123456, "c": None}, {"a": 2, "b": math.nan, "c": "x"}], tmp_path, "t", "T")
+    assert "| 1 | 0.12346 |  |" in md and "| 2 |  | x |" in md
     assert (tmp_path / "t.md").read_text() == md
     assert [r["a"] for r in csv.DictReader((tmp_path / "t.csv").open())] == ["1", "2"]
     assert not list(tmp_path.glob(".*"))  # no temporary files left behind
