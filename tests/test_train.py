@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 import torch
@@ -25,6 +26,15 @@ def train(run_dir, port, *overrides, check=True, timeout=300):
     if check:
         assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return proc
+
+
+def evaluate(out, port, *overrides):
+    """``python -m racer.evaluate`` for 100 synchronous ticks into ``out``; returns its summary.json."""
+    cmd = [sys.executable, "-m", "racer.evaluate", f"hydra.run.dir={out}", f"env.port={port}", "env.timeout_us=0",
+           "max_ticks=100", "telemetry.plots=false", *overrides]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    return json.loads((Path(out) / "summary.json").read_text())
 
 
 def rows(path):
@@ -59,12 +69,7 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     # one before learning, then only at episode ends, so no training episode is cut short
     assert evals[0] == 0 and len(evals) >= 2 and set(evals[1:]) <= {int(r["env_steps"]) for r in episodes}
     # the trained run drives racer.evaluate as a deterministic policy, through the base's aids
-    out = tmp_path / "eval"
-    cmd = [sys.executable, "-m", "racer.evaluate", f"hydra.run.dir={out}", f"env.port={port}", "env.timeout_us=0",
-           "policy=run", f"run={run}", "max_ticks=100", "telemetry.plots=false"]  # fmt: skip
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    summary = json.loads((out / "summary.json").read_text())
+    summary = evaluate(tmp_path / "eval", port, "policy=run", f"run={run}")
     assert summary["policy"] == f"run {run}" and summary["ticks"] > 0
     assert summary["aids"]["upshift_rpm"] == 17000.0
 
@@ -144,10 +149,5 @@ def test_one_aids_configuration_from_teacher_to_student_to_evaluation(tmp_path, 
           "eval_max_ticks=100")  # fmt: skip
     student = Student.load(run / "student.pt")
     assert student.aids["upshift_rpm"] == 17000.0
-    out = tmp_path / "eval"
-    cmd = [sys.executable, "-m", "racer.evaluate", f"hydra.run.dir={out}", f"env.port={port}", "env.timeout_us=0",
-           "policy=checkpoint", f"checkpoint={run / 'student.pt'}", "max_ticks=100", "telemetry.plots=false"]  # fmt: skip
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    summary = json.loads((out / "summary.json").read_text())
+    summary = evaluate(tmp_path / "eval", port, "policy=checkpoint", f"checkpoint={run / 'student.pt'}")
     assert summary["aids"]["upshift_rpm"] == 17000.0
