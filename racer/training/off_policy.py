@@ -84,7 +84,13 @@ class OffPolicyTrainer:
         self.buffer = self._new_buffer()
         self.counters = {"env_steps": 0, "updates": 0, "episodes": 0}
         self.logger = MetricsLogger(self.run_dir, s.logger_backend, s.project, s.log_every)
-        self.last_lap = None
+        self.last_lap: float | None = None  # s, the last training lap
+        self.eval_lap: float | None = None  # s, the last evaluation's lap (None: no lap)
+
+    def _postfix(self) -> dict[str, str]:
+        """The progress bar's figures: last training lap and last evaluation lap."""
+        laps = {"last_lap": self.last_lap, "eval_lap": self.eval_lap}
+        return {k: f"{v:.2f} s" for k, v in laps.items() if v is not None}
 
     def _new_buffer(self) -> TensorDictReplayBuffer:
         storage = LazyMemmapStorage(self.s.replay_size, scratch_dir=self.run_dir / "replay")
@@ -123,8 +129,9 @@ class OffPolicyTrainer:
         s, c = self.s, self.counters
         bar = tqdm(total=s.total_steps, initial=c["env_steps"], desc=s.loss, unit="step", dynamic_ncols=True)
         try:
-            if s.eval_every and c["env_steps"] == 0:
-                self.logger.evaluation(c, self.evaluate())  # the curve starts at the untrained policy
+            if s.eval_every and c["env_steps"] == 0:  # the curve starts at the untrained policy
+                self.eval_lap = self.evaluate()
+                self.logger.evaluation(c, self.eval_lap)
             td = self.env.reset()
             episode_return, episode_steps, out, eval_due = 0.0, 0, None, False
             while c["env_steps"] < s.total_steps:
@@ -141,7 +148,7 @@ class OffPolicyTrainer:
                 if nxt["lap_time"].item() > 0:
                     self.last_lap = nxt["lap_time"].item()
                     self.logger.lap(c, self.last_lap)
-                    bar.set_postfix(last_lap=f"{self.last_lap:.2f} s")
+                    bar.set_postfix(self._postfix())
                 eval_due |= bool(s.eval_every) and c["env_steps"] % s.eval_every == 0
                 if nxt["done"].item():
                     c["episodes"] += 1
@@ -149,7 +156,9 @@ class OffPolicyTrainer:
                     if learning and s.schedule == "between_episodes":
                         out = self.update(episode_steps * s.utd)
                     if eval_due:  # at an episode's end, so no training episode is cut short
-                        self.logger.evaluation(c, self.evaluate())
+                        self.eval_lap = self.evaluate()
+                        self.logger.evaluation(c, self.eval_lap)
+                        bar.set_postfix(self._postfix())
                         eval_due = False
                     episode_return, episode_steps = 0.0, 0
                     td = self.env.reset()
