@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
@@ -35,29 +36,29 @@ def test_eq1_accel_brake_split():
 def test_eq2_traction_control_hand_computed():
     cfg = AidsConfig()
     # rear 2 x 30, front 2 x 25: sigma = 10 > 5 -> kappa = 5/10 = 0.5
-    spin = torch.tensor([[25.0, 25.0, 30.0, 30.0]])
+    spin = np.array([[25.0, 25.0, 30.0, 30.0]], dtype=np.float32)
     assert traction_factor(spin, cfg).item() == pytest.approx(0.5)
     # sigma = 200: 5/200 = 0.025, floored at 0.1
-    assert traction_factor(torch.tensor([[0.0, 0.0, 100.0, 100.0]]), cfg).item() == pytest.approx(0.1)
+    assert traction_factor(np.array([[0.0, 0.0, 100.0, 100.0]], dtype=np.float32), cfg).item() == pytest.approx(0.1)
     # sigma = 4 <= 5: no intervention
-    assert traction_factor(torch.tensor([[10.0, 10.0, 12.0, 12.0]]), cfg).item() == 1.0
+    assert traction_factor(np.array([[10.0, 10.0, 12.0, 12.0]], dtype=np.float32), cfg).item() == 1.0
     cmd = apply_aids(torch.tensor([0.0, 0.8]), raw(wheelSpinVel=[25.0, 25.0, 30.0, 30.0]), cfg)
     assert cmd["accel"].item() == pytest.approx(0.4)
 
 
 def test_gearbox_in_true_rpm():
     cfg = AidsConfig()
-    to_scr = lambda rpm: torch.tensor([rpm * SCR_RPM_PER_RPM])  # noqa: E731
+    to_scr = lambda rpm: np.array([rpm * SCR_RPM_PER_RPM], dtype=np.float32)  # noqa: E731
     # 17,900 rpm reads 18,745 in the SCR field: above the 17,800 rpm upshift point
-    assert gear_box(torch.tensor([3.0]), to_scr(17900), cfg).item() == 4
+    assert gear_box(np.array([3.0]), to_scr(17900), cfg).item() == 4
     # 17,500 rpm reads 18,326: an unconverted comparison against 17,800 would shift here
-    assert gear_box(torch.tensor([3.0]), to_scr(17500), cfg).item() == 3
-    assert gear_box(torch.tensor([3.0]), to_scr(8900), cfg).item() == 2
-    assert gear_box(torch.tensor([6.0]), to_scr(19000), cfg).item() == 6  # top of the range
-    assert gear_box(torch.tensor([0.0]), to_scr(5000), cfg).item() == 1  # neutral at the start
-    assert gear_box(torch.tensor([1.0]), to_scr(5000), cfg).item() == 1
+    assert gear_box(np.array([3.0]), to_scr(17500), cfg).item() == 3
+    assert gear_box(np.array([3.0]), to_scr(8900), cfg).item() == 2
+    assert gear_box(np.array([6.0]), to_scr(19000), cfg).item() == 6  # top of the range
+    assert gear_box(np.array([0.0]), to_scr(5000), cfg).item() == 1  # neutral at the start
+    assert gear_box(np.array([1.0]), to_scr(5000), cfg).item() == 1
     narrow = AidsConfig(max_gear=4)
-    assert gear_box(torch.tensor([4.0]), to_scr(19000), narrow).item() == 4
+    assert gear_box(np.array([4.0]), to_scr(19000), narrow).item() == 4
     with pytest.raises(ValueError, match="downshift_rpm"):
         AidsConfig(upshift_rpm=8000, downshift_rpm=9000)
 

@@ -17,17 +17,20 @@ A compact v5/v6 controller of seed 004 (section 4.4.1):
 It writes ``"action"`` = (steer, accel-brake) in [-1, 1]^2 and drives through
 the same :class:`racer.transforms.DrivingAids` as every other policy (gears,
 traction control and launch assist live there). Works for any batch shape.
+It computes in NumPy (float32): on one car's few values a NumPy op costs a
+fraction of a torch op, and the search runs it on every tick of every trial.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 
 from racer.envs.torcs.protocol import DEFAULT_ANGLES
-
 from racer.keys import SCR
 from racer.teacher.params import TeacherParams
 from racer.transforms.aids import ACTION
@@ -36,11 +39,52 @@ _AHEAD = 9  # index of the 0-degree beam in the standard angle set
 _LEFT = slice(5, 9)  # -20 .. -5 degrees
 _RIGHT = slice(10, 14)  # 5 .. 20 degrees
 _FAN = slice(4, 15)  # -30 .. 30 degrees
-_FAN_ANGLES = torch.tensor(DEFAULT_ANGLES[4:15], dtype=torch.float64) * (math.pi / 180.0)  # rad, negative = left
+_FAN_ANGLES = (np.array(DEFAULT_ANGLES[4:15]) * (math.pi / 180.0)).astype(np.float32)  # rad, negative = left
+FIELDS = ("track", "speedX", "angle", "trackPos", "distFromStart")  # the raw fields the teacher reads
+
+
+def teacher_action(scr: Mapping[str, np.ndarray], p: TeacherParams, segments: np.ndarray, track_length: float) -> np.ndarray:
+    """(steer, accel-brake), float32 ``batch + (2,)``, from the raw fields (float32 NumPy arrays shaped
+    ``batch + (n,)``); ``segments`` are the 24 segment speed factors (float32)."""
+    track = np.maximum(scr["track"], 0.0)
+    speed, angle, pos = scr["speedX"], scr["angle"], scr["trackPos"]
+    h = int(round(p.sev_halfwidth))
+    sev = track[..., _AHEAD - h : _AHEAD + h + 1].min(-1, keepdims=True)
+    fwd = track[..., 7:12].max(-1, keepdims=True)
+
+    v_apex = p.apex_coeff * _sqrt(sev)
+    target = _sqrt(v_apex**2 + p.reach_coeff * np.maximum(fwd - p.reach_margin, 0.0))
+    segment = (scr["distFromStart"] / track_length * len(segments)).astype(np.int64) % len(segments)
+    target = np.minimum(np.maximum(target * segments[segment], p.min_speed), p.top_speed)
+
+    turn = _clip((track[..., _LEFT].mean(-1, keepdims=True) - track[..., _RIGHT].mean(-1, keepdims=True)) / 20.0, -1, 1)
+    sharp = _clip(1.0 - sev / p.sharp_scale, 0.0, 1.0)
+    line = np.where(sev < p.apex_switch, p.line_apex * turn * sharp, -p.line_entry * turn * sharp)
+
+    open_beam = _FAN_ANGLES[track[..., _FAN].argmax(-1)[..., None]]
+    damp = 1.0 + p.steer_speed_damp * np.maximum(speed, 0.0)
+    steer = p.steer_angle_gain * angle - p.steer_pos_gain * (pos - line) - p.steer_open_gain * open_beam
+    steer = _clip(steer / damp, -1.0, 1.0)
+
+    under = target - speed
+    throttle = _clip(p.throttle_gain * under, 0.0, 1.0) * (1.0 - p.corner_throttle_cut * np.abs(steer))
+    brake = _clip(p.brake_gain * (-under - p.brake_margin), 0.0, 1.0)
+    ab = np.where(under > 0, throttle, -brake)
+    return np.concatenate([steer, ab], axis=-1).astype(np.float32)
+
+
+def _sqrt(x: np.ndarray) -> np.ndarray:
+    # torch's float32 sqrt (vectorised, not always rounded as np.sqrt): the teacher's recorded laps,
+    # the tuned parameters and the students distilled from it were all made with it
+    return torch.from_numpy(np.ascontiguousarray(x)).sqrt().numpy()
+
+
+def _clip(x: np.ndarray, low: float, high: float) -> np.ndarray:
+    return np.minimum(np.maximum(x, low), high)  # cheaper than np.clip on a few values
 
 
 class Teacher:
-    """The analytic controller as a policy: ``td -> td`` with ``"action"`` set.
+    """The analytic controller as a policy: ``td -> td`` with ``"action"`` set (see :func:`teacher_action`).
 
     Args:
         params: a point of the parameter space (defaults: hand-set values).
@@ -50,34 +94,14 @@ class Teacher:
     def __init__(self, params: TeacherParams | None = None, track_length: float = 3608.0) -> None:
         self.params = params or TeacherParams()
         self.track_length = track_length
-        self._segments = torch.tensor(self.params.segments)
+        self.segments = np.asarray(self.params.segments, dtype=np.float32)
+
+    def act(self, scr: Mapping[str, np.ndarray]) -> np.ndarray:
+        """The action for raw fields given as NumPy arrays (the fast path of one car)."""
+        return teacher_action(scr, self.params, self.segments, self.track_length)
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
-        p = self.params
         scr = td.get(SCR)
-        track = scr.get("track").clamp(min=0.0)
-        speed, angle, pos = scr.get("speedX"), scr.get("angle"), scr.get("trackPos")
-        h = int(round(p.sev_halfwidth))
-        sev = track[..., _AHEAD - h : _AHEAD + h + 1].amin(-1, keepdim=True)
-        fwd = track[..., 7:12].amax(-1, keepdim=True)
-
-        v_apex = p.apex_coeff * sev.sqrt()
-        target = (v_apex**2 + p.reach_coeff * (fwd - p.reach_margin).clamp(min=0.0)).sqrt()
-        segment = (scr.get("distFromStart") / self.track_length * len(self._segments)).long() % len(self._segments)
-        target = (target * self._segments.to(target.dtype)[segment]).clamp(p.min_speed, p.top_speed)
-
-        turn = ((track[..., _LEFT].mean(-1, keepdim=True) - track[..., _RIGHT].mean(-1, keepdim=True)) / 20.0).clamp(-1, 1)
-        sharp = (1.0 - sev / p.sharp_scale).clamp(0.0, 1.0)
-        line = torch.where(sev < p.apex_switch, p.line_apex * turn * sharp, -p.line_entry * turn * sharp)
-
-        open_beam = _FAN_ANGLES.to(track.dtype)[track[..., _FAN].argmax(-1, keepdim=True)]
-        damp = 1.0 + p.steer_speed_damp * speed.clamp(min=0.0)
-        steer = p.steer_angle_gain * angle - p.steer_pos_gain * (pos - line) - p.steer_open_gain * open_beam
-        steer = (steer / damp).clamp(-1.0, 1.0)
-
-        under = target - speed
-        throttle = (p.throttle_gain * under).clamp(0.0, 1.0) * (1.0 - p.corner_throttle_cut * steer.abs())
-        brake = (p.brake_gain * (-under - p.brake_margin)).clamp(0.0, 1.0)
-        ab = torch.where(under > 0, throttle, -brake)
-        td.set(ACTION, torch.cat([steer, ab], dim=-1))
+        action = self.act({name: scr.get(name).detach().cpu().numpy() for name in FIELDS})
+        td.set(ACTION, torch.from_numpy(action))
         return td

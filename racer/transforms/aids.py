@@ -20,15 +20,18 @@ turn it into ``("command", accel | brake | steer | clutch | gear)``:
   speed scales the brake by ``abs_release``.
 
 :class:`AidsConfig` is the one configuration every path (collection, training,
-evaluation, scoring) builds its aids from; :func:`apply_aids` is the pure
-function and :class:`DrivingAids` the TorchRL transform around it.
+evaluation, scoring) builds its aids from; :func:`aids_command` is the pure
+function (NumPy), :func:`apply_aids` its tensor form and :class:`DrivingAids`
+the TorchRL transform around it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
@@ -103,58 +106,74 @@ class AidsConfig:
         return replace(self, **overrides)
 
 
-def traction_factor(wheel_spin: torch.Tensor, cfg: AidsConfig) -> torch.Tensor:
+# The aids compute in NumPy: on one car's handful of values a NumPy op costs a
+# fraction of a torch op, and every path runs them once per tick. Fields are
+# float32 arrays shaped ``batch + (n,)``, as under ``("scr", NAME)``.
+
+
+def traction_factor(wheel_spin: np.ndarray, cfg: AidsConfig) -> np.ndarray:
     """Eq. 2 from ``wheelSpinVel`` (shape ``batch + (4,)``, rad/s; front pair first, rear pair last)."""
-    sigma = wheel_spin[..., 2:4].sum(-1, keepdim=True) - wheel_spin[..., 0:2].sum(-1, keepdim=True)
-    factor = (cfg.tcs_sigma0 / sigma.clamp(min=1e-6)).clamp(min=cfg.tcs_floor)
-    return torch.where(sigma > cfg.tcs_sigma0, factor, torch.ones_like(sigma))
+    sigma = wheel_spin[..., 2:4].sum(-1, keepdims=True) - wheel_spin[..., 0:2].sum(-1, keepdims=True)
+    # sigma_0 / sigma as reciprocal times sigma_0: the rounding torch's scalar / tensor has, which the
+    # recorded figures were measured with (true division moves lap times by a few ms)
+    factor = np.maximum(np.reciprocal(np.maximum(sigma, 1e-6)) * cfg.tcs_sigma0, cfg.tcs_floor)
+    return np.where(sigma > cfg.tcs_sigma0, factor, np.ones_like(sigma))
 
 
-def gear_box(gear: torch.Tensor, scr_rpm: torch.Tensor, cfg: AidsConfig) -> torch.Tensor:
+def gear_box(gear: np.ndarray, scr_rpm: np.ndarray, cfg: AidsConfig) -> np.ndarray:
     """Next gear (int64) from the current gear and the SCR rpm field, both shaped ``batch + (1,)``."""
     rpm = scr_rpm / SCR_RPM_PER_RPM
-    g = gear.round().long()
+    g = np.rint(gear).astype(np.int64)
     up = (rpm > cfg.upshift_rpm) & (g < cfg.max_gear)
     down = (rpm < cfg.downshift_rpm) & (g > cfg.min_gear)
-    g = torch.where(up, g + 1, torch.where(down, g - 1, g))
-    return g.clamp(cfg.min_gear, cfg.max_gear)
+    g = np.where(up, g + 1, np.where(down, g - 1, g))
+    return np.minimum(np.maximum(g, cfg.min_gear), cfg.max_gear)
 
 
-def launch_steer(steer: torch.Tensor, scr: TensorDictBase, cfg: AidsConfig) -> torch.Tensor:
+def launch_steer(steer: np.ndarray, scr: Mapping[str, np.ndarray], cfg: AidsConfig) -> np.ndarray:
     """The launch assist: centring steer while slow in the first seconds, else ``steer``."""
-    active = (scr.get("speedX") < cfg.launch_speed) & (scr.get("curLapTime") < cfg.launch_time)
-    centring = (-cfg.launch_gain * scr.get("trackPos")).clamp(-cfg.launch_max_steer, cfg.launch_max_steer)
-    return torch.where(active, centring, steer)
+    active = (scr["speedX"] < cfg.launch_speed) & (scr["curLapTime"] < cfg.launch_time)
+    centring = np.minimum(np.maximum(-cfg.launch_gain * scr["trackPos"], -cfg.launch_max_steer), cfg.launch_max_steer)
+    return np.where(active, centring, steer)
 
 
-def abs_factor(brake: torch.Tensor, scr: TensorDictBase, cfg: AidsConfig) -> torch.Tensor:
+def abs_factor(brake: np.ndarray, scr: Mapping[str, np.ndarray], cfg: AidsConfig) -> np.ndarray:
     """Brake multiplier of the ABS (1 when off or not slipping)."""
-    speed = scr.get("speedX") / 3.6  # m/s
-    surface = scr.get("wheelSpinVel") * cfg.wheel_radius
-    slip = ((speed - surface) / speed.clamp(min=1e-3)).amax(-1, keepdim=True)
-    release = (brake > 0) & (scr.get("speedX") > cfg.abs_min_speed) & (slip > cfg.abs_slip)
-    return torch.where(release, torch.full_like(brake, cfg.abs_release), torch.ones_like(brake))
+    speed = scr["speedX"] / 3.6  # m/s
+    surface = scr["wheelSpinVel"] * cfg.wheel_radius
+    slip = ((speed - surface) / np.maximum(speed, 1e-3)).max(-1, keepdims=True)
+    release = (brake > 0) & (scr["speedX"] > cfg.abs_min_speed) & (slip > cfg.abs_slip)
+    return np.where(release, np.full_like(brake, cfg.abs_release), np.ones_like(brake))
 
 
-def apply_aids(action: torch.Tensor, scr: TensorDictBase, cfg: AidsConfig) -> dict[str, torch.Tensor]:
-    """The SCR command for ``action`` (``batch + (2,)``: steer, accel-brake) given the raw fields ``scr``.
-
-    Returns float32 ``accel``, ``brake``, ``steer``, ``clutch`` and int64
-    ``gear``, each shaped ``batch + (1,)``.
-    """
-    action = action.clamp(-1.0, 1.0)
+def aids_command(action: np.ndarray, scr: Mapping[str, np.ndarray], cfg: AidsConfig) -> dict[str, np.ndarray]:
+    """The SCR command for ``action`` (float32, ``batch + (2,)``: steer, accel-brake) given the raw
+    fields ``scr`` (a mapping of NumPy arrays). Returns float32 ``accel``, ``brake``, ``steer``,
+    ``clutch`` and int64 ``gear``, each shaped ``batch + (1,)``."""
+    action = np.minimum(np.maximum(action, -1.0), 1.0)
     steer, ab = action[..., 0:1], action[..., 1:2]
-    accel = torch.where(ab >= 0, ab * traction_factor(scr.get("wheelSpinVel"), cfg), torch.zeros_like(ab))
-    brake = (-ab).clamp(min=0.0)
+    accel = np.where(ab >= 0, ab * traction_factor(scr["wheelSpinVel"], cfg).astype(ab.dtype), np.zeros_like(ab))
+    brake = np.maximum(-ab, 0.0)
     if cfg.abs_enabled:
-        brake = brake * abs_factor(brake, scr, cfg)
+        brake = brake * abs_factor(brake, scr, cfg).astype(brake.dtype)
     return {
         "accel": accel,
         "brake": brake,
-        "steer": launch_steer(steer, scr, cfg),
-        "clutch": torch.zeros_like(accel),
-        "gear": gear_box(scr.get("gear"), scr.get("rpm"), cfg),
+        "steer": launch_steer(steer, scr, cfg).astype(steer.dtype),
+        "clutch": np.zeros_like(accel),
+        "gear": gear_box(scr["gear"], scr["rpm"], cfg),
     }
+
+
+AIDS_FIELDS = ("wheelSpinVel", "speedX", "curLapTime", "trackPos", "gear", "rpm")
+
+
+def apply_aids(action: torch.Tensor, scr: TensorDictBase, cfg: AidsConfig) -> dict[str, torch.Tensor]:
+    """:func:`aids_command` on tensors: ``action`` (``batch + (2,)``) and the ``("scr", ...)`` TensorDict
+    (CPU) in, float32 ``accel``, ``brake``, ``steer``, ``clutch`` and int64 ``gear`` tensors out."""
+    fields_np = {name: scr.get(name).detach().cpu().numpy() for name in AIDS_FIELDS}
+    command = aids_command(action.detach().cpu().to(torch.float32).numpy(), fields_np, cfg)
+    return {name: torch.from_numpy(value) for name, value in command.items()}
 
 
 class DrivingAids(Transform):

@@ -14,19 +14,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from tensordict import TensorDict
+import numpy as np
 
 from racer.envs import EndReason, RaceConfig, TerminationConfig, TorcsEnvConfig
 from racer.envs.torcs import protocol
-from racer.envs.torcs_env import commands_from, scr_fields
+from racer.envs.torcs_env import commands_from
 from racer.envs.torcs_lane import TorcsLane
-from racer.keys import SCR
 from racer.teacher import Teacher, TeacherParams
-from racer.transforms.aids import ACTION, apply_aids
+from racer.teacher.controller import FIELDS as TEACHER_FIELDS
+from racer.transforms.aids import AIDS_FIELDS, aids_command
 
 FAILURE = 1000.0
-_DIST_RACED = protocol.SENSOR_SLICES["distRaced"].start
-_TRACK_POS = protocol.SENSOR_SLICES["trackPos"].start
+_SLICES = protocol.SENSOR_SLICES
+_FIELDS = sorted(set(TEACHER_FIELDS) | set(AIDS_FIELDS))
+_DIST_RACED = _SLICES["distRaced"].start
+_TRACK_POS = _SLICES["trackPos"].start
 SCORES = ("best", "first")
 
 
@@ -76,10 +78,10 @@ def run_trial(params: TeacherParams, port: int, cond: TrialConditions) -> TrialR
     """Race the teacher once on ``port`` (synchronous server; deterministic).
 
     The trial drives a :class:`racer.envs.TorcsLane` (TorcsEnv's core: the same
-    race, reward, lap detection and end predicates) directly, with the teacher
-    and :func:`racer.transforms.aids.apply_aids` (the function behind the
-    DrivingAids transform) on the parameters' own aids: without TorchRL's
-    per-step machinery a trial costs about half (``benchmarks/tune_trial.py``).
+    race, reward, lap detection and end predicates) directly, with the
+    teacher's and the aids' NumPy functions (the ones behind ``Teacher`` and
+    the DrivingAids transform) on the parameters' own aids, without TorchRL's
+    per-step machinery (``benchmarks/tune_trial.py`` compares the two paths).
     """
     race = RaceConfig(
         track=cond.track, category=cond.category, car=cond.car, laps=cond.laps + 1, races=1,
@@ -95,9 +97,9 @@ def run_trial(params: TeacherParams, port: int, cond: TrialConditions) -> TrialR
     try:
         flat = lane.start_episode()
         for _ in range(cond.max_ticks):
-            scr = scr_fields(flat)
-            action = teacher(TensorDict._new_unsafe({SCR: scr}, batch_size=()))[ACTION]
-            lane.send(commands_from(apply_aids(action, scr, aids), 1)[0])
+            values = flat.astype(np.float32)  # float32, as under ("scr", NAME) on every other path
+            scr = {name: values[_SLICES[name]] for name in _FIELDS}
+            lane.send(commands_from(aids_command(teacher.act(scr), scr, aids), 1)[0])
             tick = lane.receive()
             flat = tick.obs
             distance = float(flat[_DIST_RACED])
