@@ -14,12 +14,16 @@ from __future__ import annotations
 import multiprocessing as mp
 import sqlite3
 import time
+import warnings
 from pathlib import Path
 
 import optuna
 
 from racer.teacher import SPACE, TeacherParams
 from racer.tuning.objective import TrialConditions, run_trial
+
+# heartbeats and their retry callback are marked experimental; they are what makes a killed worker's trial rerun
+warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
 
 
 def prepare_storage(url: str) -> str:
@@ -46,7 +50,7 @@ def storage(url: str, heartbeat: int = 10, grace: int = 60) -> optuna.storages.R
         kwargs = {"poolclass": NullPool}
     return optuna.storages.RDBStorage(
         url, engine_kwargs=kwargs, heartbeat_interval=heartbeat, grace_period=grace,
-        failed_trial_callback=optuna.storages.RetryFailedTrialCallback(max_retry=1),
+        heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1),
     )  # fmt: skip
 
 
