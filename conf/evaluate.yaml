@@ -3,7 +3,8 @@
 # standard 10 ms reply timeout) on corkscrew with car1-ow1 by default.
 policy: teacher            # teacher | checkpoint | simple | run
 checkpoint: null           # a student checkpoint, for policy=checkpoint
-run: null                  # a racer.train sac / residual_sac run folder, for policy=run (its last checkpoint)
+run: null                  # a racer.train sac / residual_sac run folder, for policy=run
+run_weights: last          # last (its last checkpoint) | best (the weights of its fastest evaluation lap)
 teacher:
   params: null             # JSON of teacher parameters (e.g. the Optuna export); null = hand-set defaults
 laps: 1

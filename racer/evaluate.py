@@ -65,7 +65,7 @@ def make_policy(cfg: DictConfig):
             raise ValueError("policy=run needs run=DIR (the folder of a racer.train sac or residual_sac run)")
         from racer.training.run_policy import RunPolicy
 
-        return RunPolicy(cfg.run)
+        return RunPolicy(cfg.run, cfg.run_weights)
     raise ValueError(f"policy={cfg.policy!r}: choose one of {POLICIES}")
 
 

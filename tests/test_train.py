@@ -11,9 +11,12 @@ from pathlib import Path
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from racer.models import Student
+from racer.training.config import settings_from
+from racer.training.off_policy import OffPolicyTrainer
 from racer.transforms import AidsConfig
 
 pytestmark = pytest.mark.torcs
@@ -72,6 +75,20 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     summary = evaluate(tmp_path / "eval", port, "policy=run", f"run={run}")
     assert summary["policy"] == f"run {run}" and summary["ticks"] > 0
     assert summary["aids"]["upshift_rpm"] == 17000.0
+    # a faster evaluation lap keeps its actor in best_policy.pt; a slower one or none does not replace it
+    trainer = OffPolicyTrainer(settings_from(OmegaConf.load(run / "config.yaml")), run)
+    try:
+        trainer.record_evaluation(90.0)
+        kept = {k: v.clone() for k, v in trainer.loss.actor_network_params.flatten_keys(".").items()}
+        for p in trainer.loss.actor_network_params.values(True, True):
+            p.data.add_(1.0)
+        trainer.record_evaluation(95.0)
+        trainer.record_evaluation(None)
+    finally:
+        trainer.logger.close()
+    best = torch.load(run / "best_policy.pt", weights_only=True)
+    assert best["lap_time"] == 90.0 and all(torch.equal(best["actor"][k], v) for k, v in kept.items())
+    assert evaluate(tmp_path / "eval-best", port, "policy=run", f"run={run}", "run_weights=best")["ticks"] > 0
 
 
 def test_residual_sac_without_base_builds_and_then_reuses_one(tmp_path, port):

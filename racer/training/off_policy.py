@@ -9,6 +9,8 @@ Transitions go to a replay buffer on memmap storage in the run folder. A
 checkpoint (networks, optimisers, buffer, counters, random states) is written
 atomically every ``checkpoint_every`` steps and at the end; ``resume`` loads
 the last one, so the buffer holds exactly the transitions its counters count.
+Each evaluation lap faster than the earlier ones also saves the actor as
+``best_policy.pt`` (``python -m racer.evaluate policy=run run=DIR run_weights=best``).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from torchrl.modules import ProbabilisticActor
 from tqdm import tqdm
 
-from racer.atomic import atomic_dir
+from racer.atomic import atomic_dir, atomic_path
 from racer.envs import TorcsEnv
 from racer.losses import LinearDecay, ResidualSACLoss, SACLoss, soft_update
 from racer.models import Student
@@ -39,6 +41,7 @@ from racer.transforms.observation import SIZES
 
 KEEP = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"), ("next", "terminated"))
 SCHEDULES = ("per_step", "between_episodes")
+BEST_POLICY = "best_policy.pt"  # the actor of the fastest evaluation lap: {"actor", "lap_time", "env_steps"}
 
 
 def build_actor_and_loss(s) -> tuple[ProbabilisticActor, SACLoss]:
@@ -86,6 +89,7 @@ class OffPolicyTrainer:
         self.logger = MetricsLogger(self.run_dir, s.logger_backend, s.project, s.log_every)
         self.last_lap: float | None = None  # s, the last training lap
         self.eval_lap: float | None = None  # s, the last evaluation's lap (None: no lap)
+        self.best_lap: float | None = None  # s, the best evaluation lap so far (its actor: BEST_POLICY)
 
     def _postfix(self) -> dict[str, str]:
         """The progress bar's figures: last training lap and last evaluation lap."""
@@ -130,8 +134,7 @@ class OffPolicyTrainer:
         bar = tqdm(total=s.total_steps, initial=c["env_steps"], desc=s.loss, unit="step", dynamic_ncols=True)
         try:
             if s.eval_every and c["env_steps"] == 0:  # the curve starts at the untrained policy
-                self.eval_lap = self.evaluate()
-                self.logger.evaluation(c, self.eval_lap)
+                self.record_evaluation(self.evaluate())
             td = self.env.reset()
             episode_return, episode_steps, out, eval_due = 0.0, 0, None, False
             while c["env_steps"] < s.total_steps:
@@ -156,8 +159,7 @@ class OffPolicyTrainer:
                     if learning and s.schedule == "between_episodes":
                         out = self.update(episode_steps * s.utd)
                     if eval_due:  # at an episode's end, so no training episode is cut short
-                        self.eval_lap = self.evaluate()
-                        self.logger.evaluation(c, self.eval_lap)
+                        self.record_evaluation(self.evaluate())
                         bar.set_postfix(self._postfix())
                         eval_due = False
                     episode_return, episode_steps = 0.0, 0
@@ -174,6 +176,16 @@ class OffPolicyTrainer:
             self.logger.close()
             self.env.close()
         return dict(c)
+
+    def record_evaluation(self, lap: float | None) -> None:
+        """Log an evaluation; a lap faster than every earlier one saves the actor as ``best_policy.pt``."""
+        self.eval_lap = lap
+        self.logger.evaluation(self.counters, lap)
+        if lap is not None and (self.best_lap is None or lap < self.best_lap):
+            self.best_lap = lap
+            actor = self.loss.actor_network_params.data.flatten_keys(".").to_dict()
+            with atomic_path(self.run_dir / BEST_POLICY) as tmp:
+                torch.save({"actor": actor, "lap_time": lap, "env_steps": self.counters["env_steps"]}, tmp)
 
     @torch.no_grad()
     def q_mean(self) -> float:
@@ -211,6 +223,7 @@ class OffPolicyTrainer:
                     "loss": self.loss.state_dict(),
                     "optimisers": {k: o.state_dict() for k, o in self.optimisers.items()},
                     "counters": dict(self.counters),
+                    "best_lap": self.best_lap,
                     "rng": _rng_state(),
                     "time": time.time(),
                 },
@@ -229,6 +242,7 @@ class OffPolicyTrainer:
         for k, o in self.optimisers.items():
             o.load_state_dict(state["optimisers"][k])
         self.counters.update(state["counters"])
+        self.best_lap = state.get("best_lap")
         _set_rng_state(state["rng"])
         # the checkpoint's copy of the buffer is authoritative: drop the scratch storage of the killed run
         shutil.rmtree(self.run_dir / "replay", ignore_errors=True)
