@@ -20,6 +20,7 @@ env:
   port: 3001
   timeout_us: 10000        # league conditions; 0 = synchronous
 aids: {}                   # overrides of racer.transforms.AidsConfig, added with +: +aids.upshift_rpm=8200
+threads: 1                 # torch intra-op threads (1: per-step inference never waits on a busy core)
 stage: 1                   # observation stage of the policy (1: 32 values, 2: 68)
 telemetry:
   format: parquet          # parquet | csv

@@ -11,6 +11,8 @@ defaults:
 
 total_steps: 100000        # environment steps of the whole run
 seed: 0
+threads: 1                 # torch intra-op threads. 1: a per-step policy call never waits for a second thread on a
+                           # core TORCS or another job holds (2 threads on a busy 2-core machine: 5 ms a layer)
 resume: null               # a run folder to continue (its last checkpoint)
 checkpoint_every: 5000     # environment steps between checkpoints
 eval_every: 0              # a deterministic evaluation episode at the first episode end after every eval_every steps (0 = never)

@@ -18,6 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import hydra
+import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
@@ -97,6 +98,7 @@ def configs(cfg: DictConfig, policy=None) -> tuple[TorcsEnvConfig, TransformsCon
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
     out_dir = Path(HydraConfig.get().runtime.output_dir)
+    torch.set_num_threads(cfg.threads)
     policy = make_policy(cfg)
     env_config, transforms = configs(cfg, policy)
     label = {"checkpoint": f"checkpoint {cfg.checkpoint}", "run": f"run {cfg.run}"}.get(cfg.policy, cfg.policy)
