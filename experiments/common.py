@@ -15,7 +15,6 @@ import csv
 import io
 import json
 import math
-import os
 import subprocess
 import sys
 import time
@@ -53,9 +52,9 @@ def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1) -> None:
     """Run the jobs not yet done (``parallel`` at a time, ports ``port .. port + parallel - 1``).
 
     Output of each job goes to ``FOLDER/stdout.log``; a failed job stops the
-    experiment with the end of its log and the command to rerun it. Parallel
-    jobs get one torch thread each (``OMP_NUM_THREADS=1`` unless set), so they
-    do not oversubscribe the cores their TORCS instances also need.
+    experiment with the end of its log and the command to rerun it. (racer.train
+    and racer.evaluate run torch on one thread, ``threads=1``, so parallel jobs
+    do not oversubscribe the cores their TORCS instances also need.)
     """
     for job in jobs:
         job.folder = out / job.name
@@ -65,14 +64,10 @@ def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1) -> None:
         print(f"{skipped} of {len(jobs)} runs already done in {out} (delete their folders to redo them)")
     free = list(range(port, port + parallel))
 
-    env = dict(os.environ)
-    if parallel > 1:
-        env.setdefault("OMP_NUM_THREADS", "1")
-
     def run(job: Job) -> None:
         p = free.pop()
         try:
-            _run_one(job, p, env)
+            _run_one(job, p)
         finally:
             free.append(p)
 
@@ -81,13 +76,13 @@ def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1) -> None:
             fut.result()
 
 
-def _run_one(job: Job, port: int, env: dict) -> None:
+def _run_one(job: Job, port: int) -> None:
     job.folder.mkdir(parents=True, exist_ok=True)
     cmd = [sys.executable, "-m", job.module, f"hydra.run.dir={job.folder}", f"env.port={port}", *job.overrides]
     print(f"[{job.name}] started: {' '.join(cmd[1:])}", flush=True)
     t0 = time.monotonic()
     with (job.folder / "stdout.log").open("w") as log:
-        rc = subprocess.run(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT).returncode
+        rc = subprocess.run(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT).returncode
     if rc != 0:
         tail = (job.folder / "stdout.log").read_text()[-2000:]
         raise SystemExit(f"[{job.name}] failed (exit {rc}); its log ends:\n{tail}\nrerun: {' '.join(cmd)}")

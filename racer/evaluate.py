@@ -14,7 +14,6 @@ Prints each lap's time, top speed, damage and time off track, and writes
 
 from __future__ import annotations
 
-
 from pathlib import Path
 
 import hydra
@@ -48,8 +47,6 @@ def make_policy(cfg: DictConfig):
 
         return StudentPolicy(Student.load(cfg.checkpoint))
     if cfg.policy == "simple":
-        import torch
-
         from racer.envs.simple_driver import SimpleDriver
         from racer.transforms.aids import ACTION
 
@@ -70,8 +67,8 @@ def make_policy(cfg: DictConfig):
     raise ValueError(f"policy={cfg.policy!r}: choose one of {POLICIES}")
 
 
-def configs(cfg: DictConfig, policy=None) -> tuple[TorcsEnvConfig, TransformsConfig]:
-    """The race and the transform stack; ``policy`` is :func:`make_policy`'s (a trained run brings its own aids)."""
+def configs(cfg: DictConfig, policy) -> tuple[TorcsEnvConfig, TransformsConfig]:
+    """The race and the transform stack for ``policy`` (:func:`make_policy`'s), which brings its own aids."""
     race = OmegaConf.to_container(cfg.race, resolve=True)
     race["opponents"] = tuple(Opponent(**o) for o in race.get("opponents", []))
     env = TorcsEnvConfig(
@@ -84,11 +81,9 @@ def configs(cfg: DictConfig, policy=None) -> tuple[TorcsEnvConfig, TransformsCon
     if cfg.policy == "run":
         base, stage = policy.settings.transforms.aids, policy.settings.transforms.stage
     elif cfg.policy == "teacher":
-        base = teacher_params(cfg).aids()
-    elif cfg.policy == "checkpoint" and cfg.checkpoint:
-        from racer.models import Student
-
-        base = AidsConfig.from_dict(Student.load(cfg.checkpoint).aids)
+        base = policy.params.aids()
+    elif cfg.policy == "checkpoint":
+        base = AidsConfig.from_dict(policy.model.aids)  # the aids the student was trained through
     else:
         base = AidsConfig()
     aids = base.with_overrides(**OmegaConf.to_container(cfg.aids, resolve=True))

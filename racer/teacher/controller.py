@@ -33,7 +33,7 @@ from tensordict import TensorDictBase
 from racer.envs.torcs.protocol import DEFAULT_ANGLES
 from racer.keys import SCR
 from racer.teacher.params import TeacherParams
-from racer.transforms.aids import ACTION
+from racer.transforms.aids import ACTION, clip, numpy_fields
 
 _AHEAD = 9  # index of the 0-degree beam in the standard angle set
 _LEFT = slice(5, 9)  # -20 .. -5 degrees
@@ -57,18 +57,18 @@ def teacher_action(scr: Mapping[str, np.ndarray], p: TeacherParams, segments: np
     segment = (scr["distFromStart"] / track_length * len(segments)).astype(np.int64) % len(segments)
     target = np.minimum(np.maximum(target * segments[segment], p.min_speed), p.top_speed)
 
-    turn = _clip((track[..., _LEFT].mean(-1, keepdims=True) - track[..., _RIGHT].mean(-1, keepdims=True)) / 20.0, -1, 1)
-    sharp = _clip(1.0 - sev / p.sharp_scale, 0.0, 1.0)
+    turn = clip((track[..., _LEFT].mean(-1, keepdims=True) - track[..., _RIGHT].mean(-1, keepdims=True)) / 20.0, -1, 1)
+    sharp = clip(1.0 - sev / p.sharp_scale, 0.0, 1.0)
     line = np.where(sev < p.apex_switch, p.line_apex * turn * sharp, -p.line_entry * turn * sharp)
 
     open_beam = _FAN_ANGLES[track[..., _FAN].argmax(-1)[..., None]]
     damp = 1.0 + p.steer_speed_damp * np.maximum(speed, 0.0)
     steer = p.steer_angle_gain * angle - p.steer_pos_gain * (pos - line) - p.steer_open_gain * open_beam
-    steer = _clip(steer / damp, -1.0, 1.0)
+    steer = clip(steer / damp, -1.0, 1.0)
 
     under = target - speed
-    throttle = _clip(p.throttle_gain * under, 0.0, 1.0) * (1.0 - p.corner_throttle_cut * np.abs(steer))
-    brake = _clip(p.brake_gain * (-under - p.brake_margin), 0.0, 1.0)
+    throttle = clip(p.throttle_gain * under, 0.0, 1.0) * (1.0 - p.corner_throttle_cut * np.abs(steer))
+    brake = clip(p.brake_gain * (-under - p.brake_margin), 0.0, 1.0)
     ab = np.where(under > 0, throttle, -brake)
     return np.concatenate([steer, ab], axis=-1).astype(np.float32)
 
@@ -77,10 +77,6 @@ def _sqrt(x: np.ndarray) -> np.ndarray:
     # torch's float32 sqrt (vectorised, not always rounded as np.sqrt): the teacher's recorded laps,
     # the tuned parameters and the students distilled from it were all made with it
     return torch.from_numpy(np.ascontiguousarray(x)).sqrt().numpy()
-
-
-def _clip(x: np.ndarray, low: float, high: float) -> np.ndarray:
-    return np.minimum(np.maximum(x, low), high)  # cheaper than np.clip on a few values
 
 
 class Teacher:
@@ -101,7 +97,6 @@ class Teacher:
         return teacher_action(scr, self.params, self.segments, self.track_length)
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
-        scr = td.get(SCR)
-        action = self.act({name: scr.get(name).detach().cpu().numpy() for name in FIELDS})
+        action = self.act(numpy_fields(td.get(SCR), FIELDS))
         td.set(ACTION, torch.from_numpy(action))
         return td

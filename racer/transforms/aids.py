@@ -111,6 +111,16 @@ class AidsConfig:
 # float32 arrays shaped ``batch + (n,)``, as under ``("scr", NAME)``.
 
 
+def clip(x: np.ndarray, low: float, high: float) -> np.ndarray:
+    """``x`` limited to [low, high] (cheaper than ``np.clip`` on a few values)."""
+    return np.minimum(np.maximum(x, low), high)
+
+
+def numpy_fields(scr: TensorDictBase, names) -> dict[str, np.ndarray]:
+    """The named ``("scr", NAME)`` tensors of a (CPU) TensorDict as NumPy arrays, sharing their memory."""
+    return {name: scr.get(name).detach().cpu().numpy() for name in names}
+
+
 def traction_factor(wheel_spin: np.ndarray, cfg: AidsConfig) -> np.ndarray:
     """Eq. 2 from ``wheelSpinVel`` (shape ``batch + (4,)``, rad/s; front pair first, rear pair last)."""
     sigma = wheel_spin[..., 2:4].sum(-1, keepdims=True) - wheel_spin[..., 0:2].sum(-1, keepdims=True)
@@ -127,13 +137,13 @@ def gear_box(gear: np.ndarray, scr_rpm: np.ndarray, cfg: AidsConfig) -> np.ndarr
     up = (rpm > cfg.upshift_rpm) & (g < cfg.max_gear)
     down = (rpm < cfg.downshift_rpm) & (g > cfg.min_gear)
     g = np.where(up, g + 1, np.where(down, g - 1, g))
-    return np.minimum(np.maximum(g, cfg.min_gear), cfg.max_gear)
+    return clip(g, cfg.min_gear, cfg.max_gear)
 
 
 def launch_steer(steer: np.ndarray, scr: Mapping[str, np.ndarray], cfg: AidsConfig) -> np.ndarray:
     """The launch assist: centring steer while slow in the first seconds, else ``steer``."""
     active = (scr["speedX"] < cfg.launch_speed) & (scr["curLapTime"] < cfg.launch_time)
-    centring = np.minimum(np.maximum(-cfg.launch_gain * scr["trackPos"], -cfg.launch_max_steer), cfg.launch_max_steer)
+    centring = clip(-cfg.launch_gain * scr["trackPos"], -cfg.launch_max_steer, cfg.launch_max_steer)
     return np.where(active, centring, steer)
 
 
@@ -150,7 +160,7 @@ def aids_command(action: np.ndarray, scr: Mapping[str, np.ndarray], cfg: AidsCon
     """The SCR command for ``action`` (float32, ``batch + (2,)``: steer, accel-brake) given the raw
     fields ``scr`` (a mapping of NumPy arrays). Returns float32 ``accel``, ``brake``, ``steer``,
     ``clutch`` and int64 ``gear``, each shaped ``batch + (1,)``."""
-    action = np.minimum(np.maximum(action, -1.0), 1.0)
+    action = clip(action, -1.0, 1.0)
     steer, ab = action[..., 0:1], action[..., 1:2]
     accel = np.where(ab >= 0, ab * traction_factor(scr["wheelSpinVel"], cfg).astype(ab.dtype), np.zeros_like(ab))
     brake = np.maximum(-ab, 0.0)
@@ -171,8 +181,7 @@ AIDS_FIELDS = ("wheelSpinVel", "speedX", "curLapTime", "trackPos", "gear", "rpm"
 def apply_aids(action: torch.Tensor, scr: TensorDictBase, cfg: AidsConfig) -> dict[str, torch.Tensor]:
     """:func:`aids_command` on tensors: ``action`` (``batch + (2,)``) and the ``("scr", ...)`` TensorDict
     (CPU) in, float32 ``accel``, ``brake``, ``steer``, ``clutch`` and int64 ``gear`` tensors out."""
-    fields_np = {name: scr.get(name).detach().cpu().numpy() for name in AIDS_FIELDS}
-    command = aids_command(action.detach().cpu().to(torch.float32).numpy(), fields_np, cfg)
+    command = aids_command(action.detach().cpu().to(torch.float32).numpy(), numpy_fields(scr, AIDS_FIELDS), cfg)
     return {name: torch.from_numpy(value) for name, value in command.items()}
 
 
