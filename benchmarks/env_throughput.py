@@ -37,8 +37,9 @@ from torchrl.envs import ParallelEnv
 
 from racer.envs import TerminationConfig, TorcsEnv
 from racer.envs.torcs.client import ScrClient
-from racer.envs.torcs.instance import RaceConfig, TorcsInstance, port_is_free
+from racer.envs.torcs.instance import TorcsInstance, port_is_free
 from racer.envs.torcs.protocol import Command, format_command, format_identify
+from racer.envs.torcs.race_file import RaceConfig
 
 COMMAND = Command(accel=0.0, brake=1.0, gear=0, steer=0.0)
 # The benchmark holds the car still: the stuck and time-limit predicates would end its episodes.

@@ -20,45 +20,29 @@ import multiprocessing as mp
 import statistics
 import time
 
-from racer.envs import EndReason, RaceConfig, TerminationConfig, TorcsEnv
+from racer.envs import RaceConfig, TorcsEnv
+from racer.evaluation.laps import LapResult, drive, env_steps
 from racer.teacher import Teacher, TeacherParams
 from racer.transforms import DrivingAids
-from racer.tuning.objective import TrialConditions, TrialResult, run_trial
+from racer.tuning.objective import TrialConditions, run_trial
 
 PARAMS = "conf/teacher/hillclimb.json"
 
 
-def env_trial(params: TeacherParams, port: int, cond: TrialConditions) -> TrialResult:
+def env_trial(params: TeacherParams, port: int, cond: TrialConditions) -> LapResult:
     """The reference: the same trial through TorchRL (TransformedEnv, env.step per tick)."""
     from torchrl.envs import TransformedEnv
 
-    race = RaceConfig(laps=cond.laps + 1, races=1, fuel_factor=cond.fuel_factor, damage_factor=cond.damage_factor)
-    env = TransformedEnv(
-        TorcsEnv(port=port, race=race, termination=TerminationConfig(max_ticks=cond.max_ticks)),
-        DrivingAids(params.aids()),
-    )
-    teacher, laps, failure, distance = Teacher(params), [], None, 0.0
+    env = TransformedEnv(TorcsEnv(cond.env_config(port)), DrivingAids(params.aids()))
     try:
-        td = env.reset()
-        for _ in range(cond.max_ticks):
-            nxt = env.step(teacher(td))["next"]
-            distance = nxt["scr", "distRaced"].item()
-            if nxt["lap_time"].item() > 0:
-                laps.append(nxt["lap_time"].item())
-                if len(laps) >= cond.laps:
-                    break
-            if nxt["done"].item():
-                failure = EndReason(nxt["end_reason"].item()).name
-                break
-            td = nxt
+        return drive(env_steps(env, Teacher(params)), laps=cond.scored_laps)
     finally:
         env.close()
-    return TrialResult(laps, failure, distance)
 
 
 def worker(variant: str, port: int, n: int, laps: int, out) -> None:
     trial = run_trial if variant == "lane" else env_trial
-    params, cond = TeacherParams.load(PARAMS), TrialConditions(laps=laps)
+    params, cond = TeacherParams.load(PARAMS), TrialConditions(race=RaceConfig(laps=laps))
     out.put([trial(params, port, cond).laps for _ in range(n)])
 
 

@@ -1,31 +1,21 @@
 # python -m racer.train +exp=NAME [group=option] [key=value ...]
+# The schema is racer.training.settings.TrainConfig (registered by racer.conf): every key below and on the
+# command line is one of its fields, so a typo is an error naming the key. Groups: loss (sac, residual_sac,
+# bc, dagger, da_rb), collector (per_step, between_episodes), logger (csv, wandb); presets in exp/.
 defaults:
-  - env: torcs
-  - transforms: default
-  - model: sac
+  - train_schema
   - loss: sac
   - collector: per_step
-  - replay: memmap
   - logger: csv
+  - loss@base_build.loss: dagger   # residual_sac's automatic base: the dagger option with a smaller budget
   - _self_
 
-total_steps: 100000        # environment steps of the whole run
-seed: 0
-threads: 1                 # torch intra-op threads. 1: a per-step policy call never waits for a second thread on a
-                           # core TORCS or another job holds (2 threads on a busy 2-core machine: 5 ms a layer)
-resume: null               # a run folder to continue (its last checkpoint)
-checkpoint_every: 5000     # environment steps between checkpoints
-eval_every: 0              # a deterministic evaluation episode at the first episode end after every eval_every steps (0 = never)
-eval_max_ticks: 6000
-base: null                 # residual_sac: the frozen base (a student checkpoint); null = build or reuse one:
-base_build:                # ... by DAgger from the shipped teacher parameters, cached by its settings
-  teacher_params: conf/teacher/hillclimb.json
-  demo_steps: 20000
-  epochs: 30
-  iterations: 2            # DAgger iterations after BC (0 = BC only)
-  steps_per_iter: 5000
-  cache: null              # null = ~/.cache/racer/bases
-teacher_params: null       # bc / dagger / da_rb: the teacher's parameter file (null = hand-set defaults)
+base_build:
+  loss:
+    demo_steps: 20000
+    epochs: 30
+    iterations: 2
+    steps_per_iter: 5000
 
 hydra:
   run:

@@ -30,9 +30,9 @@ DOWN_PER_UP = AidsConfig().downshift_rpm / AidsConfig().upshift_rpm
 
 
 def job(name: str, teacher: Path, laps: int, upshift: float | None) -> Job:
-    overrides = ["policy=teacher", f"teacher.params={teacher}", f"laps={laps}", "env.timeout_us=0"]
+    overrides = ["policy=teacher", f"teacher.params={teacher}", f"race.laps={laps}", "env.timeout_us=0"]
     if upshift is not None:
-        overrides += [f"+aids.upshift_rpm={upshift}", f"+aids.downshift_rpm={upshift * DOWN_PER_UP:.0f}"]
+        overrides += [f"transforms.aids.upshift_rpm={upshift}", f"transforms.aids.downshift_rpm={upshift * DOWN_PER_UP:.0f}"]
     return Job(name, "racer.evaluate", tuple(overrides))
 
 

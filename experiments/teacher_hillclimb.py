@@ -16,13 +16,14 @@ from __future__ import annotations
 import argparse
 import random
 
+from racer.envs import RaceConfig
 from racer.teacher import SPACE, TeacherParams
 from racer.tuning.objective import TrialConditions, run_trial
 
 
 def clean_lap(params: TeacherParams, port: int) -> float | None:
     """Lap time of a clean standing-start lap, or None (the trial of ``racer.tune`` with one lap)."""
-    result = run_trial(params, port, TrialConditions(laps=1, score="first"))
+    result = run_trial(params, port, TrialConditions(race=RaceConfig(laps=1), score="first"))
     return result.laps[0] if result.laps else None
 
 

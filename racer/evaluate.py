@@ -1,10 +1,10 @@
 """``python -m racer.evaluate``: standing-start laps of a policy, with telemetry and plots (Hydra).
 
     python -m racer.evaluate                                  # the analytic teacher, defaults
-    python -m racer.evaluate teacher.params=best.json laps=3
+    python -m racer.evaluate teacher.params=best.json race.laps=3
     python -m racer.evaluate policy=checkpoint checkpoint=runs/bc/student.pt
     python -m racer.evaluate policy=run run=outputs/train/2026-12-13_16-00-00    # a sac / residual_sac run
-    python -m racer.evaluate race.track=g-track-1 +aids.upshift_rpm=8200 +aids.downshift_rpm=4500
+    python -m racer.evaluate race.track=alpine-1 transforms.aids.upshift_rpm=8200 transforms.aids.downshift_rpm=4500
 
 Prints each lap's time, top speed, damage and time off track, and writes
 ``summary.json``, ``telemetry.parquet``, ``speed.png``, ``line.png`` and
@@ -14,32 +14,48 @@ Prints each lap's time, top speed, damage and time off track, and writes
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from racer.envs import Opponent, RaceConfig, TorcsEnvConfig
-from racer.evaluation import run_laps
-from racer.transforms import AidsConfig, TransformsConfig
+from racer.conf import EvaluateConfig, register, to_object
+from racer.errors import exit_on_error
+from racer.evaluation import attempt_race, run_laps
+from racer.training.settings import env_config
+from racer.transforms import AidsConfig
 
 POLICIES = ("teacher", "checkpoint", "simple", "run")
 
-
-def teacher_params(cfg: DictConfig):
-    from racer.teacher import TeacherParams
-
-    return TeacherParams.load(cfg.teacher.params) if cfg.teacher.params else TeacherParams()
+register()
 
 
-def make_policy(cfg: DictConfig):
-    """The policy named by ``cfg.policy``, with a message naming the fix for a bad choice."""
+class SimplePolicy:
+    """The scripted :class:`racer.envs.simple_driver.SimpleDriver`'s command expressed as a policy action,
+    through the default aids."""
+
+    aids = AidsConfig()
+    stage = None
+
+    def __init__(self) -> None:
+        from racer.envs.simple_driver import SimpleDriver
+
+        self.driver = SimpleDriver()
+
+    def __call__(self, td):
+        command = self.driver(td).get("command")
+        return td.set("action", torch.cat([command["steer"], command["accel"] - command["brake"]], dim=-1))
+
+
+def make_policy(cfg: EvaluateConfig):
+    """The policy named by ``cfg.policy`` (each brings its ``aids`` and observation ``stage``; None: any)."""
     if cfg.policy == "teacher":
-        from racer.teacher import Teacher
+        from racer.teacher import Teacher, TeacherParams
 
-        return Teacher(teacher_params(cfg))
+        return Teacher(TeacherParams.load(cfg.teacher.params) if cfg.teacher.params else TeacherParams())
     if cfg.policy == "checkpoint":
         if not cfg.checkpoint:
             raise ValueError("policy=checkpoint needs checkpoint=PATH (a student checkpoint, see racer.models.Student)")
@@ -47,17 +63,7 @@ def make_policy(cfg: DictConfig):
 
         return StudentPolicy(Student.load(cfg.checkpoint))
     if cfg.policy == "simple":
-        from racer.envs.simple_driver import SimpleDriver
-        from racer.transforms.aids import ACTION
-
-        driver = SimpleDriver()
-
-        def simple(td):  # the scripted driver's command, expressed as a policy action
-            td = driver(td)
-            command = td.get("command")
-            return td.set(ACTION, torch.cat([command["steer"], command["accel"] - command["brake"]], dim=-1))
-
-        return simple
+        return SimplePolicy()
     if cfg.policy == "run":
         if not cfg.run:
             raise ValueError("policy=run needs run=DIR (the folder of a racer.train sac or residual_sac run)")
@@ -67,45 +73,29 @@ def make_policy(cfg: DictConfig):
     raise ValueError(f"policy={cfg.policy!r}: choose one of {POLICIES}")
 
 
-def configs(cfg: DictConfig, policy) -> tuple[TorcsEnvConfig, TransformsConfig]:
-    """The race and the transform stack for ``policy`` (:func:`make_policy`'s), which brings its own aids."""
-    race = OmegaConf.to_container(cfg.race, resolve=True)
-    race["opponents"] = tuple(Opponent(**o) for o in race.get("opponents", []))
-    env = TorcsEnvConfig(
-        race=RaceConfig(laps=cfg.laps + 1, races=1, **race), port=cfg.env.port, timeout_us=cfg.env.timeout_us
-    )
-    # one AidsConfig: the defaults, then the teacher's tuned knobs (shift points, traction,
-    # ABS, launch) when a teacher runs, or the aids a student was trained through, then
-    # the command line's aids.* overrides; a trained run also brings its observation stage
-    stage = cfg.stage
-    if cfg.policy == "run":
-        base, stage = policy.settings.transforms.aids, policy.settings.transforms.stage
-    elif cfg.policy == "teacher":
-        base = policy.params.aids()
-    elif cfg.policy == "checkpoint":
-        base = AidsConfig.from_dict(policy.model.aids)  # the aids the student was trained through
-    else:
-        base = AidsConfig()
-    aids = base.with_overrides(**OmegaConf.to_container(cfg.aids, resolve=True))
-    return env, TransformsConfig(aids=aids, stage=stage)
-
-
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
-def main(cfg: DictConfig) -> dict:
+@exit_on_error
+def main(dcfg: DictConfig) -> dict:
+    cfg: EvaluateConfig = to_object(dcfg)
     out_dir = Path(HydraConfig.get().runtime.output_dir)
     torch.set_num_threads(cfg.threads)
     policy = make_policy(cfg)
-    env_config, transforms = configs(cfg, policy)
+    # one AidsConfig: the policy's own (the teacher's tuned knobs, the aids a student or run was
+    # trained through, or the defaults), then the command line's transforms.aids.* on top
+    transforms = cfg.transforms.resolve(policy.aids)
+    if policy.stage is not None:
+        transforms = replace(transforms, stage=policy.stage)
+    env = env_config(cfg.env, attempt_race(cfg.race))
     label = {"checkpoint": f"checkpoint {cfg.checkpoint}", "run": f"run {cfg.run}"}.get(cfg.policy, cfg.policy)
     summary = run_laps(
-        policy, env_config, transforms, out_dir, laps=cfg.laps, max_ticks=cfg.max_ticks,
-        telemetry_format=cfg.telemetry.format, plots=cfg.telemetry.plots,
-        reference=Path(cfg.reference) if cfg.reference else None, label=label,
+        policy, env, transforms, out_dir, laps=cfg.race.laps, telemetry_format=cfg.telemetry.format,
+        plots=cfg.telemetry.plots, reference=Path(cfg.reference) if cfg.reference else None, label=label,
     )  # fmt: skip
     for lap in summary["laps"]:
         print(f"lap {lap['lap']}: {lap['time']:.3f} s, top speed {lap['top_speed']:.1f} km/h, "
               f"damage {lap['damage']:.0f}, off track {lap['off_track_time']:.2f} s")  # fmt: skip
-    print(f"{summary['outcome']} ({summary['ticks']} ticks, {summary['stale_ticks']} stale); files in {out_dir}")
+    print(f"{summary['outcome']} ({summary['ticks']} ticks, {summary['distance']:.0f} m of a "
+          f"{summary['track_length']:.1f} m lap, {summary['stale_ticks']} stale); files in {out_dir}")  # fmt: skip
     return summary
 
 

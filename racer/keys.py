@@ -6,9 +6,14 @@ Raw SCR fields live under ``(SCR, name)``, the SCR command under
 """
 
 SCR = "scr"
+ACTION = "action"  # the policy's (steer, accel-brake) in [-1, 1]^2
+OBSERVATION = "observation"  # the policy's input vector (seed 004, Table 1)
 COMMAND = "command"
 END_REASON = "end_reason"
 STALE_TICKS = "stale_ticks"
 LAP_TIME = "lap_time"
+TRACK_LENGTH = "track_length"  # m, the loaded track's centre-line length (from TORCS)
+SENT = "sent"  # the command a step sent, after clamping: (accel, brake, steer, clutch, gear)
+REWARD_TERMS = "reward_terms"  # the step's reward terms, racer.envs.reward.TERMS order
 EPISODE = "episode"
 REWARD = "reward"

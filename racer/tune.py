@@ -2,7 +2,7 @@
 
     python -m racer.tune n_trials=200
     python -m racer.tune storage=postgresql://racer@db/racer workers=10
-    python -m racer.tune trial.score=first trial.laps=1
+    python -m racer.tune trial.score=first race.laps=1
     python -m racer.tune start=conf/teacher/hillclimb.json      # a new study's first trial
     optuna-dashboard sqlite:///outputs/tune/teacher.db
 
@@ -21,14 +21,20 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
+from racer.conf import TuneConfig, register, to_object
+from racer.errors import exit_on_error
 from racer.teacher import TeacherParams
 from racer.tuning.objective import TrialConditions
 from racer.tuning.study import run_study
 
+register()
+
 
 @hydra.main(config_path="../conf", config_name="tune", version_base="1.3")
-def main(cfg: DictConfig) -> dict:
-    cond = TrialConditions(**cfg.trial)
+@exit_on_error
+def main(dcfg: DictConfig) -> dict:
+    cfg: TuneConfig = to_object(dcfg)
+    cond = TrialConditions(race=cfg.race, score=cfg.trial.score, max_ticks=cfg.trial.max_ticks)
     workers = cfg.workers or os.cpu_count() or 1
     if cfg.n_trials < 1:
         raise ValueError(f"n_trials={cfg.n_trials}: ask for at least one trial")

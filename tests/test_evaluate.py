@@ -53,9 +53,9 @@ def test_one_aids_configuration_serves_every_path(tmp_path, port):
     aids = AidsConfig(upshift_rpm=8200, downshift_rpm=4500)
     stack = build_transforms(TransformsConfig(aids=aids))
     assert next(t for t in stack if isinstance(t, DrivingAids)).config is aids
-    summary, out, _ = evaluate(tmp_path, "d", f"env.port={port}", "env.timeout_us=0", "+aids.upshift_rpm=8200",
-                               "+aids.downshift_rpm=4500",
-                               "max_ticks=1500", "telemetry.plots=false")  # fmt: skip
+    summary, out, _ = evaluate(tmp_path, "d", f"env.port={port}", "env.timeout_us=0", "transforms.aids.upshift_rpm=8200",
+                               "transforms.aids.downshift_rpm=4500",
+                               "env.termination.max_ticks=1500", "telemetry.plots=false")  # fmt: skip
     assert summary["aids"]["upshift_rpm"] == 8200
     rows = read_rows(out / "telemetry.parquet")
     # with the short-shift schedule the engine stays under 9,000 rpm (SCR field 9,425) below top gear

@@ -1,11 +1,11 @@
-"""Loss modules on synthetic TensorDicts: where gradients go, lambda, beta_BC, the BC weighting, DA-RB's rule."""
+"""Loss modules on synthetic TensorDicts: where gradients go, lambda, beta_BC, the BC weighting, DA-RB's rule, DAgger."""
 
 import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from racer.losses import BCLoss, LinearDecay, ResidualSACLoss, SACLoss, critical_states
+from racer.losses import BCLoss, DAggerLoss, LinearDecay, ResidualSACLoss, SACLoss, critical_states
 from racer.models import Student
 from racer.models.actor_critic import make_actor, make_critic
 from racer.models.residual import make_residual_actor, student_base
@@ -160,3 +160,85 @@ def test_da_rb_selection_rule_on_a_hand_made_batch():
     assert not critical_states(teacher, teacher, 0.5).any()
     with pytest.raises(ValueError, match="criterion"):
         critical_states(learner, teacher, 0.5, "steer")
+
+
+class CountingExpert:
+    """A ``td -> td`` expert reading a raw field: action = tanh of ("scr", "x"); counts its calls."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def __call__(self, td):
+        self.calls += 1
+        return td.set("action", torch.tanh(td.get(("scr", "x"))))
+
+
+def visited_states(n=B, obs_dim=32):
+    g = torch.Generator().manual_seed(3)
+    return TensorDict(
+        observation=torch.randn(n, obs_dim, generator=g),
+        scr=TensorDict(x=torch.randn(n, 2, generator=g), batch_size=[n]),
+        batch_size=[n],
+    )
+
+
+def test_dagger_relabels_once_with_the_experts_action():
+    expert = CountingExpert()
+    loss = DAggerLoss(Student(), expert)
+    td = visited_states()
+    assert loss.relabel(td) is td and expert.calls == 1
+    assert torch.equal(td["action"], torch.tanh(td["scr", "x"]))
+    assert set(td.keys()) == {"observation", "scr", "action"}  # nothing else the expert wrote leaks back
+    loss(td)
+    loss(td)
+    assert expert.calls == 1  # labelled already: forward does not call the expert again
+    fresh = visited_states()
+    loss(fresh)  # unlabelled: forward relabels, and keeps the label on the batch
+    assert expert.calls == 2 and torch.equal(fresh["action"], td["action"])
+
+
+def test_dagger_equals_bc_on_a_labelled_batch_and_trains_the_student():
+    student = Student()
+    dagger, bc = DAggerLoss(student, CountingExpert()), BCLoss(student)
+    td = batch()
+    dagger.eval(), bc.eval()
+    assert dagger(td.clone())["loss_dagger"].item() == pytest.approx(bc(td.clone())["loss_bc"].item(), rel=1e-6)
+    dagger.train()
+    dagger(visited_states())["loss_dagger"].backward()
+    assert all(grads_of(student).values())
+
+
+def test_dagger_critical_option_counts_only_critical_states():
+    student = Student()
+    td = visited_states()
+    DAggerLoss(student, CountingExpert()).relabel(td)
+    learner = td["action"].clone()
+    learner[:4, 1] = -td["action"][:4, 1].sign()  # the learner disagrees on the first four states only
+    td["learner_action"] = learner
+    loss = DAggerLoss(student, CountingExpert(), steer_noise=0.0, critical_alpha=0.5, criterion="all")
+    mask = critical_states(learner, td["action"], 0.5, "all")
+    assert mask.tolist() == [True] * 4 + [False] * (B - 4)
+    obs = td["observation"].requires_grad_()
+    out = loss(td)
+    assert out["critical_fraction"].item() == pytest.approx(mask.float().mean().item())
+    # the value is Eq. 7 on the critical states alone, and the others get no gradient
+    assert out["loss_dagger"].item() == pytest.approx(BCLoss(student, steer_noise=0.0)(td[mask])["loss_bc"].item())
+    out["loss_dagger"].backward()
+    assert obs.grad[~mask].eq(0).all() and obs.grad[mask].abs().sum(-1).gt(0).all()
+    # no learner_action: the student's own prediction is the learner's; a learner agreeing everywhere: loss 0
+    del td["learner_action"]
+    assert 0 < loss(td)["critical_fraction"].item() <= 1
+    td["learner_action"] = td["action"]
+    assert loss(td)["loss_dagger"].item() == 0.0
+    with pytest.raises(ValueError, match="alpha"):
+        DAggerLoss(student, CountingExpert(), critical_alpha=1.0)
+    with pytest.raises(ValueError, match="criterion"):
+        DAggerLoss(student, CountingExpert(), critical_alpha=0.5, criterion="steer")
+
+
+def test_dagger_without_label_or_raw_fields_says_so():
+    expert = CountingExpert()
+    td = TensorDict(observation=torch.zeros(4, 32), batch_size=[4])
+    with pytest.raises(KeyError, match="label 'action' or the entries the expert reads"):
+        DAggerLoss(Student(), expert)(td)
+    assert "action" not in td.keys()

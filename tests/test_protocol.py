@@ -70,3 +70,52 @@ def test_every_golden_message_parses():
     for key, text in GOLDEN["messages"].items():
         if text.startswith("("):
             protocol.parse_sensors(text.encode())
+
+
+def test_sensor_table_gives_the_layout():
+    assert list(protocol.SENSORS) == list(protocol.SENSOR_FIELDS) == list(protocol.SENSOR_SLICES)
+    offset = 0
+    for name, f in protocol.SENSORS.items():
+        assert protocol.SENSOR_FIELDS[name] == f.count
+        assert protocol.SENSOR_SLICES[name] == slice(offset, offset + f.count)
+        assert f.low <= f.high and f.unit is not None and f.doc
+        offset += f.count
+    assert offset == protocol.SENSOR_SIZE
+
+
+def test_golden_messages_lie_within_the_table_bounds():
+    for text in GOLDEN["messages"].values():
+        if text.startswith("("):
+            for name, values in protocol.sensors_as_dict(protocol.parse_sensors(text.encode())).items():
+                f = protocol.SENSORS[name]
+                assert np.all((values >= f.low) & (values <= f.high)), (name, values)
+
+
+def test_scr_rpm_unit():
+    assert 5000 * protocol.SCR_RPM_PER_RPM == pytest.approx(5235.99, abs=0.01)  # car1-ow1's idle in the golden run
+
+
+def test_env_and_gym_observation_bounds_come_from_the_table():
+    from torchrl.data import Unbounded
+
+    from racer.envs import TorcsEnv, TorcsGymEnv
+
+    env = TorcsEnv()  # construction does not start TORCS
+    gym_env = TorcsGymEnv()
+    try:
+        for name, f in protocol.SENSORS.items():
+            spec = env.observation_spec["scr", name]
+            assert spec.shape == (f.count,)
+            if f.bounded:
+                np.testing.assert_array_equal(spec.space.low.numpy(), np.full(f.count, f.low, np.float32))
+                np.testing.assert_array_equal(spec.space.high.numpy(), np.full(f.count, f.high, np.float32))
+            else:
+                assert isinstance(spec, Unbounded), (name, spec)
+            box = gym_env.observation_space[name]
+            assert box.shape == (f.count,)
+            np.testing.assert_array_equal(box.low, np.full(f.count, f.low, np.float32))
+            np.testing.assert_array_equal(box.high, np.full(f.count, f.high, np.float32))
+        assert env.observation_spec["scr", "track"].space.high.max() == 200
+    finally:
+        gym_env.close()
+        env.close()

@@ -30,19 +30,23 @@ def test_parameter_space_in_one_place(tmp_path):
         TeacherParams.load(path)
 
 
+def _tick(scr):
+    """A td as TorcsEnv outputs it: the raw fields and the track's length."""
+    return scr.empty().set("scr", scr).set("track_length", torch.full(scr.batch_size + (1,), 3608.4))
+
+
 def test_teacher_is_a_deterministic_batched_policy():
-    td = raw((3,))
-    td = td.empty().set("scr", td)
+    td = _tick(raw((3,)))
     a = Teacher()(td.clone())["action"]
     b = Teacher()(td.clone())["action"]
     assert a.shape == (3, 2) and torch.equal(a, b)
     assert a.abs().max() <= 1.0
     # a tight corner close ahead at 150 km/h: brake
-    corner = raw(track=[5.0] * 19, speedX=[150.0])
-    assert Teacher()(corner.empty().set("scr", corner))["action"][1].item() < 0
+    assert Teacher()(_tick(raw(track=[5.0] * 19, speedX=[150.0])))["action"][1].item() < 0
     # an open straight at 100 km/h: throttle
-    straight = raw(track=[200.0] * 19, speedX=[100.0])
-    assert Teacher()(straight.empty().set("scr", straight))["action"][1].item() > 0
+    assert Teacher()(_tick(raw(track=[200.0] * 19, speedX=[100.0])))["action"][1].item() > 0
+    with pytest.raises(KeyError, match="track_length"):
+        Teacher()(td.exclude("track_length"))
 
 
 @pytest.mark.torcs

@@ -8,8 +8,9 @@ from pathlib import Path
 import pytest
 
 from racer.envs.torcs.client import ScrClient
-from racer.envs.torcs.instance import RaceConfig, TorcsInstance
+from racer.envs.torcs.instance import TorcsInstance
 from racer.envs.torcs.protocol import RESTART
+from racer.envs.torcs.race_file import RaceConfig
 
 pytestmark = pytest.mark.torcs
 DATA = Path(__file__).parent / "data"
@@ -45,8 +46,10 @@ def assert_conforms(tick: int, got: str, want: str) -> None:
 
 
 def test_golden_openloop_replay(port):
-    race = RaceConfig(track="corkscrew", category="road", car="car1-ow1", laps=1, races=1,
-                      fuel_factor=1.0, damage_factor=1.0)  # the race of tests/data/race.xml  # fmt: skip
+    # the race of tests/data/race.xml, listed twice: after the restart TORCS waits at the next grid
+    # (with one race it exits then, and `inst.running` would race against that exit)
+    race = RaceConfig(track="corkscrew", category="road", car="car1-ow1", laps=1, races=2,
+                      fuel_factor=1.0, damage_factor=1.0)  # fmt: skip
     with TorcsInstance(race, port=port) as inst, ScrClient(port) as client:
         for _ in range(500):  # TORCS binds the port a few tens of ms after it starts
             client._send(GOLDEN["init"].encode())

@@ -11,11 +11,10 @@ from pathlib import Path
 
 import pytest
 import torch
-from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from racer.models import Student
-from racer.training.config import settings_from
+from racer.training.settings import load_train_config, resolve
 from racer.training.off_policy import OffPolicyTrainer
 from racer.transforms import AidsConfig
 
@@ -34,7 +33,7 @@ def train(run_dir, port, *overrides, check=True, timeout=300):
 def evaluate(out, port, *overrides):
     """``python -m racer.evaluate`` for 100 synchronous ticks into ``out``; returns its summary.json."""
     cmd = [sys.executable, "-m", "racer.evaluate", f"hydra.run.dir={out}", f"env.port={port}", "env.timeout_us=0",
-           "max_ticks=100", "telemetry.plots=false", *overrides]  # fmt: skip
+           "env.termination.max_ticks=100", "telemetry.plots=false", *overrides]  # fmt: skip
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     return json.loads((Path(out) / "summary.json").read_text())
@@ -61,7 +60,7 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     missing = train(run, port, "+exp=residual_sac", f"base={base}", "total_steps=10", check=False)
     assert missing.returncode != 0 and "loss.demo=" in missing.stdout + missing.stderr  # no D_demo: named
     TensorDict(observation=torch.rand(64, 32), batch_size=[64]).memmap_(tmp_path / "dataset")
-    train(run, port, "+exp=residual_sac", f"base={base}", "total_steps=450", "env.max_ticks=200", "checkpoint_every=0",
+    train(run, port, "+exp=residual_sac", f"base={base}", "total_steps=450", "env.termination.max_ticks=200", "checkpoint_every=0",
           "eval_every=150", "eval_max_ticks=50")  # fmt: skip
     metrics = rows(run / "metrics.csv")
     assert metrics and float(metrics[-1]["lambda"]) > 0 and float(metrics[-1]["beta_bc"]) > 99
@@ -76,7 +75,7 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     assert summary["policy"] == f"run {run}" and summary["ticks"] > 0
     assert summary["aids"]["upshift_rpm"] == 17000.0
     # a faster evaluation lap keeps its actor in best_policy.pt; a slower one or none does not replace it
-    trainer = OffPolicyTrainer(settings_from(OmegaConf.load(run / "config.yaml")), run)
+    trainer = OffPolicyTrainer(resolve(load_train_config(run / "config.yaml")), run)
     try:
         trainer.record_evaluation(90.0)
         kept = {k: v.clone() for k, v in trainer.loss.actor_network_params.flatten_keys(".").items()}

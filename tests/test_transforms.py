@@ -89,7 +89,7 @@ def test_observation_vector_index_by_index():
         track=[-1.0] + [100.0] * 17 + [400.0], speedX=[150.0], speedY=[-30.0], angle=[math.pi / 2], trackPos=[1.4],
         rpm=[25000.0], gear=[5.0], wheelSpinVel=[50.0, 50.0, 60.0, 60.0], distFromStart=[1801.0], curLapTime=[60.0],
     )  # fmt: skip
-    obs = observation_vector(scr, torch.tensor([0.25]))
+    obs = observation_vector(scr, torch.tensor([0.25]), track_length=3602.0)
     assert obs.shape == (32,) and obs.dtype == torch.float32
     assert obs[0] == 0.0 and obs[1] == 0.5 and obs[18] == 1.0  # -1 beam -> 0, 400 m clipped to 1
     assert obs[19] == 0.5 and obs[20] == pytest.approx(-0.1)
@@ -97,7 +97,7 @@ def test_observation_vector_index_by_index():
     assert obs[23] == 1.0 and obs[24] == pytest.approx(5 / 7)  # rpm / 1e4 clipped
     torch.testing.assert_close(obs[25:29], torch.tensor([0.5, 0.5, 0.6, 0.6]))
     assert obs[29] == pytest.approx(0.5) and obs[30] == pytest.approx(0.5) and obs[31] == 0.25
-    stage2 = observation_vector(raw(opponents=[20.0] + [200.0] * 35), torch.zeros(1), stage=2)
+    stage2 = observation_vector(raw(opponents=[20.0] + [200.0] * 35), torch.zeros(1), torch.tensor([3602.0]), stage=2)
     assert stage2.shape == (68,) and stage2[32] == pytest.approx(0.1) and stage2[67] == 1.0
 
 

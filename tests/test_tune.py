@@ -11,25 +11,30 @@ import optuna
 import pytest
 
 from racer.teacher import TeacherParams
-from racer.tuning.objective import FAILURE, TrialResult
+from racer.envs import EndReason
+from racer.evaluation.laps import LapResult
+from racer.tuning.objective import FAILURE, score
 
 pytestmark = pytest.mark.torcs
 
 
 def test_failed_trials_score_as_failures_that_still_rank_progress():
-    far, near = TrialResult([], "OFF_TRACK", 2400.0), TrialResult([], "STUCK", 50.0)
-    assert near.score("best") > far.score("best") > 900 and far.score("best") < FAILURE
-    assert TrialResult([90.0, 85.0], None, 10000.0).score("best") == 85.0
-    assert TrialResult([90.0, 85.0], None, 10000.0).score("first") == 90.0
+    def result(laps, reason, distance):
+        return LapResult(wanted=2, laps=laps, end_reason=reason, distance=distance)
+
+    far, near = result([], EndReason.OFF_TRACK, 2400.0), result([], EndReason.STUCK, 50.0)
+    assert score(near, "best") > score(far, "best") > 900 and score(far, "best") < FAILURE
+    assert score(result([90.0, 85.0], EndReason.NONE, 10000.0), "best") == 85.0
+    assert score(result([90.0, 85.0], EndReason.NONE, 10000.0), "first") == 90.0
     # laps completed before a failure still count; the failed lap does not
-    assert TrialResult([88.0], "OFF_TRACK", 5000.0).score("best") == 88.0
+    assert score(result([88.0], EndReason.OFF_TRACK, 5000.0), "best") == 88.0
 
 
 def test_small_study_resumes_and_exports(tmp_path, port):
     db = tmp_path / "study.db"
     best = tmp_path / "best.json"
     args = [sys.executable, "-m", "racer.tune", f"storage=sqlite:///{db}", f"export={best}", f"port={port}", "workers=2",
-            "trial.laps=1", "trial.score=first", f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
+            "race.laps=1", "trial.score=first", f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
     first = subprocess.run([*args, "n_trials=3"], capture_output=True, text=True, timeout=300)
     assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
     assert "trials/hour" in first.stdout
@@ -50,7 +55,7 @@ def test_study_on_postgresql_is_shared_and_resumes(tmp_path, port, postgres_url)
     """storage=postgresql://...: two runs (two workers, then one) add to one study on a real server."""
     name = f"racer-pg-{tmp_path.name}"
     args = [sys.executable, "-m", "racer.tune", f"storage={postgres_url}", f"study={name}", f"port={port}",
-            "trial.laps=1", "trial.score=first", f"export={tmp_path / 'best.json'}", f"hydra.run.dir={tmp_path / 'run'}",
+            "race.laps=1", "trial.score=first", f"export={tmp_path / 'best.json'}", f"hydra.run.dir={tmp_path / 'run'}",
             "start=conf/teacher/hillclimb.json"]  # fmt: skip
     first = subprocess.run([*args, "workers=2", "n_trials=2"], capture_output=True, text=True, timeout=300)
     assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
@@ -87,7 +92,7 @@ def test_trial_of_a_killed_worker_fails_by_heartbeat_and_runs_again(tmp_path, po
         proc.wait()
     killed = running[0].number
     time.sleep(4.0)  # past the grace period
-    again = subprocess.run([*args, "n_trials=1", "trial.laps=1", "trial.score=first"], capture_output=True, text=True,
+    again = subprocess.run([*args, "n_trials=1", "race.laps=1", "trial.score=first"], capture_output=True, text=True,
                            timeout=300)  # fmt: skip
     assert again.returncode == 0, again.stdout[-2000:] + again.stderr[-2000:]
     trials = optuna.load_study(study_name="racer-teacher", storage=url).trials

@@ -11,6 +11,7 @@ collector:
 replay:
   size: 5000
 base_build:
-  demo_steps: 400
-  epochs: 1
-  iterations: 0
+  loss:
+    demo_steps: 400
+    epochs: 1
+    iterations: 0

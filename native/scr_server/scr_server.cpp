@@ -283,9 +283,15 @@ void end_race_now(tSituation* s) {
     s->_raceState = RM_RACE_ENDED;
 }
 
-void new_track(int, tTrack* track, void*, void** car_params, tSituation*) {
+// The track's centre-line length and width, for the client's side of racer
+// (the SCR messages carry distances but not the lap's length); one line in
+// TORCS's log that racer.envs.torcs.instance reads.
+void new_track(int index, tTrack* track, void*, void** car_params, tSituation*) {
     g_track = track;
     *car_params = nullptr;
+    std::printf("scr_server %d: track %s length %.4f m width %.4f m\n", index, track->internalname,
+                static_cast<double>(track->length), static_cast<double>(track->width));
+    std::fflush(stdout);
 }
 
 void new_race(int index, tCarElt*, tSituation*) {

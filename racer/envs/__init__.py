@@ -8,7 +8,8 @@
 
 from racer.envs.gym_adapter import ENV_ID, TorcsGymEnv, register
 from racer.envs.termination import EndReason, TerminationConfig
-from racer.envs.torcs.instance import LEAGUE_TIMEOUT_US, SYNC, Opponent, RaceConfig
+from racer.envs.torcs.instance import LEAGUE_TIMEOUT_US, SYNC
+from racer.envs.torcs.race_file import Opponent, RaceConfig
 from racer.envs.torcs_env import TorcsEnv, TorcsEnvConfig
 
 register()

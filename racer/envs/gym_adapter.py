@@ -3,8 +3,9 @@
     import gymnasium as gym, racer.envs
     env = gym.make("racer/Torcs-v0", port=3001)
 
-Observations are a ``Dict`` of float32 boxes, one per SCR field (names as in
-``protocol.SENSOR_FIELDS``); the action is a ``Dict`` with ``accel``, ``brake``,
+Observations are a ``Dict`` of float32 boxes, one per SCR field, shaped and
+bounded as ``protocol.SENSORS`` gives them (infinite where the server sets no
+bound); the action is a ``Dict`` with ``accel``, ``brake``,
 ``clutch`` (Box [0, 1]), ``steer`` (Box [-1, 1]) and ``gear`` (Discrete, -1..7).
 ``info`` carries ``end_reason``, ``lap_time`` and ``stale_ticks`` of the step, and
 the episode's ``laps``, ``best_lap_time`` and ``episode_stale_ticks`` so far.
@@ -34,7 +35,7 @@ class TorcsGymEnv(gym.Env):
     def __init__(self, config: TorcsEnvConfig | None = None, **overrides) -> None:
         self.env = TorcsEnv(config, **overrides)
         self.observation_space = spaces.Dict(
-            {name: spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32) for name, n in protocol.SENSOR_FIELDS.items()}
+            {name: spaces.Box(f.low, f.high, shape=(f.count,), dtype=np.float32) for name, f in protocol.SENSORS.items()}
         )
         unit = dict(shape=(1,), dtype=np.float32)
         self.action_space = spaces.Dict(

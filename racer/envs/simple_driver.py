@@ -26,7 +26,7 @@ class SimpleDriver:
         steer_gain: steer per rad of heading error; the lateral term is half of it per unit trackPos.
         min_speed, max_speed: bounds of the target speed, km/h.
         speed_per_metre: target speed gained per metre of free track ahead, km/h/m.
-        upshift_rpm, downshift_rpm: engine speed in SCR units (rad/s x 10).
+        upshift_rpm, downshift_rpm: engine speed in the SCR ``rpm`` field's unit (``protocol.SCR_RPM_PER_RPM``).
         steer_throttle_cut: throttle removed per unit of |steer|.
     """
 

@@ -9,14 +9,10 @@ by side while TorchRL's per-step work is paid once for all N.
 Keys (every leaf has shape ``batch + (n,)``):
 
 Observation
-    ``("scr", NAME)``      raw SCR sensor fields, float32, in the standard
-                           server's units (see ``protocol.SENSOR_FIELDS``):
-                           angle (1, rad), curLapTime (1, s), damage (1),
-                           distFromStart (1, m), distRaced (1, m), fuel (1, l),
-                           gear (1), lastLapTime (1, s), opponents (36, m),
-                           racePos (1), rpm (1, engine rad/s x 10), speedX/Y/Z
-                           (1 each, km/h), track (19, m), trackPos (1),
-                           wheelSpinVel (4, rad/s), z (1, m), focus (5, m).
+    ``("scr", NAME)``      raw SCR sensor fields, float32, one per entry of
+                           ``protocol.SENSORS`` (its count, unit, bounds and
+                           meaning), in the standard server's units; Bounded
+                           where the table gives finite bounds.
     ``"end_reason"``       int64 (1): :class:`EndReason` code, 0 while running.
     ``"stale_ticks"``      int64 (1): ticks the server simulated on a stale
                            command during this step (always 0 when synchronous).
@@ -33,8 +29,8 @@ Reward ``"reward"`` (1): seed 004's Eq. 3-4 (:mod:`racer.envs.reward`).
 Done ``"done"``, ``"terminated"``, ``"truncated"`` (1): failures terminate,
 time limits and the end of the race truncate (:mod:`racer.envs.termination`).
 
-A policy's 2-dim action is to reach the command through a driving-aids
-transform (the transforms issue); until then a policy writes the command.
+:class:`racer.transforms.DrivingAids` maps a policy's 2-dim action to the
+command.
 """
 
 from __future__ import annotations
@@ -52,14 +48,17 @@ from racer.envs.torcs import protocol
 from racer.envs.torcs.client import ScrClient
 from racer.envs.torcs.instance import TorcsInstance
 from racer.envs.torcs_lane import Tick, TorcsEnvConfig, TorcsLane
-from racer.keys import COMMAND, END_REASON, LAP_TIME, SCR, STALE_TICKS
+from racer.envs.reward import TERMS
+from racer.keys import COMMAND, END_REASON, LAP_TIME, REWARD_TERMS, SCR, SENT, STALE_TICKS, TRACK_LENGTH
 
 __all__ = ["COMMAND_FIELDS", "TorcsEnv", "TorcsEnvConfig", "commands_from", "scr_fields"]
 
 COMMAND_FIELDS = ("accel", "brake", "steer", "clutch", "gear")
 _SIZES = list(protocol.SENSOR_FIELDS.values())
 _NAMES = list(protocol.SENSOR_FIELDS)
-_BOUNDS = {"angle": (-math.pi, math.pi), "track": (-1.0, 200.0), "opponents": (0.0, 200.0), "focus": (-1.0, 200.0)}
+# the float outputs of a step in one tensor: lap_time, reward, track_length, sent (5), reward_terms
+_TERMS_AT = 3 + len(COMMAND_FIELDS)
+_FLOATS = _TERMS_AT + len(TERMS)
 
 
 def scr_fields(flats: np.ndarray, batch: torch.Size | tuple = ()) -> TensorDict:
@@ -135,6 +134,11 @@ class TorcsEnv(EnvBase):
         return self.lanes[0].instance
 
     @property
+    def track_length(self) -> float | None:
+        """m, the loaded track's centre-line length as TORCS reports it (None before the first reset)."""
+        return self.lanes[0].track_length
+
+    @property
     def client(self) -> ScrClient | None:
         """The first (or only) lane's SCR client (None before the first reset)."""
         return self.lanes[0].client
@@ -148,17 +152,18 @@ class TorcsEnv(EnvBase):
             return spec_cls(*bounds, shape=b + (n,), dtype=dtype)
 
         scr = {}
-        for name, n in protocol.SENSOR_FIELDS.items():
-            if name in _BOUNDS:
-                scr[name] = leaf(Bounded, n, torch.float32, *_BOUNDS[name])
-            else:
-                scr[name] = leaf(Unbounded, n, torch.float32)
+        for name, f in protocol.SENSORS.items():
+            bounds = (f.low, f.high) if f.bounded else ()
+            scr[name] = leaf(Bounded if f.bounded else Unbounded, f.count, torch.float32, *bounds)
         self.observation_spec = Composite(
             {
                 SCR: Composite(scr, shape=b),
                 END_REASON: leaf(Unbounded, 1, torch.int64),
                 STALE_TICKS: leaf(Unbounded, 1, torch.int64),
                 LAP_TIME: leaf(Unbounded, 1, torch.float32),
+                TRACK_LENGTH: leaf(Unbounded, 1, torch.float32),
+                SENT: leaf(Unbounded, len(COMMAND_FIELDS), torch.float32),
+                REWARD_TERMS: leaf(Unbounded, len(TERMS), torch.float32),
             },
             shape=b,
         )
@@ -205,7 +210,10 @@ class TorcsEnv(EnvBase):
         b = self.batch_size
         flats = ticks[0].obs if not b else np.stack([t.obs for t in ticks])
         ints = torch.tensor([[int(t.reason), t.stale] for t in ticks]).reshape(*b, 2)
-        floats = torch.tensor([[t.lap_time, t.reward] for t in ticks], dtype=torch.float32).reshape(*b, 2)
+        floats = torch.tensor(
+            [[t.lap_time, t.reward, lane.track_length, *t.sent, *t.terms] for t, lane in zip(ticks, self.lanes)],
+            dtype=torch.float32,
+        ).reshape(*b, _FLOATS)
         flags = torch.tensor(
             [[t.reason != EndReason.NONE, t.reason != EndReason.NONE and not t.reason.truncates, t.reason.truncates]
              for t in ticks]
@@ -216,6 +224,9 @@ class TorcsEnv(EnvBase):
             END_REASON: ints[..., 0:1],
             STALE_TICKS: ints[..., 1:2],
             LAP_TIME: floats[..., 0:1],
+            TRACK_LENGTH: floats[..., 2:3],
+            SENT: floats[..., 3:_TERMS_AT],
+            REWARD_TERMS: floats[..., _TERMS_AT:],
             "done": flags[..., 0:1],
             "terminated": flags[..., 1:2],
             "truncated": flags[..., 2:3],

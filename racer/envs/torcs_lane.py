@@ -14,13 +14,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from racer.envs.reward import reward as compute_reward
+from racer.envs.reward import TERMS, reward_terms
 from racer.envs.termination import EndReason, TerminationConfig, TerminationTracker
 from racer.envs.torcs import protocol
 from racer.envs.torcs.client import RaceOver, ScrClient, ServerLost
-from racer.envs.torcs.instance import SYNC, RaceConfig, TorcsCrashed, TorcsInstance
+from racer.envs.torcs.instance import SYNC, TorcsCrashed, TorcsInstance
+from racer.envs.torcs.race_file import RaceConfig
 
 _F = protocol.SENSOR_SLICES
+_NO_TERMS = (0.0,) * len(TERMS)
+_NO_COMMAND = (0.0, 0.0, 0.0, 0.0, 0.0)
 _REWARD_FIELDS = {name: _F[name] for name in ("angle", "damage", "distRaced", "speedX", "track", "trackPos")}
 
 
@@ -66,19 +69,30 @@ class Tick:
         obs: raw sensor vector, float64, shape ``(protocol.SENSOR_SIZE,)``.
         reason: why the episode ends here (``EndReason.NONE`` while it runs).
         reward: Eq. 3-4 reward of the step (0 when the race or server ended it).
+        terms: the reward's terms in :data:`racer.envs.reward.TERMS` order (their sum is ``reward``).
         lap_time: s of the lap completed at this step, 0 otherwise.
         stale: ticks the server simulated on a stale command during the step.
+        sent: the command this step sent, after clamping: (accel, brake, steer,
+            clutch, gear); zeros at the start of an episode.
     """
 
     obs: np.ndarray
     reason: EndReason = EndReason.NONE
     reward: float = 0.0
+    terms: tuple[float, ...] = _NO_TERMS
     lap_time: float = 0.0
     stale: int = 0
+    sent: tuple[float, ...] = _NO_COMMAND
 
 
 class TorcsLane:
-    """One TORCS instance on ``port`` with the state of its current episode."""
+    """One TORCS instance on ``port`` with the state of its current episode.
+
+    ``track_length`` (m) is the loaded track's centre-line length, known once
+    TORCS has started (after the first :meth:`start_episode`). The lane holds
+    the one copy of the previous tick's steering command (the reward's
+    steer-rate term reads it).
+    """
 
     def __init__(self, config: TorcsEnvConfig, port: int) -> None:
         self.config = config
@@ -87,8 +101,9 @@ class TorcsLane:
         self.client: ScrClient | None = None
         self.tracker = TerminationTracker(config.termination)
         self.obs = np.zeros(protocol.SENSOR_SIZE)
+        self.track_length: float | None = None
         self._in_race = False
-        self._steer = 0.0
+        self._sent = _NO_COMMAND
         self._prev_steer = 0.0
         self._stale_before = 0
         self._race_over = False
@@ -101,6 +116,7 @@ class TorcsLane:
         self._in_race = True
         self.tracker.reset()
         self.obs = flat.copy()
+        self._sent = _NO_COMMAND
         self._prev_steer = 0.0
         return self.obs
 
@@ -114,10 +130,12 @@ class TorcsLane:
             host = "127.0.0.1" if self.config.bind in ("0.0.0.0", "") else self.config.bind
             self.client = ScrClient(self.port, host, angles=self.config.angles, server_timeout=self.config.server_timeout)
         try:
-            return self.client.identify(deadline=10.0)
+            flat = self.client.identify(deadline=10.0)
         except ServerLost as e:
             self.instance.check_health()  # a precise error when TORCS died (busy port, bad race)
             raise TorcsCrashed(f"{e}; TORCS log {self.instance.log_path}:\n{self.instance.log_tail()}") from None
+        self.track_length = self.instance.track_length()
+        return flat
 
     def _new_race(self) -> np.ndarray:
         if self.client is None or not self.instance.running:
@@ -134,7 +152,7 @@ class TorcsLane:
     def send(self, cmd: protocol.Command) -> None:
         """First half of a step: send this tick's command."""
         self._stale_before = self.client.stale_ticks
-        self._steer = cmd.steer
+        self._sent = (cmd.accel, cmd.brake, cmd.steer, cmd.clutch, float(cmd.gear))
         try:
             self.client.send_command(cmd)
             self._race_over = False
@@ -150,7 +168,7 @@ class TorcsLane:
             flat = self.client.receive()
         except RaceOver:
             self._in_race = False
-            return Tick(prev, EndReason.RACE_OVER)
+            return Tick(prev, EndReason.RACE_OVER, sent=self._sent)
         except ServerLost as e:
             self._in_race = False
             if self.config.on_crash == "raise":
@@ -158,18 +176,20 @@ class TorcsLane:
                     f"{e}. TORCS log {self.instance.log_path}:\n{self.instance.log_tail()}\n"
                     "Pass on_crash='restart' to end the episode and restart TORCS instead."
                 ) from None
-            return Tick(prev, EndReason.SERVER_LOST)
+            return Tick(prev, EndReason.SERVER_LOST, sent=self._sent)
         cur = flat.copy()
         lap_time = None
         if cur[_F["curLapTime"]][0] < prev[_F["curLapTime"]][0] and cur[_F["lastLapTime"]][0] > 0:
             lap_time = float(cur[_F["lastLapTime"]][0])
-        r = compute_reward(_reward_view(cur), _reward_view(prev), self._steer, self._prev_steer, lap_time)
+        steer = self._sent[2]
+        terms = tuple(reward_terms(_reward_view(cur), _reward_view(prev), steer, self._prev_steer, lap_time).values())
         reason = self.tracker.update(
             cur[_F["trackPos"]][0], cur[_F["angle"]][0], cur[_F["damage"]][0], cur[_F["distRaced"]][0]
         )
         self.obs = cur
-        self._prev_steer = self._steer
-        return Tick(cur, reason, r, lap_time or 0.0, self.client.stale_ticks - self._stale_before)
+        self._prev_steer = steer
+        stale = self.client.stale_ticks - self._stale_before
+        return Tick(cur, reason, sum(terms), terms, lap_time or 0.0, stale, self._sent)
 
     def close(self) -> None:
         """Stop TORCS (by its own process group) and release the socket."""

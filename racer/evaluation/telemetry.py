@@ -2,7 +2,7 @@
 
 One row per tick with every raw SCR field (vector fields as ``track_0`` ..
 ``track_18``), the policy's action (``action_steer``, ``action_accel_brake``),
-the driving aids' outputs (``cmd_accel`` .. ``cmd_gear``), the reward terms
+the command sent (``cmd_accel`` .. ``cmd_gear``, after the driving aids), the reward terms
 (``r_progress`` .. ``r_lap``) and the env's reward (``reward``, their sum). Laps are cut where the SCR lap clock restarts.
 """
 
@@ -13,7 +13,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from racer.atomic import atomic_path
+from racer.envs.reward import TERMS
 from racer.envs.torcs import protocol
+from racer.envs.torcs_env import COMMAND_FIELDS
+from racer.evaluation.laps import Step
+from racer.keys import ACTION, REWARD, REWARD_TERMS, SCR, SENT
 
 TICK_SECONDS = 0.02
 
@@ -40,25 +44,34 @@ class LapSummary:
 
 
 class TelemetryRecorder:
-    """Collects rows; :meth:`laps` cuts them into laps from the ``lastLapTime`` reported at each lap's end."""
+    """A per-tick hook of :func:`racer.evaluation.laps.drive` on :func:`~racer.evaluation.laps.env_steps`:
+    one row per tick; :meth:`laps` cuts them into laps from the lap times reported at each lap's end.
+
+    Reads the step's policy ``"action"`` and, from its output, the raw fields, the
+    ``"sent"`` command, the ``"reward_terms"``, the ``"reward"`` and ``"lap_time"``:
+    each value as the env computed it, nothing recomputed.
+    """
 
     def __init__(self) -> None:
         self.rows: list[dict[str, float]] = []
         self.lap_ends: list[tuple[int, float]] = []  # (row index, lap time)
 
-    def add(self, scr: dict[str, list[float]], action: list[float], command: dict[str, float], terms: dict[str, float],
-            reward: float, lap_time: float) -> None:  # fmt: skip
-        """One tick: raw fields, the policy's action, the aids' command, the reward terms and the env's reward."""
+    def __call__(self, step: Step) -> None:
+        td = step.data
+        nxt = td.get("next")
         row: dict[str, float] = {"tick": len(self.rows)}
-        for name, values in scr.items():
-            row.update(zip(sensor_columns(name), values))
-        row["action_steer"], row["action_accel_brake"] = action
-        row.update({f"cmd_{k}": v for k, v in command.items()})
-        row.update({f"r_{k}": v for k, v in terms.items()})
-        row["reward"] = reward
+        scr = nxt.get(SCR)
+        for name in protocol.SENSOR_FIELDS:
+            row.update(zip(sensor_columns(name), scr.get(name).tolist()))
+        row["action_steer"], row["action_accel_brake"] = td.get(ACTION).clamp(-1, 1).tolist()
+        sent = dict(zip(COMMAND_FIELDS, nxt.get(SENT).tolist()))
+        sent["gear"] = int(sent["gear"])
+        row.update({f"cmd_{k}": v for k, v in sent.items()})
+        row.update({f"r_{k}": v for k, v in zip(TERMS, nxt.get(REWARD_TERMS).tolist())})
+        row["reward"] = nxt.get(REWARD).item()
         self.rows.append(row)
-        if lap_time > 0:
-            self.lap_ends.append((len(self.rows) - 1, lap_time))
+        if step.lap_time > 0:
+            self.lap_ends.append((len(self.rows) - 1, step.lap_time))
 
     def laps(self) -> list[LapSummary]:
         out, start = [], 0

@@ -19,6 +19,8 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from racer.atomic import atomic_path
+from racer.transforms.aids import AidsConfig
+from racer.transforms.observation import SIZES
 
 FORMAT = "racer.student/1"
 HIDDEN = (256, 256, 128)
@@ -70,10 +72,15 @@ class Student(nn.Module):
 
 
 class StudentPolicy:
-    """A :class:`Student` as a policy: reads ``"observation"``, writes ``"action"``, no gradients."""
+    """A :class:`Student` as a policy: reads ``"observation"``, writes ``"action"``, no gradients.
+
+    ``aids`` are the driving aids it was trained through, ``stage`` its observation stage.
+    """
 
     def __init__(self, model: Student) -> None:
         self.model = model.eval()
+        self.aids = AidsConfig.from_dict(model.aids)
+        self.stage = next(stage for stage, size in SIZES.items() if size == model.obs_dim)
 
     @torch.no_grad()
     def __call__(self, td: TensorDictBase) -> TensorDictBase:

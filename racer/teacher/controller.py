@@ -31,9 +31,9 @@ import torch
 from tensordict import TensorDictBase
 
 from racer.envs.torcs.protocol import DEFAULT_ANGLES
-from racer.keys import SCR
+from racer.keys import SCR, TRACK_LENGTH
 from racer.teacher.params import TeacherParams
-from racer.transforms.aids import ACTION, clip, numpy_fields
+from racer.transforms.aids import ACTION, AidsConfig, clip, numpy_fields
 
 _AHEAD = 9  # index of the 0-degree beam in the standard angle set
 _LEFT = slice(5, 9)  # -20 .. -5 degrees
@@ -43,9 +43,10 @@ _FAN_ANGLES = (np.array(DEFAULT_ANGLES[4:15]) * (math.pi / 180.0)).astype(np.flo
 FIELDS = ("track", "speedX", "angle", "trackPos", "distFromStart")  # the raw fields the teacher reads
 
 
-def teacher_action(scr: Mapping[str, np.ndarray], p: TeacherParams, segments: np.ndarray, track_length: float) -> np.ndarray:
+def teacher_action(scr: Mapping[str, np.ndarray], p: TeacherParams, segments: np.ndarray, track_length) -> np.ndarray:
     """(steer, accel-brake), float32 ``batch + (2,)``, from the raw fields (float32 NumPy arrays shaped
-    ``batch + (n,)``); ``segments`` are the 24 segment speed factors (float32)."""
+    ``batch + (n,)``); ``segments`` are the 24 segment speed factors (float32); ``track_length`` (m, a float
+    or a ``batch + (1,)`` array) places distFromStart in its segment."""
     track = np.maximum(scr["track"], 0.0)
     speed, angle, pos = scr["speedX"], scr["angle"], scr["trackPos"]
     h = int(round(p.sev_halfwidth))
@@ -82,21 +83,32 @@ def _sqrt(x: np.ndarray) -> np.ndarray:
 class Teacher:
     """The analytic controller as a policy: ``td -> td`` with ``"action"`` set (see :func:`teacher_action`).
 
+    Reads ``("scr", NAME)`` for :data:`FIELDS` and ``"track_length"`` (m, the env's).
+
     Args:
         params: a point of the parameter space (defaults: hand-set values).
-        track_length: m of a lap, to place distFromStart in a segment (corkscrew: 3,608).
     """
 
-    def __init__(self, params: TeacherParams | None = None, track_length: float = 3608.0) -> None:
+    def __init__(self, params: TeacherParams | None = None) -> None:
         self.params = params or TeacherParams()
-        self.track_length = track_length
         self.segments = np.asarray(self.params.segments, dtype=np.float32)
 
-    def act(self, scr: Mapping[str, np.ndarray]) -> np.ndarray:
+    @property
+    def aids(self) -> AidsConfig:
+        """The aids it drives through: the parameters' own aids knobs."""
+        return self.params.aids()
+
+    #: Observation stage: None, the teacher reads raw fields only.
+    stage = None
+
+    def act(self, scr: Mapping[str, np.ndarray], track_length) -> np.ndarray:
         """The action for raw fields given as NumPy arrays (the fast path of one car)."""
-        return teacher_action(scr, self.params, self.segments, self.track_length)
+        return teacher_action(scr, self.params, self.segments, track_length)
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
-        action = self.act(numpy_fields(td.get(SCR), FIELDS))
+        length = td.get(TRACK_LENGTH, None)
+        if length is None:
+            raise KeyError(f"the teacher reads {TRACK_LENGTH!r} (m, TorcsEnv writes it) beside ('scr', NAME); it is missing")
+        action = self.act(numpy_fields(td.get(SCR), FIELDS), length.numpy())
         td.set(ACTION, torch.from_numpy(action))
         return td

@@ -1,6 +1,6 @@
 """The analytic teacher's named parameters, their defaults and bounds, in one place.
 
-:data:`SPACE` is the search space of the Optuna issue, ``name: (default, low,
+:data:`SPACE` is the search space of :mod:`racer.tune`, ``name: (default, low,
 high)``, 50 names in three groups:
 
 - controller: the speed model, braking, throttle, steering and racing line;

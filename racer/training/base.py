@@ -10,38 +10,47 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import asdict
 from pathlib import Path
 
-from omegaconf import DictConfig, OmegaConf
-
 from racer.atomic import atomic_dir
-from racer.training.config import base_build_settings
 from racer.training.imitation import ImitationTrainer
+from racer.training.settings import TrainConfig, resolve
+
+#: Bumped when what a cached base was built with changes meaning (observation, file format).
+BASE_FORMAT = 2
 
 
-def cache_dir(cfg: DictConfig) -> Path:
+def cache_dir(cfg: TrainConfig) -> Path:
     return Path(cfg.base_build.cache).expanduser() if cfg.base_build.cache else Path.home() / ".cache" / "racer" / "bases"
 
 
-def base_key(cfg: DictConfig) -> str:
+def base_key(cfg: TrainConfig) -> str:
     b = cfg.base_build
     parts = {
+        "format": BASE_FORMAT,
         "teacher": Path(b.teacher_params).read_text(),
-        "build": OmegaConf.to_container(b, resolve=True) | {"cache": None},
-        "race": {k: v for k, v in OmegaConf.to_container(cfg.env, resolve=True).items() if k != "port"},
-        "transforms": OmegaConf.to_container(cfg.transforms, resolve=True),
+        "build": asdict(b) | {"cache": None},
+        "race": asdict(cfg.race),
+        "termination": asdict(cfg.env.termination),
+        "transforms": asdict(cfg.transforms),
+        "eval_max_ticks": cfg.eval_max_ticks,
     }
-    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:16]
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def ensure_base(cfg: DictConfig) -> Path:
+def ensure_base(cfg: TrainConfig) -> Path:
     """Path of the cached base student for ``cfg``, building it first when missing."""
+    teacher = cfg.base_build.teacher_params
+    if not Path(teacher).is_file():
+        raise FileNotFoundError(f"base_build.teacher_params={teacher}: no such file; give a teacher parameter file")
     folder = cache_dir(cfg) / base_key(cfg)
     student = folder / "student.pt"
     if student.is_file():
         print(f"reusing the cached base {student}")
         return student
-    print(f"no base given: building one by distilling {cfg.base_build.teacher_params} into {folder} (once)")
+    print(f"no base given: building one by distilling {teacher} into {folder} (once)")
+    settings = resolve(cfg, loss=cfg.base_build.loss, teacher_params=teacher)
     with atomic_dir(folder) as tmp:
-        ImitationTrainer(base_build_settings(cfg), tmp).run()
+        ImitationTrainer(settings, tmp).run()
     return student

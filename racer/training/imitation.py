@@ -1,7 +1,7 @@
 """Distilling the analytic teacher into the student: BC, DAgger and DA-RB on real TORCS.
 
 bc      record ``demo_steps`` teacher transitions through the same aids, train the
-        student with BCLoss (corner weighting, previous-steer noise) on an 80/20
+        student with Eq. 7 (corner weighting, previous-steer noise) on an 80/20
         split with early stopping, then drive one closed-loop lap.
 dagger  bc first (the aggregate is seeded with teacher demonstrations over the
         full lap), then ``iterations`` of: the learner drives ``steps_per_iter``
@@ -11,6 +11,11 @@ dagger  bc first (the aggregate is seeded with teacher demonstrations over the
 da_rb   as dagger, but only DA-RB's critical states of each iteration
         (criterion above ``alpha`` times its maximum) join, and they stay in a
         replay buffer across iterations.
+Every stage trains with one :class:`racer.losses.DAggerLoss` (the teacher as
+expert): ``drive`` labels each visited state through its ``relabel`` and
+``fit`` minimises its Eq. 7 on the aggregate, which on labelled data is
+BCLoss's value. DA-RB's selection stays here (which states join the
+aggregate), so the loss itself weighs every aggregated state.
 Writes ``student.pt`` (the best validation loss; the base for residual_sac),
 ``distill.csv`` (one row per stage) and ``dataset/`` (the aggregate, memmap).
 """
@@ -18,6 +23,7 @@ Writes ``student.pt`` (the best validation loss; the base for residual_sac),
 from __future__ import annotations
 
 import csv
+import io
 import random
 from pathlib import Path
 
@@ -27,9 +33,10 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import step_mdp
 from tqdm import tqdm
 
-from racer.atomic import atomic_dir
+from racer.atomic import atomic_dir, write_text
 from racer.envs import TorcsEnv
-from racer.losses import BCLoss, critical_states
+from racer.evaluation.laps import LapResult, drive, env_steps
+from racer.losses import DAggerLoss, critical_states
 from racer.models import Student, StudentPolicy
 from racer.teacher import Teacher, TeacherParams
 from racer.transforms import build_transforms
@@ -39,24 +46,26 @@ MODES = ("bc", "dagger", "da_rb")
 
 
 class ImitationTrainer:
-    """Runs one of :data:`MODES` from :class:`racer.training.config.ImitationSettings`."""
+    """Runs one of :data:`MODES` from :class:`racer.training.settings.RunSettings`."""
 
     def __init__(self, settings, run_dir: Path) -> None:
         s = self.s = settings
-        if s.mode not in MODES:
-            raise ValueError(f"loss={s.mode!r}: the imitation trainer runs {MODES}")
+        if s.loss.name not in MODES:
+            raise ValueError(f"loss={s.loss.name!r}: the imitation trainer runs {MODES}")
         self.run_dir = Path(run_dir)
         params = TeacherParams.load(s.teacher_params) if s.teacher_params else TeacherParams()
         self.teacher = Teacher(params)
         self.env = TransformedEnv(TorcsEnv(s.env), build_transforms(s.transforms))
-        self.env.transform.eval()  # stored observations carry no noise; BCLoss perturbs each batch
+        self.env.transform.eval()  # stored observations carry no noise; the loss perturbs each batch
         self.student = Student(SIZES[s.transforms.stage], aids=s.transforms.aids.to_dict())
+        self.loss = DAggerLoss(self.student, self.teacher, corner_weight=s.loss.corner_weight, steer_noise=s.transforms.steer_noise)
         self.rows: list[dict] = []
 
     # -- data ----------------------------------------------------------------
 
     def drive(self, steps: int, learner: bool, teacher_prob: float, desc: str) -> TensorDict:
-        """Drive ``steps`` steps, restarting after each episode; label every state with the teacher's action.
+        """Drive ``steps`` steps, restarting after each episode; label every state with the teacher's action
+        (``self.loss.relabel`` on the step's td, once: the label is also what the teacher would execute).
 
         The executed action is the teacher's (``learner=False``, or with probability
         ``teacher_prob``) or the student's. Returns ``observation`` (``(steps, obs)``),
@@ -66,7 +75,7 @@ class ImitationTrainer:
         obs, labels, mine = [], [], []
         td = self.env.reset()
         for _ in tqdm(range(steps), desc=desc, unit="step", leave=False):
-            label = self.teacher(td.clone())["action"]
+            label = self.loss.relabel(td).get("action")
             own = policy(td.clone())["action"] if learner else label
             executed = label if (not learner or random.random() < teacher_prob) else own
             obs.append(td["observation"])
@@ -86,70 +95,59 @@ class ImitationTrainer:
         s = self.s
         n = len(data)
         order = torch.randperm(n)
-        n_val = max(1, int(n * s.val_fraction))
+        n_val = max(1, int(n * s.loss.val_fraction))
         val, train = data[order[:n_val]], data[order[n_val:]]
-        loss = BCLoss(self.student, corner_weight=s.corner_weight, steer_noise=s.steer_noise)
-        opt = torch.optim.Adam(self.student.parameters(), lr=s.lr)
+        loss = self.loss  # every state of data carries its label: the expert is not called again
+        opt = torch.optim.Adam(self.student.parameters(), lr=s.loss.lr)
         best, best_state, bad = float("inf"), None, 0
-        for _ in range(s.epochs):
+        for _ in range(s.loss.epochs):
             loss.train()
-            for idx in torch.randperm(len(train)).split(s.batch_size):
+            for idx in torch.randperm(len(train)).split(s.loss.batch_size):
                 opt.zero_grad()
-                loss(train[idx])["loss_bc"].backward()
+                loss(train[idx])["loss_dagger"].backward()
                 opt.step()
             loss.eval()
             with torch.no_grad():
-                v = loss(val)["loss_bc"].item()
+                v = loss(val)["loss_dagger"].item()
             if v < best - 1e-6:
                 best, best_state, bad = v, {k: t.clone() for k, t in self.student.state_dict().items()}, 0
             else:
                 bad += 1
-                if bad >= s.patience:
+                if bad >= s.loss.patience:
                     break
         self.student.load_state_dict(best_state)
         return best
 
-    def closed_loop_lap(self) -> tuple[float | None, float]:
-        """One deterministic standing-start attempt: (lap time or None, distance driven in m)."""
-        policy = StudentPolicy(self.student)
-        td = self.env.reset()
-        dist = 0.0
-        for _ in range(self.s.lap_max_ticks):
-            td = self.env.step(policy(td))
-            nxt = td["next"]
-            dist = nxt["scr", "distRaced"].item()
-            if nxt["lap_time"].item() > 0:
-                return nxt["lap_time"].item(), dist
-            if nxt["done"].item():
-                break
-            td = step_mdp(td)
-        return None, dist
+    def closed_loop_lap(self) -> LapResult:
+        """One deterministic standing-start attempt at a lap of the student (at most ``eval_max_ticks`` ticks)."""
+        return drive(env_steps(self.env, StudentPolicy(self.student)), laps=1, max_ticks=self.s.eval_max_ticks)
 
     def record(self, stage: str, data_size: int, val_loss: float) -> None:
-        lap, dist = self.closed_loop_lap()
+        attempt = self.closed_loop_lap()
+        lap = attempt.first_lap
         row = {"stage": stage, "transitions": data_size, "val_loss": val_loss, "lap_time": lap if lap else "",
-               "distance": round(dist, 1)}  # fmt: skip
+               "distance": round(attempt.distance, 1)}  # fmt: skip
         self.rows.append(row)
         print(f"{stage}: {data_size} transitions, validation loss {val_loss:.5f}, "
-              + (f"lap {lap:.3f} s" if lap else f"no lap (drove {dist:.0f} m)"))  # fmt: skip
-        path = self.run_dir / "distill.csv"
-        with path.open("w", newline="") as f:  # rewritten whole each stage: small
-            writer = csv.DictWriter(f, fieldnames=list(row))
-            writer.writeheader()
-            writer.writerows(self.rows)
+              + (f"lap {lap:.3f} s" if lap else f"no lap (drove {attempt.distance:.0f} m)"))  # fmt: skip
+        table = io.StringIO()
+        writer = csv.DictWriter(table, fieldnames=list(row))
+        writer.writeheader()
+        writer.writerows(self.rows)
+        write_text(self.run_dir / "distill.csv", table.getvalue())  # rewritten whole (and atomically) each stage
 
     def run(self) -> dict:
-        s = self.s
+        s = self.s.loss
         try:
             aggregate = self.drive(s.demo_steps, learner=False, teacher_prob=1.0, desc="teacher demonstrations")
             self.record("bc", len(aggregate), self.fit(aggregate))
-            for it in range(1, s.iterations + 1 if s.mode != "bc" else 1):
+            for it in range(1, s.iterations + 1 if s.name != "bc" else 1):
                 visited = self.drive(s.steps_per_iter, learner=True, teacher_prob=s.mix**it, desc=f"iteration {it}")
-                if s.mode == "da_rb":
+                if s.name == "da_rb":
                     keep = critical_states(visited["learner_action"], visited["action"], s.alpha, s.criterion)
                     visited = visited[keep]
                 aggregate = torch.cat([aggregate, visited]) if len(visited) else aggregate
-                self.record(f"{s.mode} {it}", len(aggregate), self.fit(aggregate))
+                self.record(f"{s.name} {it}", len(aggregate), self.fit(aggregate))
             self.student.save(self.run_dir / "student.pt")
             with atomic_dir(self.run_dir / "dataset") as tmp:
                 aggregate.memmap_(tmp)

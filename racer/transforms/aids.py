@@ -27,7 +27,6 @@ the TorchRL transform around it.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
 
@@ -37,11 +36,8 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
 from torchrl.envs.transforms import Transform
 
-from racer.keys import COMMAND, SCR
-
-#: SCR rpm field per engine rpm: the field is rad/s x 10 (idle 5,000 rpm reads 5,236).
-SCR_RPM_PER_RPM = 2.0 * math.pi / 60.0 * 10.0
-ACTION = "action"
+from racer.envs.torcs.protocol import SCR_RPM_PER_RPM  # re-exported: SCR rpm field per engine rpm
+from racer.keys import ACTION, COMMAND, SCR
 
 
 @dataclass(frozen=True)

@@ -6,15 +6,16 @@ Stage 1 (32 values, index by index):
     19, 20 speedX, speedY (km/h)    / 300
     21     angle (rad)              / pi
     22     trackPos                 clip [-1, 1]
-    23     rpm (SCR field)          / 10^4, clip [0, 1]
+    23     rpm (SCR field, see protocol.SCR_RPM_PER_RPM) / 10^4, clip [0, 1]
     24     gear                     / 7
     25-28  wheelSpinVel (rad/s)     / 100
-    29     distFromStart (m)        / track_length (3,602 as in the seed)
+    29     distFromStart (m)        / track_length (m, the env's ``"track_length"``)
     30     curLapTime (s)           / 120
-    31     previous steering command, identity
+    31     previous steering command: the steer the env reports as ``"sent"``
+           by the step that led here (0 after a reset)
 
-Stage 2 appends the 36 opponent sectors / 200 (68 values). Index 31 is kept by
-the transform from the last command it saw (0 after a reset).
+Stage 2 appends the 36 opponent sectors / 200 (68 values). The vector is a
+function of one env output alone: the transform keeps no state.
 """
 
 from __future__ import annotations
@@ -26,17 +27,18 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
-from racer.keys import COMMAND, SCR
+from racer.keys import OBSERVATION, SCR, SENT, TRACK_LENGTH
 
-OBSERVATION = "observation"
 PREV_STEER_INDEX = 31
 SIZES = {1: 32, 2: 68}
+_SENT_STEER = slice(2, 3)  # steer in the env's "sent" command (accel, brake, steer, clutch, gear)
 
 
-def observation_vector(scr: TensorDictBase, prev_steer: torch.Tensor, stage: int = 1, track_length: float = 3602.0):
+def observation_vector(scr: TensorDictBase, prev_steer: torch.Tensor, track_length, stage: int = 1) -> torch.Tensor:
     """Table 1's vector, shape ``batch + (32,)`` (stage 1) or ``batch + (68,)`` (stage 2), float32.
 
-    ``scr`` holds the raw fields (each ``batch + (n,)``); ``prev_steer`` is ``batch + (1,)``.
+    ``scr`` holds the raw fields (each ``batch + (n,)``); ``prev_steer`` is ``batch + (1,)``;
+    ``track_length`` (m) a float or a ``batch + (1,)`` tensor.
     """
     parts = [
         (scr.get("track") / 200.0).clamp(0.0, 1.0),
@@ -57,36 +59,30 @@ def observation_vector(scr: TensorDictBase, prev_steer: torch.Tensor, stage: int
 
 
 class ObservationVector(Transform):
-    """Writes ``"observation"`` (Table 1, stage 1 or 2) from ``("scr", ...)`` on every reset and step.
+    """Writes ``"observation"`` (Table 1, stage 1 or 2) on every reset and step.
+
+    Reads ``("scr", ...)``, ``"sent"`` (its steer is index 31) and
+    ``"track_length"`` (m, the scale of index 29) of the same env output.
 
     Args:
         stage: 1 (32 values) or 2 (68, with opponents).
-        track_length: m, the scale of index 29.
-        steer_key: where the previous step's steering command is read (the
-            command the env was sent, after the driving aids).
     """
 
-    def __init__(self, stage: int = 1, track_length: float = 3602.0, steer_key=(COMMAND, "steer")) -> None:
+    def __init__(self, stage: int = 1) -> None:
         if stage not in SIZES:
             raise ValueError(f"stage={stage}: Table 1 defines stage 1 (32 values) and stage 2 (68)")
-        super().__init__(in_keys=[SCR], out_keys=[OBSERVATION])
-        self.stage, self.track_length, self.steer_key = stage, track_length, steer_key
+        super().__init__(in_keys=[SCR, SENT, TRACK_LENGTH], out_keys=[OBSERVATION])
+        self.stage = stage
 
-    def _vector(self, scr: TensorDictBase, prev_steer: torch.Tensor) -> torch.Tensor:
-        return observation_vector(scr, prev_steer, self.stage, self.track_length)
+    def _write(self, out: TensorDictBase) -> TensorDictBase:
+        steer = out.get(SENT)[..., _SENT_STEER]
+        return out.set(OBSERVATION, observation_vector(out.get(SCR), steer, out.get(TRACK_LENGTH), self.stage))
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        scr = tensordict_reset.get(SCR)
-        zero = torch.zeros(scr.batch_size + (1,))
-        tensordict_reset.set(OBSERVATION, self._vector(scr, zero))
-        return tensordict_reset
+        return self._write(tensordict_reset)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        steer = tensordict.get(self.steer_key, None)
-        if steer is None:
-            raise KeyError(f"ObservationVector reads the last steering command at {self.steer_key}; it is missing")
-        next_tensordict.set(OBSERVATION, self._vector(next_tensordict.get(SCR), steer))
-        return next_tensordict
+        return self._write(next_tensordict)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         batch = observation_spec.shape

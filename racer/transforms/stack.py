@@ -28,7 +28,6 @@ class TransformsConfig:
     Attributes:
         aids: the driving aids (one object for every path).
         stage: observation stage, 1 (32 values) or 2 (68).
-        track_length: m, scale of the lap-progress entry.
         steer_noise: sigma of the previous-steer noise in training mode; 0 disables.
         vecnorm: normalise the observation with running statistics (TorchRL VecNormV2).
         vecnorm_decay: the running statistics' decay.
@@ -38,7 +37,6 @@ class TransformsConfig:
 
     aids: AidsConfig = field(default_factory=AidsConfig)
     stage: int = 1
-    track_length: float = 3602.0
     steer_noise: float = 0.15
     vecnorm: bool = False
     vecnorm_decay: float = 0.9999
@@ -57,7 +55,7 @@ def build_transforms(cfg: TransformsConfig | None = None) -> Compose:
     cfg = cfg or TransformsConfig()
     parts = [
         DrivingAids(cfg.aids),
-        ObservationVector(cfg.stage, cfg.track_length),
+        ObservationVector(cfg.stage),
         PrevSteerNoise(cfg.steer_noise),
     ]
     if cfg.vecnorm:

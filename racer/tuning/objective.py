@@ -12,109 +12,90 @@ search still prefers attempts that got further, and it never crashes the study.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from racer.envs import EndReason, RaceConfig, TerminationConfig, TorcsEnvConfig
+from racer.envs import RaceConfig, TerminationConfig, TorcsEnvConfig
 from racer.envs.torcs import protocol
 from racer.envs.torcs_env import commands_from
 from racer.envs.torcs_lane import TorcsLane
+from racer.evaluation.laps import LapResult, attempt_race, drive, lane_steps
 from racer.teacher import Teacher, TeacherParams
 from racer.teacher.controller import FIELDS as TEACHER_FIELDS
-from racer.transforms.aids import AIDS_FIELDS, aids_command
+from racer.transforms.aids import AIDS_FIELDS, AidsConfig, aids_command
 
 FAILURE = 1000.0
 _SLICES = protocol.SENSOR_SLICES
 _FIELDS = sorted(set(TEACHER_FIELDS) | set(AIDS_FIELDS))
-_DIST_RACED = _SLICES["distRaced"].start
-_TRACK_POS = _SLICES["trackPos"].start
 SCORES = ("best", "first")
+#: The trial's clean-lap rule: the first tick with |trackPos| > 1 ends the attempt (OFF_TRACK).
+CLEAN_LAPS = dict(off_track_pos=1.0, off_track_ticks=0)
 
 
 @dataclass(frozen=True)
 class TrialConditions:
-    """Race conditions and scoring of a trial.
+    """A trial: a race plus its score.
 
     Attributes:
-        laps: laps of the race (3 by default).
+        race: the race; its ``laps`` laps are driven (3 by default, fuel and
+            damage factor 1: scoring conditions).
         score: ``"best"`` lap or the ``"first"`` (standing-start) lap.
-        fuel_factor, damage_factor: 1 = scoring conditions (the default).
-        track, category, car: the race.
         max_ticks: bail-out for a car that is slow but never stuck, ticks.
     """
 
-    laps: int = 3
+    race: RaceConfig = field(default_factory=lambda: RaceConfig(laps=3))
     score: str = "best"
-    fuel_factor: float = 1.0
-    damage_factor: float = 1.0
-    track: str = "corkscrew"
-    category: str = "road"
-    car: str = "car1-ow1"
     max_ticks: int = 20_000
 
     def __post_init__(self) -> None:
         if self.score not in SCORES:
-            raise ValueError(f"score={self.score!r}: choose one of {SCORES}")
-        if self.laps < 1:
-            raise ValueError(f"laps={self.laps}: a trial needs at least one lap")
+            raise ValueError(f"trial.score={self.score!r}: choose one of {SCORES}")
+
+    @property
+    def scored_laps(self) -> int:
+        """Laps the attempt drives: all of them for ``"best"``, the standing-start lap for ``"first"``."""
+        return 1 if self.score == "first" else self.race.laps
+
+    def env_config(self, port: int) -> TorcsEnvConfig:
+        """The trial's env on ``port``: the attempt's race, the clean-lap rule, and the race rather than
+        the env's 180 s truncation as the time limit."""
+        termination = TerminationConfig(max_ticks=self.max_ticks, **CLEAN_LAPS)
+        return TorcsEnvConfig(race=attempt_race(self.race), port=port, termination=termination)
 
 
-@dataclass
-class TrialResult:
-    """Lap times of the trial, the end reason when it failed, metres driven, and the score (lower is better)."""
-
-    laps: list[float]
-    failure: str | None
-    distance: float
-
-    def score(self, how: str) -> float:
-        if not self.laps:
-            return FAILURE - self.distance / 100.0
-        return min(self.laps) if how == "best" else self.laps[0]
+def score(result: LapResult, how: str) -> float:
+    """The trial's score (lower is better): the best or the first lap; an attempt without a lap
+    scores ``FAILURE - metres driven / 100``."""
+    if not result.laps:
+        return FAILURE - result.distance / 100.0
+    return min(result.laps) if how == "best" else result.laps[0]
 
 
-def run_trial(params: TeacherParams, port: int, cond: TrialConditions) -> TrialResult:
+def teacher_commands(teacher: Teacher, aids: AidsConfig, lane: TorcsLane) -> Callable[[np.ndarray], protocol.Command]:
+    """The teacher through ``aids`` as a function of the lane's raw sensor vector (NumPy throughout)."""
+
+    def act(flat: np.ndarray) -> protocol.Command:
+        values = flat.astype(np.float32)  # float32, as under ("scr", NAME) on every other path
+        scr = {name: values[_SLICES[name]] for name in _FIELDS}
+        return commands_from(aids_command(teacher.act(scr, lane.track_length), scr, aids), 1)[0]
+
+    return act
+
+
+def run_trial(params: TeacherParams, port: int, cond: TrialConditions) -> LapResult:
     """Race the teacher once on ``port`` (synchronous server; deterministic).
 
     The trial drives a :class:`racer.envs.TorcsLane` (TorcsEnv's core: the same
-    race, reward, lap detection and end predicates) directly, with the
-    teacher's and the aids' NumPy functions (the ones behind ``Teacher`` and
-    the DrivingAids transform) on the parameters' own aids, without TorchRL's
-    per-step machinery (``benchmarks/tune_trial.py`` compares the two paths).
+    race, reward, lap detection and end predicates) with the teacher's and the
+    aids' NumPy functions (the ones behind ``Teacher`` and the DrivingAids
+    transform) on the parameters' own aids, without TorchRL's per-step
+    machinery (``benchmarks/tune_trial.py`` compares the two paths).
     """
-    race = RaceConfig(
-        track=cond.track, category=cond.category, car=cond.car, laps=cond.laps + 1, races=1,
-        fuel_factor=cond.fuel_factor, damage_factor=cond.damage_factor,
-    )  # fmt: skip
-    # the race itself is the time limit: the env's 180 s truncation would cut a 3-lap race
-    config = TorcsEnvConfig(race=race, port=port, termination=TerminationConfig(max_ticks=cond.max_ticks))
-    lane = TorcsLane(config, port)
-    teacher, aids = Teacher(params), params.aids()
-    wanted = 1 if cond.score == "first" else cond.laps
-    laps: list[float] = []
-    failure, distance = None, 0.0
+    lane = TorcsLane(cond.env_config(port), port)
     try:
-        flat = lane.start_episode()
-        for _ in range(cond.max_ticks):
-            values = flat.astype(np.float32)  # float32, as under ("scr", NAME) on every other path
-            scr = {name: values[_SLICES[name]] for name in _FIELDS}
-            lane.send(commands_from(aids_command(teacher.act(scr), scr, aids), 1)[0])
-            tick = lane.receive()
-            flat = tick.obs
-            distance = float(flat[_DIST_RACED])
-            if tick.lap_time > 0:
-                laps.append(tick.lap_time)
-                if len(laps) >= wanted:
-                    break
-            if abs(flat[_TRACK_POS]) > 1:
-                failure = "off track"  # a clean lap never leaves the track
-                break
-            if tick.reason != EndReason.NONE:
-                failure = tick.reason.name
-                break
-        else:
-            failure = "tick limit"
+        act = teacher_commands(Teacher(params), params.aids(), lane)
+        return drive(lane_steps(lane, act), laps=cond.scored_laps)
     finally:
         lane.close()
-    return TrialResult(laps, failure, distance)

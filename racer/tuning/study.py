@@ -20,7 +20,7 @@ from pathlib import Path
 import optuna
 
 from racer.teacher import SPACE, TeacherParams
-from racer.tuning.objective import TrialConditions, run_trial
+from racer.tuning.objective import TrialConditions, run_trial, score
 
 # heartbeats and their retry callback are marked experimental; they are what makes a killed worker's trial rerun
 warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
@@ -72,9 +72,9 @@ def worker(url: str, name: str, port: int, cond: TrialConditions, n_trials: int,
     def objective(trial: optuna.Trial) -> float:
         result = run_trial(suggest(trial), port, cond)
         trial.set_user_attr("laps", result.laps)
-        trial.set_user_attr("failure", result.failure)
+        trial.set_user_attr("failure", None if result.complete else result.outcome)
         trial.set_user_attr("distance", result.distance)
-        return result.score(cond.score)
+        return score(result, cond.score)
 
     while _finished(study) < n_trials:
         study.optimize(objective, n_trials=1, catch=(Exception,))

@@ -3,9 +3,10 @@
 Nothing here touches a socket. A sensor message is a run of groups
 ``(name v1 v2 ...)``; :func:`parse_sensors` accepts them in any order, ignores
 names it does not know and raises :class:`ProtocolError` naming the field when a
-known one is missing or malformed. Units are those of the standard server
-(``shared/scr/PROTOCOL.md``): metres, km/h, rad, rad/s, and rpm reported as the
-engine's rad/s times 10.
+known one is missing or malformed. :data:`SENSORS` gives each field's count,
+unit, range and meaning as the standard server reports them
+(``shared/scr/PROTOCOL.md``); the ``rpm`` field is in the server's own unit,
+see :data:`SCR_RPM_PER_RPM`.
 """
 
 from __future__ import annotations
@@ -15,28 +16,56 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Sensor fields of a standard server and their value counts, in message order.
-SENSOR_FIELDS: dict[str, int] = {
-    "angle": 1,
-    "curLapTime": 1,
-    "damage": 1,
-    "distFromStart": 1,
-    "distRaced": 1,
-    "fuel": 1,
-    "gear": 1,
-    "lastLapTime": 1,
-    "opponents": 36,
-    "racePos": 1,
-    "rpm": 1,
-    "speedX": 1,
-    "speedY": 1,
-    "speedZ": 1,
-    "track": 19,
-    "trackPos": 1,
-    "wheelSpinVel": 4,
-    "z": 1,
-    "focus": 5,
+#: SCR ``rpm`` field per engine rpm. The standard server reports the engine's
+#: angular speed in rad/s times 10, so an idle of 5,000 true rpm reads 5,236:
+#: divide the field by this to get rpm.
+SCR_RPM_PER_RPM = 2.0 * math.pi / 60.0 * 10.0
+
+_INF = math.inf
+
+
+@dataclass(frozen=True)
+class SensorField:
+    """One sensor field of the standard server: ``count`` values in ``unit``, each within
+    [``low``, ``high``] (infinite where the server sets no bound), meaning ``doc``."""
+
+    count: int
+    unit: str
+    low: float
+    high: float
+    doc: str
+
+    @property
+    def bounded(self) -> bool:
+        """True when both bounds are finite."""
+        return math.isfinite(self.low) and math.isfinite(self.high)
+
+
+#: Sensor fields of a standard server, in message order.
+SENSORS: dict[str, SensorField] = {
+    "angle": SensorField(1, "rad", -math.pi, math.pi, "track tangent minus car yaw, normalised to [-pi, pi]"),
+    "curLapTime": SensorField(1, "s", -_INF, _INF, "time in the current lap; negative before the green light"),
+    "damage": SensorField(1, "points", 0.0, _INF, "damage taken"),
+    "distFromStart": SensorField(1, "m", 0.0, _INF, "distance along the track from the start line, below a lap"),
+    "distRaced": SensorField(1, "m", -_INF, _INF, "distance raced since the start (falls when driving backwards)"),
+    "fuel": SensorField(1, "l", 0.0, _INF, "fuel in the tank"),
+    "gear": SensorField(1, "", -1.0, 7.0, "-1 reverse, 0 neutral, 1..top gear (car1-ow1: 7, the command's top)"),
+    "lastLapTime": SensorField(1, "s", 0.0, _INF, "time of the last completed lap, 0 before the first"),
+    "opponents": SensorField(36, "m", 0.0, 200.0, "nearest opponent in each 10-degree sector; 200 when none in range"),
+    "racePos": SensorField(1, "", 1.0, _INF, "position in the race"),
+    "rpm": SensorField(1, "rad/s x 10", 0.0, _INF, "engine speed; true rpm = rpm / SCR_RPM_PER_RPM"),
+    "speedX": SensorField(1, "km/h", -_INF, _INF, "speed along the car's longitudinal axis"),
+    "speedY": SensorField(1, "km/h", -_INF, _INF, "speed along the car's lateral axis"),
+    "speedZ": SensorField(1, "km/h", -_INF, _INF, "speed along the car's vertical axis"),
+    "track": SensorField(19, "m", -1.0, 200.0, "distance to the track edge along each range finder; all -1 off the track"),
+    "trackPos": SensorField(1, "", -_INF, _INF, "2 x offset from the track axis / width: +1 left edge, -1 right edge"),
+    "wheelSpinVel": SensorField(4, "rad/s", -_INF, _INF, "wheel spin, front-left, front-right, rear-left, rear-right"),
+    "z": SensorField(1, "m", -_INF, _INF, "height of the car's centre of gravity above the track"),
+    "focus": SensorField(5, "m", -1.0, 200.0, "5 beams one degree apart around the requested focus; -1 unless read"),
 }
+
+#: Value count of each sensor field, in message order.
+SENSOR_FIELDS: dict[str, int] = {name: f.count for name, f in SENSORS.items()}
 
 #: Offsets of each field in the flat vector that :func:`parse_sensors` fills.
 SENSOR_SLICES: dict[str, slice] = {}

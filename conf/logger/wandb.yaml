@@ -1,3 +1,0 @@
-backend: wandb
-project: racer
-log_every: 1000

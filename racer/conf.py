@@ -1,0 +1,131 @@
+"""Hydra's structured configs for the entry points: the dataclasses are the schema of ``conf/``.
+
+``register()`` stores in Hydra's ConfigStore:
+
+- ``train_schema`` (:class:`racer.training.settings.TrainConfig`), ``evaluate_schema``
+  (:class:`EvaluateConfig`) and ``tune_schema`` (:class:`TuneConfig`): the first entry of
+  ``conf/train.yaml``, ``conf/evaluate.yaml`` and ``conf/tune.yaml``'s defaults;
+- the options of the groups ``loss`` (sac, residual_sac, bc, dagger, da_rb), ``collector``
+  (per_step, between_episodes) and ``logger`` (csv, wandb).
+
+Every node is typed, so an unknown key is an error that names it, and
+``OmegaConf.to_object`` yields the dataclasses themselves. The race is one node
+of :class:`racer.envs.RaceConfig` in all three (``race.track=alpine-1``), the
+aids' overrides one spelling (``transforms.aids.upshift_rpm=8200``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+from racer.envs import LEAGUE_TIMEOUT_US, RaceConfig, TerminationConfig
+from racer.training.settings import (
+    LOSSES, CollectorConfig, EnvSettings, LoggerConfig, TrainConfig, TransformsSettings,
+)  # fmt: skip
+
+
+@dataclass
+class TeacherNode:
+    """``teacher.params``: a JSON of teacher parameters (e.g. racer.tune's export); None = hand-set."""
+
+    params: Optional[str] = None
+
+
+@dataclass
+class TelemetryNode:
+    """``telemetry.format``: parquet or csv; ``telemetry.plots``: write speed.png and line.png."""
+
+    format: str = "parquet"
+    plots: bool = True
+
+
+@dataclass
+class EvaluateConfig:
+    """``python -m racer.evaluate``: standing-start laps of a policy under scoring conditions.
+
+    Attributes:
+        policy: teacher | checkpoint | simple | run.
+        checkpoint: a student checkpoint, for policy=checkpoint.
+        run: a racer.train sac / residual_sac run folder, for policy=run.
+        run_weights: last (its last checkpoint) | best (its fastest evaluation lap's weights).
+        race: the race; ``race.laps`` laps are driven.
+        env: port, reply timeout (10 ms league conditions; 0 = synchronous) and end
+            predicates (``env.termination.max_ticks`` is the attempt's tick limit).
+        transforms: the policy's observation stage and ``transforms.aids.*`` overrides
+            of the aids the policy brings.
+        reference: telemetry of a reference lap, for the corner table's deltas.
+    """
+
+    policy: str = "teacher"
+    checkpoint: Optional[str] = None
+    run: Optional[str] = None
+    run_weights: str = "last"
+    teacher: TeacherNode = field(default_factory=TeacherNode)
+    race: RaceConfig = field(default_factory=RaceConfig)
+    env: EnvSettings = field(
+        default_factory=lambda: EnvSettings(timeout_us=LEAGUE_TIMEOUT_US, termination=TerminationConfig(max_ticks=12_000))
+    )
+    transforms: TransformsSettings = field(default_factory=TransformsSettings)
+    threads: int = 1
+    telemetry: TelemetryNode = field(default_factory=TelemetryNode)
+    reference: Optional[str] = None
+
+
+@dataclass
+class HeartbeatNode:
+    """A killed worker's trial: silent for ``grace`` s (beating every ``interval`` s) -> failed, run again once."""
+
+    interval: int = 10
+    grace: int = 60
+
+
+@dataclass
+class TrialNode:
+    """``trial.score``: best lap or the first (standing-start) lap; ``trial.max_ticks``: bail-out for a car
+    that is slow but never stuck."""
+
+    score: str = "best"
+    max_ticks: int = 20_000
+
+
+@dataclass
+class TuneConfig:
+    """``python -m racer.tune``: the Optuna search of the teacher's parameters (see ``racer.tune``)."""
+
+    study: str = "racer-teacher"
+    storage: str = "sqlite:///outputs/tune/teacher.db"
+    n_trials: int = 100
+    workers: Optional[int] = None
+    port: int = 3201
+    seed: int = 0
+    start: Optional[str] = None
+    heartbeat: HeartbeatNode = field(default_factory=HeartbeatNode)
+    export: str = "outputs/tune/best_teacher.json"
+    race: RaceConfig = field(default_factory=lambda: RaceConfig(laps=3))
+    trial: TrialNode = field(default_factory=TrialNode)
+
+
+def register() -> None:
+    """Store the schemas and the group options in Hydra's ConfigStore (idempotent)."""
+    cs = ConfigStore.instance()
+    cs.store(name="train_schema", node=TrainConfig)
+    cs.store(name="evaluate_schema", node=EvaluateConfig)
+    cs.store(name="tune_schema", node=TuneConfig)
+    for name, loss in LOSSES.items():
+        cs.store(group="loss", name=name, node=loss)
+    cs.store(group="collector", name="per_step", node=CollectorConfig())
+    cs.store(group="collector", name="between_episodes", node=CollectorConfig(schedule="between_episodes"))
+    cs.store(group="logger", name="csv", node=LoggerConfig())
+    cs.store(group="logger", name="wandb", node=LoggerConfig(backend="wandb"))
+
+
+def to_object(cfg: DictConfig) -> Any:
+    """The composed configuration as its dataclasses (interpolations resolved)."""
+    return OmegaConf.to_object(cfg)
+
+
+__all__ = ["MISSING", "EvaluateConfig", "TuneConfig", "register", "to_object"]

@@ -1,0 +1,79 @@
+"""The pieces of a SAC or residual SAC run, built from its settings (the trainer and ``run_policy`` share them).
+
+- :func:`build_actor_and_loss`: the actor (SAC, or residual on the frozen base
+  ``settings.base``) and its loss (twin critics and their targets inside);
+- :func:`make_optimisers`: one Adam per parameter group, keyed ``"actor"``,
+  ``"critic"`` and, unless alpha is fixed, ``"alpha"`` (the keys of a
+  checkpoint's ``optimisers``);
+- :func:`make_replay_buffer`: a :class:`~torchrl.data.TensorDictReplayBuffer`
+  on memmap storage in ``scratch_dir`` (the run's ``replay/`` folder);
+- :func:`demo_observations`: the ``observation`` column of a distillation
+  ``dataset/`` folder, D_demo of residual SAC's anchor (Eq. 6).
+
+The target critics' Polyak updater is :func:`racer.losses.soft_update`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
+from torchrl.modules import ProbabilisticActor
+
+from racer.losses import LinearDecay, ResidualSACLoss, SACLoss
+from racer.models import Student
+from racer.models.actor_critic import make_actor, make_critic
+from racer.models.residual import make_residual_actor, student_base
+from racer.transforms.observation import SIZES
+
+
+def build_actor_and_loss(s) -> tuple[ProbabilisticActor, SACLoss]:
+    """The actor (SAC, or residual on the frozen base ``s.base``) and its loss, from a run's settings."""
+    obs_dim = SIZES[s.transforms.stage]
+    critic = make_critic(obs_dim, s.model.hidden)
+    if s.loss.name == "residual_sac":
+        actor = make_residual_actor(student_base(Student.load(s.base)), obs_dim, s.loss.delta, s.model.hidden)
+        loss = ResidualSACLoss(
+            actor, critic, alpha_n=s.loss.alpha_n, beta=LinearDecay(s.loss.beta_start, 0.0, s.loss.beta_steps), gamma=s.loss.gamma,
+            alpha_init=s.loss.alpha_init, fixed_alpha=s.loss.fixed_alpha,
+        )  # fmt: skip
+        return actor, loss
+    actor = make_actor(obs_dim, s.model.hidden)
+    return actor, SACLoss(actor, critic, gamma=s.loss.gamma, alpha_init=s.loss.alpha_init, fixed_alpha=s.loss.fixed_alpha)
+
+
+def make_optimisers(loss: SACLoss, lr: float, fixed_alpha: bool) -> dict[str, torch.optim.Optimizer]:
+    """Adam for the actor's and the critics' parameters and, unless ``fixed_alpha``, for log alpha."""
+    optimisers = {
+        "actor": torch.optim.Adam(loss.actor_network_params.values(True, True), lr=lr),
+        "critic": torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=lr),
+    }
+    if not fixed_alpha:
+        optimisers["alpha"] = torch.optim.Adam([loss.log_alpha], lr=lr)
+    return optimisers
+
+
+def make_replay_buffer(size: int, batch_size: int, scratch_dir: Path) -> TensorDictReplayBuffer:
+    """An empty buffer of ``size`` transitions on memmap storage in ``scratch_dir``, sampling ``batch_size``."""
+    storage = LazyMemmapStorage(size, scratch_dir=Path(scratch_dir))
+    return TensorDictReplayBuffer(storage=storage, batch_size=batch_size)
+
+
+def demo_observations(folder: Path, obs_dim: int) -> torch.Tensor:
+    """The ``observation`` column (``(N, obs_dim)``) of a distillation ``dataset/`` folder: D_demo of Eq. 6.
+
+    Raises:
+        FileNotFoundError: ``folder`` holds no memmap dataset.
+        ValueError: its observations are not ``(N, obs_dim)`` with N > 0.
+    """
+    folder = Path(folder)
+    if not (folder / "meta.json").is_file():
+        raise FileNotFoundError(f"loss.demo={folder}: no demonstration dataset there; give loss.demo=FOLDER, the "
+                                "dataset/ a distillation run (+exp=bc|dagger|da_rb) writes next to student.pt")  # fmt: skip
+    obs = TensorDict.load_memmap(folder)["observation"]
+    if obs.ndim != 2 or obs.shape[1] != obs_dim or len(obs) == 0:
+        raise ValueError(f"loss.demo={folder}: observations of shape {tuple(obs.shape)}, the run needs (N, {obs_dim}); "
+                         "use the dataset of a distillation run with the same transforms.stage")  # fmt: skip
+    return obs.clone()

@@ -1,0 +1,318 @@
+"""The settings of a training run, as dataclasses: Hydra's structured configs of ``python -m racer.train``.
+
+Each config group of ``conf/train.yaml`` is one of these classes (``racer.conf``
+registers them), so a key that is not a field is an error naming it, and
+``OmegaConf.to_object`` turns the composed configuration into a
+:class:`TrainConfig` with nothing copied by hand. :func:`resolve` then makes
+the run's :class:`RunSettings`: the driving aids resolved (the teacher's or the
+base's aids with the command line's ``transforms.aids.*`` on top) and the
+residual base's files checked.
+"""
+
+from __future__ import annotations
+
+from dataclasses import MISSING, asdict, dataclass, field, fields, make_dataclass
+from pathlib import Path
+from typing import Any, Optional, get_type_hints
+
+from racer.envs import RaceConfig, TorcsEnvConfig
+from racer.transforms import AidsConfig, TransformsConfig
+
+BASE_HINT = (
+    "residual_sac trains on top of a frozen base network: give base=PATH, a student checkpoint, or leave base "
+    "unset to build one. Make one by distilling the teacher: "
+    "`python -m racer.train +exp=dagger teacher_params=conf/teacher/hillclimb.json` (writes <run folder>/student.pt)."
+)
+OFF_POLICY = ("sac", "residual_sac")
+IMITATION = ("bc", "dagger", "da_rb")
+SCHEDULES = ("per_step", "between_episodes")
+
+
+def _overrides_of(cls, name: str):
+    """A dataclass with every field of ``cls`` as ``Optional`` and None by default: "keep the base's value"."""
+    hints = get_type_hints(cls)
+    return make_dataclass(name, [(f.name, Optional[hints[f.name]], None) for f in fields(cls)])
+
+
+#: The ``transforms.aids`` node: overrides of :class:`AidsConfig` (None keeps the policy's own value).
+AidsOverrides = _overrides_of(AidsConfig, "AidsOverrides")
+
+
+def _field_default(f):
+    return field(default=f.default) if f.default is not MISSING else field(default_factory=f.default_factory)
+
+
+#: The ``env`` node: every field of :class:`TorcsEnvConfig` but ``race`` (the ``race`` node is the one race).
+EnvSettings = make_dataclass(
+    "EnvSettings",
+    [(f.name, get_type_hints(TorcsEnvConfig)[f.name], _field_default(f)) for f in fields(TorcsEnvConfig) if f.name != "race"],
+)
+
+
+def env_config(env, race: RaceConfig) -> TorcsEnvConfig:
+    """The :class:`TorcsEnvConfig` of an ``env`` node (:data:`EnvSettings`) and a race."""
+    return TorcsEnvConfig(race=race, **{f.name: getattr(env, f.name) for f in fields(env)})
+
+
+@dataclass
+class TransformsSettings:
+    """The ``transforms`` node: :class:`TransformsConfig` with the aids given as overrides."""
+
+    aids: AidsOverrides = field(default_factory=AidsOverrides)
+    stage: int = 1
+    steer_noise: float = 0.15
+    vecnorm: bool = False
+    vecnorm_decay: float = 0.9999
+    reward_scale: float = 1.0
+    reward_clip: Optional[float] = None
+
+    def resolve(self, base: AidsConfig | None = None) -> TransformsConfig:
+        """The transform stack's config: ``base`` aids (default :class:`AidsConfig`) with the overrides on top."""
+        given = {k: v for k, v in asdict(self.aids).items() if v is not None}
+        rest = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "aids"}
+        return TransformsConfig(aids=(base or AidsConfig()).with_overrides(**given), **rest)
+
+
+@dataclass
+class ModelConfig:
+    """Actor and critics: hidden layer widths, LayerNorm after every hidden layer (seed 004, Table 4)."""
+
+    hidden: tuple[int, ...] = (256, 256, 128)
+
+
+@dataclass
+class SACConfig:
+    """``loss=sac``: TorchRL's SACLoss; automatic entropy with target -dim(A) unless ``fixed_alpha``."""
+
+    name: str = "sac"
+    lr: float = 3.0e-4
+    gamma: float = 0.99
+    tau: float = 0.005
+    alpha_init: float = 1.0
+    fixed_alpha: bool = False
+
+
+@dataclass
+class ResidualSACConfig(SACConfig):
+    """``loss=residual_sac``: Eq. 6 on a frozen base; anchor weight beta from ``beta_start`` to 0 over
+    ``beta_steps``; ``delta`` the residual's bound per action; ``demo`` the anchor's D_demo (a distillation
+    ``dataset/`` folder; None = the one next to the base)."""
+
+    name: str = "residual_sac"
+    lr: float = 1.0e-4
+    alpha_init: float = 0.02
+    fixed_alpha: bool = True
+    alpha_n: float = 2.5
+    beta_start: float = 100.0
+    beta_steps: int = 400_000
+    delta: tuple[float, float] = (0.15, 0.50)
+    demo: Optional[str] = None
+
+
+@dataclass
+class ImitationConfig:
+    """``loss=bc|dagger|da_rb``: distilling the teacher (see ``racer.training.imitation``).
+
+    Attributes:
+        demo_steps: teacher transitions recorded first (seed 004: 5e5).
+        iterations: DAgger iterations after BC (0 for bc).
+        steps_per_iter: learner steps per iteration (seed 004: 1e5).
+        mix: the teacher acts with probability ``mix ** iteration``.
+        alpha, criterion: DA-RB keeps states above ``alpha`` times the maximum of
+            the criterion (``brake`` or ``all``).
+        epochs, batch_size, lr, val_fraction, patience: the regression (early
+            stopping on the validation share).
+        corner_weight: k of Eq. 7.
+    """
+
+    name: str = "bc"
+    demo_steps: int = 50_000
+    iterations: int = 0
+    steps_per_iter: int = 0
+    mix: float = 0.5
+    alpha: float = 0.5
+    criterion: str = "brake"
+    epochs: int = 50
+    batch_size: int = 1024
+    lr: float = 1.0e-3
+    val_fraction: float = 0.2
+    patience: int = 10
+    corner_weight: float = 4.0
+
+
+#: The loss group's options.
+LOSSES = {
+    "sac": SACConfig(),
+    "residual_sac": ResidualSACConfig(),
+    "bc": ImitationConfig(),
+    "dagger": ImitationConfig(name="dagger", iterations=5, steps_per_iter=20_000),
+    "da_rb": ImitationConfig(name="da_rb", iterations=5, steps_per_iter=20_000),
+}
+
+
+@dataclass
+class CollectorConfig:
+    """``collector``: ``per_step`` (``utd`` gradient steps after every env step) or ``between_episodes``
+    (``utd`` per collected step while the car is parked); ``warmup_steps`` before learning (sac: uniform
+    random actions; residual_sac: its untrained residual)."""
+
+    schedule: str = "per_step"
+    warmup_steps: int = 10_000
+    utd: int = 1
+
+
+@dataclass
+class ReplayConfig:
+    """``replay``: memmap storage of ``size`` transitions in the run folder, batches of ``batch_size``."""
+
+    size: int = 1_000_000
+    batch_size: int = 256
+
+
+@dataclass
+class LoggerConfig:
+    """``logger``: ``csv`` or ``wandb`` (also writes the CSV; offline unless WANDB_MODE or a key says
+    otherwise); a loss row every ``log_every`` env steps."""
+
+    backend: str = "csv"
+    project: str = "racer"
+    log_every: int = 1000
+
+
+@dataclass
+class BaseBuildConfig:
+    """How ``+exp=residual_sac`` without ``base=`` builds its base: ``loss`` (the dagger option with a
+    smaller budget) distils ``teacher_params``; cached in ``cache`` (None = ~/.cache/racer/bases)."""
+
+    teacher_params: str = "conf/teacher/hillclimb.json"
+    cache: Optional[str] = None
+    loss: ImitationConfig = field(default_factory=ImitationConfig)
+
+
+@dataclass
+class TrainConfig:
+    """The whole of ``python -m racer.train``'s configuration (``conf/train.yaml``).
+
+    Attributes:
+        race: the race (shared with racer.evaluate and racer.tune); a training
+            episode is a ``race.laps``-lap race.
+        env: the env (port, reply timeout, end predicates); it races ``race``.
+        transforms: the transform stack; ``transforms.aids.*`` override the aids.
+        total_steps: environment steps of the run.
+        threads: torch intra-op threads (1: a per-step policy call never waits for a
+            second thread on a core that TORCS or another job holds).
+        resume: a run folder to continue from its last checkpoint.
+        checkpoint_every: env steps between checkpoints (0: only at the end).
+        eval_every: a deterministic evaluation lap at the first episode end after
+            every ``eval_every`` steps (0: never).
+        eval_max_ticks: tick limit of an evaluation (and distillation) lap.
+        base: residual_sac's frozen base (a student checkpoint); None = build one.
+        teacher_params: bc / dagger / da_rb: the teacher's parameter file (None: hand-set).
+    """
+
+    race: RaceConfig = field(default_factory=lambda: RaceConfig(laps=2))
+    env: EnvSettings = field(default_factory=EnvSettings)
+    transforms: TransformsSettings = field(default_factory=TransformsSettings)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: Any = None
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    total_steps: int = 100_000
+    seed: int = 0
+    threads: int = 1
+    resume: Optional[str] = None
+    checkpoint_every: int = 5000
+    eval_every: int = 0
+    eval_max_ticks: int = 6000
+    base: Optional[str] = None
+    base_build: BaseBuildConfig = field(default_factory=BaseBuildConfig)
+    teacher_params: Optional[str] = None
+
+
+@dataclass
+class RunSettings:
+    """A run's settings with everything resolved: what the trainers read.
+
+    ``env.race`` is the run's race, ``transforms.aids`` the aids it drives
+    through; ``base`` and ``demo`` are set for residual_sac.
+    """
+
+    env: TorcsEnvConfig
+    transforms: TransformsConfig
+    model: ModelConfig
+    loss: Any
+    collector: CollectorConfig
+    replay: ReplayConfig
+    logger: LoggerConfig
+    total_steps: int
+    checkpoint_every: int
+    eval_every: int
+    eval_max_ticks: int
+    teacher_params: Path | None = None
+    base: Path | None = None
+    demo: Path | None = None
+
+
+def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = None) -> RunSettings:
+    """Check ``cfg`` and resolve it into :class:`RunSettings`; errors name the bad value and the fix.
+
+    ``loss`` and ``teacher_params`` replace the config's (the automatic base build
+    runs its own distillation loss within the main job's config)."""
+    loss = loss if loss is not None else cfg.loss
+    teacher_params = teacher_params if teacher_params is not None else cfg.teacher_params
+    if loss is None or loss.name not in OFF_POLICY + IMITATION:
+        raise ValueError(f"loss={getattr(loss, 'name', None)!r}: choose one of {OFF_POLICY + IMITATION} (+exp=NAME)")
+    if cfg.total_steps < 1:
+        raise ValueError(f"total_steps={cfg.total_steps}: give a positive number of environment steps")
+    if cfg.collector.schedule not in SCHEDULES:
+        raise ValueError(f"collector.schedule={cfg.collector.schedule!r}: choose one of {SCHEDULES}")
+    env = env_config(cfg.env, cfg.race)
+    aids, base, demo, params = None, None, None, None
+    if loss.name in IMITATION:
+        from racer.teacher import TeacherParams
+
+        params = Path(teacher_params) if teacher_params else None
+        # the teacher's tuned aids knobs (shift points, traction, ABS, launch) are the run's aids
+        aids = (TeacherParams.load(params) if params else TeacherParams()).aids()
+    elif loss.name == "residual_sac":
+        base, demo = _base_files(cfg.base, loss.demo)
+        from racer.models import Student
+
+        aids = AidsConfig.from_dict(Student.load(base).aids)  # drive the base through its own aids
+    return RunSettings(
+        env=env, transforms=cfg.transforms.resolve(aids), model=cfg.model, loss=loss, collector=cfg.collector,
+        replay=cfg.replay, logger=cfg.logger, total_steps=cfg.total_steps, checkpoint_every=cfg.checkpoint_every,
+        eval_every=cfg.eval_every, eval_max_ticks=cfg.eval_max_ticks, teacher_params=params, base=base, demo=demo,
+    )  # fmt: skip
+
+
+def _base_files(base: str | None, demo: str | None) -> tuple[Path, Path]:
+    if not base:
+        raise ValueError(BASE_HINT)
+    base = Path(base)
+    if not base.is_file():
+        raise FileNotFoundError(f"base={base}: no such file. {BASE_HINT}")
+    demo = Path(demo) if demo else base.parent / "dataset"
+    if not (demo / "meta.json").is_file():
+        raise FileNotFoundError(
+            f"loss.demo={demo}: no demonstration dataset there. The anchor of Eq. 6 samples its states from one: "
+            "give loss.demo=FOLDER, the dataset/ a distillation run (+exp=bc|dagger|da_rb) writes next to student.pt"
+        )
+    return base, demo
+
+
+def load_train_config(path: Path) -> TrainConfig:
+    """The :class:`TrainConfig` of a run from the ``config.yaml`` racer.train wrote in its folder."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    raw = OmegaConf.load(path)
+    name = OmegaConf.select(raw, "loss.name")
+    if name not in LOSSES:
+        raise ValueError(f"{path}: loss.name={name!r} is not one of {sorted(LOSSES)}; is this a racer.train config.yaml?")
+    schema = OmegaConf.structured(TrainConfig(loss=LOSSES[name]))
+    try:
+        return OmegaConf.to_object(OmegaConf.merge(schema, raw))
+    except OmegaConfBaseException as e:
+        raise ValueError(f"{path} does not fit this version's training settings ({e}); retrain, or read it by hand") from None
