@@ -5,7 +5,7 @@
 Both variants race the shipped teacher (``conf/teacher/hillclimb.json``) for a
 ``--laps``-lap trial under scoring conditions, synchronous: ``lane`` is
 ``racer.tuning.objective.run_trial`` (a TorcsLane driven directly, aids by
-``apply_aids``); ``env`` is the TorchRL path it replaced
+``apply_aids``); ``env`` is the same trial through the TorchRL path
 (``TransformedEnv(TorcsEnv, DrivingAids)``, one ``env.step`` per tick). Each
 round runs ``--trials`` trials of one variant on ``--workers`` processes (each
 with its own TORCS instance), then the other, alternating which goes first, so

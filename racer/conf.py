@@ -54,7 +54,8 @@ class EvaluateConfig:
         run_weights: last (its last checkpoint) | best (its fastest evaluation lap's weights).
         race: the race; ``race.laps`` laps are driven.
         env: port, reply timeout (10 ms league conditions; 0 = synchronous) and end
-            predicates (``env.termination.max_ticks`` is the attempt's tick limit).
+            predicates (``env.termination.max_ticks``, 30,000 ticks = 600 s simulated by
+            default, is the attempt's tick limit).
         transforms: the policy's observation stage and ``transforms.aids.*`` overrides
             of the aids the policy brings.
         reference: telemetry of a reference lap, for the corner table's deltas.
@@ -67,7 +68,7 @@ class EvaluateConfig:
     teacher: TeacherNode = field(default_factory=TeacherNode)
     race: RaceConfig = field(default_factory=RaceConfig)
     env: EnvSettings = field(
-        default_factory=lambda: EnvSettings(timeout_us=LEAGUE_TIMEOUT_US, termination=TerminationConfig(max_ticks=12_000))
+        default_factory=lambda: EnvSettings(timeout_us=LEAGUE_TIMEOUT_US, termination=TerminationConfig(max_ticks=30_000))
     )
     transforms: TransformsSettings = field(default_factory=TransformsSettings)
     threads: int = 1

@@ -25,6 +25,7 @@ from omegaconf import DictConfig
 from racer.conf import EvaluateConfig, register, to_object
 from racer.errors import exit_on_error
 from racer.evaluation import attempt_race, run_laps
+from racer.keys import ACTION
 from racer.training.settings import env_config
 from racer.transforms import AidsConfig
 
@@ -47,7 +48,7 @@ class SimplePolicy:
 
     def __call__(self, td):
         command = self.driver(td).get("command")
-        return td.set("action", torch.cat([command["steer"], command["accel"] - command["brake"]], dim=-1))
+        return td.set(ACTION, torch.cat([command["steer"], command["accel"] - command["brake"]], dim=-1))
 
 
 def make_policy(cfg: EvaluateConfig):

@@ -2,7 +2,9 @@
 
 Raw SCR fields live under ``(SCR, name)``, the SCR command under
 ``(COMMAND, name)``; names are the protocol's (``protocol.SENSOR_FIELDS``,
-``COMMAND_FIELDS`` in ``racer.envs.torcs_env``).
+``COMMAND_FIELDS`` in ``racer.envs.torcs_env``). Every key that crosses a
+module is here; TorchRL's own (``"next"``, ``"done"``, ...) too, so code reads
+the constants, not literals.
 """
 
 SCR = "scr"
@@ -17,3 +19,9 @@ SENT = "sent"  # the command a step sent, after clamping: (accel, brake, steer, 
 REWARD_TERMS = "reward_terms"  # the step's reward terms, racer.envs.reward.TERMS order
 EPISODE = "episode"
 REWARD = "reward"
+NEXT = "next"
+DONE = "done"
+TERMINATED = "terminated"
+LEARNER_ACTION = "learner_action"  # distillation: the student's own action at a visited state
+DEMO_OBSERVATION = "demo_observation"  # residual SAC: observations sampled from the demonstrations (Eq. 6)
+BASE_ACTION = "base_action"  # residual SAC: the frozen base's action

@@ -70,7 +70,7 @@ def test_study_on_postgresql_is_shared_and_resumes(tmp_path, port, postgres_url)
 def test_trial_of_a_killed_worker_fails_by_heartbeat_and_runs_again(tmp_path, port):
     db = tmp_path / "study.db"
     url = f"sqlite:///{db}"
-    args = [sys.executable, "-m", "racer.tune", f"storage={url}", f"port={port}", "workers=1", "trial.laps=3",
+    args = [sys.executable, "-m", "racer.tune", f"storage={url}", f"port={port}", "workers=1", "race.laps=3",
             "heartbeat.interval=1", "heartbeat.grace=3", f"export={tmp_path / 'best.json'}",
             f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
     proc = subprocess.Popen([*args, "n_trials=5"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,

@@ -32,7 +32,7 @@ from racer.envs.termination import EndReason
 from racer.envs.torcs import protocol
 from racer.envs.torcs.race_file import RaceConfig
 from racer.envs.torcs_lane import TorcsLane
-from racer.keys import END_REASON, LAP_TIME, SCR, STALE_TICKS
+from racer.keys import END_REASON, LAP_TIME, NEXT, SCR, STALE_TICKS
 
 _F = protocol.SENSOR_SLICES
 _DIST, _SPEED, _DAMAGE = (_F[name].start for name in ("distRaced", "speedX", "damage"))
@@ -144,14 +144,20 @@ def env_steps(env: EnvBase, policy: Callable[[TensorDictBase], TensorDictBase]) 
     td = env.reset()
     while True:
         td = env.step(policy(td))
-        nxt = td.get("next")
+        nxt = td.get(NEXT)
         scr = nxt.get(SCR)
         yield Step(
             distance=scr.get("distRaced").item(), speed=scr.get("speedX").item(), damage=scr.get("damage").item(),
-            lap_time=nxt.get(LAP_TIME).item(), reason=EndReason(nxt.get(END_REASON).item()),
+            lap_time=_decimal(nxt.get(LAP_TIME)), reason=EndReason(nxt.get(END_REASON).item()),
             stale=nxt.get(STALE_TICKS).item(), data=td,
         )  # fmt: skip
         td = step_mdp(td)
+
+
+def _decimal(value) -> float:
+    """A float32 tensor's value as the shortest decimal that rounds to it (84.768, not 84.76799774),
+    so both sources report a lap time alike."""
+    return float(str(np.float32(value.item())))
 
 
 def lane_steps(lane: TorcsLane, act: Callable[[np.ndarray], protocol.Command]) -> Iterator[Step]:

@@ -17,7 +17,7 @@ from racer.envs.reward import TERMS
 from racer.envs.torcs import protocol
 from racer.envs.torcs_env import COMMAND_FIELDS
 from racer.evaluation.laps import Step
-from racer.keys import ACTION, REWARD, REWARD_TERMS, SCR, SENT
+from racer.keys import ACTION, NEXT, REWARD, REWARD_TERMS, SCR, SENT
 
 TICK_SECONDS = 0.02
 
@@ -58,7 +58,7 @@ class TelemetryRecorder:
 
     def __call__(self, step: Step) -> None:
         td = step.data
-        nxt = td.get("next")
+        nxt = td.get(NEXT)
         row: dict[str, float] = {"tick": len(self.rows)}
         scr = nxt.get(SCR)
         for name in protocol.SENSOR_FIELDS:
@@ -68,7 +68,7 @@ class TelemetryRecorder:
         sent["gear"] = int(sent["gear"])
         row.update({f"cmd_{k}": v for k, v in sent.items()})
         row.update({f"r_{k}": v for k, v in zip(TERMS, nxt.get(REWARD_TERMS).tolist())})
-        row["reward"] = nxt.get(REWARD).item()
+        row[REWARD] = nxt.get(REWARD).item()
         self.rows.append(row)
         if step.lap_time > 0:
             self.lap_ends.append((len(self.rows) - 1, step.lap_time))

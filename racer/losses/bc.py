@@ -18,6 +18,7 @@ from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from torchrl.objectives import LossModule
 
+from racer.keys import ACTION, OBSERVATION
 from racer.transforms.steer_noise import perturb_prev_steer
 
 
@@ -63,6 +64,6 @@ class BCLoss(LossModule):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         noise = self.steer_noise if self.training else 0.0
         loss = corner_weighted_loss(
-            self.student, tensordict.get("observation"), tensordict.get("action"), self.corner_weight, noise
+            self.student, tensordict.get(OBSERVATION), tensordict.get(ACTION), self.corner_weight, noise
         )
         return TensorDict({"loss_bc": loss}, batch_size=[])

@@ -27,6 +27,7 @@ from torch import nn
 from torchrl.envs.utils import set_exploration_type
 from torchrl.objectives import LossModule
 
+from racer.keys import ACTION, LEARNER_ACTION, OBSERVATION
 from racer.losses.bc import corner_weighted_loss
 
 CRITERIA = ("brake", "all")
@@ -108,9 +109,9 @@ class DAggerLoss(LossModule):
             learner_action: the learner's own action, for DA-RB's criterion.
         """
 
-        observation: NestedKey = "observation"
-        action: NestedKey = "action"
-        learner_action: NestedKey = "learner_action"
+        observation: NestedKey = OBSERVATION
+        action: NestedKey = ACTION
+        learner_action: NestedKey = LEARNER_ACTION
 
     def __init__(
         self,
@@ -142,7 +143,7 @@ class DAggerLoss(LossModule):
         """
         try:
             with torch.no_grad(), set_exploration_type(self.deterministic_sampling_mode):
-                label = self.expert(tensordict.copy()).get("action", None)
+                label = self.expert(tensordict.copy()).get(ACTION, None)
         except (KeyError, AttributeError, TypeError) as err:
             raise KeyError(
                 f"DAggerLoss: the expert could not label the batch ({type(err).__name__}: {err}); a batch needs "

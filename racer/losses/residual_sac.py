@@ -23,10 +23,9 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.modules import ProbabilisticActor, ValueOperator
 from torchrl.objectives.sac import ExplorationType, compute_rsample_log_prob, set_exploration_type
 
+from racer.keys import DEMO_OBSERVATION
 from racer.losses.sac import SACLoss
 from racer.losses.schedules import LinearDecay
-
-DEMO_OBSERVATION = "demo_observation"
 
 
 class ResidualSACLoss(SACLoss):

@@ -18,6 +18,7 @@ from torch import nn
 from torchrl.data import Bounded
 from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
 
+from racer.keys import ACTION, OBSERVATION
 from racer.models.student import HIDDEN, mlp
 
 ACTION_DIM = 2
@@ -46,7 +47,7 @@ def action_spec(act_dim: int = ACTION_DIM) -> Bounded:
 
 def make_actor(obs_dim: int = 32, hidden: tuple[int, ...] = HIDDEN) -> ProbabilisticActor:
     """The SAC actor: ``"observation"`` -> TanhNormal over [-1, 1]^2 -> ``"action"``."""
-    heads = TensorDictModule(GaussianHeads(obs_dim, ACTION_DIM, hidden), in_keys=["observation"], out_keys=["loc", "scale"])
+    heads = TensorDictModule(GaussianHeads(obs_dim, ACTION_DIM, hidden), in_keys=[OBSERVATION], out_keys=["loc", "scale"])
     return ProbabilisticActor(
         heads,
         in_keys=["loc", "scale"],
@@ -68,7 +69,7 @@ class _QNet(nn.Module):
 
 def make_critic(obs_dim: int = 32, hidden: tuple[int, ...] = HIDDEN) -> ValueOperator:
     """One Q network ``(observation, action) -> state_action_value``; SACLoss makes the twin."""
-    return ValueOperator(_QNet(obs_dim, ACTION_DIM, hidden), in_keys=["observation", "action"])
+    return ValueOperator(_QNet(obs_dim, ACTION_DIM, hidden), in_keys=[OBSERVATION, ACTION])
 
 
 def frozen(module: TensorDictModule) -> TensorDictModule:

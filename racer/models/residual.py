@@ -14,6 +14,7 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import distributions as D
 from torchrl.modules import ProbabilisticActor, TanhNormal
 
+from racer.keys import BASE_ACTION, OBSERVATION
 from racer.models.actor_critic import ACTION_DIM, GaussianHeads, action_spec, frozen
 from racer.models.student import HIDDEN
 
@@ -59,10 +60,10 @@ def make_residual_actor(
         for layer, bias in ((net.loc, 0.0), (net.log_std, INITIAL_LOG_STD)):
             layer.weight.zero_()
             layer.bias.fill_(bias)
-    heads = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
+    heads = TensorDictModule(net, in_keys=[OBSERVATION], out_keys=["loc", "scale"])
     return ProbabilisticActor(
         TensorDictSequential(frozen(base), heads),
-        in_keys={"loc": "loc", "scale": "scale", "base": "base_action"},
+        in_keys={"loc": "loc", "scale": "scale", "base": BASE_ACTION},
         spec=action_spec(),
         distribution_class=ResidualTanhNormal,
         distribution_kwargs={"delta": tuple(delta)},
@@ -72,4 +73,4 @@ def make_residual_actor(
 
 def student_base(model: torch.nn.Module) -> TensorDictModule:
     """Wrap a student network (``racer.models.Student``) as the frozen base module."""
-    return TensorDictModule(model, in_keys=["observation"], out_keys=["base_action"])
+    return TensorDictModule(model, in_keys=[OBSERVATION], out_keys=[BASE_ACTION])

@@ -19,6 +19,7 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from racer.atomic import atomic_path
+from racer.keys import ACTION, OBSERVATION
 from racer.transforms.aids import AidsConfig
 from racer.transforms.observation import SIZES
 
@@ -84,4 +85,4 @@ class StudentPolicy:
 
     @torch.no_grad()
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
-        return td.set("action", self.model(td.get("observation")))
+        return td.set(ACTION, self.model(td.get(OBSERVATION)))

@@ -22,6 +22,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from torchrl.modules import ProbabilisticActor
 
+from racer.keys import OBSERVATION
 from racer.losses import LinearDecay, ResidualSACLoss, SACLoss
 from racer.models import Student
 from racer.models.actor_critic import make_actor, make_critic
@@ -72,7 +73,7 @@ def demo_observations(folder: Path, obs_dim: int) -> torch.Tensor:
     if not (folder / "meta.json").is_file():
         raise FileNotFoundError(f"loss.demo={folder}: no demonstration dataset there; give loss.demo=FOLDER, the "
                                 "dataset/ a distillation run (+exp=bc|dagger|da_rb) writes next to student.pt")  # fmt: skip
-    obs = TensorDict.load_memmap(folder)["observation"]
+    obs = TensorDict.load_memmap(folder)[OBSERVATION]
     if obs.ndim != 2 or obs.shape[1] != obs_dim or len(obs) == 0:
         raise ValueError(f"loss.demo={folder}: observations of shape {tuple(obs.shape)}, the run needs (N, {obs_dim}); "
                          "use the dataset of a distillation run with the same transforms.stage")  # fmt: skip

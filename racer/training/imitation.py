@@ -36,6 +36,7 @@ from tqdm import tqdm
 from racer.atomic import atomic_dir, write_text
 from racer.envs import TorcsEnv
 from racer.evaluation.laps import LapResult, drive, env_steps
+from racer.keys import ACTION, DONE, LEARNER_ACTION, NEXT, OBSERVATION
 from racer.losses import DAggerLoss, critical_states
 from racer.models import Student, StudentPolicy
 from racer.teacher import Teacher, TeacherParams
@@ -75,14 +76,14 @@ class ImitationTrainer:
         obs, labels, mine = [], [], []
         td = self.env.reset()
         for _ in tqdm(range(steps), desc=desc, unit="step", leave=False):
-            label = self.loss.relabel(td).get("action")
-            own = policy(td.clone())["action"] if learner else label
+            label = self.loss.relabel(td).get(ACTION)
+            own = policy(td.clone())[ACTION] if learner else label
             executed = label if (not learner or random.random() < teacher_prob) else own
-            obs.append(td["observation"])
+            obs.append(td[OBSERVATION])
             labels.append(label)
             mine.append(own)
-            td = self.env.step(td.set("action", executed))
-            td = self.env.reset() if td["next", "done"].item() else step_mdp(td)
+            td = self.env.step(td.set(ACTION, executed))
+            td = self.env.reset() if td[NEXT, DONE].item() else step_mdp(td)
         return TensorDict(
             observation=torch.stack(obs), action=torch.stack(labels), learner_action=torch.stack(mine),
             batch_size=[steps],
@@ -144,7 +145,7 @@ class ImitationTrainer:
             for it in range(1, s.iterations + 1 if s.name != "bc" else 1):
                 visited = self.drive(s.steps_per_iter, learner=True, teacher_prob=s.mix**it, desc=f"iteration {it}")
                 if s.name == "da_rb":
-                    keep = critical_states(visited["learner_action"], visited["action"], s.alpha, s.criterion)
+                    keep = critical_states(visited[LEARNER_ACTION], visited[ACTION], s.alpha, s.criterion)
                     visited = visited[keep]
                 aggregate = torch.cat([aggregate, visited]) if len(visited) else aggregate
                 self.record(f"{s.name} {it}", len(aggregate), self.fit(aggregate))

@@ -29,6 +29,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from tqdm import tqdm
 
 from racer.envs import TorcsEnv
+from racer.evaluation.laps import drive, env_steps
+from racer.keys import ACTION, DEMO_OBSERVATION, DONE, END_REASON, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
 from racer.losses import soft_update
 from racer.training.checkpoint import load_checkpoint, load_replay, save_best_policy, save_checkpoint
 from racer.training.builders import build_actor_and_loss, demo_observations, make_optimisers, make_replay_buffer
@@ -36,8 +38,7 @@ from racer.training.logging import MetricsLogger
 from racer.transforms import build_transforms
 from racer.transforms.observation import SIZES
 
-KEEP = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"), ("next", "terminated"))
-SCHEDULES = ("per_step", "between_episodes")
+KEEP = (OBSERVATION, ACTION, (NEXT, OBSERVATION), (NEXT, REWARD), (NEXT, DONE), (NEXT, TERMINATED))
 
 
 class OffPolicyTrainer:
@@ -81,7 +82,7 @@ class OffPolicyTrainer:
             batch = self.buffer.sample()
             if self.demo is not None:
                 self.loss.set_step(self.counters["env_steps"])
-                batch["demo_observation"] = self.demo[torch.randint(len(self.demo), (self.s.replay.batch_size,))]
+                batch[DEMO_OBSERVATION] = self.demo[torch.randint(len(self.demo), (self.s.replay.batch_size,))]
             out = self.loss(batch)
             for opt in self.optimisers.values():
                 opt.zero_grad()
@@ -98,7 +99,7 @@ class OffPolicyTrainer:
     def act(self, td: TensorDictBase) -> TensorDictBase:
         """Warm-up: uniform random actions for sac; the untrained residual (base plus noise) for residual_sac."""
         if self.s.loss.name == "sac" and self.counters["env_steps"] < self.s.collector.warmup_steps:
-            return td.set("action", torch.rand(2) * 2 - 1)
+            return td.set(ACTION, torch.rand(2) * 2 - 1)
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
             return self.actor(td)
 
@@ -113,22 +114,22 @@ class OffPolicyTrainer:
             while c["env_steps"] < s.total_steps:
                 td = self.env.step(self.act(td))
                 self.buffer.add(td.select(*KEEP).clone())
-                nxt = td["next"]
+                nxt = td[NEXT]
                 c["env_steps"] += 1
                 episode_steps += 1
-                episode_return += nxt["reward"].item()
+                episode_return += nxt[REWARD].item()
                 bar.update(1)
                 learning = c["env_steps"] >= s.collector.warmup_steps and len(self.buffer) >= s.replay.batch_size
                 if learning and s.collector.schedule == "per_step":
                     out = self.update(s.collector.utd)
-                if nxt["lap_time"].item() > 0:
-                    self.last_lap = nxt["lap_time"].item()
+                if nxt[LAP_TIME].item() > 0:
+                    self.last_lap = nxt[LAP_TIME].item()
                     self.logger.lap(c, self.last_lap)
                     bar.set_postfix(self._postfix())
                 eval_due |= bool(s.eval_every) and c["env_steps"] % s.eval_every == 0
-                if nxt["done"].item():
+                if nxt[DONE].item():
                     c["episodes"] += 1
-                    self.logger.episode(c, episode_return, episode_steps, nxt["end_reason"].item())
+                    self.logger.episode(c, episode_return, episode_steps, nxt[END_REASON].item())
                     if learning and s.collector.schedule == "between_episodes":
                         out = self.update(episode_steps * s.collector.utd)
                     if eval_due:  # at an episode's end, so no training episode is cut short
@@ -161,25 +162,16 @@ class OffPolicyTrainer:
     @torch.no_grad()
     def q_mean(self) -> float:
         """Mean of the first critic over a fresh batch (for the logs)."""
-        batch = self.buffer.sample().select("observation", "action")
+        batch = self.buffer.sample().select(OBSERVATION, ACTION)
         with self.loss.qvalue_network_params[0].to_module(self.loss.qvalue_network):
             return self.loss.qvalue_network(batch)["state_action_value"].mean().item()
 
     def evaluate(self) -> float | None:
-        """One deterministic episode (mean action, no steer noise); its first lap time or None."""
+        """One deterministic attempt at a lap (mean action, no steer noise); its lap time or None."""
         self.env.transform.eval()
         try:
-            td = self.env.reset()
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-                for _ in range(self.s.eval_max_ticks):
-                    td = self.env.step(self.actor(td))
-                    nxt = td["next"]
-                    if nxt["lap_time"].item() > 0:
-                        return nxt["lap_time"].item()
-                    if nxt["done"].item():
-                        return None
-                    td = step_mdp(td)
-            return None
+                return drive(env_steps(self.env, self.actor), laps=1, max_ticks=self.s.eval_max_ticks).first_lap
         finally:
             self.env.transform.train()
 

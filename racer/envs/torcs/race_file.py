@@ -19,7 +19,7 @@ from xml.sax.saxutils import quoteattr
 from racer.envs.torcs.paths import TorcsPaths
 
 
-@dataclass(frozen=True)
+@dataclass
 class Opponent:
     """A built-in TORCS robot on the grid, e.g. ``Opponent("inferno", 1)`` (drives car1-ow1)."""
 
@@ -27,7 +27,7 @@ class Opponent:
     index: int
 
 
-@dataclass(frozen=True)
+@dataclass
 class RaceConfig:
     """A race for one SCR driver.
 
@@ -52,6 +52,9 @@ class RaceConfig:
     driver_index: int = 0
     opponents: tuple[Opponent, ...] = ()
     races: int = 200
+
+    def __post_init__(self) -> None:
+        self.opponents = tuple(self.opponents)  # a list from a config file, too
 
     def validate(self, paths: TorcsPaths | None = None) -> None:
         """Raise ValueError naming the bad value and the accepted ones."""
