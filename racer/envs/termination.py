@@ -58,6 +58,12 @@ class TerminationConfig:
     stuck_ticks: int = 250
     max_ticks: int = 9000
 
+    @classmethod
+    def clean_laps(cls, **overrides) -> TerminationConfig:
+        """The clean-lap rule of a scored attempt (racer.tune's trial): the first tick with |trackPos| > 1
+        ends the episode as OFF_TRACK."""
+        return cls(**{"off_track_pos": 1.0, "off_track_ticks": 0, **overrides})
+
 
 @dataclass
 class TerminationTracker:

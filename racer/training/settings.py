@@ -54,23 +54,24 @@ def env_config(env, race: RaceConfig) -> TorcsEnvConfig:
     return TorcsEnvConfig(race=race, **{f.name: getattr(env, f.name) for f in fields(env)})
 
 
-@dataclass
-class TransformsSettings:
-    """The ``transforms`` node: :class:`TransformsConfig` with the aids given as overrides."""
+def _resolve_transforms(self, base: AidsConfig | None = None) -> TransformsConfig:
+    """The transform stack's config: ``base`` aids (default :class:`AidsConfig`) with the overrides on top."""
+    given = {k: v for k, v in asdict(self.aids).items() if v is not None}
+    rest = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "aids"}
+    return TransformsConfig(aids=(base or AidsConfig()).with_overrides(**given), **rest)
 
-    aids: AidsOverrides = field(default_factory=AidsOverrides)
-    stage: int = 1
-    steer_noise: float = 0.15
-    vecnorm: bool = False
-    vecnorm_decay: float = 0.9999
-    reward_scale: float = 1.0
-    reward_clip: Optional[float] = None
 
-    def resolve(self, base: AidsConfig | None = None) -> TransformsConfig:
-        """The transform stack's config: ``base`` aids (default :class:`AidsConfig`) with the overrides on top."""
-        given = {k: v for k, v in asdict(self.aids).items() if v is not None}
-        rest = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "aids"}
-        return TransformsConfig(aids=(base or AidsConfig()).with_overrides(**given), **rest)
+#: The ``transforms`` node: :class:`TransformsConfig`'s fields with the aids given as :data:`AidsOverrides`;
+#: ``.resolve(base_aids)`` makes the TransformsConfig.
+TransformsSettings = make_dataclass(
+    "TransformsSettings",
+    [
+        (f.name, AidsOverrides, field(default_factory=AidsOverrides)) if f.name == "aids"
+        else (f.name, get_type_hints(TransformsConfig)[f.name], _field_default(f))
+        for f in fields(TransformsConfig)
+    ],
+    namespace={"resolve": _resolve_transforms},
+)
 
 
 @dataclass

@@ -30,8 +30,6 @@ FAILURE = 1000.0
 _SLICES = protocol.SENSOR_SLICES
 _FIELDS = sorted(set(TEACHER_FIELDS) | set(AIDS_FIELDS))
 SCORES = ("best", "first")
-#: The trial's clean-lap rule: the first tick with |trackPos| > 1 ends the attempt (OFF_TRACK).
-CLEAN_LAPS = dict(off_track_pos=1.0, off_track_ticks=0)
 
 
 @dataclass(frozen=True)
@@ -61,7 +59,7 @@ class TrialConditions:
     def env_config(self, port: int) -> TorcsEnvConfig:
         """The trial's env on ``port``: the attempt's race, the clean-lap rule, and the race rather than
         the env's 180 s truncation as the time limit."""
-        termination = TerminationConfig(max_ticks=self.max_ticks, **CLEAN_LAPS)
+        termination = TerminationConfig.clean_laps(max_ticks=self.max_ticks)
         return TorcsEnvConfig(race=attempt_race(self.race), port=port, termination=termination)
 
 
