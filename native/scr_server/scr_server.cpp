@@ -8,6 +8,11 @@
 //                         (default 10000, the league setting); 0 or a negative
 //                         value makes the server wait for every reply
 //                         (synchronous: no tick ever runs on a stale command)
+//   RACER_SCR_CLIENT      ADDRESS:PORT of the only client this process obeys
+//                         (racer's TorcsInstance sets it to its client's
+//                         socket); unset, the first client to identify is
+//                         the one, and another sender may identify only after
+//                         it has been silent for 5 s
 //   RACER_SCR_EXTRA_FIELDS  1 appends x, y (m), roll, pitch, yaw (rad) and
 //                         speedGlobalX, speedGlobalY (km/h) after focus, as
 //                         some server builds do (default 0: standard fields only)
@@ -67,6 +72,48 @@ struct Driver {
 Driver g_drivers[kBots];
 tTrack* g_track = nullptr;
 
+// The client of each index, kept across the races of this process: once a
+// client has identified, the robot answers and obeys only its address and
+// port. Another sender's identification is taken only when this client has
+// been silent for kSilence seconds (it quit or crashed); every other
+// datagram from anyone else is ignored and counted.
+constexpr double kSilence = 5.0;  // s of wall time
+struct Peer {
+    sockaddr_in addr{};
+    bool known = false;
+    bool pinned = false;  // given by RACER_SCR_CLIENT: never replaced
+    double heard = 0.0;   // monotonic s of its last datagram
+};
+Peer g_peers[kBots];
+long g_ignored[kBots];  // datagrams from other senders, this process
+
+double now_s() {
+    timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
+
+bool same_sender(const sockaddr_in& a, const sockaddr_in& b) {
+    return a.sin_family == b.sin_family && a.sin_port == b.sin_port && a.sin_addr.s_addr == b.sin_addr.s_addr;
+}
+
+void log_ignored(int index) {
+    std::printf("scr_server %d: ignored %ld datagram(s) from other senders\n", index, g_ignored[index]);
+    std::fflush(stdout);
+}
+
+// Count a stranger's datagram; the log gets the count at 1, 2, 4, 8, ..., at
+// most a second late in between, and at shutdown.
+double g_logged_at[kBots];
+void ignore_stranger(int index) {
+    long n = ++g_ignored[index];
+    double t = now_s();
+    if ((n & (n - 1)) == 0 || t - g_logged_at[index] >= 1.0) {
+        log_ignored(index);
+        g_logged_at[index] = t;
+    }
+}
+
 long env_long(const char* name, long fallback) {
     const char* v = std::getenv(name);
     if (v == nullptr || *v == '\0') return fallback;
@@ -116,18 +163,31 @@ void open_socket(int index) {
     std::fflush(stdout);
 }
 
-// Block until a datagram starting with "SCR" arrives; other datagrams are ignored.
+// Block until a datagram starting with "SCR" arrives from the known client (or
+// from anyone, when there is none yet or it has been silent for kSilence s);
+// other datagrams are ignored.
 void identify(int index) {
     Driver& d = g_drivers[index];
+    Peer& peer = g_peers[index];
     char buf[scr::kMaxDatagram];
     for (;;) {
-        socklen_t alen = sizeof d.link.client;
-        ssize_t n = recvfrom(d.link.fd, buf, sizeof buf, 0, reinterpret_cast<sockaddr*>(&d.link.client), &alen);
+        sockaddr_in from{};
+        socklen_t alen = sizeof from;
+        ssize_t n = recvfrom(d.link.fd, buf, sizeof buf, 0, reinterpret_cast<sockaddr*>(&from), &alen);
         if (n < 0) {
             if (errno == EINTR) continue;
             die("receive failed while waiting for identification", index);
         }
+        bool known = peer.known && same_sender(from, peer.addr);
+        if (peer.known && !known && (peer.pinned || now_s() - peer.heard < kSilence)) {
+            ignore_stranger(index);
+            continue;
+        }
         if (n < 3 || std::strncmp(buf, "SCR", 3) != 0) continue;
+        d.link.client = from;
+        peer.addr = from;
+        peer.known = true;
+        peer.heard = now_s();
         if (!scr::parse_init_angles(buf, static_cast<std::size_t>(n), d.angles)) {
             for (int i = 0; i < 19; ++i) d.angles[i] = -90.0 + 10.0 * i;
         }
@@ -138,11 +198,14 @@ void identify(int index) {
     }
 }
 
-// Wait for one reply within the timeout (forever when synchronous) and parse it.
-// Returns false when no reply came in time. A repeated identification that
-// arrives after the client was identified is not a reply: it is skipped, so a
-// client that retried its identification does not end up one tick behind.
-bool receive_command(Driver& d, scr::Command* out) {
+// Wait for one reply of the client within the timeout (forever when
+// synchronous) and parse it. Returns false when no reply came in time.
+// Datagrams from any other sender are ignored and counted. A repeated
+// identification that arrives after the client was identified is not a
+// reply: it is skipped, so a client that retried its identification does not
+// end up one tick behind. Neither moves the deadline.
+bool receive_command(int index, scr::Command* out) {
+    Driver& d = g_drivers[index];
     pollfd p{d.link.fd, POLLIN, 0};
     timespec left{d.timeout_us / 1000000L, (d.timeout_us % 1000000L) * 1000L};
     timespec start;
@@ -152,9 +215,13 @@ bool receive_command(Driver& d, scr::Command* out) {
         int r = ppoll(&p, 1, d.timeout_us > 0 ? &left : nullptr, nullptr);
         if (r < 0 && errno == EINTR) continue;
         if (r <= 0) return false;
-        ssize_t n = recv(d.link.fd, buf, sizeof buf, 0);  // longer datagrams are truncated
-        if (n < 0) return false;
-        if (n >= 3 && std::strncmp(buf, "SCR", 3) == 0) {
+        sockaddr_in from{};
+        socklen_t alen = sizeof from;
+        ssize_t n = recvfrom(d.link.fd, buf, sizeof buf, 0, reinterpret_cast<sockaddr*>(&from), &alen);
+        if (n < 0) return false;  // longer datagrams are truncated
+        bool stranger = !same_sender(from, d.link.client);
+        if (stranger) ignore_stranger(index);
+        if (stranger || (n >= 3 && std::strncmp(buf, "SCR", 3) == 0)) {
             if (d.timeout_us > 0) {
                 timespec now;
                 clock_gettime(CLOCK_MONOTONIC, &now);
@@ -165,6 +232,7 @@ bool receive_command(Driver& d, scr::Command* out) {
             }
             continue;
         }
+        g_peers[index].heard = now_s();
         *out = scr::parse_command(buf, static_cast<std::size_t>(n));
         return true;
     }
@@ -294,6 +362,27 @@ void new_track(int index, tTrack* track, void*, void** car_params, tSituation*) 
     std::fflush(stdout);
 }
 
+// RACER_SCR_CLIENT=ADDRESS:PORT pins the client of every index of this process.
+void pin_client(int index) {
+    const char* v = std::getenv("RACER_SCR_CLIENT");
+    if (v == nullptr || *v == '\0' || g_peers[index].pinned) return;
+    std::string text(v);
+    std::size_t colon = text.rfind(':');
+    sockaddr_in addr{};
+    addr.sin_family = AF_INET;
+    char* end = nullptr;
+    long port = colon == std::string::npos ? -1 : std::strtol(text.c_str() + colon + 1, &end, 10);
+    if (colon == std::string::npos || *end != '\0' || port <= 0 || port > 65535 ||
+        inet_pton(AF_INET, text.substr(0, colon).c_str(), &addr.sin_addr) != 1) {
+        std::fprintf(stderr, "scr_server %d: RACER_SCR_CLIENT=%s is not IPV4:PORT\n", index, v);
+        std::exit(1);
+    }
+    addr.sin_port = htons(static_cast<uint16_t>(port));
+    g_peers[index].addr = addr;
+    g_peers[index].known = true;
+    g_peers[index].pinned = true;
+}
+
 void new_race(int index, tCarElt*, tSituation*) {
     Driver& d = g_drivers[index];
     Link keep = d.link;
@@ -301,6 +390,7 @@ void new_race(int index, tCarElt*, tSituation*) {
     d.link = keep;
     d.timeout_us = env_long("RACER_SCR_TIMEOUT_US", 10000);
     d.extra_fields = env_long("RACER_SCR_EXTRA_FIELDS", 0) == 1;
+    pin_client(index);
     open_socket(index);
     identify(index);
 }
@@ -311,7 +401,7 @@ void drive(int index, tCarElt* car, tSituation* s) {
         std::string m = sensor_message(d, car, s);
         send_text(d.link, m.data(), m.size());
         scr::Command c;
-        if (receive_command(d, &c)) {
+        if (receive_command(index, &c)) {
             d.cmd = c;
             if (c.meta == 1) {
                 static const char kRestart[] = "***restart***";
@@ -334,6 +424,7 @@ void shutdown_driver(int index) {
     }
     if (d.link.fd >= 0) close(d.link.fd);
     d.link = Link();
+    if (g_ignored[index] > 0) log_ignored(index);
 }
 
 int init_interface(int index, void* pt) {

@@ -8,7 +8,8 @@ bounded as ``protocol.SENSORS`` gives them (infinite where the server sets no
 bound); the action is a ``Dict`` with ``accel``, ``brake``,
 ``clutch`` (Box [0, 1]), ``steer`` (Box [-1, 1]) and ``gear`` (Discrete, -1..7).
 ``info`` carries ``end_reason``, ``lap_time`` and ``stale_ticks`` of the step, and
-the episode's ``laps``, ``best_lap_time`` and ``episode_stale_ticks`` so far.
+the episode's ``laps``, ``best_lap_time`` and ``episode_stale_ticks`` so far; at the episode's end also
+``ignored_datagrams`` (datagrams the robot ignored because a stranger sent them).
 """
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ class TorcsGymEnv(gym.Env):
             float(td["reward"]),
             bool(td["terminated"]),
             bool(td["truncated"]),
-            self._info(td),
+            self._final_info(td),
         )
 
     def close(self) -> None:
@@ -85,6 +86,13 @@ class TorcsGymEnv(gym.Env):
             "best_lap_time": self._best_lap,
             "episode_stale_ticks": self._stale,
         }
+
+    def _final_info(self, td) -> dict:
+        """``_info`` plus, at an episode's end, ``ignored_datagrams``: what the robot ignored from strangers."""
+        info = self._info(td)
+        if bool(td["done"]):
+            info["ignored_datagrams"] = self.env.ignored_datagrams
+        return info
 
 
 def register() -> None:

@@ -139,6 +139,11 @@ class TorcsEnv(EnvBase):
         return self.lanes[0].track_length
 
     @property
+    def ignored_datagrams(self) -> int:
+        """Datagrams the robots ignored because a stranger (not this env's client) sent them, all lanes."""
+        return sum(lane.instance.ignored_datagrams() for lane in self.lanes)
+
+    @property
     def client(self) -> ScrClient | None:
         """The first (or only) lane's SCR client (None before the first reset)."""
         return self.lanes[0].client

@@ -122,13 +122,14 @@ class TorcsLane:
 
     def _connect(self) -> np.ndarray:
         """Start (or restart) TORCS and identify; returns the first sensor vector."""
+        if self.client is None:
+            host = "127.0.0.1" if self.config.bind in ("0.0.0.0", "") else self.config.bind
+            self.client = ScrClient(self.port, host, angles=self.config.angles, server_timeout=self.config.server_timeout)
+            self.instance.client = self.client.local_address  # the robot obeys this socket alone
         if self.instance.running:
             self.instance.restart_process()
         else:
             self.instance.start()
-        if self.client is None:
-            host = "127.0.0.1" if self.config.bind in ("0.0.0.0", "") else self.config.bind
-            self.client = ScrClient(self.port, host, angles=self.config.angles, server_timeout=self.config.server_timeout)
         try:
             flat = self.client.identify(deadline=10.0)
         except ServerLost as e:

@@ -62,6 +62,11 @@ class ScrClient:
         #: Ticks the server simulated on a stale command since :meth:`identify`.
         self.stale_ticks = 0
 
+    @property
+    def local_address(self) -> tuple[str, int]:
+        """(address, port) of this client's socket: what the server sees as the sender."""
+        return self._sock.getsockname()
+
     def close(self) -> None:
         self._sock.close()
 

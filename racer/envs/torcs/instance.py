@@ -75,6 +75,8 @@ def port_is_free(port: int, host: str = "127.0.0.1") -> bool:
 
 #: The line racer's robot writes to the log when a race loads its track (native/scr_server).
 _TRACK_LINE = re.compile(r"^scr_server \d+: track \S+ length ([0-9.]+) m", re.MULTILINE)
+#: The robot's count of datagrams it ignored because they came from another sender than its client.
+_IGNORED_LINE = re.compile(rb"^scr_server \d+: ignored (\d+) datagram", re.MULTILINE)
 
 
 @dataclass
@@ -93,6 +95,9 @@ class TorcsInstance:
             folder (removed by :meth:`close`) when None.
         extra_fields: append x, y, roll, pitch, yaw, speedGlobalX and
             speedGlobalY to every sensor message (for tests and telemetry).
+        client: (address, port) of the only client the robot obeys (its
+            socket's own address); None lets the first client to identify be
+            the one (another may take over after 5 s of its silence).
     """
 
     race: RaceConfig = field(default_factory=RaceConfig)
@@ -101,6 +106,7 @@ class TorcsInstance:
     bind: str = "127.0.0.1"
     workdir: Path | None = None
     extra_fields: bool = False
+    client: tuple[str, int] | None = None
     paths: TorcsPaths = field(default_factory=torcs_paths)
 
     def __post_init__(self) -> None:
@@ -111,6 +117,7 @@ class TorcsInstance:
         self._proc: subprocess.Popen | None = None
         self._log = None
         self.starts = 0
+        self._log_starts: list[int] = []  # byte offset in the log where each process began
 
     # -- files ---------------------------------------------------------------
 
@@ -157,6 +164,7 @@ class TorcsInstance:
             RACER_SCR_TIMEOUT_US=str(int(self.timeout_us)),
             RACER_SCR_BIND=self.bind,
             RACER_SCR_EXTRA_FIELDS="1" if self.extra_fields else "0",
+            RACER_SCR_CLIENT=f"{self.client[0]}:{self.client[1]}" if self.client else "",
         )
         local = self.workdir / "home" / ".torcs"
         argv = [
@@ -167,6 +175,7 @@ class TorcsInstance:
             "-r", str(race_file),
         ]  # fmt: skip
         self._log = open(self.log_path, "ab")
+        self._log_starts.append(self._log.tell())
         self._proc = subprocess.Popen(
             argv,
             cwd=self.paths.datadir,
@@ -190,6 +199,20 @@ class TorcsInstance:
             if "cannot bind" in tail:
                 raise PortBusy(f"scr_server could not bind UDP port {self.port}: {tail.strip().splitlines()[-1]}")
             raise TorcsCrashed(f"TORCS (pid {self._proc.pid}) exited with code {code}; log {self.log_path}:\n{tail}")
+
+    def ignored_datagrams(self) -> int:
+        """Datagrams racer's robot ignored because another sender than its identified client sent them,
+        over every process this instance started (the robot logs its count at 1, 2, 4, ..., at most a second
+        late in between, and when a race ends)."""
+        try:
+            data = self.log_path.read_bytes()
+        except FileNotFoundError:
+            return 0
+        total = 0
+        for begin, end in zip(self._log_starts, self._log_starts[1:] + [len(data)]):
+            found = _IGNORED_LINE.findall(data[begin:end])
+            total += int(found[-1]) if found else 0
+        return total
 
     def track_length(self) -> float:
         """The track's centre-line length in m, as racer's robot reported it in the log when the race loaded."""

@@ -1,0 +1,96 @@
+"""No stranger drives the car: racer's robot obeys only the client that identified (real TORCS)."""
+
+import random
+import socket
+import threading
+import time
+
+import pytest
+
+from racer.envs import RaceConfig
+from racer.envs.torcs import protocol
+from racer.envs.torcs_lane import TorcsLane
+from racer.evaluation.laps import drive, lane_steps
+from racer.teacher import Teacher, TeacherParams
+from racer.tuning.objective import TrialConditions, teacher_commands
+
+pytestmark = pytest.mark.torcs
+
+TUNED = "conf/teacher/hillclimb.json"
+INIT = protocol.format_identify()
+
+
+def test_a_strangers_datagrams_change_nothing(port):
+    """(meta 1), (gear -50), full brake, a new identification and 200 random datagrams, each sent by another
+    socket just before the client's reply: the tuned teacher's lap, its top speed and stale_ticks are those of
+    an undisturbed lap, and the robot counts what it ignored."""
+    params = TeacherParams.load(TUNED)
+    cond = TrialConditions(race=RaceConfig(laps=1), score="first")
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rng = random.Random(0)
+    attacks = {100: b"(meta 1)", 200: b"(gear -50)", 300: b"(accel 0)(brake 1)(steer 1)", 400: INIT}
+    attacks.update({t: rng.randbytes(rng.randint(1, 300)) for t in range(500, 700)})
+    ticks, sent = [0], []
+
+    def attack(step):  # after tick N is received, before the client's reply to it
+        ticks[0] += 1
+        if ticks[0] in attacks:
+            stranger.sendto(attacks[ticks[0]], ("127.0.0.1", port))
+            sent.append(ticks[0])
+
+    lane = TorcsLane(cond.env_config(port), port)
+    try:
+        act = teacher_commands(Teacher(params), params.aids(), lane)
+        result = drive(lane_steps(lane, act), laps=1, on_tick=attack)
+        assert len(sent) == len(attacks)
+        assert result.laps == [84.768] and result.stale_ticks == 0 and result.end_reason.name == "NONE"
+        time.sleep(1.1)  # the robot logs its count at most a second late: one more makes it log now
+        stranger.sendto(b"(accel 1)", ("127.0.0.1", port))
+        deadline = time.monotonic() + 5
+        while lane.instance.ignored_datagrams() < len(attacks) + 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert lane.instance.ignored_datagrams() == len(attacks) + 1
+        stranger.settimeout(0.2)
+        with pytest.raises(TimeoutError):
+            stranger.recv(4096)  # nothing was ever sent to the stranger
+    finally:
+        lane.close()
+        stranger.close()
+
+
+def test_a_stranger_cannot_take_over_at_a_restart(port):
+    """A stranger spamming identifications while the client restarts the race: the client gets its new race,
+    the stranger gets nothing."""
+    lane = TorcsLane(TrialConditions(race=RaceConfig(laps=1)).env_config(port), port)
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.settimeout(0.01)
+    heard: list[bytes] = []
+    stop = threading.Event()
+
+    def spam():
+        while not stop.is_set():
+            stranger.sendto(INIT, ("127.0.0.1", port))
+            try:
+                heard.append(stranger.recv(4096))
+            except TimeoutError:
+                pass
+
+    try:
+        lane.start_episode()
+        for _ in range(50):
+            lane.send(protocol.Command(accel=0.5))
+            lane.receive()
+        spammer = threading.Thread(target=spam, daemon=True)
+        spammer.start()
+        time.sleep(0.2)
+        first = lane.start_episode()  # restart: the next race of the file waits for an identification
+        assert first[protocol.SENSOR_SLICES["distRaced"]][0] < 1.0  # at the grid
+        lane.send(protocol.Command(accel=0.5))
+        assert lane.receive().reason.name == "NONE"
+        stop.set()
+        spammer.join()
+        assert heard == [] and lane.instance.ignored_datagrams() > 0
+    finally:
+        stop.set()
+        lane.close()
+        stranger.close()
