@@ -65,3 +65,10 @@ def test_a_reckless_trial_fails_clean_and_is_ranked_by_progress(port):
     # the clean-lap rule: the first tick with |trackPos| > 1 ends the attempt
     assert result.laps == [] and result.end_reason == EndReason.OFF_TRACK
     assert score(result, "first") == pytest.approx(FAILURE - result.distance / 100.0)
+
+
+def test_stale_ticks_note_says_what_the_server_did():
+    from racer.evaluation.runner import _stale_note
+
+    assert "reply timeout 10000 us" in _stale_note(3, 10000)
+    assert "did not run synchronously" in _stale_note(3, 0)

@@ -1,6 +1,7 @@
 """TorcsEnv over real headless TORCS: specs, resets, a full lap, batched instances, Gymnasium."""
 
 import functools
+import time
 
 import gymnasium as gym
 import numpy as np
@@ -12,7 +13,7 @@ from torchrl.envs.utils import check_env_specs
 import racer.envs  # noqa: F401  (registers racer/Torcs-v0)
 from racer.envs import EndReason, RaceConfig, TorcsEnv
 from racer.envs.simple_driver import SimpleDriver
-from racer.transforms import EpisodeStats
+from racer.transforms import EpisodeStats, build_transforms
 
 from conftest import command
 
@@ -88,6 +89,55 @@ def test_nan_action_is_refused_with_the_key(port):
         td = env.reset().update(command(steer=float("nan")))
         with pytest.raises(ValueError, match=r"'steer'.*non-finite"):
             env.step(td)
+    finally:
+        env.close()
+
+
+def test_wrong_actions_are_refused_before_anything_is_sent(port):
+    """Each bad shape or gear raises a ValueError naming the key, the shape or value and the spec, at once;
+    TORCS never waits for a reply that does not come, and the next good step drives on."""
+    env = TransformedEnv(TorcsEnv(port=port), build_transforms())
+    try:
+        td = env.reset()
+        bad_actions = {
+            (1,): r"'action' has shape \(1,\); the env's action spec is \(2,\)",
+            (): r"'action' has shape \(\); the env's action spec is \(2,\)",
+            (2, 2): r"'action' has shape \(2, 2\)",
+            (3,): r"'action' has shape \(3,\)",
+        }
+        for shape, message in bad_actions.items():
+            t0 = time.monotonic()
+            with pytest.raises(ValueError, match=message):
+                env.step(td.clone().set("action", torch.zeros(shape)))
+            assert time.monotonic() - t0 < 0.5
+        with pytest.raises(KeyError, match="raw fields"):
+            env.step(td.empty().set("action", torch.zeros(2)))
+        base = env.base_env
+        raw = base.reset()
+        for name, value, message in [
+            ("accel", torch.zeros(0), r"\('command', 'accel'\) has shape \(0,\); the env's spec is \(1,\)"),
+            ("gear", torch.tensor([12]), r"'gear'\) is 12; a gear is an integer in \[-1, 7\]"),
+            ("gear", torch.tensor([-5]), r"'gear'\) is -5"),
+            ("gear", torch.tensor([2.7]), r"'gear'\) is 2.7"),
+        ]:
+            bad = raw.clone().update(command(accel=0.5))
+            bad["command", name] = value
+            with pytest.raises(ValueError, match=message):
+                base.step(bad)
+        out = base.step(raw.clone().update(command(accel=0.5)))["next"]
+        assert out["stale_ticks"].item() == 0 and out["end_reason"].item() == 0
+    finally:
+        env.close()
+
+
+def test_every_forward_gear_engages(port):
+    """car1-ow1 has 7 forward ratios: gear 7 is engaged as the standard server does (not clamped to 6)."""
+    env = TorcsEnv(port=port)
+    try:
+        td = env.reset()
+        for _ in range(80):  # gears engage from the green light, about tick 50
+            td = env.step(td.update(command(accel=0.3, gear=7)))["next"]
+        assert td["scr", "gear"].item() == 7
     finally:
         env.close()
 

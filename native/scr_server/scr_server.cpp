@@ -14,7 +14,7 @@
 //                         the one, and another sender may identify only after
 //                         it has been silent for 5 s
 //   RACER_SCR_EXTRA_FIELDS  1 appends x, y (m), roll, pitch, yaw (rad) and
-//                         speedGlobalX, speedGlobalY (km/h) after focus, as
+//                         speedGlobalX, speedGlobalY (m/s) after focus, as
 //                         some server builds do (default 0: standard fields only)
 #include <arpa/inet.h>
 #include <netinet/in.h>
@@ -327,14 +327,14 @@ std::string sensor_message(Driver& d, const tCarElt* car, const tSituation* s) {
         scr::append_field(m, "roll", car->_roll);
         scr::append_field(m, "pitch", car->_pitch);
         scr::append_field(m, "yaw", car->_yaw);
-        scr::append_field(m, "speedGlobalX", car->_speed_X * 3.6);
-        scr::append_field(m, "speedGlobalY", car->_speed_Y * 3.6);
+        scr::append_field(m, "speedGlobalX", car->_speed_X);  // m/s, as the standard extra fields
+        scr::append_field(m, "speedGlobalY", car->_speed_Y);
     }
     return m;
 }
 
 void apply(const scr::Command& c, tCarElt* car) {
-    int top_gear = car->_gearNb - 2;  // gearNb counts reverse and neutral
+    int top_gear = car->_gearNb - 1;  // gears run -1 .. gearNb - 1 (car1-ow1: 7 forward ratios)
     car->_accelCmd = static_cast<tdble>(c.accel);
     car->_brakeCmd = static_cast<tdble>(c.brake);
     car->_gearCmd = c.gear > top_gear ? top_gear : c.gear;

@@ -54,6 +54,8 @@ from racer.keys import COMMAND, END_REASON, LAP_TIME, REWARD_TERMS, SCR, SENT, S
 __all__ = ["COMMAND_FIELDS", "TorcsEnv", "TorcsEnvConfig", "commands_from", "scr_fields"]
 
 COMMAND_FIELDS = ("accel", "brake", "steer", "clutch", "gear")
+#: The command's gear range, the sensor's: -1 reverse, 0 neutral, 1 .. 7 forward (car1-ow1 has 7 ratios).
+GEARS = (int(protocol.SENSORS["gear"].low), int(protocol.SENSORS["gear"].high))
 _SIZES = list(protocol.SENSOR_FIELDS.values())
 _NAMES = list(protocol.SENSOR_FIELDS)
 # the float outputs of a step in one tensor: lap_time, reward, track_length, sent (5), reward_terms
@@ -68,14 +70,21 @@ def scr_fields(flats: np.ndarray, batch: torch.Size | tuple = ()) -> TensorDict:
     return TensorDict._new_unsafe(dict(zip(_NAMES, fields)), batch_size=batch)
 
 
-def commands_from(command, n: int) -> list[protocol.Command]:
+def commands_from(command, n: int, shape: tuple[int, ...] | None = None) -> list[protocol.Command]:
     """``n`` SCR commands from a mapping of :data:`COMMAND_FIELDS` (and optionally ``focus``) to tensors
-    holding ``n`` values each, clamped to their ranges; a missing field or a non-finite value is an error."""
+    holding ``n`` values each (of ``shape`` when given).
+
+    accel, brake, clutch and steer are clamped to their ranges ([0, 1], [-1, 1]); a missing field, a
+    wrong shape, a non-finite value or a gear that is not an integer in [-1, 7] is an error, raised
+    before anything is sent."""
     columns = {}
     for name in COMMAND_FIELDS:
         v = command.get(name, None)
         if v is None:
             raise KeyError(f"the action lacks ('command', {name!r}); TorcsEnv needs all of {COMMAND_FIELDS}")
+        if (shape is not None and tuple(v.shape) != shape) or math.prod(v.shape) != n:
+            want = shape if shape is not None else f"{n} value(s)"
+            raise ValueError(f"action ('command', {name!r}) has shape {tuple(v.shape)}; the env's spec is {want}")
         values = v.reshape(-1).tolist()
         bad = [x for x in values if not math.isfinite(x)]
         if bad:
@@ -84,6 +93,12 @@ def commands_from(command, n: int) -> list[protocol.Command]:
                 "(check the policy's weights and inputs for NaN)"
             )
         columns[name] = values
+    bad_gears = [g for g in columns["gear"] if g != int(g) or not GEARS[0] <= g <= GEARS[1]]
+    if bad_gears:
+        raise ValueError(
+            f"action ('command', 'gear') is {bad_gears[0]}; a gear is an integer in [{GEARS[0]}, {GEARS[1]}] "
+            "(-1 reverse, 0 neutral)"
+        )
     focus = command.get("focus", None)
     focus = focus.reshape(-1).tolist() if focus is not None else [360.0] * n
     return [
@@ -126,6 +141,7 @@ class TorcsEnv(EnvBase):
             raise ValueError(f"on_crash={cfg.on_crash!r}: use 'raise' or 'restart'")
         self.config = cfg
         self.lanes = [TorcsLane(cfg, cfg.port + i) for i in range(num_envs or 1)]
+        self._command_shape = tuple(batch) + (1,)
         self._make_specs()
 
     @property
@@ -177,7 +193,7 @@ class TorcsEnv(EnvBase):
             brake=leaf(Bounded, 1, torch.float32, 0.0, 1.0),
             steer=leaf(Bounded, 1, torch.float32, -1.0, 1.0),
             clutch=leaf(Bounded, 1, torch.float32, 0.0, 1.0),
-            gear=leaf(Bounded, 1, torch.int64, -1, 7),
+            gear=leaf(Bounded, 1, torch.int64, *GEARS),
             shape=b,
         )
         self.action_spec = Composite({COMMAND: command}, shape=b)
@@ -209,7 +225,7 @@ class TorcsEnv(EnvBase):
                 f"the action lacks the 'command' entry; TorcsEnv takes the SCR command {COMMAND_FIELDS} under "
                 "'command' (use the driving-aids transform to map a 2-dim policy action to it)"
             )
-        return commands_from(command, len(self.lanes))
+        return commands_from(command, len(self.lanes), self._command_shape)
 
     def _output(self, ticks: list[Tick], with_reward: bool) -> TensorDictBase:
         b = self.batch_size

@@ -72,13 +72,24 @@ def run_laps(
         gc.enable()
         env.close()
     if result.stale_ticks:
-        echo(
-            f"note: the server simulated {result.stale_ticks} tick(s) on a stale command (reply timeout "
-            f"{env_config.timeout_us} us); lap times can differ slightly from run to run. "
-            "env.timeout_us=0 (synchronous) reproduces them exactly."
-        )
+        echo(_stale_note(result.stale_ticks, env_config.timeout_us))
     return _write(recorder, result, Path(out_dir), env_config, transforms, track_length, telemetry_format, plots,
                   reference, label)  # fmt: skip
+
+
+def _stale_note(stale: int, timeout_us: int) -> str:
+    """What the stale ticks say about the server: under a reply timeout they are expected; with
+    ``timeout_us=0`` the server did not wait for replies, whatever was asked of it."""
+    if timeout_us:
+        return (
+            f"note: the server simulated {stale} tick(s) on a stale command (reply timeout {timeout_us} us); "
+            "lap times can differ slightly from run to run. env.timeout_us=0 (synchronous) reproduces them exactly."
+        )
+    return (
+        f"note: the server simulated {stale} tick(s) on a stale command although env.timeout_us=0 asked it to "
+        "wait for every reply: it did not run synchronously (a server without that mode?), so lap times can "
+        "differ from run to run."
+    )
 
 
 def _write(recorder, result: LapResult, out_dir, env_config, transforms, track_length, fmt, plots, reference, label) -> dict:

@@ -48,7 +48,7 @@ class AidsConfig:
         tcs_sigma0: rear-minus-front wheel spin (rad/s) where traction control starts (Eq. 2).
         tcs_floor: smallest throttle factor traction control applies.
         upshift_rpm, downshift_rpm: gearbox thresholds, true engine rpm.
-        min_gear, max_gear: gear range the box uses (SCR accepts -1 .. 6 for car1-ow1 in practice).
+        min_gear, max_gear: gear range the box uses (car1-ow1 has 7 forward ratios; seed 004's box used 6).
         launch_gain: centring steer per unit of trackPos.
         launch_max_steer: bound of the centring steer.
         launch_speed: km/h below which the launch assist may act.
@@ -197,9 +197,21 @@ class DrivingAids(Transform):
         action = tensordict.get(ACTION, None)
         if action is None:
             raise KeyError(f"DrivingAids needs the policy's {ACTION!r} (steer, accel-brake) in [-1, 1]^2")
+        want = tuple(tensordict.batch_size) + (2,)
+        if tuple(action.shape) != want:
+            raise ValueError(
+                f"the policy's {ACTION!r} has shape {tuple(action.shape)}; the env's action spec is {want} "
+                "(steer, accel-brake in [-1, 1]; values beyond are clamped)"
+            )
         if not torch.isfinite(action).all():
             raise ValueError(f"the policy's {ACTION!r} holds a non-finite value: {action.tolist()}")
-        for name, value in apply_aids(action, tensordict.get(SCR), self.config).items():
+        scr = tensordict.get(SCR, None)
+        if scr is None:
+            raise KeyError(
+                f"DrivingAids reads the tick's raw fields {SCR!r} beside {ACTION!r}; step the TensorDict the env "
+                "returned (from reset() or the last step), with the action set on it"
+            )
+        for name, value in apply_aids(action, scr, self.config).items():
             tensordict.set((COMMAND, name), value)
         return tensordict
 

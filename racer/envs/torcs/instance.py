@@ -73,6 +73,12 @@ def port_is_free(port: int, host: str = "127.0.0.1") -> bool:
     return True
 
 
+def _free_port_hint(port: int, host: str) -> str:
+    """``", e.g. port=P"`` with the next port above ``port`` that is free now (empty when none is near)."""
+    free = next((p for p in range(port + 1, min(port + 200, 65536)) if port_is_free(p, host)), None)
+    return f", e.g. port={free} (free now)" if free else ""
+
+
 #: The line racer's robot writes to the log when a race loads its track (native/scr_server).
 _TRACK_LINE = re.compile(r"^scr_server \d+: track \S+ length ([0-9.]+) m", re.MULTILINE)
 #: The robot's count of datagrams it ignored because they came from another sender than its client.
@@ -93,8 +99,9 @@ class TorcsInstance:
         bind: address the server binds (loopback by default).
         workdir: folder for the race file, TORCS home and log; a temporary
             folder (removed by :meth:`close`) when None.
-        extra_fields: append x, y, roll, pitch, yaw, speedGlobalX and
-            speedGlobalY to every sensor message (for tests and telemetry).
+        extra_fields: append x, y (m), roll, pitch, yaw (rad), speedGlobalX and
+            speedGlobalY (m/s) to every sensor message, as some standard server
+            builds do (for tests and telemetry).
         client: (address, port) of the only client the robot obeys (its
             socket's own address); None lets the first client to identify be
             the one (another may take over after 5 s of its silence).
@@ -153,7 +160,7 @@ class TorcsInstance:
         if not port_is_free(self.port, self.bind):
             raise PortBusy(
                 f"UDP port {self.port} on {self.bind} is already in use (another TORCS instance or SCR program?). "
-                "Stop that process or choose another port, e.g. TorcsEnv(port=3002)."
+                f"Stop that process or choose another port{_free_port_hint(self.port, self.bind)}."
             )
         race_file = self._write_files()
         env = dict(os.environ)
@@ -197,7 +204,10 @@ class TorcsInstance:
         if code is not None:
             tail = self.log_tail()
             if "cannot bind" in tail:
-                raise PortBusy(f"scr_server could not bind UDP port {self.port}: {tail.strip().splitlines()[-1]}")
+                raise PortBusy(
+                    f"scr_server could not bind UDP port {self.port}: {tail.strip().splitlines()[-1]}; choose another "
+                    f"port{_free_port_hint(self.port, self.bind)}"
+                )
             raise TorcsCrashed(f"TORCS (pid {self._proc.pid}) exited with code {code}; log {self.log_path}:\n{tail}")
 
     def ignored_datagrams(self) -> int:
