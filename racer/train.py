@@ -5,7 +5,7 @@
     python -m racer.train +exp=residual_sac base=student.pt
     python -m racer.train +exp=sac collector=between_episodes loss.lr=1e-4
     python -m racer.train -m +exp=sac loss.lr=1e-4,3e-4          # a sweep, one folder per run
-    python -m racer.train +exp=sac resume=outputs/train/2026-12-13_15-00-00
+    python -m racer.train resume=outputs/train/2026-12-13_15-00-00     # its own settings; total_steps= may grow
 
 Presets (``conf/exp/``): ``sac``, ``residual_sac``, ``bc``, ``dagger``, ``da_rb``
 (the last three distil the teacher into ``student.pt``, the base of residual_sac). The configuration is
@@ -33,7 +33,7 @@ from racer.errors import exit_on_error
 from racer.training.base import ensure_base
 from racer.training.imitation import ImitationTrainer
 from racer.training.off_policy import OffPolicyTrainer
-from racer.training.settings import IMITATION, TrainConfig, resolve
+from racer.training.settings import IMITATION, resume_config, resolve
 
 register()
 
@@ -41,24 +41,25 @@ register()
 @hydra.main(config_path="../conf", config_name="train", version_base="1.3")
 @exit_on_error
 def main(dcfg: DictConfig) -> dict:
-    cfg: TrainConfig = to_object(dcfg)
-    run_dir = Path(cfg.resume) if cfg.resume else Path(HydraConfig.get().runtime.output_dir)
+    if dcfg.resume:  # the run's own settings, with only its length, port, threads and logging changeable
+        cfg, dcfg = resume_config(Path(dcfg.resume), list(HydraConfig.get().overrides.task))
+        run_dir = Path(cfg.resume)
+    else:
+        cfg = to_object(dcfg)
+        run_dir = Path(HydraConfig.get().runtime.output_dir)
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     random.seed(cfg.seed)
+    if cfg.loss.name == "residual_sac" and not cfg.base:
+        cfg.base = dcfg.base = str(ensure_base(cfg))
+    # the resolved configuration (base included): resume= and racer.evaluate policy=run read it
+    write_text(run_dir / "config.yaml", OmegaConf.to_yaml(dcfg, resolve=True))
     if cfg.loss.name in IMITATION:
-        if cfg.resume:
-            raise ValueError(f"resume is for sac and residual_sac; re-run +exp={cfg.loss.name} instead (it takes minutes)")
-        result = ImitationTrainer(resolve(cfg), run_dir).run()
+        result = ImitationTrainer(resolve(cfg), run_dir).run(resume=bool(cfg.resume))
         print(f"done: {result}")
         return result
-    if cfg.loss.name == "residual_sac" and not cfg.base:
-        cfg.base = str(ensure_base(cfg))
-        dcfg.base = cfg.base
     trainer = OffPolicyTrainer(resolve(cfg), run_dir)
-    if not cfg.resume:  # the resolved configuration (base included): racer.evaluate policy=run reads it
-        write_text(run_dir / "config.yaml", OmegaConf.to_yaml(dcfg, resolve=True))
     if cfg.resume:
         trainer.restore()
         print(f"resumed {run_dir} at {trainer.counters['env_steps']} steps, {len(trainer.buffer)} transitions")

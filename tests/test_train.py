@@ -106,26 +106,69 @@ def test_residual_sac_with_a_missing_base_file_names_the_fix(tmp_path, port):
     assert proc.returncode != 0 and "base=PATH" in proc.stdout + proc.stderr
 
 
-def test_killed_run_resumes_with_its_counters_and_buffer(tmp_path, port):
+def test_killed_run_resumes_with_its_own_settings_and_no_repeated_rows(tmp_path, port):
+    args = (*SMALL, "+exp=sac", "total_steps=700", "checkpoint_every=200")
+    whole = tmp_path / "whole"
+    train(whole, port, *args)  # the same run, never killed
     run = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "racer.train", f"hydra.run.dir={run}", f"env.port={port}", *SMALL, "+exp=sac",
-           "total_steps=100000", "checkpoint_every=200"]  # fmt: skip
+    cmd = [sys.executable, "-m", "racer.train", f"hydra.run.dir={run}", f"env.port={port}", *args]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.monotonic() + 120
         while not (run / "checkpoint" / "state.pt").exists() and time.monotonic() < deadline:
-            time.sleep(0.2)
-        time.sleep(1.0)  # let it run past the checkpoint
+            time.sleep(0.1)
+        time.sleep(0.5)  # let it run past the checkpoint and log rows a resume must drop
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # its own process group (the trainer and its TORCS)
         proc.wait()
     saved = torch.load(run / "checkpoint" / "state.pt", weights_only=True)["counters"]
-    assert saved["env_steps"] % 200 == 0 and saved["env_steps"] >= 200
-    out = train(tmp_path / "resume-log", port, "+exp=sac", f"resume={run}", f"total_steps={saved['env_steps'] + 100}",
-                "checkpoint_every=0")  # fmt: skip
+    assert saved["env_steps"] in (200, 400, 600)
+    refused = subprocess.run([sys.executable, "-m", "racer.train", f"resume={run}", "replay.size=1000"],
+                             capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert refused.returncode != 0 and "cannot change on resume" in refused.stderr
+    # resume=RUN alone (plus where it runs): the run's own settings from its config.yaml
+    out = subprocess.run([sys.executable, "-m", "racer.train", f"resume={run}", f"env.port={port}",
+                          f"hydra.run.dir={tmp_path / 'resume-log'}"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     assert f"resumed {run} at {saved['env_steps']} steps, {saved['env_steps']} transitions" in out.stdout
     final = torch.load(run / "checkpoint" / "state.pt", weights_only=True)["counters"]
-    assert final["env_steps"] == saved["env_steps"] + 100 and final["updates"] > saved["updates"]
+    assert final["env_steps"] == 700 and final["updates"] > saved["updates"]
+    # every log row once: the loss rows at the uninterrupted run's steps, episodes numbered without repeats
+    assert [r["env_steps"] for r in rows(run / "metrics.csv")] == [r["env_steps"] for r in rows(whole / "metrics.csv")]
+    for name in ("episodes", "laps", "evals"):
+        if (run / f"{name}.csv").exists():
+            steps = [int(r["env_steps"]) for r in rows(run / f"{name}.csv")]
+            assert steps == sorted(set(steps)), name
+    episodes = [int(r["episodes"]) for r in rows(run / "episodes.csv")]
+    assert episodes == list(range(1, len(episodes) + 1))
+
+
+def test_a_killed_distillation_goes_on_after_its_last_stage(tmp_path, port):
+    """DAgger killed during its second iteration resumes after the first: the same stages, the same
+    students, to the last digit of the validation loss and the millisecond of the laps."""
+    args = ("+exp=dagger", "loss.demo_steps=600", "loss.epochs=2", "loss.iterations=2", "loss.steps_per_iter=300",
+            "eval_max_ticks=300")  # fmt: skip
+    whole = tmp_path / "whole"
+    train(whole, port, *args)
+    run = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "racer.train", f"hydra.run.dir={run}", f"env.port={port}", *SMALL, *args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len(rows(run / "distill.csv") if (run / "distill.csv").exists() else []) < 2:
+            assert time.monotonic() < deadline and proc.poll() is None
+            time.sleep(0.05)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    out = subprocess.run([sys.executable, "-m", "racer.train", f"resume={run}", f"env.port={port}",
+                          f"hydra.run.dir={tmp_path / 'resume-log'}"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    assert "resumed" in out.stdout
+    assert rows(run / "distill.csv") == rows(whole / "distill.csv")
+    assert sum(int(r["kept"]) for r in rows(run / "distill.csv")) == 1
+    a, b = Student.load(whole / "student.pt"), Student.load(run / "student.pt")
+    assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
 
 
 def test_multirun_sweep_gives_each_run_its_folder(tmp_path, port):

@@ -30,6 +30,14 @@ def test_failed_trials_score_as_failures_that_still_rank_progress():
     assert score(result([88.0], EndReason.OFF_TRACK, 5000.0), "best") == 88.0
 
 
+def _params(trial):
+    return tuple(sorted(trial.params.items()))
+
+
+def _finished(trials):
+    return [t for t in trials if t.state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)]
+
+
 def test_small_study_resumes_and_exports(tmp_path, port):
     db = tmp_path / "study.db"
     best = tmp_path / "best.json"
@@ -37,18 +45,36 @@ def test_small_study_resumes_and_exports(tmp_path, port):
             "race.laps=1", "trial.score=first", f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
     first = subprocess.run([*args, "n_trials=3"], capture_output=True, text=True, timeout=300)
     assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
-    assert "trials/hour" in first.stdout
+    assert "3 trials in" in first.stdout and "trials/hour" in first.stdout
     with sqlite3.connect(db) as con:
         assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     study = optuna.load_study(study_name="racer-teacher", storage=f"sqlite:///{db}")
-    n = len(study.trials)
-    assert n >= 3
+    assert len(_finished(study.trials)) == len(study.trials) == 3  # two workers, one ticket per trial: no extra
     # trial 0 is the hand-set teacher: a clean standing-start lap under 100 s
     assert study.trials[0].value < 100 and study.trials[0].user_attrs["laps"]
     again = subprocess.run([*args, "n_trials=2"], capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr[-2000:]
-    assert len(optuna.load_study(study_name="racer-teacher", storage=f"sqlite:///{db}").trials) >= n + 2
+    trials = optuna.load_study(study_name="racer-teacher", storage=f"sqlite:///{db}").trials
+    assert len(_finished(trials)) == len(trials) == 5
+    assert len({_params(t) for t in trials}) == 5
     assert TeacherParams.load(best).to_flat().keys() == TeacherParams().to_flat().keys()
+
+
+def test_resumed_study_continues_the_search(tmp_path, port):
+    """Two runs of one worker on one study: the second draws new points (its sampler is seeded from the
+    study's size), never the first run's again, and adds exactly n_trials finished trials."""
+    url = f"sqlite:///{tmp_path / 'study.db'}"
+    args = [sys.executable, "-m", "racer.tune", f"storage={url}", f"port={port}", "workers=1", "n_trials=3",
+            "race.laps=1", "trial.score=first", f"export={tmp_path / 'best.json'}",
+            f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
+    sizes = []
+    for _ in range(2):
+        run = subprocess.run(args, capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+        sizes.append(len(_finished(optuna.load_study(study_name="racer-teacher", storage=url).trials)))
+    trials = optuna.load_study(study_name="racer-teacher", storage=url).trials
+    assert sizes == [3, 6] and len(trials) == 6
+    assert len({_params(t) for t in trials}) == 6, "a resumed study repeated parameter sets"
 
 
 def test_study_on_postgresql_is_shared_and_resumes(tmp_path, port, postgres_url):
@@ -63,7 +89,8 @@ def test_study_on_postgresql_is_shared_and_resumes(tmp_path, port, postgres_url)
     assert again.returncode == 0, again.stdout[-2000:] + again.stderr[-2000:]
     study = optuna.load_study(study_name=name, storage=postgres_url)
     finished = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    assert len(finished) >= 3 and finished[0].value == pytest.approx(84.768, abs=0.01)  # trial 0: start= (hill-climb)
+    assert len(finished) == len(study.trials) == 3  # 2 + 1: one ticket per trial
+    assert finished[0].value == pytest.approx(84.768, abs=0.01)  # trial 0: start= (hill-climb)
     assert TeacherParams.load(tmp_path / "best.json").to_flat() == TeacherParams.from_flat(study.best_params).to_flat()
 
 
@@ -100,3 +127,57 @@ def test_trial_of_a_killed_worker_fails_by_heartbeat_and_runs_again(tmp_path, po
     retried = [t for t in trials if t.system_attrs.get("failed_trial") == killed]
     assert retried and retried[0].params == trials[killed].params
     assert retried[0].state == optuna.trial.TrialState.COMPLETE  # this run's trial was the retry
+    assert len(trials) == killed + 2  # n_trials=1: the retry, and nothing else
+
+
+def _children(pid):
+    """The child processes of ``pid`` (from /proc)."""
+    kids = set()
+    for task in os.listdir(f"/proc/{pid}/task"):
+        with open(f"/proc/{pid}/task/{task}/children") as f:
+            kids.update(int(k) for k in f.read().split())
+    return kids
+
+
+def test_trial_of_a_killed_worker_fails_and_runs_again_in_the_same_run(tmp_path, port):
+    """SIGKILL one worker (not the run) mid-trial, heartbeat grace left at 60 s: the parent fails the trial
+    at once, queues it again, starts a new worker on the port, and the run still delivers n_trials."""
+    url = f"sqlite:///{tmp_path / 'study.db'}"
+    args = [sys.executable, "-m", "racer.tune", f"storage={url}", f"port={port}", "workers=1", "race.laps=3",
+            "n_trials=2", f"export={tmp_path / 'best.json'}", f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
+    t0 = time.monotonic()
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        running = []
+        while not running and time.monotonic() < deadline:
+            time.sleep(0.2)
+            try:
+                study = optuna.load_study(study_name="racer-teacher", storage=url)
+            except KeyError:  # the study is not created yet
+                continue
+            trials = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
+            running = [t for t in trials if "worker" in t.user_attrs]
+        assert running, "no trial started within 120 s"
+        time.sleep(1.0)  # mid-trial: trial 0 is the hand-set teacher's 3 laps (several seconds)
+        pid = int(running[0].user_attrs["worker"].rsplit(":", 1)[1])
+        assert pid != proc.pid and pid in _children(proc.pid)
+        os.kill(pid, signal.SIGKILL)  # the worker only: the run goes on
+        out, _ = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)  # the run's own process group (a test that failed)
+            proc.wait()
+    wall = time.monotonic() - t0
+    assert proc.returncode == 0, out[-3000:]
+    assert "died (exit code -9)" in out and "2 trials in" in out, out[-3000:]
+    trials = optuna.load_study(study_name="racer-teacher", storage=url).trials
+    killed = trials[running[0].number]
+    assert killed.state == optuna.trial.TrialState.FAIL and killed.user_attrs["failure"] == "worker exited with code -9"
+    retried = [t for t in trials if t.system_attrs.get("failed_trial") == killed.number]
+    assert len(retried) == 1 and retried[0].params == killed.params
+    assert retried[0].state == optuna.trial.TrialState.COMPLETE
+    assert int(retried[0].user_attrs["worker"].rsplit(":", 1)[1]) != pid  # run by the new worker
+    complete = [t for t in trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(complete) == 2 and len(trials) == 3  # the killed trial, its retry, one more
+    print(f"killed worker's run: {wall:.0f} s")

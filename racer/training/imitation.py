@@ -16,8 +16,13 @@ expert): ``drive`` labels each visited state through its ``relabel`` and
 ``fit`` minimises its Eq. 7 on the aggregate, which on labelled data is
 BCLoss's value. DA-RB's selection stays here (which states join the
 aggregate), so the loss itself weighs every aggregated state.
-Writes ``student.pt`` (the best validation loss; the base for residual_sac),
-``distill.csv`` (one row per stage) and ``dataset/`` (the aggregate, memmap).
+Each stage's student is the best validation loss of its fit; the run keeps the
+stage whose closed-loop lap was fastest (without any lap, the one that drove
+furthest). Writes ``student.pt`` (the kept stage's student; the base for
+residual_sac), ``distill.csv`` (one row per stage, ``kept`` = 1 on the kept
+one), ``dataset/`` (the aggregate, memmap) and, after every stage, ``stage/``
+(the student, the best so far, the aggregate, the rows and the random states,
+atomic): ``resume=RUN`` goes on after the last finished stage.
 """
 
 from __future__ import annotations
@@ -40,10 +45,12 @@ from racer.keys import ACTION, DONE, LEARNER_ACTION, NEXT, OBSERVATION
 from racer.losses import DAggerLoss, critical_states
 from racer.models import Student, StudentPolicy
 from racer.teacher import Teacher, TeacherParams
+from racer.training.checkpoint import _rng_state, _set_rng_state
 from racer.transforms import build_transforms
 from racer.transforms.observation import SIZES
 
 MODES = ("bc", "dagger", "da_rb")
+STAGE = "stage"  # the last finished stage of a run: what resume= goes on from
 
 
 class ImitationTrainer:
@@ -60,7 +67,9 @@ class ImitationTrainer:
         self.env.transform.eval()  # stored observations carry no noise; the loss perturbs each batch
         self.student = Student(SIZES[s.transforms.stage], aids=s.transforms.aids.to_dict())
         self.loss = DAggerLoss(self.student, self.teacher, corner_weight=s.loss.corner_weight, steer_noise=s.transforms.steer_noise)
-        self.rows: list[dict] = []
+        self.rows: list[dict] = []  # one per stage, as in distill.csv
+        self.best_row: int | None = None  # the stage whose student is kept
+        self.best_state: dict | None = None
 
     # -- data ----------------------------------------------------------------
 
@@ -124,11 +133,18 @@ class ImitationTrainer:
         return drive(env_steps(self.env, StudentPolicy(self.student)), laps=1, max_ticks=self.s.eval_max_ticks)
 
     def record(self, stage: str, data_size: int, val_loss: float) -> None:
+        """Drive the stage's closed-loop lap, keep the student if it is the best stage so far (the fastest
+        lap; without any lap, the longest drive) and write ``distill.csv``."""
         attempt = self.closed_loop_lap()
         lap = attempt.first_lap
         row = {"stage": stage, "transitions": data_size, "val_loss": val_loss, "lap_time": lap if lap else "",
-               "distance": round(attempt.distance, 1)}  # fmt: skip
+               "distance": round(attempt.distance, 1), "kept": 0}  # fmt: skip
+        if self.best_row is None or _better(row, self.rows[self.best_row]):
+            self.best_row = len(self.rows)
+            self.best_state = {k: t.clone() for k, t in self.student.state_dict().items()}
         self.rows.append(row)
+        for i, r in enumerate(self.rows):
+            r["kept"] = int(i == self.best_row)
         print(f"{stage}: {data_size} transitions, validation loss {val_loss:.5f}, "
               + (f"lap {lap:.3f} s" if lap else f"no lap (drove {attempt.distance:.0f} m)"))  # fmt: skip
         table = io.StringIO()
@@ -137,21 +153,64 @@ class ImitationTrainer:
         writer.writerows(self.rows)
         write_text(self.run_dir / "distill.csv", table.getvalue())  # rewritten whole (and atomically) each stage
 
-    def run(self) -> dict:
+    # -- stages ------------------------------------------------------------------
+
+    def save_stage(self, iteration: int, aggregate: TensorDict) -> None:
+        """``stage/`` (atomic): everything a resumed run needs to go on after ``iteration`` (0 = the BC stage)."""
+        with atomic_dir(self.run_dir / STAGE) as tmp:
+            torch.save(
+                {"iteration": iteration, "student": self.student.state_dict(), "best_state": self.best_state,
+                 "best_row": self.best_row, "rows": self.rows, "rng": _rng_state()},
+                tmp / "state.pt",
+            )  # fmt: skip
+            aggregate.memmap(tmp / "aggregate")  # a copy: the aggregate stays in memory
+
+    def load_stage(self) -> tuple[int, TensorDict]:
+        """Restore the last finished stage; returns (its iteration, the aggregate so far)."""
+        folder = self.run_dir / STAGE
+        if not (folder / "state.pt").is_file():
+            raise FileNotFoundError(f"resume={self.run_dir}: no finished stage to go on from ({folder} is missing)")
+        state = torch.load(folder / "state.pt", weights_only=True)
+        self.student.load_state_dict(state["student"])
+        self.best_state, self.best_row, self.rows = state["best_state"], state["best_row"], state["rows"]
+        _set_rng_state(state["rng"])
+        print(f"resumed {self.run_dir} after stage {self.rows[-1]['stage']!r}")
+        return state["iteration"], TensorDict.load_memmap(folder / "aggregate").clone()
+
+    def run(self, resume: bool = False) -> dict:
+        """All stages (after the last finished one when ``resume``); writes ``student.pt`` (the kept
+        stage's student) and ``dataset/`` (the whole aggregate)."""
         s = self.s.loss
         try:
-            aggregate = self.drive(s.demo_steps, learner=False, teacher_prob=1.0, desc="teacher demonstrations")
-            self.record("bc", len(aggregate), self.fit(aggregate))
-            for it in range(1, s.iterations + 1 if s.name != "bc" else 1):
+            if resume:
+                done, aggregate = self.load_stage()
+            else:
+                aggregate = self.drive(s.demo_steps, learner=False, teacher_prob=1.0, desc="teacher demonstrations")
+                self.record("bc", len(aggregate), self.fit(aggregate))
+                self.save_stage(0, aggregate)
+                done = 0
+            for it in range(done + 1, s.iterations + 1 if s.name != "bc" else 1):
                 visited = self.drive(s.steps_per_iter, learner=True, teacher_prob=s.mix**it, desc=f"iteration {it}")
                 if s.name == "da_rb":
                     keep = critical_states(visited[LEARNER_ACTION], visited[ACTION], s.alpha, s.criterion)
                     visited = visited[keep]
                 aggregate = torch.cat([aggregate, visited]) if len(visited) else aggregate
                 self.record(f"{s.name} {it}", len(aggregate), self.fit(aggregate))
+                self.save_stage(it, aggregate)
+            self.student.load_state_dict(self.best_state)
             self.student.save(self.run_dir / "student.pt")
             with atomic_dir(self.run_dir / "dataset") as tmp:
                 aggregate.memmap_(tmp)
         finally:
             self.env.close()
-        return {"stages": len(self.rows), "student": str(self.run_dir / "student.pt")}
+        kept = self.rows[self.best_row]["stage"]
+        return {"stages": len(self.rows), "kept": kept, "student": str(self.run_dir / "student.pt")}
+
+
+def _better(row: dict, best: dict) -> bool:
+    """A faster lap wins; a lap beats no lap; without laps, the longer drive wins."""
+    if row["lap_time"] != "" and best["lap_time"] != "":
+        return row["lap_time"] < best["lap_time"]
+    if row["lap_time"] != "" or best["lap_time"] != "":
+        return row["lap_time"] != ""
+    return row["distance"] > best["distance"]

@@ -5,16 +5,23 @@
     episodes.csv   every episode: return, length, end reason
     laps.csv       every completed lap: its time
     evals.csv      every evaluation: the deterministic episode's lap time
-Rows are flushed as they are written, so a killed run keeps everything logged so far.
+Rows are flushed as they are written, so a killed run keeps everything logged so far;
+a resumed run first cuts every file back to its checkpoint's ``env_steps``
+(:meth:`MetricsLogger.truncate`), so no row is repeated. wandb keeps what it was sent.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import os
 from pathlib import Path
 
+from racer.atomic import write_text
 from racer.envs import EndReason
+
+
+LOGS = ("metrics", "episodes", "laps", "evals")
 
 
 class MetricsLogger:
@@ -47,6 +54,21 @@ class MetricsLogger:
         f.flush()
         if self.wandb is not None:
             self.wandb.log({f"{name}/{k}": v for k, v in row.items()}, step=row["env_steps"])
+
+    def truncate(self, env_steps: int) -> None:
+        """Drop the rows logged after ``env_steps`` from every CSV (each file rewritten atomically)."""
+        for name in LOGS:
+            path = self.run_dir / f"{name}.csv"
+            if not path.is_file():
+                continue
+            with path.open(newline="") as f:
+                reader = csv.DictReader(f)
+                fields, rows = reader.fieldnames, [r for r in reader if int(r["env_steps"]) <= env_steps]
+            table = io.StringIO()
+            writer = csv.DictWriter(table, fieldnames=fields)
+            writer.writeheader()
+            writer.writerows(rows)
+            write_text(path, table.getvalue())
 
     def losses(self, counters: dict, out, q_mean: float) -> None:
         row = dict(counters)

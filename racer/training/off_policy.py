@@ -188,3 +188,4 @@ class OffPolicyTrainer:
         # the checkpoint's copy of the buffer is authoritative: drop the scratch storage of the killed run
         shutil.rmtree(self.run_dir / "replay", ignore_errors=True)
         self.buffer = load_replay(self.run_dir, self._new_buffer())
+        self.logger.truncate(self.counters["env_steps"])  # rows the killed run logged after its checkpoint

@@ -306,14 +306,46 @@ def _base_files(base: str | None, demo: str | None) -> tuple[Path, Path]:
 def load_train_config(path: Path) -> TrainConfig:
     """The :class:`TrainConfig` of a run from the ``config.yaml`` racer.train wrote in its folder."""
     from omegaconf import OmegaConf
+
+    return train_config_from(OmegaConf.load(path), path)
+
+
+def train_config_from(raw, source) -> TrainConfig:
+    """:class:`TrainConfig` from a plain (untyped) configuration; ``source`` names it in errors."""
+    from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
-    raw = OmegaConf.load(path)
     name = OmegaConf.select(raw, "loss.name")
     if name not in LOSSES:
-        raise ValueError(f"{path}: loss.name={name!r} is not one of {sorted(LOSSES)}; is this a racer.train config.yaml?")
+        raise ValueError(f"{source}: loss.name={name!r} is not one of {sorted(LOSSES)}; is this a racer.train config.yaml?")
     schema = OmegaConf.structured(TrainConfig(loss=LOSSES[name]))
     try:
         return OmegaConf.to_object(OmegaConf.merge(schema, raw))
     except OmegaConfBaseException as e:
-        raise ValueError(f"{path} does not fit this version's training settings ({e}); retrain, or read it by hand") from None
+        raise ValueError(f"{source} does not fit this version's training settings ({e}); retrain, or read it by hand") from None
+
+
+#: What may change when a run is resumed: its length, where it runs, how it logs.
+RESUME_OVERRIDES = ("resume", "total_steps", "env.port", "threads", "logger.")
+
+
+def resume_config(run_dir: Path, overrides: list[str]):
+    """The configuration that resumes ``run_dir``: its own ``config.yaml`` with the command line's
+    :data:`RESUME_OVERRIDES` on top; returns (TrainConfig, the merged plain config). Any other
+    override is refused: a resumed run keeps the settings its checkpoint was made with."""
+    from omegaconf import OmegaConf
+
+    path = Path(run_dir) / "config.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"resume={run_dir}: no config.yaml there; give the folder of a racer.train run")
+    keys = {o: o.lstrip("+~").split("=", 1)[0] for o in overrides}
+    refused = [o for o, k in keys.items() if not k.startswith(RESUME_OVERRIDES) and not k.startswith("hydra.")]
+    if refused:
+        raise ValueError(
+            f"resume={run_dir} continues that run with its own settings ({path}); {refused} cannot change on resume. "
+            f"Give only resume=RUN and, if needed, total_steps=N, env.port=P, threads=N or logger.*=..."
+        )
+    allowed = [o.lstrip("+") for o, k in keys.items() if k != "resume" and not k.startswith("hydra.")]
+    raw = OmegaConf.merge(OmegaConf.load(path), OmegaConf.from_dotlist(allowed))
+    raw.resume = str(run_dir)
+    return train_config_from(raw, path), raw

@@ -1,29 +1,43 @@
 """The Optuna study over the teacher's parameter space, run by N worker processes.
 
-Each worker owns one TORCS instance on its own port and pulls trials from the
-shared storage until the study holds ``n_trials`` finished trials. Storage:
-a SQLite file in WAL mode by default (several processes write to it), or any
-Optuna RDB URL (``postgresql://...``) to share one study across machines.
-Studies resume: a second run on the same storage continues the same study,
-and a trial whose worker was killed is failed by its missing heartbeat and
-run again once.
+Each worker owns one TORCS instance on its own port and runs trials while the
+parent hands it tickets, one per trial: a run delivers exactly ``n_trials``
+finished trials. Storage: a SQLite file in WAL mode by default (several
+processes write to it), or any Optuna RDB URL (``postgresql://...``) to share
+one study across machines. Studies resume: a second run on the same storage
+continues the same study and its search (each worker's sampler is seeded from
+the seed and the study's size at the start of the run, so a resumed study draws
+new points, a fresh one with the same seed the same ones). A worker that dies
+mid-trial (killed, out of memory) has its trial failed at once by the parent and
+run again once with the same parameters, by a new worker on the same port, in
+the same run; a trial whose whole run was killed is failed by its missing
+heartbeat when a later run starts, and run again once.
 """
 
 from __future__ import annotations
 
+import hashlib
 import multiprocessing as mp
+import os
+import socket
 import sqlite3
 import time
 import warnings
+from dataclasses import dataclass
+from multiprocessing.connection import Connection, wait
 from pathlib import Path
 
 import optuna
 
+from racer.envs.torcs.instance import port_is_free
 from racer.teacher import SPACE, TeacherParams
 from racer.tuning.objective import TrialConditions, run_trial, score
 
-# heartbeats and their retry callback are marked experimental; they are what makes a killed worker's trial rerun
+# heartbeats and their retry callback are marked experimental; they are what makes a killed run's trial rerun
 warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+
+#: How often a trial whose worker died (or went silent) is run again.
+RETRIES = 1
 
 
 def prepare_storage(url: str) -> str:
@@ -38,7 +52,7 @@ def prepare_storage(url: str) -> str:
 
 def storage(url: str, heartbeat: int = 10, grace: int = 60) -> optuna.storages.RDBStorage:
     """Optuna's RDB storage with heartbeats: a running trial reports every ``heartbeat`` s; one
-    silent for ``grace`` s (its worker was killed) is marked failed when a worker next starts a
+    silent for ``grace`` s (its run was killed) is marked failed when a worker next starts a
     trial, and run again once with the same parameters. A server database gets no connection
     pool (a worker holds no idle connection between trials, so many machines' workers stay under
     the server's connection limit)."""
@@ -50,7 +64,7 @@ def storage(url: str, heartbeat: int = 10, grace: int = 60) -> optuna.storages.R
         kwargs = {"poolclass": NullPool}
     return optuna.storages.RDBStorage(
         url, engine_kwargs=kwargs, heartbeat_interval=heartbeat, grace_period=grace,
-        heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1),
+        heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=RETRIES),
     )  # fmt: skip
 
 
@@ -58,61 +72,176 @@ def suggest(trial: optuna.Trial) -> TeacherParams:
     return TeacherParams.from_flat({name: trial.suggest_float(name, low, high) for name, (_, low, high) in SPACE.items()})
 
 
-def _finished(study: optuna.Study) -> int:
-    states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)
-    return len(study.get_trials(deepcopy=False, states=states))
+def worker_seed(seed: int, trials: int, launch: int) -> int:
+    """The TPE seed of a run's ``launch``-th worker (0, 1, ... in start order, replacements
+    included) on a study that held ``trials`` trials when the run started. TPE's first trials are
+    random draws from this seed: a resumed study, or a replacement worker, draws new points; a fresh
+    study with the same ``seed`` the same ones."""
+    digest = hashlib.sha256(f"{seed}/{trials}/{launch}".encode()).digest()
+    return int.from_bytes(digest[:4], "little")
 
 
-def worker(url: str, name: str, port: int, cond: TrialConditions, n_trials: int, seed: int, beat: tuple[int, int]) -> None:
-    """Run trials on ``port`` until the study has ``n_trials`` finished ones."""
+def worker_name(pid: int) -> str:
+    """The ``worker`` user attribute of the trials that process ``pid`` of this machine runs."""
+    return f"{socket.gethostname()}:{pid}"
+
+
+def worker(
+    url: str, name: str, port: int, cond: TrialConditions, seed: int, beat: tuple[int, int], conn: Connection
+) -> None:
+    """Run trials on ``port``, one per ticket: ask the parent on ``conn`` before each trial."""
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     sampler = optuna.samplers.TPESampler(seed=seed)
     study = optuna.load_study(study_name=name, storage=storage(url, *beat), sampler=sampler)
+    me = worker_name(os.getpid())
 
     def objective(trial: optuna.Trial) -> float:
+        trial.set_user_attr("worker", me)  # how the parent finds this trial if this process dies
         result = run_trial(suggest(trial), port, cond)
         trial.set_user_attr("laps", result.laps)
         trial.set_user_attr("failure", None if result.complete else result.outcome)
         trial.set_user_attr("distance", result.distance)
         return score(result, cond.score)
 
-    while _finished(study) < n_trials:
-        study.optimize(objective, n_trials=1, catch=(Exception,))
+    try:
+        while True:
+            conn.send("ready")
+            if not conn.recv():
+                break
+            study.optimize(objective, n_trials=1, catch=(Exception,))
+    except (EOFError, OSError):  # the parent is gone: stop after the trial in hand
+        pass
+    finally:
+        conn.close()
+
+
+@dataclass
+class _Worker:
+    """The parent's handle on one worker: its slot (port ``port + slot``), process and pipe, and
+    whether it holds a ticket (is running a trial)."""
+
+    slot: int
+    port: int
+    proc: mp.process.BaseProcess
+    conn: Connection
+    holding: bool = False
+
+
+def fail_trials_of(
+    study: optuna.Study, store: optuna.storages.RDBStorage, who: str, why: str
+) -> tuple[list[int], bool]:
+    """Fail the running trials of dead worker ``who`` (its ``worker`` attribute), with ``failure``
+    = ``why``, and queue each again once (as a missing heartbeat would). Returns the failed trials'
+    numbers and whether the worker's ticket goes back (its trial runs again, or it had none yet)."""
+    study_id = store.get_study_id_from_name(study.study_name)
+    retry = store.get_heartbeat_stale_trial_callback()
+    failed, again = [], True
+    for t in store.get_all_trials(study_id, deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        if t.user_attrs.get("worker") != who:
+            continue
+        trial_id = store.get_trial_id_from_study_id_trial_number(study_id, t.number)
+        try:
+            store.set_trial_user_attr(trial_id, "failure", why)
+            if not store.set_trial_state_values(trial_id, state=optuna.trial.TrialState.FAIL):
+                continue
+        except optuna.exceptions.UpdateFinishedTrialError:  # failed meanwhile by a heartbeat elsewhere
+            continue
+        failed.append(t.number)
+        again = len(optuna.storages.RetryHeartbeatStaleTrialCallback.retry_history(t)) < RETRIES
+        retry(study, store.get_trial(trial_id))  # queues it with system attrs failed_trial, retry_history
+    return failed, again
+
+
+def wait_port_free(port: int, timeout: float = 30.0) -> bool:
+    """Wait until UDP ``port`` is free (a dead worker's TORCS gets SIGTERM when the worker dies)."""
+    deadline = time.monotonic() + timeout
+    while not port_is_free(port) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return port_is_free(port)
 
 
 def run_study(
     url: str, name: str, n_trials: int, workers: int, port: int, cond: TrialConditions, seed: int = 0,
     beat: tuple[int, int] = (10, 60), start: TeacherParams | None = None, echo=print,
 ) -> optuna.Study:  # fmt: skip
-    """Create or resume the study, run ``workers`` processes, and return the study.
+    """Create or resume the study, run ``n_trials`` more trials on ``workers`` processes, and return the study.
 
     ``beat`` is (heartbeat interval, grace period) in s, see :func:`storage`;
     ``start`` is the first trial of a new study (default: the hand-set teacher).
+    The parent hands out one ticket per trial; a worker that dies holding one
+    has its trial failed and queued again (once), its ticket back in the pool,
+    and is replaced on its port. Raises RuntimeError when the workers exited
+    (crashed at start) before the trials were delivered.
     """
     url = prepare_storage(url)
-    study = optuna.create_study(study_name=name, storage=storage(url, *beat), direction="minimize", load_if_exists=True)
-    if not study.trials:  # start the search from the given point (default: the hand-set teacher)
+    store = storage(url, *beat)
+    study = optuna.create_study(study_name=name, storage=store, direction="minimize", load_if_exists=True)
+    size = len(study.get_trials(deepcopy=False))  # the run's place in the study: its workers' seeds
+    if not size:  # start the search from the given point (default: the hand-set teacher)
         study.enqueue_trial((start or TeacherParams()).to_flat())
-    optuna.storages.fail_stale_trials(study)  # a killed worker's trial: failed now, its retry queued for this run
-    before = _finished(study)
-    target = before + n_trials
-    t0 = time.monotonic()
+    optuna.storages.fail_stale_trials(study)  # a killed run's trial: failed now, its retry queued for this run
     ctx = mp.get_context("spawn")
-    procs = [
-        ctx.Process(target=worker, args=(url, name, port + i, cond, target, seed + i, beat), daemon=False)
-        for i in range(workers)
-    ]
-    for p in procs:
-        p.start()
+    launches = 0
+
+    def launch(slot: int) -> _Worker:
+        nonlocal launches
+        conn, child = ctx.Pipe()
+        args = (url, name, port + slot, cond, worker_seed(seed, size, launches), beat, child)
+        proc = ctx.Process(target=worker, args=args, daemon=False)
+        proc.start()
+        child.close()
+        launches += 1
+        return _Worker(slot, port + slot, proc, conn)
+
+    t0 = time.monotonic()
+    left = n_trials  # tickets
+    live = [launch(i) for i in range(workers)]
+    codes = []
     try:
-        for p in procs:
-            p.join()
+        while live:
+            ready = set(wait([w.conn for w in live] + [w.proc.sentinel for w in live]))
+            for w in list(live):
+                if w.conn in ready:
+                    try:
+                        w.conn.recv()  # ready for a trial; its previous one (if any) is over
+                        w.holding = left > 0
+                        left -= w.holding
+                        w.conn.send(w.holding)
+                        continue
+                    except (EOFError, OSError):  # it died
+                        pass
+                elif w.proc.sentinel not in ready:
+                    continue
+                w.proc.join()
+                w.conn.close()
+                live.remove(w)
+                code = w.proc.exitcode
+                if code == 0:
+                    continue
+                codes.append(code)
+                if not w.holding:  # died before or between trials: not replaced
+                    echo(f"worker {w.proc.pid} on port {w.port} exited with code {code}")
+                    continue
+                failed, again = fail_trials_of(study, store, worker_name(w.proc.pid), f"worker exited with code {code}")
+                left += again
+                echo(f"worker {w.proc.pid} on port {w.port} died (exit code {code}) in trial(s) {failed}: "
+                     f"failed{', queued again' if again and failed else ''}")  # fmt: skip
+                if left > 0:
+                    if not wait_port_free(w.port):
+                        echo(f"port {w.port} is still held 30 s after its worker died; starting a new worker anyway")
+                    live.append(launch(w.slot))
     finally:
-        for p in procs:
-            if p.is_alive():
-                p.terminate()  # our own worker processes, by their own handles
-                p.join()
+        for w in live:  # interrupted: our own worker processes, by their own handles; their trials fail now
+            if w.proc.is_alive():
+                w.proc.terminate()
+            w.proc.join()
+            try:
+                fail_trials_of(study, store, worker_name(w.proc.pid), "run interrupted")
+            except Exception as e:  # noqa: BLE001 - the heartbeat fails them later
+                echo(f"could not fail the trial of worker {w.proc.pid}: {e}")
     hours = (time.monotonic() - t0) / 3600
-    done = _finished(study) - before
+    done = n_trials - left
     echo(f"{done} trials in {hours * 60:.1f} min with {workers} worker(s): {done / hours:.0f} trials/hour")
+    if left:
+        raise RuntimeError(f"the workers exited (codes {codes}) with {left} of {n_trials} trials to run")
     return study
