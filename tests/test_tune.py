@@ -94,6 +94,22 @@ def test_study_on_postgresql_is_shared_and_resumes(tmp_path, port, postgres_url)
     assert TeacherParams.load(tmp_path / "best.json").to_flat() == TeacherParams.from_flat(study.best_params).to_flat()
 
 
+def _running_trials(url, with_worker=False, within=120.0):
+    """The study's RUNNING trials (those that recorded their worker, with ``with_worker``), once there are any."""
+    deadline = time.monotonic() + within
+    while time.monotonic() < deadline:
+        time.sleep(0.2)
+        try:
+            study = optuna.load_study(study_name="racer-teacher", storage=url)
+        except KeyError:  # the study is not created yet
+            continue
+        running = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
+        running = [t for t in running if "worker" in t.user_attrs or not with_worker]
+        if running:
+            return running
+    raise AssertionError(f"no trial started within {within:.0f} s")
+
+
 def test_trial_of_a_killed_worker_fails_by_heartbeat_and_runs_again(tmp_path, port):
     db = tmp_path / "study.db"
     url = f"sqlite:///{db}"
@@ -103,16 +119,7 @@ def test_trial_of_a_killed_worker_fails_by_heartbeat_and_runs_again(tmp_path, po
     proc = subprocess.Popen([*args, "n_trials=5"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)  # fmt: skip
     try:
-        deadline = time.monotonic() + 120
-        running = []
-        while not running and time.monotonic() < deadline:
-            time.sleep(0.5)
-            try:
-                study = optuna.load_study(study_name="racer-teacher", storage=url)
-            except KeyError:  # the study is not created yet
-                continue
-            running = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
-        assert running, "no trial started within 120 s"
+        running = _running_trials(url)
         time.sleep(2.0)  # mid-trial (a 3-lap trial takes several seconds)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # racer.tune, its worker and TORCS: their own process group
@@ -148,17 +155,7 @@ def test_trial_of_a_killed_worker_fails_and_runs_again_in_the_same_run(tmp_path,
     t0 = time.monotonic()
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
-        deadline = time.monotonic() + 120
-        running = []
-        while not running and time.monotonic() < deadline:
-            time.sleep(0.2)
-            try:
-                study = optuna.load_study(study_name="racer-teacher", storage=url)
-            except KeyError:  # the study is not created yet
-                continue
-            trials = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
-            running = [t for t in trials if "worker" in t.user_attrs]
-        assert running, "no trial started within 120 s"
+        running = _running_trials(url, with_worker=True)
         time.sleep(1.0)  # mid-trial: trial 0 is the hand-set teacher's 3 laps (several seconds)
         pid = int(running[0].user_attrs["worker"].rsplit(":", 1)[1])
         assert pid != proc.pid and pid in _children(proc.pid)
