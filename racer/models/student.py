@@ -7,18 +7,22 @@ A checkpoint is a ``torch.save`` of ``{"format": "racer.student/1", "obs_dim": i
 "hidden": [int, ...], "state_dict": {...}, "aids": {...} | None}``, loaded with
 ``weights_only=True``. ``aids`` holds the driving aids' settings the student
 was trained through (an ``AidsConfig`` as a dict): evaluation and residual
-training drive it through the same ones.
+training drive it through the same ones. It is written atomically (fsynced,
+renamed into place); in a folder written by :func:`racer.atomic.atomic_dir`
+(a cached base) its manifest entry is checked on loading. A damaged or
+foreign file raises ValueError naming it.
 """
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
 from torch import nn
 
-from racer.atomic import atomic_path
+from racer.atomic import atomic_path, read_manifest, verify_dir
 from racer.keys import ACTION, OBSERVATION
 from racer.transforms.aids import AidsConfig
 from racer.transforms.observation import SIZES
@@ -50,7 +54,7 @@ class Student(nn.Module):
         return torch.tanh(self.net(observation))
 
     def save(self, path: str | Path) -> None:
-        """Write the checkpoint atomically (a temporary file renamed into place)."""
+        """Write the checkpoint atomically (a temporary file, fsynced, renamed into place)."""
         payload = {
             "format": FORMAT, "obs_dim": self.obs_dim, "hidden": list(self.hidden), "state_dict": self.state_dict(),
             "aids": self.aids,
@@ -60,15 +64,40 @@ class Student(nn.Module):
 
     @classmethod
     def load(cls, path: str | Path) -> Student:
-        """Read a checkpoint written by :meth:`save` (``weights_only=True``)."""
+        """Read a checkpoint written by :meth:`save` (``weights_only=True``).
+
+        Raises:
+            FileNotFoundError: no file at ``path``.
+            ValueError: the file is damaged or not a racer student checkpoint (the message names it).
+        """
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"no student checkpoint at {path}")
-        payload = torch.load(path, map_location="cpu", weights_only=True)
+        damaged = (f"{path} is damaged or not a racer student checkpoint; give a student.pt written by "
+                   "racer.train +exp=bc|dagger|da_rb (or Student.save)")  # fmt: skip
+        try:
+            listed = path.name in read_manifest(path.parent)["files"]
+        except FileNotFoundError:  # not in an atomic_dir folder: nothing to check it against
+            listed = False
+        if listed:
+            verify_dir(path.parent, only=[path.name])
+        with warnings.catch_warnings(record=True) as caught:  # (a garbage file's warnings would only confuse)
+            warnings.simplefilter("always")
+            try:
+                payload = torch.load(path, map_location="cpu", weights_only=True)
+            except (PermissionError, IsADirectoryError):
+                raise
+            except Exception as e:  # noqa: BLE001  (torch's own message advises the unsafe weights_only=False)
+                raise ValueError(f"{damaged} (torch.load(weights_only=True) failed: {type(e).__name__})") from None
+        for w in caught:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         if not isinstance(payload, dict) or payload.get("format") != FORMAT:
             raise ValueError(f"{path} is not a racer student checkpoint (expected format {FORMAT!r})")
-        model = cls(payload["obs_dim"], tuple(payload["hidden"]), payload.get("aids"))
-        model.load_state_dict(payload["state_dict"])
+        try:
+            model = cls(payload["obs_dim"], tuple(payload["hidden"]), payload.get("aids"))
+            model.load_state_dict(payload["state_dict"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as e:
+            raise ValueError(f"{damaged} (its contents do not fit the format {FORMAT!r}: {type(e).__name__})") from e
         return model.eval()
 
 

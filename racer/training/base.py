@@ -13,7 +13,7 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
-from racer.atomic import atomic_dir
+from racer.atomic import atomic_dir, verify_dir
 from racer.training.imitation import ImitationTrainer
 from racer.training.settings import TrainConfig, resolve
 
@@ -47,8 +47,13 @@ def ensure_base(cfg: TrainConfig) -> Path:
     folder = cache_dir(cfg) / base_key(cfg)
     student = folder / "student.pt"
     if student.is_file():
-        print(f"reusing the cached base {student}")
-        return student
+        try:
+            verify_dir(folder)
+        except (ValueError, FileNotFoundError) as damage:
+            print(f"warning: the cached base {folder} is damaged ({damage}); building it again")
+        else:
+            print(f"reusing the cached base {student}")
+            return student
     print(f"no base given: building one by distilling {teacher} into {folder} (once)")
     settings = resolve(cfg, loss=cfg.base_build.loss, teacher_params=teacher)
     with atomic_dir(folder) as tmp:

@@ -22,6 +22,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from torchrl.modules import ProbabilisticActor
 
+from racer.atomic import MANIFEST, verify_dir
 from racer.keys import OBSERVATION
 from racer.losses import LinearDecay, ResidualSACLoss, SACLoss
 from racer.models import Student
@@ -73,6 +74,8 @@ def demo_observations(folder: Path, obs_dim: int) -> torch.Tensor:
     if not (folder / "meta.json").is_file():
         raise FileNotFoundError(f"loss.demo={folder}: no demonstration dataset there; give loss.demo=FOLDER, the "
                                 "dataset/ a distillation run (+exp=bc|dagger|da_rb) writes next to student.pt")  # fmt: skip
+    if (folder / MANIFEST).is_file():  # written by racer: verified, a damaged file is named
+        verify_dir(folder)
     obs = TensorDict.load_memmap(folder)[OBSERVATION]
     if obs.ndim != 2 or obs.shape[1] != obs_dim or len(obs) == 0:
         raise ValueError(f"loss.demo={folder}: observations of shape {tuple(obs.shape)}, the run needs (N, {obs_dim}); "

@@ -1,6 +1,9 @@
 """The files a SAC or residual SAC run keeps in its folder, written atomically and read back verified.
 
-``checkpoint/`` (:data:`CHECKPOINT`), replaced as a whole by :func:`save_checkpoint`:
+``checkpoint/`` (:data:`CHECKPOINT`), written as a whole by :func:`save_checkpoint`
+through :func:`racer.atomic.atomic_dir`: a symlink to the current complete
+version, ``.checkpoint.versions/N/``; the version before it is kept (until the
+next checkpoint succeeds) as a fallback. Each version holds:
 
 - ``state.pt`` (:data:`STATE`), a ``torch.save`` dict read with ``weights_only=True``:
   ``"loss"`` (the loss module's state dict: actor, critics, target critics,
@@ -8,24 +11,36 @@
   :func:`racer.training.builders.make_optimisers`), ``"counters"``
   (``env_steps``, ``updates``, ``episodes``), ``"best_lap"`` (s, the fastest
   evaluation lap so far, or None), ``"rng"`` (torch, numpy and Python random
-  states, see :func:`_rng_state`) and ``"time"`` (Unix time of writing);
+  states, see :func:`rng_state`) and ``"time"`` (Unix time of writing);
 - ``replay/`` (:data:`REPLAY`): the replay buffer's ``dumps``, exactly the
-  transitions the counters count.
+  transitions the counters count;
+- ``MANIFEST.json`` (:data:`racer.atomic.MANIFEST`), written last: the size and
+  sha256 of every file above.
+
+Reading verifies the manifest first (:func:`load_checkpoint` and
+:func:`load_replay` the whole folder, :func:`load_networks` only ``state.pt``).
+When the current version is damaged, the newest earlier complete one is used
+instead, with a warning on stderr naming the damaged file; when there is none,
+ValueError names the damaged file. A folder from before manifests is read
+unverified, with a warning.
 
 ``best_policy.pt`` (:data:`BEST_POLICY`), replaced by :func:`save_best_policy`
 at each evaluation lap faster than the earlier ones: ``"actor"`` (the actor's
 parameters, keys flattened with ``"."``), ``"lap_time"`` (s) and
 ``"env_steps"``.
 
-A missing file raises :class:`FileNotFoundError`, an unreadable or incomplete
-one :class:`ValueError`; both name the folder and what to give instead.
+A missing file raises :class:`FileNotFoundError`, an unreadable, damaged or
+incomplete one :class:`ValueError`; both name the file and what to give instead.
 """
 
 from __future__ import annotations
 
-import pickle
+import os
 import random
+import sys
 import time
+import warnings
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +49,7 @@ from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from torchrl.data import ReplayBuffer
 
-from racer.atomic import atomic_dir, atomic_path
+from racer.atomic import MANIFEST, atomic_dir, atomic_path, verify_dir, versions
 
 CHECKPOINT = "checkpoint"
 STATE = "state.pt"
@@ -56,7 +71,8 @@ def save_checkpoint(
     buffer: ReplayBuffer,
     best_lap: float | None = None,
 ) -> Path:
-    """Write ``run_dir/checkpoint/`` atomically (a complete new folder renamed over the old one); returns it."""
+    """Write a new version of ``run_dir/checkpoint/`` (:func:`racer.atomic.atomic_dir`: manifest, fsync, one
+    rename; the version it replaces is kept); returns ``run_dir/checkpoint``."""
     final = Path(run_dir) / CHECKPOINT
     with atomic_dir(final) as tmp:
         torch.save(
@@ -65,7 +81,7 @@ def save_checkpoint(
                 "optimisers": {k: o.state_dict() for k, o in optimisers.items()},
                 "counters": dict(counters),
                 "best_lap": best_lap,
-                "rng": _rng_state(),
+                "rng": rng_state(),
                 "time": time.time(),
             },
             tmp / STATE,
@@ -74,12 +90,44 @@ def save_checkpoint(
     return final
 
 
-def read_state(run_dir: Path) -> dict:
-    """``run_dir/checkpoint/state.pt``, checked to hold every key of the format."""
-    path = Path(run_dir) / CHECKPOINT / STATE
+def checkpoint_folder(run_dir: Path, only: Iterable[str] | None = None) -> Path:
+    """The newest version of ``run_dir/checkpoint`` that its manifest verifies (every file, or the relative
+    paths ``only``): the current one, else the newest earlier one, with a warning on stderr naming the damage.
+
+    Raises:
+        FileNotFoundError: the run has no checkpoint.
+        ValueError: every version is damaged (the message names the current one's damaged file).
+    """
+    path = Path(run_dir) / CHECKPOINT
+    candidates = versions(path)
+    if not candidates or not any((c / STATE).exists() or (c / MANIFEST).exists() for c in candidates):
+        raise FileNotFoundError(f"{path} holds no checkpoint ({STATE}): was the run started? {HINT}")
+    only = None if only is None else tuple(only)
+    damage: list[str] = []
+    if path.is_symlink() and not path.exists():
+        damage.append(f"{path} links to {os.readlink(path)}, which is missing")
+    for folder in candidates:
+        problem, fresh = _verify(folder, only)
+        if problem is None:
+            if damage and fresh:
+                print(f"warning: {damage[0]}; using the previous checkpoint {folder} instead", file=sys.stderr)
+            return folder
+        damage.append(problem)
+    kept = len(candidates) - path.is_dir()
+    earlier = f" (and the {kept} earlier one{'s' * (kept > 1)} kept beside it too)" if kept else ""
+    raise ValueError(f"{damage[0]}{earlier}: the checkpoint of {run_dir} is damaged and there is no good earlier "
+                     "one to fall back to; start a new run (without resume=), or resume from a copy of the run "
+                     "made before the damage")  # fmt: skip
+
+
+def read_state(run_dir: Path, only_state: bool = False) -> dict:
+    """``state.pt`` of the newest verified checkpoint (:func:`checkpoint_folder`: the whole folder verified, or
+    only ``state.pt`` when ``only_state``), checked to hold every key of the format."""
+    folder = checkpoint_folder(run_dir, (STATE,) if only_state else None)
+    path = folder / STATE
     if not path.is_file():
-        raise FileNotFoundError(f"{path.parent} holds no checkpoint ({STATE}): was the run started? {HINT}")
-    state = _load(path)
+        raise FileNotFoundError(f"{folder} holds no checkpoint ({STATE}): was the run started? {HINT}")
+    state = load_file(path)
     missing = [k for k in STATE_KEYS if k not in state] if isinstance(state, dict) else list(STATE_KEYS)
     if missing:
         raise ValueError(f"{path} is not a racer.train checkpoint (no {', '.join(missing)}); {HINT}")
@@ -87,8 +135,8 @@ def read_state(run_dir: Path) -> dict:
 
 
 def load_networks(run_dir: Path, loss: nn.Module) -> dict:
-    """Load the checkpoint's networks into ``loss`` (nothing else); returns the state."""
-    state = read_state(run_dir)
+    """Load the checkpoint's networks into ``loss`` (nothing else; only ``state.pt`` verified); returns the state."""
+    state = read_state(run_dir, only_state=True)
     loss.load_state_dict(state["loss"])
     return state
 
@@ -98,26 +146,61 @@ def load_checkpoint(
 ) -> dict:
     """Load the checkpoint's networks, optimisers, counters (updated in place) and random states; returns the state.
 
-    The replay buffer is separate (:func:`load_replay`): the caller builds an empty one first.
+    The whole checkpoint (replay buffer included) is verified first, so :func:`load_replay` reads the same
+    version. The replay buffer is separate (:func:`load_replay`): the caller builds an empty one first.
     """
-    state = load_networks(run_dir, loss)
+    state = read_state(run_dir)
+    loss.load_state_dict(state["loss"])
     for k, o in optimisers.items():
         if k not in state["optimisers"]:
             raise ValueError(f"{Path(run_dir) / CHECKPOINT / STATE} has no {k!r} optimiser (it holds "
                              f"{sorted(state['optimisers'])}): resume with the run's own loss settings")  # fmt: skip
         o.load_state_dict(state["optimisers"][k])
     counters.update(state["counters"])
-    _set_rng_state(state["rng"])
+    set_rng_state(state["rng"])
     return state
 
 
 def load_replay(run_dir: Path, buffer: ReplayBuffer) -> ReplayBuffer:
-    """Fill ``buffer`` (empty, built like the run's) from ``run_dir/checkpoint/replay``; returns it."""
-    folder = Path(run_dir) / CHECKPOINT / REPLAY
+    """Fill ``buffer`` (empty, built like the run's) from the verified checkpoint's ``replay/``; returns it."""
+    checkpoint = checkpoint_folder(run_dir)
+    folder = checkpoint / REPLAY
     if not folder.is_dir():
-        raise FileNotFoundError(f"{folder.parent} holds no replay buffer ({REPLAY}/); {HINT}")
+        raise FileNotFoundError(f"{checkpoint} holds no replay buffer ({REPLAY}/); {HINT}")
     buffer.loads(folder)
     return buffer
+
+
+#: Verifications done in this process: (folder's real path, legacy, manifest's inode, mtime and size, the files
+#: checked or None for all) -> the problem or None; so load_checkpoint then load_replay hash a large buffer once.
+_VERIFIED: dict[tuple, str | None] = {}
+
+
+def _verify(folder: Path, only: tuple[str, ...] | None) -> tuple[str | None, bool]:
+    """``(problem, fresh)``: what is wrong with ``folder`` (None: nothing; a folder without a manifest, from before
+    manifests, passes with a warning) and whether this call found it out (False: remembered)."""
+    manifest = folder / MANIFEST
+    legacy = not manifest.exists()
+    if legacy and not (folder / STATE).is_file():
+        return f"{folder} holds neither {STATE} nor {MANIFEST}", True
+    st = (folder / STATE if legacy else manifest).stat()
+    key = (os.path.realpath(folder), legacy, st.st_ino, st.st_mtime_ns, st.st_size)
+    if _VERIFIED.get((*key, None), "") is None:  # the whole folder verified earlier
+        return None, False
+    if (*key, only) in _VERIFIED:
+        return _VERIFIED[(*key, only)], False
+    if legacy:
+        print(f"warning: {folder} has no {MANIFEST} (written before checkpoints carried one): reading it "
+              "unverified", file=sys.stderr)  # fmt: skip
+        _VERIFIED[(*key, None)] = None
+        return None, True
+    try:
+        verify_dir(folder, only)
+        problem = None
+    except (ValueError, FileNotFoundError) as e:
+        problem = str(e)
+    _VERIFIED[(*key, only)] = problem
+    return problem, True
 
 
 # -- best_policy.pt ---------------------------------------------------------------
@@ -140,25 +223,33 @@ def load_best_policy(run_dir: Path) -> TensorDictBase:
                                 "a lap (or it is not a racer.train sac or residual_sac run); use run_weights=last, "
                                 "or a run whose evaluations lapped")  # fmt: skip
     hint = "use run_weights=last, or a run whose evaluations lapped"
-    saved = _load(path, hint)
+    saved = load_file(path, hint)
     if not isinstance(saved, dict) or "actor" not in saved:
         raise ValueError(f"{path} holds no actor parameters; {hint}")
     return TensorDict(saved["actor"], batch_size=[]).unflatten_keys(".")
 
 
-def _load(path: Path, hint: str = HINT):
-    """``torch.load(path, weights_only=True)``; a damaged or foreign file raises ValueError naming it and ``hint``."""
-    try:
-        return torch.load(path, weights_only=True)
-    except (RuntimeError, EOFError, pickle.UnpicklingError) as e:
-        raise ValueError(f"{path} is unreadable by torch.load(weights_only=True) ({type(e).__name__}): it was not "
-                         f"written by racer.train, or it was damaged; {hint}") from e  # fmt: skip
+def load_file(path: Path, hint: str = HINT):
+    """``torch.load(path, weights_only=True)``; a damaged or foreign file raises ValueError naming it and ``hint``
+    (never torch's own advice, which suggests the unsafe ``weights_only=False``)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            loaded = torch.load(path, weights_only=True)
+        except (PermissionError, IsADirectoryError):
+            raise
+        except Exception as e:  # noqa: BLE001  (RuntimeError, UnpicklingError, EOFError, KeyError, OSError ...)
+            raise ValueError(f"{path} is damaged or not a racer checkpoint (torch.load(weights_only=True) failed: "
+                             f"{type(e).__name__}); {hint}") from None  # fmt: skip
+    for w in caught:  # a good file's warnings, as torch.load would have shown them
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return loaded
 
 
 # -- random states ------------------------------------------------------------------
 
 
-def _rng_state() -> dict:
+def rng_state() -> dict:
     """torch, numpy and Python random states, in types ``torch.load(weights_only=True)`` accepts."""
     _, keys, pos, has_gauss, cached = np.random.get_state()
     return {
@@ -169,8 +260,8 @@ def _rng_state() -> dict:
     }
 
 
-def _set_rng_state(state: dict) -> None:
-    """Restore the random states :func:`_rng_state` returned."""
+def set_rng_state(state: dict) -> None:
+    """Restore the random states :func:`rng_state` returned."""
     torch.set_rng_state(state["torch"])
     n = state["numpy"]
     np.random.set_state(("MT19937", n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached"]))

@@ -38,14 +38,14 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import step_mdp
 from tqdm import tqdm
 
-from racer.atomic import atomic_dir, write_text
+from racer.atomic import atomic_dir, verify_dir, write_text
 from racer.envs import TorcsEnv
 from racer.evaluation.laps import LapResult, drive, env_steps
 from racer.keys import ACTION, DONE, LEARNER_ACTION, NEXT, OBSERVATION
 from racer.losses import DAggerLoss, critical_states
 from racer.models import Student, StudentPolicy
 from racer.teacher import Teacher, TeacherParams
-from racer.training.checkpoint import _rng_state, _set_rng_state
+from racer.training.checkpoint import load_file, rng_state, set_rng_state
 from racer.transforms import build_transforms
 from racer.transforms.observation import SIZES
 
@@ -160,7 +160,7 @@ class ImitationTrainer:
         with atomic_dir(self.run_dir / STAGE) as tmp:
             torch.save(
                 {"iteration": iteration, "student": self.student.state_dict(), "best_state": self.best_state,
-                 "best_row": self.best_row, "rows": self.rows, "rng": _rng_state()},
+                 "best_row": self.best_row, "rows": self.rows, "rng": rng_state()},
                 tmp / "state.pt",
             )  # fmt: skip
             aggregate.memmap(tmp / "aggregate")  # a copy: the aggregate stays in memory
@@ -170,10 +170,11 @@ class ImitationTrainer:
         folder = self.run_dir / STAGE
         if not (folder / "state.pt").is_file():
             raise FileNotFoundError(f"resume={self.run_dir}: no finished stage to go on from ({folder} is missing)")
-        state = torch.load(folder / "state.pt", weights_only=True)
+        verify_dir(folder)  # its manifest: a damaged stage is refused, naming the file
+        state = load_file(folder / "state.pt", "start the run anew (without resume=)")
         self.student.load_state_dict(state["student"])
         self.best_state, self.best_row, self.rows = state["best_state"], state["best_row"], state["rows"]
-        _set_rng_state(state["rng"])
+        set_rng_state(state["rng"])
         print(f"resumed {self.run_dir} after stage {self.rows[-1]['stage']!r}")
         return state["iteration"], TensorDict.load_memmap(folder / "aggregate").clone()
 

@@ -144,7 +144,8 @@ class OffPolicyTrainer:
                     self.logger.losses(c, out, self.q_mean())
                 if s.checkpoint_every and c["env_steps"] % s.checkpoint_every == 0:
                     self.checkpoint()
-            self.checkpoint()
+            if not (s.checkpoint_every and c["env_steps"] % s.checkpoint_every == 0):
+                self.checkpoint()  # the end, unless the loop's last step just wrote it
         finally:
             bar.close()
             self.logger.close()
