@@ -10,6 +10,9 @@ a restart between episodes. Measured, in this order:
   bare        a minimal stdlib loop (socket.sendto / recvfrom) over the same server
   client      racer's ScrClient alone (parsing, draining, stale counting)
   env         TorcsEnv.rollout with a constant policy (TorchRL step, specs, reward)
+  env+stack   the same through the full transform stack in training mode (driving aids,
+              Table 1's vector, previous-steer noise, EpisodeStats), the policy's
+              2-dim action constant (full brake)
   bare x2     two bare loops at once, in two processes, on two instances
   env x2      ParallelEnv of two TorcsEnv at once (policy in the main process)
   env[2]      TorcsEnv(num_envs=2): two instances batched in one process
@@ -33,13 +36,14 @@ import time
 
 import torch
 from tensordict import TensorDict
-from torchrl.envs import ParallelEnv
+from torchrl.envs import ParallelEnv, TransformedEnv
 
 from racer.envs import TerminationConfig, TorcsEnv
 from racer.envs.torcs.client import ScrClient
 from racer.envs.torcs.instance import TorcsInstance, port_is_free
 from racer.envs.torcs.protocol import Command, format_command, format_identify
 from racer.envs.torcs.race_file import RaceConfig
+from racer.transforms import build_transforms
 
 COMMAND = Command(accel=0.0, brake=1.0, gear=0, steer=0.0)
 # The benchmark holds the car still: the stuck and time-limit predicates would end its episodes.
@@ -118,10 +122,21 @@ def constant_policy(batch: tuple[int, ...] = ()):
     return policy
 
 
-def env_rollout(port: int, episodes: int, ticks: int, num_envs: int | None = None) -> tuple[int, float, list[float]]:
-    """TorcsEnv.rollout per episode; with num_envs, one batched env over that many instances."""
+def env_rollout(
+    port: int, episodes: int, ticks: int, num_envs: int | None = None, stack: bool = False
+) -> tuple[int, float, list[float]]:
+    """TorcsEnv.rollout per episode; with num_envs, one batched env over that many instances; with
+    ``stack``, through ``build_transforms()`` in training mode."""
     env = TorcsEnv(port=port, termination=NO_END, num_envs=num_envs)
     policy = constant_policy(tuple(env.batch_size))
+    if stack:
+        env = TransformedEnv(env, build_transforms())
+        env.transform.train()
+        brake = torch.tensor([0.0, -1.0])
+
+        def policy(tensordict):
+            return tensordict.set("action", brake)
+
     resets = []
     try:
         env.reset()
@@ -207,6 +222,7 @@ def main() -> None:
     rows["client"] = client_loop(ports[0], e, n)
     ticks, secs, resets = env_rollout(ports[0], e, n)
     rows["env"] = (ticks, secs)
+    rows["env+stack"] = env_rollout(ports[0], e, n, stack=True)[:2]
     rows["bare x2"] = two_bare(ports[:2], e, n)
     rows["env x2"] = parallel_env_rollout(ports[:2], e, n)
     rows["env[2]"] = env_rollout(ports[0], e, n, num_envs=2)[:2]
@@ -222,6 +238,7 @@ def main() -> None:
         "bare": "1.00 (reference)",
         "client": f"{rate['client'] / rate['bare']:.2f} of bare",
         "env": f"{rate['env'] / rate['bare']:.2f} of bare",
+        "env+stack": f"{rate['env+stack'] / rate['bare']:.2f} of bare",
         "bare x2": f"{rate['bare x2'] / rate['bare']:.2f} x one bare",
         "env x2": f"{rate['env x2'] / rate['env']:.2f} x one env",
         "env[2]": f"{rate['env[2]'] / rate['env']:.2f} x one env, {rate['env[2]'] / rate['bare']:.2f} of bare",
