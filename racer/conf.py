@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from racer.envs import LEAGUE_TIMEOUT_US, RaceConfig, TerminationConfig
 from racer.training.settings import (
@@ -129,4 +129,4 @@ def to_object(cfg: DictConfig) -> Any:
     return OmegaConf.to_object(cfg)
 
 
-__all__ = ["MISSING", "EvaluateConfig", "TuneConfig", "register", "to_object"]
+__all__ = ["EvaluateConfig", "TuneConfig", "register", "to_object"]

@@ -72,6 +72,8 @@ TransformsSettings = make_dataclass(
     ],
     namespace={"resolve": _resolve_transforms},
 )
+for _generated in (AidsOverrides, EnvSettings, TransformsSettings):
+    _generated.__module__ = __name__  # importable by name: pickle and multiprocessing find them here
 
 
 @dataclass
