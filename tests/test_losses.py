@@ -242,3 +242,169 @@ def test_dagger_without_label_or_raw_fields_says_so():
     with pytest.raises(KeyError, match="label 'action' or the entries the expert reads"):
         DAggerLoss(Student(), expert)(td)
     assert "action" not in td.keys()
+
+
+# -- the update step (racer.training.update) -----------------------------------------------------------------------
+
+
+def filled_buffer(folder, size=150, n=200):
+    """A memmap buffer (the trainer's) of ``size`` transitions after ``n`` adds (so it has wrapped round)."""
+    from racer.training.builders import make_replay_buffer
+
+    buffer = make_replay_buffer(size, B, folder)
+    g = torch.Generator().manual_seed(5)
+    for _ in range(n):
+        nxt = {"observation": torch.randn(32, generator=g), "reward": torch.randn(1, generator=g),
+               "done": torch.zeros(1, dtype=torch.bool), "terminated": torch.rand(1, generator=g) < 0.1}  # fmt: skip
+        buffer.add(TensorDict(observation=torch.randn(32, generator=g), action=torch.rand(2, generator=g) * 2 - 1,
+                              next=nxt, batch_size=[]))  # fmt: skip
+    return buffer
+
+
+def learner_setup(kind, folder, fused=False):
+    """(loss, optimisers, updater, buffer) as the trainer builds them, from seed 0."""
+    from racer.losses import soft_update
+    from racer.training.builders import make_optimisers
+
+    torch.manual_seed(0)
+    if kind == "sac":
+        loss = SACLoss(make_actor(), make_critic())
+    else:
+        actor = make_residual_actor(student_base(Student()))
+        loss = ResidualSACLoss(actor, make_critic(), beta=LinearDecay(100.0, 0.0, 10))
+    optimisers = make_optimisers(loss, 3e-4, fixed_alpha=kind != "sac", fused=fused)
+    return loss, optimisers, soft_update(loss), filled_buffer(folder)
+
+
+def old_update(loss, optimisers, updater, buffer, demo):
+    """OffPolicyTrainer.update's step before racer.training.update, verbatim."""
+    batch = buffer.sample()
+    if demo is not None:
+        batch["demo_observation"] = demo[torch.randint(len(demo), (B,))]
+    out = loss(batch)
+    for opt in optimisers.values():
+        opt.zero_grad()
+    total = out["loss_actor"] + out["loss_qvalue"] + (out["loss_alpha"] if "alpha" in optimisers else 0)
+    total.backward()
+    for opt in optimisers.values():
+        opt.step()
+    updater.step()
+    return out
+
+
+def run_updates(kind, folder, step_fn, n=4):
+    loss, optimisers, updater, buffer = learner_setup(kind, folder)
+    demo = torch.randn(64, 32, generator=torch.Generator().manual_seed(9)) if kind == "residual" else None
+    step = step_fn(loss, optimisers, updater)
+    torch.manual_seed(1)
+    for i in range(n):
+        if demo is not None:
+            loss.set_step(3 * i)
+        out = step(buffer, demo)
+    return loss, optimisers, out, torch.get_rng_state()
+
+
+@pytest.mark.parametrize("kind", ["sac", "residual"])
+def test_update_step_is_the_old_loop_bit_for_bit(tmp_path, kind):
+    from racer.training.update import SACUpdate
+
+    old = run_updates(kind, tmp_path / "old", lambda l, o, u: lambda b, d: old_update(l, o, u, b, d))
+    new = run_updates(kind, tmp_path / "new", lambda l, o, u: SACUpdate(l, o, u, B))
+    (loss_a, opt_a, out_a, rng_a), (loss_b, opt_b, out_b, rng_b) = old, new
+    state_a, state_b = loss_a.state_dict(), loss_b.state_dict()
+    assert state_a.keys() == state_b.keys() and all(torch.equal(state_a[k], state_b[k]) for k in state_a)
+    for name in opt_a:  # Adam's moments and step counts too
+        sa, sb = opt_a[name].state_dict()["state"], opt_b[name].state_dict()["state"]
+        assert all(torch.equal(sa[i][k], sb[i][k]) for i in sa for k in sa[i])
+    assert all(torch.equal(out_a[k], out_b[k]) for k in out_a.keys(True, True))
+    assert torch.equal(rng_a, rng_b)  # the same draws: a resumed run continues the same random stream
+
+
+def test_replay_sampler_is_the_buffers_sample(tmp_path):
+    from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
+
+    from racer.training.update import ReplaySampler
+
+    sampler = ReplaySampler(B)
+    for buffer in (filled_buffer(tmp_path / "a"), filled_buffer(tmp_path / "b", size=500, n=40)):  # wrapped, partial
+        assert ReplaySampler.fast_path(buffer)
+        for _ in range(3):
+            state = torch.get_rng_state()
+            expected, after = buffer.sample(), torch.get_rng_state()
+            torch.set_rng_state(state)
+            got = sampler.sample(buffer)  # a new buffer rebinds the columns
+            assert set(got.keys(True, True)) == set(expected.keys(True, True))
+            assert all(torch.equal(got[k], expected[k]) for k in expected.keys(True, True))
+            assert torch.equal(torch.get_rng_state(), after)
+    other = TensorDictReplayBuffer(storage=LazyTensorStorage(100), sampler=SamplerWithoutReplacement(), batch_size=B)
+    other.extend(TensorDict(observation=torch.arange(100.0)[:, None], batch_size=[100]))
+    assert not ReplaySampler.fast_path(other)
+    assert len(set(sampler.sample(other)["observation"].squeeze(-1).tolist())) == B  # through other.sample()
+
+
+def test_fused_adam_step_is_each_optimisers_step(tmp_path):
+    from racer.training.update import fused_adam_step
+
+    runs = []
+    for one_call in (False, True):
+        _, optimisers, _, _ = learner_setup("sac", tmp_path / str(one_call), fused=True)
+        opts = list(optimisers.values())
+        params = [p for o in opts for g in o.param_groups for p in g["params"]]
+        g = torch.Generator().manual_seed(3)
+        for i in range(3):
+            for p in params:
+                p.grad = torch.randn(p.shape, generator=g)
+            if i == 0:
+                assert not fused_adam_step(opts)  # no state yet: Adam initialises it
+            if not (one_call and fused_adam_step(opts)):
+                for o in opts:
+                    o.step()
+        runs.append([p.detach().clone() for p in params])
+    assert all(torch.equal(a, b) for a, b in zip(*runs))
+    _, plain, _, _ = learner_setup("sac", tmp_path / "plain")
+    assert not fused_adam_step(list(plain.values()))  # not fused: left to Adam
+
+
+@pytest.mark.parametrize("kind", ["sac", "residual"])
+def test_compiled_update_agrees_with_eager(tmp_path, kind):
+    """compile=True (inductor on the CPU, tens of seconds): the same numbers to float rounding; the residual's
+    anchor switching off (beta reaching 0 at step 10) is traced again, not baked in."""
+    from racer.training.update import SACUpdate
+
+    runs = {}
+    for compile in (False, True):
+        loss, optimisers, updater, buffer = learner_setup(kind, tmp_path / str(compile), fused=True)
+        learner = SACUpdate(loss, optimisers, updater, B, compile=compile)
+        demo = torch.randn(64, 32, generator=torch.Generator().manual_seed(9)) if kind == "residual" else None
+        torch.manual_seed(1)
+        outs = []
+        for i in range(6):
+            if demo is not None:
+                loss.set_step(3 * i)  # 0 .. 15: beta 100 -> 0 at 10
+            outs.append({k: v.detach().clone() for k, v in learner(buffer, demo).items()})
+        runs[compile] = (outs, loss.state_dict())
+    (eager, state_e), (compiled, state_c) = runs[False], runs[True]
+    for a, b in zip(eager, compiled):
+        assert a.keys() == b.keys() and all(torch.allclose(a[k], b[k], rtol=1e-4, atol=1e-5) for k in a)
+    # Adam moves a weight by up to lr (3e-4) a step whatever the gradient's size: a gradient within rounding of 0
+    # can move it either way, so the weights agree to a fraction of lr (most to 1e-7)
+    assert all(torch.allclose(state_e[k], state_c[k], rtol=0, atol=1e-4) for k in state_e)
+    if kind == "residual":
+        assert [o["beta_bc"].item() for o in compiled] == pytest.approx([100.0, 70.0, 40.0, 10.0, 0.0, 0.0])
+        assert compiled[-1]["loss_anchor"].item() == 0.0 and compiled[1]["loss_anchor"].item() > 0
+
+
+def test_compiled_update_without_a_cxx_compiler_goes_on_eagerly(tmp_path):
+    import torch._inductor.config as inductor_config
+
+    from racer.training.update import SACUpdate
+
+    torch._dynamo.reset()  # no trace of an earlier test to reuse
+    loss, optimisers, updater, buffer = learner_setup("sac", tmp_path, fused=True)
+    learner = SACUpdate(loss, optimisers, updater, B, compile=True)
+    with inductor_config.patch({"cpp.cxx": ("/nonexistent/g++",), "force_disable_caches": True}):
+        with pytest.warns(UserWarning, match="torch.compile failed, the learner goes on uncompiled"):
+            out = learner(buffer)
+        learner(buffer)
+    assert not learner.compiled and torch.isfinite(out["loss_qvalue"])
+    torch._dynamo.reset()

@@ -57,23 +57,36 @@ class ResidualSACLoss(SACLoss):
         self.beta = beta or LinearDecay()
         self.step = 0
         self._last: dict[str, torch.Tensor] = {}
+        # beta as a tensor for a compiled forward, which must not specialise on the step (not in the state dict)
+        self.register_buffer("_beta_t", torch.tensor(self.beta(0)), persistent=False)
+        self._anchor_on = self.beta(0) > 0
 
     def set_step(self, step: int) -> None:
         """The environment step the anchor's schedule reads."""
         self.step = int(step)
+        self._beta_t.fill_(self.beta(self.step))
+        self._anchor_on = self.beta(self.step) > 0
+
+    def compile_key(self) -> bool:
+        """What a compiled forward is traced for besides the batch's keys: whether the anchor is on (beta > 0)."""
+        return self._anchor_on
 
     def _residual_heads(self):
         # actor = ProbabilisticActor(TensorDictSequential(base, heads), prob-module)
         return self.actor_network.module[0][1]
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        beta = self.beta(self.step)
+        compiling = torch.compiler.is_compiling()
+        # compiled: beta is a tensor input and the branch a flag (SACUpdate retraces when compile_key() changes);
+        # eager: the Python float, as always
+        beta = self._beta_t if compiling else self.beta(self.step)
+        anchor_on = self._anchor_on if compiling else beta > 0
         demo = tensordict.get(DEMO_OBSERVATION, None)
         with set_exploration_type(ExplorationType.RANDOM), self.actor_network_params.to_module(self.actor_network):
             dist = self.actor_network.get_dist(tensordict)
             action, log_prob = compute_rsample_log_prob(dist)
             anchor = torch.zeros((), device=log_prob.device)
-            if demo is not None and beta > 0:
+            if demo is not None and anchor_on:
                 demo_td = TensorDict({"observation": demo}, batch_size=demo.shape[:-1])
                 loc = self._residual_heads()(demo_td).get("loc")
                 anchor = torch.tanh(loc).pow(2).sum(-1).mean()
@@ -83,7 +96,8 @@ class ResidualSACLoss(SACLoss):
         min_q = td_q.get(self.tensor_keys.state_action_value).min(0)[0].squeeze(-1)
         lam = (self.alpha_n / min_q.abs().mean().clamp(min=1e-6)).detach()
         loss = lam * (self._alpha * log_prob - min_q).mean() + beta * anchor
-        self._last = {"lambda": lam, "beta_bc": torch.tensor(beta), "loss_anchor": anchor.detach()}
+        beta_bc = beta.detach().clone() if compiling else torch.tensor(beta)
+        self._last = {"lambda": lam, "beta_bc": beta_bc, "loss_anchor": anchor.detach()}
         return loss, {"log_prob": log_prob.detach()}
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

@@ -4,13 +4,15 @@
   ``settings.base``) and its loss (twin critics and their targets inside);
 - :func:`make_optimisers`: one Adam per parameter group, keyed ``"actor"``,
   ``"critic"`` and, unless alpha is fixed, ``"alpha"`` (the keys of a
-  checkpoint's ``optimisers``);
+  checkpoint's ``optimisers``); fused Adam on request;
 - :func:`make_replay_buffer`: a :class:`~torchrl.data.TensorDictReplayBuffer`
   on memmap storage in ``scratch_dir`` (the run's ``replay/`` folder);
 - :func:`demo_observations`: the ``observation`` column of a distillation
   ``dataset/`` folder, D_demo of residual SAC's anchor (Eq. 6).
 
-The target critics' Polyak updater is :func:`racer.losses.soft_update`.
+The target critics' Polyak updater is :func:`racer.losses.soft_update`; one whole
+gradient step (sample, loss, backward, optimisers, target update) is
+:class:`racer.training.update.SACUpdate`.
 """
 
 from __future__ import annotations
@@ -46,14 +48,23 @@ def build_actor_and_loss(s) -> tuple[ProbabilisticActor, SACLoss]:
     return actor, SACLoss(actor, critic, gamma=s.loss.gamma, alpha_init=s.loss.alpha_init, fixed_alpha=s.loss.fixed_alpha)
 
 
-def make_optimisers(loss: SACLoss, lr: float, fixed_alpha: bool) -> dict[str, torch.optim.Optimizer]:
-    """Adam for the actor's and the critics' parameters and, unless ``fixed_alpha``, for log alpha."""
+def make_optimisers(
+    loss: SACLoss, lr: float, fixed_alpha: bool, fused: bool = False
+) -> dict[str, torch.optim.Optimizer]:
+    """Adam for the actor's and the critics' parameters and, unless ``fixed_alpha``, for log alpha.
+
+    ``fused``: torch's fused Adam kernel (one call per optimiser; on this CPU 0.56 ms for the three against
+    1.34 ms), equal to the default's arithmetic to float rounding (about 4e-9 after a few steps), not bit for
+    bit; the compiled learner (``loss.compile=true``) uses it. The default keeps today's numbers exactly. (The
+    ``foreach`` implementation is bit-identical but slower on the CPU, 1.55 ms.)
+    """
+    kw = {"fused": True} if fused else {}
     optimisers = {
-        "actor": torch.optim.Adam(loss.actor_network_params.values(True, True), lr=lr),
-        "critic": torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=lr),
+        "actor": torch.optim.Adam(loss.actor_network_params.values(True, True), lr=lr, **kw),
+        "critic": torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=lr, **kw),
     }
     if not fixed_alpha:
-        optimisers["alpha"] = torch.optim.Adam([loss.log_alpha], lr=lr)
+        optimisers["alpha"] = torch.optim.Adam([loss.log_alpha], lr=lr, **kw)
     return optimisers
 
 

@@ -30,11 +30,12 @@ from tqdm import tqdm
 
 from racer.envs import TorcsEnv
 from racer.evaluation.laps import drive, env_steps
-from racer.keys import ACTION, DEMO_OBSERVATION, DONE, END_REASON, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
+from racer.keys import ACTION, DONE, END_REASON, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
 from racer.losses import soft_update
 from racer.training.checkpoint import load_checkpoint, load_replay, save_best_policy, save_checkpoint
 from racer.training.builders import build_actor_and_loss, demo_observations, make_optimisers, make_replay_buffer
 from racer.training.logging import MetricsLogger
+from racer.training.update import SACUpdate
 from racer.transforms import build_transforms
 from racer.transforms.observation import SIZES
 
@@ -57,7 +58,8 @@ class OffPolicyTrainer:
         obs_dim = SIZES[s.transforms.stage]
         self.actor, self.loss = build_actor_and_loss(s)
         self.updater = soft_update(self.loss, s.loss.tau)
-        self.optimisers = make_optimisers(self.loss, s.loss.lr, s.loss.fixed_alpha)
+        self.optimisers = make_optimisers(self.loss, s.loss.lr, s.loss.fixed_alpha, fused=s.loss.compile)
+        self.learner = SACUpdate(self.loss, self.optimisers, self.updater, s.replay.batch_size, compile=s.loss.compile)
         self.demo = demo_observations(s.demo, obs_dim) if s.loss.name == "residual_sac" else None
         self.buffer = self._new_buffer()
         self.counters = {"env_steps": 0, "updates": 0, "episodes": 0}
@@ -77,20 +79,12 @@ class OffPolicyTrainer:
     # -- learning ------------------------------------------------------------
 
     def update(self, n: int) -> TensorDictBase | None:
+        """``n`` gradient steps (:class:`racer.training.update.SACUpdate`); the last step's loss outputs, still tensors."""
         out = None
+        if self.demo is not None and n > 0:
+            self.loss.set_step(self.counters["env_steps"])
         for _ in range(n):
-            batch = self.buffer.sample()
-            if self.demo is not None:
-                self.loss.set_step(self.counters["env_steps"])
-                batch[DEMO_OBSERVATION] = self.demo[torch.randint(len(self.demo), (self.s.replay.batch_size,))]
-            out = self.loss(batch)
-            for opt in self.optimisers.values():
-                opt.zero_grad()
-            total = out["loss_actor"] + out["loss_qvalue"] + (out["loss_alpha"] if "alpha" in self.optimisers else 0)
-            total.backward()
-            for opt in self.optimisers.values():
-                opt.step()
-            self.updater.step()
+            out = self.learner(self.buffer, self.demo)
             self.counters["updates"] += 1
         return out
 

@@ -85,7 +85,9 @@ class ModelConfig:
 
 @dataclass
 class SACConfig:
-    """``loss=sac``: TorchRL's SACLoss; automatic entropy with target -dim(A) unless ``fixed_alpha``."""
+    """``loss=sac``: TorchRL's SACLoss; automatic entropy with target -dim(A) unless ``fixed_alpha``;
+    ``compile``: the gradient step through torch.compile with fused Adam (racer.training.update; numbers
+    equal to float rounding, not bit for bit; the first update compiles for tens of seconds)."""
 
     name: str = "sac"
     lr: float = 3.0e-4
@@ -93,6 +95,7 @@ class SACConfig:
     tau: float = 0.005
     alpha_init: float = 1.0
     fixed_alpha: bool = False
+    compile: bool = False
 
 
 @dataclass
