@@ -13,8 +13,14 @@ a restart between episodes. Measured, in this order:
   env+stack   the same through the full transform stack in training mode (driving aids,
               Table 1's vector, previous-steer noise, EpisodeStats), the policy's
               2-dim action constant (full brake)
+  env loop    TorcsEnv stepped as racer's trainers step it: env.step, then racer.envs.step.advance
+              (TorchRL's rollout also clones and stacks every step for its output)
+  stack loop  the same through the full transform stack
   bare x2     two bare loops at once, in two processes, on two instances
-  env x2      ParallelEnv of two TorcsEnv at once (policy in the main process)
+  env x2      ParallelEnv of two TorcsEnv at once (policy in the main process); its parent
+              spin-polls shared-memory flags for the workers' replies, a core's worth of busy
+              waiting that TORCS and the workers need on a 2-core machine
+  env x2 pipe the same with use_buffers=False: the parent blocks on the workers' pipes
   env[2]      TorcsEnv(num_envs=2): two instances batched in one process
   env[4]      TorcsEnv(num_envs=4)
   env[8]      TorcsEnv(num_envs=8)
@@ -39,6 +45,7 @@ from tensordict import TensorDict
 from torchrl.envs import ParallelEnv, TransformedEnv
 
 from racer.envs import TerminationConfig, TorcsEnv
+from racer.envs.step import advance
 from racer.envs.torcs.client import ScrClient
 from racer.envs.torcs.instance import TorcsInstance, port_is_free
 from racer.envs.torcs.protocol import Command, format_command, format_identify
@@ -122,11 +129,8 @@ def constant_policy(batch: tuple[int, ...] = ()):
     return policy
 
 
-def env_rollout(
-    port: int, episodes: int, ticks: int, num_envs: int | None = None, stack: bool = False
-) -> tuple[int, float, list[float]]:
-    """TorcsEnv.rollout per episode; with num_envs, one batched env over that many instances; with
-    ``stack``, through ``build_transforms()`` in training mode."""
+def _bench_env(port: int, num_envs: int | None, stack: bool):
+    """(env, policy): a TorcsEnv with the constant command, or through the stack with a full-brake action."""
     env = TorcsEnv(port=port, termination=NO_END, num_envs=num_envs)
     policy = constant_policy(tuple(env.batch_size))
     if stack:
@@ -137,6 +141,15 @@ def env_rollout(
         def policy(tensordict):
             return tensordict.set("action", brake)
 
+    return env, policy
+
+
+def env_rollout(
+    port: int, episodes: int, ticks: int, num_envs: int | None = None, stack: bool = False
+) -> tuple[int, float, list[float]]:
+    """TorcsEnv.rollout per episode; with num_envs, one batched env over that many instances; with
+    ``stack``, through ``build_transforms()`` in training mode."""
+    env, policy = _bench_env(port, num_envs, stack)
     resets = []
     try:
         env.reset()
@@ -151,8 +164,24 @@ def env_rollout(
         env.close()
 
 
-def parallel_env_rollout(ports: list[int], episodes: int, ticks: int) -> tuple[int, float]:
-    env = ParallelEnv(len(ports), [functools.partial(TorcsEnv, port=p, termination=NO_END) for p in ports])
+def env_loop(port: int, episodes: int, ticks: int, stack: bool = False) -> tuple[int, float]:
+    """The trainers' loop: ``td = advance(env.step(policy(td)))`` per tick, a reset per episode."""
+    env, policy = _bench_env(port, None, stack)
+    try:
+        env.reset()
+        t0 = time.perf_counter()
+        for _ in range(episodes):
+            td = env.reset()
+            for _ in range(ticks):
+                td = advance(env.step(policy(td)))
+        return episodes * ticks, time.perf_counter() - t0
+    finally:
+        env.close()
+
+
+def parallel_env_rollout(ports: list[int], episodes: int, ticks: int, use_buffers: bool = True) -> tuple[int, float]:
+    makers = [functools.partial(TorcsEnv, port=p, termination=NO_END) for p in ports]
+    env = ParallelEnv(len(ports), makers, use_buffers=use_buffers)
     policy = constant_policy((len(ports),))
     try:
         env.reset()
@@ -223,8 +252,11 @@ def main() -> None:
     ticks, secs, resets = env_rollout(ports[0], e, n)
     rows["env"] = (ticks, secs)
     rows["env+stack"] = env_rollout(ports[0], e, n, stack=True)[:2]
+    rows["env loop"] = env_loop(ports[0], e, n)
+    rows["stack loop"] = env_loop(ports[0], e, n, stack=True)
     rows["bare x2"] = two_bare(ports[:2], e, n)
     rows["env x2"] = parallel_env_rollout(ports[:2], e, n)
+    rows["env x2 pipe"] = parallel_env_rollout(ports[:2], e, n, use_buffers=False)
     rows["env[2]"] = env_rollout(ports[0], e, n, num_envs=2)[:2]
     rows["env[4]"] = env_rollout(ports[0], e, n, num_envs=4)[:2]
     rows["env[8]"] = env_rollout(ports[0], e, n, num_envs=8)[:2]
@@ -233,14 +265,17 @@ def main() -> None:
 
     rate = {k: t / s for k, (t, s) in rows.items()}
     print(f"schedule: {e} episodes x {n} ticks per instance, constant command, restart between episodes")
-    print(f"{'variant':<10} {'ticks':>8} {'seconds':>8} {'ticks/s':>9}  ratio")
+    print(f"{'variant':<12} {'ticks':>8} {'seconds':>8} {'ticks/s':>9}  ratio")
     ratios = {
         "bare": "1.00 (reference)",
         "client": f"{rate['client'] / rate['bare']:.2f} of bare",
         "env": f"{rate['env'] / rate['bare']:.2f} of bare",
         "env+stack": f"{rate['env+stack'] / rate['bare']:.2f} of bare",
+        "env loop": f"{rate['env loop'] / rate['bare']:.2f} of bare",
+        "stack loop": f"{rate['stack loop'] / rate['bare']:.2f} of bare",
         "bare x2": f"{rate['bare x2'] / rate['bare']:.2f} x one bare",
         "env x2": f"{rate['env x2'] / rate['env']:.2f} x one env",
+        "env x2 pipe": f"{rate['env x2 pipe'] / rate['env']:.2f} x one env",
         "env[2]": f"{rate['env[2]'] / rate['env']:.2f} x one env, {rate['env[2]'] / rate['bare']:.2f} of bare",
         "env[4]": f"{rate['env[4]'] / rate['env']:.2f} x one env, {rate['env[4]'] / rate['bare']:.2f} of bare",
         "env[8]": f"{rate['env[8]'] / rate['env']:.2f} x one env, {rate['env[8]'] / rate['bare']:.2f} of bare",
@@ -248,7 +283,7 @@ def main() -> None:
         "coll. x2": f"{rate['coll. x2'] / rate['collector']:.2f} x one collector",
     }
     for k, (t, s) in rows.items():
-        print(f"{k:<10} {t:>8} {s:>8.2f} {rate[k]:>9.0f}  {ratios[k]}")
+        print(f"{k:<12} {t:>8} {s:>8.2f} {rate[k]:>9.0f}  {ratios[k]}")
     print(
         f"TorcsEnv.reset(): mean {statistics.mean(resets) * 1000:.1f} ms, "
         f"max {max(resets) * 1000:.1f} ms over {len(resets)} resets"

@@ -36,6 +36,19 @@ class TeacherNode:
 
 
 @dataclass
+class PlannerNode:
+    """``policy=planner``: ``planner.params`` a JSON of planner parameters (None: the defaults of
+    racer.teacher.planner.PLANNER_SPACE); the track model comes from ``planner.cache`` (None:
+    ~/.cache/racer/tracks) or a warm-up lap at ``planner.warmup_speed`` km/h, run again with
+    ``planner.rebuild=true``."""
+
+    params: Optional[str] = None
+    cache: Optional[str] = None
+    warmup_speed: float = 120.0
+    rebuild: bool = False
+
+
+@dataclass
 class TelemetryNode:
     """``telemetry.format``: parquet or csv; ``telemetry.plots``: write speed.png and line.png."""
 
@@ -48,7 +61,7 @@ class EvaluateConfig:
     """``python -m racer.evaluate``: standing-start laps of a policy under scoring conditions.
 
     Attributes:
-        policy: teacher | checkpoint | simple | run.
+        policy: teacher | planner | checkpoint | simple | run.
         checkpoint: a student checkpoint, for policy=checkpoint.
         run: a racer.train sac / residual_sac run folder, for policy=run.
         run_weights: last (its last checkpoint) | best (its fastest evaluation lap's weights).
@@ -66,6 +79,7 @@ class EvaluateConfig:
     run: Optional[str] = None
     run_weights: str = "last"
     teacher: TeacherNode = field(default_factory=TeacherNode)
+    planner: PlannerNode = field(default_factory=PlannerNode)
     race: RaceConfig = field(default_factory=RaceConfig)
     env: EnvSettings = field(
         default_factory=lambda: EnvSettings(timeout_us=LEAGUE_TIMEOUT_US, termination=TerminationConfig(max_ticks=30_000))
@@ -119,7 +133,7 @@ def register() -> None:
     for name, loss in LOSSES.items():
         cs.store(group="loss", name=name, node=loss)
     cs.store(group="collector", name="per_step", node=CollectorConfig())
-    cs.store(group="collector", name="between_episodes", node=CollectorConfig(schedule="between_episodes"))
+    cs.store(group="collector", name="between_episodes", node=CollectorConfig(schedule="between_episodes", update_threads=0))
     cs.store(group="logger", name="csv", node=LoggerConfig())
     cs.store(group="logger", name="wandb", node=LoggerConfig(backend="wandb"))
 

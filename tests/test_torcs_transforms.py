@@ -51,3 +51,25 @@ def test_prev_steer_noise_only_in_training_mode(port):
         env.close()
     assert clean[:20].allclose(torch.full((20,), clean[0].item()))  # launch assist: a constant command
     assert (noisy - clean).abs().max().item() > 0.01
+
+
+def test_advance_gives_the_next_input_step_mdp_gives(port):
+    """racer.envs.step.advance, the trainers' step, against TorchRL's step_mdp on real steps through the stack:
+    the same keys and the same tensors, so each step of a loop drives the same as under step_mdp."""
+    from torchrl.envs.utils import step_mdp
+
+    from racer.envs.step import advance
+
+    env = TransformedEnv(TorcsEnv(port=port), build_transforms())
+    env.transform.train()
+    try:
+        td = env.reset()
+        for _ in range(50):
+            out = env.step(full_throttle(td))
+            fast, ref = advance(out), step_mdp(out)
+            assert set(fast.keys(True, True)) == set(ref.keys(True, True))
+            assert all(fast.get(k) is ref.get(k) for k in ref.keys(True, True))
+            td = fast
+    finally:
+        env.close()
+    assert td["episode", "ticks"].item() == 50  # the per-episode totals travel through advance

@@ -5,3 +5,5 @@ defaults:
 replay:
   size: 500000
 eval_every: 10000          # a deterministic evaluation lap at the first episode end after every 10k steps (evals.csv)
+loss:
+  compile: true            # the gradient step through torch.compile (racer.training.update); compiles in the first update

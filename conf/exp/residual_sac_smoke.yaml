@@ -15,3 +15,5 @@ base_build:
     demo_steps: 400
     epochs: 1
     iterations: 0
+loss:
+  compile: false           # a 300-step smoke: not worth the compile

@@ -11,7 +11,8 @@ trial. The ticks come from one of two sources, each yielding one
 - :func:`lane_steps`: a :class:`racer.envs.torcs_lane.TorcsLane` and a function
   from the raw sensor vector to the SCR command, without TorchRL's per-step
   machinery (the tuning trial's fast path); ``Step.data`` is the lane's
-  :class:`~racer.envs.torcs_lane.Tick`.
+  :class:`~racer.envs.torcs_lane.Tick`. :func:`lane_commands` makes that
+  function from a NumPy policy (raw fields to action) and the driving aids.
 
 A per-tick hook (``on_tick``) sees every :class:`Step`; telemetry is one.
 The result is a :class:`LapResult` either way.
@@ -19,19 +20,21 @@ The result is a :class:`LapResult` either way.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
-from torchrl.envs.utils import step_mdp
 
+from racer.envs.step import advance
 from racer.envs.termination import EndReason
 from racer.envs.torcs import protocol
 from racer.envs.torcs.race_file import RaceConfig
+from racer.envs.torcs_env import commands_from
 from racer.envs.torcs_lane import TorcsLane
+from racer.transforms.aids import AIDS_FIELDS, AidsConfig, aids_command
 from racer.keys import END_REASON, LAP_TIME, NEXT, SCR, STALE_TICKS
 
 _F = protocol.SENSOR_SLICES
@@ -139,6 +142,21 @@ def drive(
     return result
 
 
+def lane_commands(
+    act: Callable[[dict[str, np.ndarray]], np.ndarray], aids: AidsConfig, fields: Iterable[str]
+) -> Callable[[np.ndarray], protocol.Command]:
+    """The SCR command for a raw sensor vector: ``act`` (the named ``fields`` as float32 NumPy arrays, as under
+    ``("scr", NAME)`` on every other path, to the 2-dim action) through ``aids`` (NumPy throughout)."""
+    names = sorted(set(fields) | set(AIDS_FIELDS))
+
+    def command(flat: np.ndarray) -> protocol.Command:
+        values = flat.astype(np.float32)
+        scr = {name: values[_F[name]] for name in names}
+        return commands_from(aids_command(act(scr), scr, aids), 1)[0]
+
+    return command
+
+
 def env_steps(env: EnvBase, policy: Callable[[TensorDictBase], TensorDictBase]) -> Iterator[Step]:
     """Reset ``env`` (unbatched) and step it with ``policy`` for as long as the consumer reads."""
     td = env.reset()
@@ -151,7 +169,7 @@ def env_steps(env: EnvBase, policy: Callable[[TensorDictBase], TensorDictBase]) 
             lap_time=_decimal(nxt.get(LAP_TIME)), reason=EndReason(nxt.get(END_REASON).item()),
             stale=nxt.get(STALE_TICKS).item(), data=td,
         )  # fmt: skip
-        td = step_mdp(td)
+        td = advance(td)
 
 
 def _decimal(value) -> float:

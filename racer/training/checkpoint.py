@@ -209,7 +209,7 @@ def _verify(folder: Path, only: tuple[str, ...] | None) -> tuple[str | None, boo
 def save_best_policy(run_dir: Path, loss: nn.Module, lap_time: float, env_steps: int) -> Path:
     """Write the actor's parameters of ``loss`` to ``run_dir/best_policy.pt`` atomically; returns the path."""
     path = Path(run_dir) / BEST_POLICY
-    actor = loss.actor_network_params.data.flatten_keys(".").to_dict()
+    actor = loss.actor_network_params.data.cpu().flatten_keys(".").to_dict()
     with atomic_path(path) as tmp:
         torch.save({"actor": actor, "lap_time": lap_time, "env_steps": env_steps}, tmp)
     return path
@@ -230,12 +230,12 @@ def load_best_policy(run_dir: Path) -> TensorDictBase:
 
 
 def load_file(path: Path, hint: str = HINT):
-    """``torch.load(path, weights_only=True)``; a damaged or foreign file raises ValueError naming it and ``hint``
+    """``torch.load(path, map_location="cpu", weights_only=True)`` (a GPU run's files load anywhere); a damaged or foreign file raises ValueError naming it and ``hint``
     (never torch's own advice, which suggests the unsafe ``weights_only=False``)."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            loaded = torch.load(path, weights_only=True)
+            loaded = torch.load(path, map_location="cpu", weights_only=True)
         except (PermissionError, IsADirectoryError):
             raise
         except Exception as e:  # noqa: BLE001  (RuntimeError, UnpicklingError, EOFError, KeyError, OSError ...)
@@ -250,10 +250,12 @@ def load_file(path: Path, hint: str = HINT):
 
 
 def rng_state() -> dict:
-    """torch, numpy and Python random states, in types ``torch.load(weights_only=True)`` accepts."""
+    """torch (CPU, and each CUDA device once CUDA is in use), numpy and Python random states, in types
+    ``torch.load(weights_only=True)`` accepts."""
     _, keys, pos, has_gauss, cached = np.random.get_state()
     return {
         "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else [],
         "numpy": {"keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos), "has_gauss": int(has_gauss),
                   "cached": float(cached)},  # fmt: skip
         "python": random.getstate(),
@@ -263,6 +265,8 @@ def rng_state() -> dict:
 def set_rng_state(state: dict) -> None:
     """Restore the random states :func:`rng_state` returned."""
     torch.set_rng_state(state["torch"])
+    if state.get("cuda"):
+        torch.cuda.set_rng_state_all(state["cuda"])
     n = state["numpy"]
     np.random.set_state(("MT19937", n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached"]))
     version, internal, gauss = state["python"]

@@ -35,11 +35,11 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
-from torchrl.envs.utils import step_mdp
 from tqdm import tqdm
 
 from racer.atomic import atomic_dir, verify_dir, write_text
 from racer.envs import TorcsEnv
+from racer.envs.step import advance
 from racer.evaluation.laps import LapResult, drive, env_steps
 from racer.keys import ACTION, DONE, LEARNER_ACTION, NEXT, OBSERVATION
 from racer.losses import DAggerLoss, critical_states
@@ -92,7 +92,7 @@ class ImitationTrainer:
             labels.append(label)
             mine.append(own)
             td = self.env.step(td.set(ACTION, executed))
-            td = self.env.reset() if td[NEXT, DONE].item() else step_mdp(td)
+            td = self.env.reset() if td[NEXT, DONE].item() else advance(td)
         return TensorDict(
             observation=torch.stack(obs), action=torch.stack(labels), learner_action=torch.stack(mine),
             batch_size=[steps],

@@ -6,7 +6,10 @@ Schedules (``collector.schedule``):
                      gradient steps per collected step while it is parked
                      (seed 004, section 4.3, item 5).
 The actor, loss, optimisers and replay buffer come from
-:mod:`racer.training.builders`. Transitions go to the buffer, on memmap
+:mod:`racer.training.builders`; they live on ``device`` (the env and the
+buffer's storage on the CPU; the actor acts through
+:class:`racer.training.device.OnDevice`), and the gradient steps run on
+``collector.update_threads`` torch threads. Transitions go to the buffer, on memmap
 storage in the run folder's ``replay/``; it keeps ``KEEP`` of each step. A
 checkpoint (:mod:`racer.training.checkpoint`: networks, optimisers, buffer,
 counters, random states) is written atomically every ``checkpoint_every`` steps
@@ -25,13 +28,15 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import TransformedEnv
-from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
 from racer.envs import TorcsEnv
+from racer.envs.step import advance
 from racer.evaluation.laps import drive, env_steps
 from racer.keys import ACTION, DONE, END_REASON, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
 from racer.losses import soft_update
+from racer.training.device import OnDevice
 from racer.training.checkpoint import load_checkpoint, load_replay, save_best_policy, save_checkpoint
 from racer.training.builders import build_actor_and_loss, demo_observations, make_optimisers, make_replay_buffer
 from racer.training.logging import MetricsLogger
@@ -56,10 +61,16 @@ class OffPolicyTrainer:
         self.env = TransformedEnv(TorcsEnv(s.env), build_transforms(s.transforms))
         self.env.transform.train()
         obs_dim = SIZES[s.transforms.stage]
+        self.device = torch.device(s.device)
         self.actor, self.loss = build_actor_and_loss(s)
+        self.loss.to(self.device)  # the actor's parameters too: the loss shares them
+        self.policy = OnDevice(self.actor, self.device)
         self.updater = soft_update(self.loss, s.loss.tau)
         self.optimisers = make_optimisers(self.loss, s.loss.lr, s.loss.fixed_alpha, fused=s.loss.compile)
-        self.learner = SACUpdate(self.loss, self.optimisers, self.updater, s.replay.batch_size, compile=s.loss.compile)
+        self.learner = SACUpdate(
+            self.loss, self.optimisers, self.updater, s.replay.batch_size, device=self.device, compile=s.loss.compile
+        )
+        self.update_threads = s.collector.gradient_threads(s.threads)
         self.demo = demo_observations(s.demo, obs_dim) if s.loss.name == "residual_sac" else None
         self.buffer = self._new_buffer()
         self.counters = {"env_steps": 0, "updates": 0, "episodes": 0}
@@ -81,11 +92,20 @@ class OffPolicyTrainer:
     def update(self, n: int) -> TensorDictBase | None:
         """``n`` gradient steps (:class:`racer.training.update.SACUpdate`); the last step's loss outputs, still tensors."""
         out = None
-        if self.demo is not None and n > 0:
+        if n < 1:
+            return out
+        if self.demo is not None:
             self.loss.set_step(self.counters["env_steps"])
-        for _ in range(n):
-            out = self.learner(self.buffer, self.demo)
-            self.counters["updates"] += 1
+        threads = torch.get_num_threads()
+        if threads != self.update_threads:
+            torch.set_num_threads(self.update_threads)
+        try:
+            for _ in range(n):
+                out = self.learner(self.buffer, self.demo)
+                self.counters["updates"] += 1
+        finally:
+            if threads != self.update_threads:
+                torch.set_num_threads(threads)
         return out
 
     # -- the loop ------------------------------------------------------------
@@ -95,7 +115,7 @@ class OffPolicyTrainer:
         if self.s.loss.name == "sac" and self.counters["env_steps"] < self.s.collector.warmup_steps:
             return td.set(ACTION, torch.rand(2) * 2 - 1)
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-            return self.actor(td)
+            return self.policy(td)
 
     def run(self) -> dict:
         s, c = self.s, self.counters
@@ -133,7 +153,7 @@ class OffPolicyTrainer:
                     episode_return, episode_steps = 0.0, 0
                     td = self.env.reset()
                 else:
-                    td = step_mdp(td)
+                    td = advance(td)
                 if out is not None and c["env_steps"] % s.logger.log_every == 0:
                     self.logger.losses(c, out, self.q_mean())
                 if s.checkpoint_every and c["env_steps"] % s.checkpoint_every == 0:
@@ -157,7 +177,7 @@ class OffPolicyTrainer:
     @torch.no_grad()
     def q_mean(self) -> float:
         """Mean of the first critic over a fresh batch (for the logs)."""
-        batch = self.buffer.sample().select(OBSERVATION, ACTION)
+        batch = self.buffer.sample().select(OBSERVATION, ACTION).to(self.device)
         with self.loss.qvalue_network_params[0].to_module(self.loss.qvalue_network):
             return self.loss.qvalue_network(batch)["state_action_value"].mean().item()
 
@@ -166,7 +186,7 @@ class OffPolicyTrainer:
         self.env.transform.eval()
         try:
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-                return drive(env_steps(self.env, self.actor), laps=1, max_ticks=self.s.eval_max_ticks).first_lap
+                return drive(env_steps(self.env, self.policy), laps=1, max_ticks=self.s.eval_max_ticks).first_lap
         finally:
             self.env.transform.train()
 

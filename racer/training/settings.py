@@ -11,6 +11,7 @@ residual base's files checked.
 
 from __future__ import annotations
 
+import os
 from dataclasses import MISSING, asdict, dataclass, field, fields, make_dataclass
 from pathlib import Path
 from typing import Any, Optional, get_type_hints
@@ -160,11 +161,20 @@ LOSSES = {
 class CollectorConfig:
     """``collector``: ``per_step`` (``utd`` gradient steps after every env step) or ``between_episodes``
     (``utd`` per collected step while the car is parked); ``warmup_steps`` before learning (sac: uniform
-    random actions; residual_sac: its untrained residual)."""
+    random actions; residual_sac: its untrained residual). ``update_threads``: torch intra-op threads of the
+    gradient steps (None: the run's ``threads``; 0: every CPU this process may use). The between_episodes
+    option sets 0: the car is parked while the steps run, so the core TORCS drives on is free."""
 
     schedule: str = "per_step"
     warmup_steps: int = 10_000
     utd: int = 1
+    update_threads: Optional[int] = None
+
+    def gradient_threads(self, threads: int) -> int:
+        """The intra-op thread count of the gradient steps, for a run of ``threads`` threads."""
+        if self.update_threads is None:
+            return threads
+        return self.update_threads or len(os.sched_getaffinity(0))
 
 
 @dataclass
@@ -207,6 +217,10 @@ class TrainConfig:
         total_steps: environment steps of the run.
         threads: torch intra-op threads (1: a per-step policy call never waits for a
             second thread on a core that TORCS or another job holds).
+        device: sac / residual_sac: the learner's torch device (``cpu``, ``cuda``,
+            ``cuda:N``): networks, optimisers and every batch live there; the
+            env stays on the CPU, each step's observation goes to the device and
+            the action comes back.
         resume: a run folder to continue from its last checkpoint.
         checkpoint_every: env steps between checkpoints (0: only at the end).
         eval_every: a deterministic evaluation lap at the first episode end after
@@ -227,6 +241,7 @@ class TrainConfig:
     total_steps: int = 100_000
     seed: int = 0
     threads: int = 1
+    device: str = "cpu"
     resume: Optional[str] = None
     checkpoint_every: int = 5000
     eval_every: int = 0
@@ -255,6 +270,8 @@ class RunSettings:
     checkpoint_every: int
     eval_every: int
     eval_max_ticks: int
+    threads: int = 1
+    device: str = "cpu"
     teacher_params: Path | None = None
     base: Path | None = None
     demo: Path | None = None
@@ -273,6 +290,13 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         raise ValueError(f"total_steps={cfg.total_steps}: give a positive number of environment steps")
     if cfg.collector.schedule not in SCHEDULES:
         raise ValueError(f"collector.schedule={cfg.collector.schedule!r}: choose one of {SCHEDULES}")
+    if cfg.collector.update_threads is not None and cfg.collector.update_threads < 0:
+        raise ValueError(
+            f"collector.update_threads={cfg.collector.update_threads}: give null (the run's threads), 0 (every CPU) "
+            "or a thread count"
+        )
+    if cfg.threads < 1:
+        raise ValueError(f"threads={cfg.threads}: give a positive number of torch intra-op threads")
     env = env_config(cfg.env, cfg.race)
     aids, base, demo, params = None, None, None, None
     if loss.name in IMITATION:
@@ -289,8 +313,30 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
     return RunSettings(
         env=env, transforms=cfg.transforms.resolve(aids), model=cfg.model, loss=loss, collector=cfg.collector,
         replay=cfg.replay, logger=cfg.logger, total_steps=cfg.total_steps, checkpoint_every=cfg.checkpoint_every,
-        eval_every=cfg.eval_every, eval_max_ticks=cfg.eval_max_ticks, teacher_params=params, base=base, demo=demo,
+        eval_every=cfg.eval_every, eval_max_ticks=cfg.eval_max_ticks, threads=cfg.threads, device=learner_device(cfg.device),
+        teacher_params=params, base=base, demo=demo,
     )  # fmt: skip
+
+
+def learner_device(device: str) -> str:
+    """``device`` checked: a torch device of type cpu or cuda that this machine has."""
+    import torch
+
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"device={device!r} is not a torch device; use cpu, cuda or cuda:N") from None
+    if parsed.type not in ("cpu", "cuda"):
+        raise ValueError(f"device={device!r}: the learner runs on cpu or cuda")
+    if parsed.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(
+                f"device={device!r}: torch {torch.__version__} sees no CUDA device (torch.cuda.is_available() is "
+                "False); use device=cpu, or a CUDA build of torch on a machine with a GPU"
+            )
+        if parsed.index is not None and parsed.index >= torch.cuda.device_count():
+            raise ValueError(f"device={device!r}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    return str(parsed)
 
 
 def _base_files(base: str | None, demo: str | None) -> tuple[Path, Path]:
@@ -331,7 +377,7 @@ def train_config_from(raw, source) -> TrainConfig:
 
 
 #: What may change when a run is resumed: its length, where it runs, how it logs.
-RESUME_OVERRIDES = ("resume", "total_steps", "env.port", "threads", "logger.")
+RESUME_OVERRIDES = ("resume", "total_steps", "env.port", "threads", "device", "collector.update_threads", "logger.")
 
 
 def resume_config(run_dir: Path, overrides: list[str]):
@@ -348,7 +394,8 @@ def resume_config(run_dir: Path, overrides: list[str]):
     if refused:
         raise ValueError(
             f"resume={run_dir} continues that run with its own settings ({path}); {refused} cannot change on resume. "
-            f"Give only resume=RUN and, if needed, total_steps=N, env.port=P, threads=N or logger.*=..."
+            f"Give only resume=RUN and, if needed, total_steps=N, env.port=P, threads=N, device=D, "
+            "collector.update_threads=N or logger.*=..."
         )
     allowed = [o.lstrip("+") for o, k in keys.items() if k != "resume" and not k.startswith("hydra.")]
     raw = OmegaConf.merge(OmegaConf.load(path), OmegaConf.from_dotlist(allowed))
