@@ -14,7 +14,7 @@ import sys
 
 from racer.envs.torcs.paths import SETUP_HINT, torcs_paths
 
-PYTHON_PACKAGES = ("torch", "torchrl", "tensordict", "gymnasium", "hydra-core", "optuna", "wandb", "numpy")
+PYTHON_PACKAGES = ("torch", "torchrl", "tensordict", "gymnasium", "hydra-core", "optuna", "wandb", "numpy", "scipy")
 
 
 def _debian_version(package: str) -> str | None:

@@ -2,6 +2,7 @@
 
     python -m racer.evaluate                                  # the analytic teacher, defaults
     python -m racer.evaluate teacher.params=best.json race.laps=3
+    python -m racer.evaluate policy=planner race.track=wheel-1      # a warm-up lap models the track first (cached)
     python -m racer.evaluate policy=checkpoint checkpoint=runs/bc/student.pt
     python -m racer.evaluate policy=run run=outputs/train/2026-12-13_16-00-00    # a sac / residual_sac run
     python -m racer.evaluate race.track=alpine-1 transforms.aids.upshift_rpm=8200 transforms.aids.downshift_rpm=4500
@@ -29,7 +30,7 @@ from racer.keys import ACTION
 from racer.training.settings import env_config
 from racer.transforms import AidsConfig
 
-POLICIES = ("teacher", "checkpoint", "simple", "run")
+POLICIES = ("teacher", "planner", "checkpoint", "simple", "run")
 
 register()
 
@@ -51,8 +52,24 @@ class SimplePolicy:
         return td.set(ACTION, torch.cat([command["steer"], command["accel"] - command["brake"]], dim=-1))
 
 
-def make_policy(cfg: EvaluateConfig):
+def make_policy(cfg: EvaluateConfig, echo=print):
     """The policy named by ``cfg.policy`` (each brings its ``aids`` and observation ``stage``; None: any)."""
+    if cfg.policy == "planner":
+        from racer.teacher.planner import Planner, PlannerParams
+        from racer.track.cache import track_model
+
+        params = PlannerParams.load(cfg.planner.params) if cfg.planner.params else PlannerParams()
+        model, warmup = track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed, cfg.planner.rebuild)
+        if warmup is None:
+            echo(f"track model: {model.name} ({model.length:.1f} m), cached")
+        else:
+            echo(f"track model: {model.name} ({model.length:.1f} m) from a warm-up lap of {warmup.ticks} ticks: "
+                 f"{warmup.drive_s:.1f} s driving, {warmup.fit_s:.2f} s fitting; saved to {warmup.path}")  # fmt: skip
+        planner = Planner(model, params)
+        planner.warmup = None if warmup is None else {"ticks": warmup.ticks, "drive_s": warmup.drive_s,
+                                                      "fit_s": warmup.fit_s, "model": str(warmup.path)}  # fmt: skip
+        echo(f"planned lap (flying, on the model): {planner.planned_lap_time():.2f} s")
+        return planner
     if cfg.policy == "teacher":
         from racer.teacher import Teacher, TeacherParams
 
@@ -74,6 +91,13 @@ def make_policy(cfg: EvaluateConfig):
     raise ValueError(f"policy={cfg.policy!r}: choose one of {POLICIES}")
 
 
+def _planner_notes(policy) -> dict | None:
+    """The planner's warm-up (reported apart from the scored lap) and its planned lap time, for the summary."""
+    if not hasattr(policy, "planned_lap_time"):
+        return None
+    return {"warmup": policy.warmup, "planned_lap_time": policy.planned_lap_time(), "track_model": policy.model.name}
+
+
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
 @exit_on_error
 def main(dcfg: DictConfig) -> dict:
@@ -91,6 +115,7 @@ def main(dcfg: DictConfig) -> dict:
     summary = run_laps(
         policy, env, transforms, out_dir, laps=cfg.race.laps, telemetry_format=cfg.telemetry.format,
         plots=cfg.telemetry.plots, reference=Path(cfg.reference) if cfg.reference else None, label=label,
+        track=getattr(policy, "model", None), extra=_planner_notes(policy),
     )  # fmt: skip
     for lap in summary["laps"]:
         print(f"lap {lap['lap']}: {lap['time']:.3f} s, top speed {lap['top_speed']:.1f} km/h, "

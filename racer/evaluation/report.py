@@ -12,6 +12,8 @@ import bisect
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from racer.atomic import atomic_path
 
 
@@ -115,6 +117,35 @@ def plot_lap(rows: list[dict], out_dir: Path, title: str) -> list[Path]:
         a.grid(alpha=0.3)
     written.append(_save(fig, out_dir / "line.png"))
     return written
+
+
+def plot_map(rows: list[dict], model, out_dir: Path, title: str, reference: list[dict] | None = None) -> Path:
+    """map.png: the lap on the track map of ``model`` (a :class:`racer.track.TrackModel`: the axis and edges
+    from its curvature and width), each tick at its ``distFromStart`` and ``trackPos``, coloured by speed;
+    beside it the ``reference`` lap when given."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    laps = [(rows, title)] + ([(reference, "reference")] if reference else [])
+    fig, axes = plt.subplots(1, len(laps), figsize=(7 * len(laps), 6.5), squeeze=False)
+    x, y = model.centre_line()
+    theta = model.heading() + model.curvature * model.step / 2
+    nx, ny = -np.sin(theta), np.cos(theta)
+    speeds = [r["speedX"] for lap, _ in laps for r in lap]
+    for ax, (lap, name) in zip(axes[0], laps):
+        for side in (-1, 1):
+            ax.plot(x + side * nx * model.width / 2, y + side * ny * model.width / 2, color="grey", lw=0.6)
+        s = np.array([r["distFromStart"] for r in lap]) % model.length
+        half = model.width_at(s) / 2 * np.array([r["trackPos"] for r in lap])
+        cx, cy = np.interp(s, model.s, x, period=model.length), np.interp(s, model.s, y, period=model.length)
+        t = np.interp(s, model.s, np.unwrap(theta), period=model.length)
+        points = ax.scatter(cx - np.sin(t) * half, cy + np.cos(t) * half, c=[r["speedX"] for r in lap], s=2,
+                            cmap="viridis", vmin=min(speeds), vmax=max(speeds))  # fmt: skip
+        ax.set(title=f"{name}: line coloured by speed", aspect="equal", xlabel="x (m)", ylabel="y (m)")
+    fig.colorbar(points, ax=axes[0].tolist(), label="speed (km/h)")
+    return _save(fig, Path(out_dir) / "map.png")
 
 
 def _save(fig, path: Path) -> Path:

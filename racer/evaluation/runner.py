@@ -27,7 +27,7 @@ from torchrl.envs import TransformedEnv
 from racer.atomic import write_json, write_text
 from racer.envs import TorcsEnv, TorcsEnvConfig
 from racer.evaluation.laps import LapResult, Step, drive, env_steps
-from racer.evaluation.report import corner_table, find_corners, plot_lap
+from racer.evaluation.report import corner_table, find_corners, plot_lap, plot_map
 from racer.evaluation.telemetry import TelemetryRecorder, read_rows, write_rows
 from racer.transforms import TransformsConfig, build_transforms
 
@@ -45,11 +45,14 @@ def run_laps(
     reference: Path | None = None,
     label: str = "policy",
     echo: Callable[[str], None] = print,
+    track=None,
+    extra: dict | None = None,
 ) -> dict:
     """Drive ``laps`` laps from a standing start and write the run's files; returns the summary.
 
     The attempt ends at its laps or at the env's end predicates (``env_config.termination``,
-    whose ``max_ticks`` is the tick limit)."""
+    whose ``max_ticks`` is the tick limit). With ``track`` (a :class:`racer.track.TrackModel`) the lap is also
+    drawn on the track map (``map.png``); ``extra`` entries are added to the summary."""
     if telemetry_format not in ("parquet", "csv"):
         raise ValueError(f"telemetry format {telemetry_format!r}: use 'parquet' or 'csv'")
     env = TransformedEnv(TorcsEnv(env_config), build_transforms(transforms))
@@ -73,8 +76,12 @@ def run_laps(
         env.close()
     if result.stale_ticks:
         echo(_stale_note(result.stale_ticks, env_config.timeout_us))
-    return _write(recorder, result, Path(out_dir), env_config, transforms, track_length, telemetry_format, plots,
-                  reference, label)  # fmt: skip
+    summary = _write(recorder, result, Path(out_dir), env_config, transforms, track_length, telemetry_format, plots,
+                     reference, label, track)  # fmt: skip
+    if extra:
+        summary.update(extra)
+        write_json(Path(out_dir) / "summary.json", summary)
+    return summary
 
 
 def _stale_note(stale: int, timeout_us: int) -> str:
@@ -92,7 +99,8 @@ def _stale_note(stale: int, timeout_us: int) -> str:
     )
 
 
-def _write(recorder, result: LapResult, out_dir, env_config, transforms, track_length, fmt, plots, reference, label) -> dict:
+def _write(recorder, result: LapResult, out_dir, env_config, transforms, track_length, fmt, plots, reference, label,
+           track) -> dict:  # fmt: skip
     done = recorder.laps()
     telemetry = write_rows(out_dir / f"telemetry.{fmt}", recorder.rows)
     first = recorder.lap_rows(done[0]) if done else recorder.rows
@@ -100,6 +108,8 @@ def _write(recorder, result: LapResult, out_dir, env_config, transforms, track_l
     corners = find_corners(first, ref_rows)
     write_text(out_dir / "corners.txt", corner_table(corners) + "\n")
     pictures = plot_lap(first, out_dir, label) if plots else []
+    if plots and track is not None:
+        pictures.append(plot_map(first, track, out_dir, label, ref_rows))
     summary = {
         "policy": label,
         "outcome": result.outcome,

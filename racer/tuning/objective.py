@@ -19,16 +19,13 @@ import numpy as np
 
 from racer.envs import RaceConfig, TerminationConfig, TorcsEnvConfig
 from racer.envs.torcs import protocol
-from racer.envs.torcs_env import commands_from
 from racer.envs.torcs_lane import TorcsLane
-from racer.evaluation.laps import LapResult, attempt_race, drive, lane_steps
+from racer.evaluation.laps import LapResult, attempt_race, drive, lane_commands, lane_steps
 from racer.teacher import Teacher, TeacherParams
 from racer.teacher.controller import FIELDS as TEACHER_FIELDS
-from racer.transforms.aids import AIDS_FIELDS, AidsConfig, aids_command
+from racer.transforms.aids import AidsConfig
 
 FAILURE = 1000.0
-_SLICES = protocol.SENSOR_SLICES
-_FIELDS = sorted(set(TEACHER_FIELDS) | set(AIDS_FIELDS))
 SCORES = ("best", "first")
 
 
@@ -73,13 +70,7 @@ def score(result: LapResult, how: str) -> float:
 
 def teacher_commands(teacher: Teacher, aids: AidsConfig, lane: TorcsLane) -> Callable[[np.ndarray], protocol.Command]:
     """The teacher through ``aids`` as a function of the lane's raw sensor vector (NumPy throughout)."""
-
-    def act(flat: np.ndarray) -> protocol.Command:
-        values = flat.astype(np.float32)  # float32, as under ("scr", NAME) on every other path
-        scr = {name: values[_SLICES[name]] for name in _FIELDS}
-        return commands_from(aids_command(teacher.act(scr, lane.track_length), scr, aids), 1)[0]
-
-    return act
+    return lane_commands(lambda scr: teacher.act(scr, lane.track_length), aids, TEACHER_FIELDS)
 
 
 def run_trial(params: TeacherParams, port: int, cond: TrialConditions) -> LapResult:

@@ -1,0 +1,176 @@
+"""The planning teacher: a racing line and a speed profile planned on a track model, followed by a tracking
+controller through the same driving aids as every policy.
+
+    model = TrackModel.load(path)                 # or fit_track_model(drive_warmup(lane), name)
+    planner = Planner(model, PlannerParams())
+    action = planner.act(scr)                     # (steer, accel-brake) from raw SCR fields
+
+Plan (:mod:`racer.track.plan`): the minimum-curvature line within the width
+less ``margin`` (scaled by ``aggressiveness``), its curvature, and the speed
+profile of :class:`racer.track.plan.CarLimits` built from the parameters.
+
+Tracking, at the car's ``distFromStart`` s and speed v (m/s):
+
+- steering (Stanley): ``delta = angle + atan(dline/ds) + atan(k_lat * (line - d) / v)
+  + atan(wheelbase * kappa(s + v * lookahead))``, rad, over the steer lock; d is the
+  car's offset from the axis (``trackPos * width / 2``), ``line`` the planned one;
+- speed: the profile at ``s + v * lookahead``; throttle in proportion to the
+  shortfall, less ``corner_throttle_cut * |steer|`` (grip that steering uses),
+  brake in proportion to the excess beyond ``brake_margin``.
+
+Parameters are physical and few (:data:`PLANNER_SPACE`: default, low, high), in
+the flat JSON format of the teacher's parameter files.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+
+from racer.atomic import write_json
+from racer.keys import SCR
+from racer.track.model import TrackModel
+from racer.track.plan import CarLimits, line_curvature, racing_line, speed_profile
+from racer.transforms.aids import ACTION, AidsConfig, numpy_fields
+
+__all__ = ["FIELDS", "PLANNER_SPACE", "Planner", "PlannerParams"]
+
+#: every knob -> (default, low, high)
+PLANNER_SPACE: dict[str, tuple[float, float, float]] = {
+    "grip": (1.6, 0.8, 3.0),             # tyre friction coefficient
+    "downforce": (0.004, 0.0, 0.02),     # 1/m: extra normal acceleration per (m/s)^2
+    "accel": (12.0, 3.0, 30.0),          # m/s^2 of the engine at low speed
+    "top_speed": (300.0, 150.0, 340.0),  # km/h
+    "brake": (0.9, 0.3, 1.2),            # share of the grip used for braking
+    "margin": (1.5, 0.5, 5.0),           # m kept from each edge by the line
+    "aggressiveness": (1.0, 0.0, 1.0),   # 0: centre line, 1: minimum curvature
+    "lookahead": (0.15, 0.0, 1.0),       # s of travel ahead for the speed and the curvature
+    "k_lat": (1.5, 0.1, 10.0),           # Stanley gain on the lateral error, 1/s
+    "wheelbase": (2.6, 1.5, 4.0),        # m, for the curvature feed-forward
+    "steer_lock": (21.0, 10.0, 45.0),    # deg at full steering command
+    "throttle_gain": (0.5, 0.05, 3.0),   # throttle per m/s under the target
+    "brake_gain": (0.3, 0.02, 3.0),      # brake per m/s over the target plus the margin
+    "brake_margin": (0.5, 0.0, 5.0),     # m/s over the target before braking
+    "corner_throttle_cut": (0.0, 0.0, 1.0),  # throttle removed per unit of |steer| (the tyres' grip is shared)
+}
+FIELDS = ("speedX", "angle", "trackPos", "distFromStart")  # the raw fields the planner reads
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    """One point of :data:`PLANNER_SPACE`; the driving aids keep their defaults unless ``aids`` says otherwise."""
+
+    values: dict[str, float] = field(default_factory=lambda: {k: v[0] for k, v in PLANNER_SPACE.items()})
+    aids_overrides: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.values) - set(PLANNER_SPACE))
+        if unknown:
+            raise ValueError(f"unknown planner parameters {unknown}; known: {sorted(PLANNER_SPACE)}")
+        for name, value in self.values.items():
+            _, low, high = PLANNER_SPACE[name]
+            if not low <= value <= high:
+                raise ValueError(f"planner parameter {name}={value} is outside its bounds [{low}, {high}]")
+
+    def __getattr__(self, name: str) -> float:
+        try:
+            return {**{k: v[0] for k, v in PLANNER_SPACE.items()}, **self.__dict__["values"]}[name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def aids(self) -> AidsConfig:
+        return AidsConfig().with_overrides(**self.aids_overrides)
+
+    def car(self) -> CarLimits:
+        return CarLimits(grip=self.grip, downforce=self.downforce, accel=self.accel, top_speed=self.top_speed / 3.6,
+                         brake=self.brake)  # fmt: skip
+
+    @classmethod
+    def load(cls, path: str | Path) -> "PlannerParams":
+        """Read a flat JSON object of name -> value; unknown names or values out of bounds are an error."""
+        try:
+            data = json.loads(Path(path).read_text())
+        except FileNotFoundError:
+            raise FileNotFoundError(f"no planner parameter file at {path}") from None
+        try:
+            return cls({k: float(v) for k, v in data.items()})
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from None
+
+    def save(self, path: str | Path) -> None:
+        write_json(Path(path), dict(self.values))
+
+
+class Planner:
+    """The planning teacher on one track model; a policy ``td -> td`` writing ``"action"``, or :meth:`act` on
+    NumPy fields. Reads ``("scr", NAME)`` for :data:`FIELDS`.
+
+    Attributes:
+        offset: m, the planned line's offset from the axis at each model sample (positive left).
+        speed: m/s, the planned speed at each sample.
+        curvature: 1/m, the planned line's curvature at each sample.
+    """
+
+    stage = None  # reads raw fields only
+
+    def __init__(self, model: TrackModel, params: PlannerParams | None = None) -> None:
+        self.model, self.params = model, params or PlannerParams()
+        p = self.params
+        self.offset = racing_line(model, margin=p.margin, aggressiveness=p.aggressiveness)
+        self.curvature, steps = line_curvature(model, self.offset)
+        self.speed = speed_profile(self.curvature, steps, p.car())
+        self.slope = (np.roll(self.offset, -1) - np.roll(self.offset, 1)) / (2 * model.step)  # d offset / ds
+        self._lock = math.radians(p.steer_lock)
+        #: the warm-up that built ``model`` for this run (ticks, wall times, file), or None when it was cached
+        self.warmup: dict | None = None
+
+    @property
+    def aids(self) -> AidsConfig:
+        return self.params.aids()
+
+    def planned_lap_time(self) -> float:
+        """s, the profile's lap time along the line (no standing start)."""
+        _, steps = line_curvature(self.model, self.offset)
+        return float(np.sum(steps / self.speed))
+
+    def _at(self, table: np.ndarray, s: float) -> float:
+        m = self.model
+        x = (s % m.length) / m.step
+        i = int(x)
+        f = x - i
+        n = len(table)
+        return float(table[i % n] * (1 - f) + table[(i + 1) % n] * f)
+
+    def act(self, scr: Mapping[str, np.ndarray]) -> np.ndarray:
+        """(steer, accel-brake) float32 ``(2,)`` for one car's raw fields (NumPy arrays)."""
+        p = self.params
+        s = float(scr["distFromStart"][0])
+        v = max(float(scr["speedX"][0]) / 3.6, 0.0)
+        angle, pos = float(scr["angle"][0]), float(scr["trackPos"][0])
+        ahead = s + v * p.lookahead
+        d = pos * self._at(self.model.width, s) / 2
+        delta = (
+            angle
+            + math.atan(self._at(self.slope, s))
+            + math.atan(p.k_lat * (self._at(self.offset, s) - d) / max(v, 5.0))
+            + math.atan(p.wheelbase * self._at(self.curvature, ahead))
+        )
+        steer = min(max(delta / self._lock, -1.0), 1.0)
+        gap = self._at(self.speed, ahead) - v
+        if gap > 0:
+            ab = min(gap * p.throttle_gain, 1.0) * (1.0 - p.corner_throttle_cut * abs(steer))
+        else:
+            ab = -min(max(-gap - p.brake_margin, 0.0) * p.brake_gain, 1.0)
+        return np.array([steer, ab], dtype=np.float32)
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        if td.batch_dims:
+            raise ValueError(f"the planner drives one car; got a TensorDict of batch size {tuple(td.batch_size)}")
+        return td.set(ACTION, torch.from_numpy(self.act(numpy_fields(td.get(SCR), FIELDS))))

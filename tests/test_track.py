@@ -1,0 +1,125 @@
+"""The track model from SCR sensors against TORCS's own geometry, and the plans made on it.
+
+The warm-up lap and the planner's laps drive real TORCS; the ground truth is the track's XML segment list
+(``tests/track_truth.py``), which racer itself never reads.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from racer.envs import RaceConfig, TerminationConfig, TorcsEnvConfig
+from racer.envs.torcs.paths import torcs_paths
+from racer.envs.torcs_lane import TorcsLane
+from racer.evaluation.laps import attempt_race, drive, lane_commands, lane_steps
+from racer.teacher.planner import FIELDS, PLANNER_SPACE, Planner, PlannerParams
+from racer.track import CarLimits, TrackModel, racing_line, speed_profile, track_model
+from racer.track.plan import G, line_curvature
+from track_truth import curvature_profile
+
+
+def circle_model(radius=100.0, width=12.0, step=2.0) -> TrackModel:
+    n = int(round(2 * math.pi * radius / step))
+    length = n * step
+    return TrackModel("test/circle", length, step, np.full(n, 2 * math.pi / length), np.full(n, width))
+
+
+def oval_model(straight=300.0, radius=60.0, width=12.0, step=2.0) -> TrackModel:
+    """Two straights joined by two half circles, turning left."""
+    arc = math.pi * radius
+    pieces = [(straight, 0.0), (arc, 1 / radius), (straight, 0.0), (arc, 1 / radius)]
+    length = sum(p[0] for p in pieces)
+    n = int(round(length / step))
+    s = np.arange(n) * (length / n)
+    kappa = np.zeros(n)
+    start = 0.0
+    for lg, k in pieces:
+        kappa[(s >= start) & (s < start + lg)] = k
+        start += lg
+    return TrackModel("test/oval", length, length / n, kappa, np.full(n, width))
+
+
+def test_speed_profile_on_a_circle_is_the_grip_limit_and_on_an_oval_respects_accel_and_braking():
+    car = CarLimits(grip=1.5, downforce=0.002, accel=10.0, top_speed=80.0, brake=0.8)
+    circle = circle_model()
+    v = speed_profile(circle.curvature, circle.step, car)
+    k = circle.curvature[0]
+    assert v == pytest.approx(np.full_like(v, math.sqrt(car.grip * G / (k - car.grip * car.downforce))))
+    oval = oval_model()
+    v = speed_profile(oval.curvature, oval.step, car)
+    dv2 = np.diff(np.concatenate([v, v[:1]]) ** 2)
+    assert v.max() <= car.top_speed + 1e-9 and v.min() > 10
+    assert dv2.max() <= 2 * car.accel * oval.step + 1e-6  # never more than the engine gives
+    assert -dv2.min() <= 2 * car.brake * car.grip * (G + car.downforce * v.max() ** 2) * oval.step + 1e-6
+    assert v[np.argmax(oval.s > 290)] < v[np.argmax(oval.s > 150)]  # braking before the bend
+
+
+def test_racing_line_stays_inside_and_straightens_the_bends():
+    oval = oval_model()
+    line = racing_line(oval, margin=1.0)
+    assert np.abs(line).max() <= oval.width[0] / 2 - 1.0 + 1e-6
+    k_line, steps = line_curvature(oval, line)
+    k_axis, axis_steps = line_curvature(oval, np.zeros_like(line))
+    assert np.sum(k_line**2 * steps) < 0.9 * np.sum(k_axis**2 * axis_steps)
+    bend = np.argmax(oval.s > 300 + math.pi * 60 / 2)  # the first bend's apex: the line runs inside (left)
+    assert line[bend] > 3.0
+    assert np.all(racing_line(oval, aggressiveness=0.0) == 0.0)
+
+
+def test_model_file_round_trip_and_damage(tmp_path):
+    model = oval_model()
+    path = model.save(tmp_path / "oval.json")
+    back = TrackModel.load(path)
+    assert back.length == model.length and np.array_equal(back.curvature, model.curvature)
+    x, y = back.centre_line()
+    assert len(x) == len(model.curvature) and abs(x[0]) < 1e-9
+    data = json.loads(path.read_text())
+    data["width"] = data["width"][:-3]
+    path.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match="not a track model of this version"):
+        TrackModel.load(path)
+    path.write_text("{")
+    with pytest.raises(ValueError, match="not a racer track model"):
+        TrackModel.load(path)
+
+
+def test_planner_parameters_are_checked(tmp_path):
+    with pytest.raises(ValueError, match="outside its bounds"):
+        PlannerParams({"grip": 9.0})
+    with pytest.raises(ValueError, match="unknown planner parameters"):
+        PlannerParams({"gripp": 1.0})
+    path = tmp_path / "p.json"
+    PlannerParams({"grip": 1.2}).save(path)
+    assert PlannerParams.load(path).grip == 1.2 and set(PLANNER_SPACE) >= set(json.loads(path.read_text()))
+
+
+@pytest.mark.torcs
+def test_warmup_lap_models_the_track_and_the_planner_laps_it_cleanly(tmp_path, port):
+    """corkscrew: the model's length is TORCS's, its curvature follows the XML's segments (correlation >= 0.9,
+    one full turn), and the planner with its default parameters laps the track with no damage and no time off
+    it (82.11 s here; the hand-set teacher 96.83 s)."""
+    race = RaceConfig(track="corkscrew")
+    model, warmup = track_model(race, port, cache=tmp_path)
+    assert warmup is not None and warmup.path.is_file()
+    again, none = track_model(race, port, cache=tmp_path)
+    assert none is None and np.array_equal(again.curvature, model.curvature)  # cached
+    _, kappa, length = curvature_profile(torcs_paths().datadir / "tracks/road/corkscrew/corkscrew.xml", step=model.step)
+    assert model.length == pytest.approx(length, abs=0.5)
+    truth = np.convolve(np.concatenate([kappa[-5:], kappa, kappa[:5]]), np.ones(5) / 5, "same")[5:-5]
+    n = min(len(truth), len(model.curvature))
+    assert np.corrcoef(model.curvature[:n], truth[:n])[0, 1] >= 0.9
+    assert abs(model.curvature.sum() * model.step) == pytest.approx(2 * math.pi, rel=1e-6)
+    assert np.median(model.width) == pytest.approx(12.0, abs=0.5)  # corkscrew's main track is 12 m wide
+
+    planner = Planner(model)
+    env = TorcsEnvConfig(race=attempt_race(RaceConfig(track="corkscrew")), port=port,
+                         termination=TerminationConfig.clean_laps(max_ticks=8000))  # fmt: skip
+    lane = TorcsLane(env, port)
+    try:
+        result = drive(lane_steps(lane, lane_commands(planner.act, planner.aids, FIELDS)), laps=1)
+    finally:
+        lane.close()
+    assert result.complete and result.damage == 0, result
+    assert result.first_lap < 90.0
