@@ -9,8 +9,9 @@ Both variants race the shipped teacher (``conf/teacher/hillclimb.json``) for a
 (``TransformedEnv(TorcsEnv, DrivingAids)``, one ``env.step`` per tick). Each
 round runs ``--trials`` trials of one variant on ``--workers`` processes (each
 with its own TORCS instance), then the other, alternating which goes first, so
-both share the machine's noise. Reported: lap times of each (they must
-agree) and trials per hour.
+both share the machine's noise. The clock of a round starts once its workers
+have imported racer (a racer.tune run's workers do that once, not once a
+trial). Reported: lap times of each (they must agree) and trials per hour.
 """
 
 from __future__ import annotations
@@ -40,20 +41,27 @@ def env_trial(params: TeacherParams, port: int, cond: TrialConditions) -> LapRes
         env.close()
 
 
-def worker(variant: str, port: int, n: int, laps: int, out) -> None:
+def worker(variant: str, port: int, n: int, laps: int, out, go) -> None:
     trial = run_trial if variant == "lane" else env_trial
     params, cond = TeacherParams.load(PARAMS), TrialConditions(race=RaceConfig(laps=laps))
+    out.put("ready")  # imports done: racer.tune's workers pay them once a run, not once a trial
+    go.wait()
     out.put([trial(params, port, cond).laps for _ in range(n)])
 
 
 def measure(variant: str, trials: int, workers: int, laps: int, port: int) -> tuple[float, list]:
+    """Trials per hour of ``workers`` long-lived processes: the clock starts once every worker has imported
+    racer (as a racer.tune run's workers do once) and stops when the last trial ends."""
     ctx = mp.get_context("spawn")
-    q = ctx.Queue()
+    q, go = ctx.Queue(), ctx.Event()
     share = [trials // workers + (i < trials % workers) for i in range(workers)]
-    procs = [ctx.Process(target=worker, args=(variant, port + i, share[i], laps, q)) for i in range(workers)]
-    t0 = time.monotonic()
+    procs = [ctx.Process(target=worker, args=(variant, port + i, share[i], laps, q, go)) for i in range(workers)]
     for p in procs:
         p.start()
+    for _ in procs:
+        assert q.get() == "ready"
+    t0 = time.monotonic()
+    go.set()
     results = [q.get() for _ in procs]
     for p in procs:
         p.join()

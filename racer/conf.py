@@ -109,9 +109,15 @@ class TrialNode:
 
 @dataclass
 class TuneConfig:
-    """``python -m racer.tune``: the Optuna search of the teacher's parameters (see ``racer.tune``)."""
+    """``python -m racer.tune``: the Optuna search of a controller's parameters (see ``racer.tune``).
 
-    study: str = "racer-teacher"
+    ``controller``: teacher | planner; ``study``: the study's name (None: ``racer-CONTROLLER``);
+    ``tracks``: race ``race`` on each (empty: on ``race.track``); ``track_cache``: the planner's track
+    models (None: ~/.cache/racer/tracks, built by a warm-up lap when missing); ``export``: the best point's file
+    (None: ``outputs/tune/best_CONTROLLER.json``)."""
+
+    controller: str = "teacher"
+    study: Optional[str] = None
     storage: str = "sqlite:///outputs/tune/teacher.db"
     n_trials: int = 100
     workers: Optional[int] = None
@@ -119,8 +125,10 @@ class TuneConfig:
     seed: int = 0
     start: Optional[str] = None
     heartbeat: HeartbeatNode = field(default_factory=HeartbeatNode)
-    export: str = "outputs/tune/best_teacher.json"
+    export: Optional[str] = None
     race: RaceConfig = field(default_factory=lambda: RaceConfig(laps=3))
+    tracks: list[str] = field(default_factory=list)
+    track_cache: Optional[str] = None
     trial: TrialNode = field(default_factory=TrialNode)
 
 

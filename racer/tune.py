@@ -1,16 +1,18 @@
-"""``python -m racer.tune``: search the teacher's parameters with Optuna (Hydra).
+"""``python -m racer.tune``: search the teacher's (or the planner's) parameters with Optuna (Hydra).
 
     python -m racer.tune n_trials=200
+    python -m racer.tune controller=planner 'tracks=[corkscrew,alpine-1,street-1]' race.laps=1 trial.score=first
     python -m racer.tune storage=postgresql://racer@db/racer workers=10
     python -m racer.tune trial.score=first race.laps=1
     python -m racer.tune start=conf/teacher/hillclimb.json      # a new study's first trial
     optuna-dashboard sqlite:///outputs/tune/teacher.db
 
-Each worker races the teacher on its own TORCS instance and port; failed laps
-score as failures; the study lives in ``storage`` and resumes. At the end the
-best parameters are written to ``export`` (``python -m racer.evaluate
-teacher.params=FILE`` and ``python -m racer.train +exp=dagger teacher_params=FILE``
-read it) and the trials per hour are printed.
+Each worker races the controller on its own TORCS instance and port; failed laps
+score as failures; the study lives in ``storage`` and resumes. A trial over
+several ``tracks`` scores the mean seconds per kilometre of their laps. At the
+end the best parameters are written to ``export`` (``python -m racer.evaluate
+teacher.params=FILE`` / ``planner.params=FILE`` and ``python -m racer.train
++exp=dagger teacher_params=FILE`` read it) and the trials per hour are printed.
 """
 
 from __future__ import annotations
@@ -23,8 +25,9 @@ from omegaconf import DictConfig
 
 from racer.conf import TuneConfig, register, to_object
 from racer.errors import exit_on_error
-from racer.teacher import TeacherParams
-from racer.tuning.objective import TrialConditions
+from racer.atomic import write_json
+from racer.envs.torcs.paths import torcs_paths
+from racer.tuning.objective import TrialConditions, searches
 from racer.tuning.study import run_study
 
 register()
@@ -34,18 +37,25 @@ register()
 @exit_on_error
 def main(dcfg: DictConfig) -> dict:
     cfg: TuneConfig = to_object(dcfg)
-    cond = TrialConditions(race=cfg.race, score=cfg.trial.score, max_ticks=cfg.trial.max_ticks)
+    search = searches().get(cfg.controller)
+    if search is None:
+        raise ValueError(f"controller={cfg.controller!r}: choose one of {sorted(searches())}")
+    cond = TrialConditions(race=cfg.race, score=cfg.trial.score, max_ticks=cfg.trial.max_ticks, tracks=tuple(cfg.tracks),
+                            track_cache=cfg.track_cache)  # fmt: skip
+    for race in cond.races():
+        race.validate(torcs_paths())  # a misspelt track fails here, not in every worker
     workers = cfg.workers or os.cpu_count() or 1
     if cfg.n_trials < 1:
         raise ValueError(f"n_trials={cfg.n_trials}: ask for at least one trial")
     beat = (cfg.heartbeat.interval, cfg.heartbeat.grace)
-    start = TeacherParams.load(cfg.start) if cfg.start else None
-    study = run_study(cfg.storage, cfg.study, cfg.n_trials, workers, cfg.port, cond, cfg.seed, beat, start)
+    start = search.load(cfg.start) if cfg.start else None
+    name = cfg.study or f"racer-{cfg.controller}"
+    study = run_study(cfg.storage, name, cfg.n_trials, workers, cfg.port, cond, cfg.seed, beat, start,
+                      controller=cfg.controller)  # fmt: skip
     best = study.best_trial
-    params = TeacherParams.from_flat(best.params)
-    params.save(Path(cfg.export))
-    laps = best.user_attrs.get("laps", [])
-    print(f"best trial {best.number}: score {best.value:.3f} (laps {[round(x, 3) for x in laps]}) -> {cfg.export}")
+    export = Path(cfg.export or f"outputs/tune/best_{cfg.controller}.json")
+    write_json(export, search.to_flat(search.from_flat(best.params)))
+    print(f"best trial {best.number}: score {best.value:.3f} (laps {best.user_attrs.get('laps')}) -> {export}")
     return {"best": best.value, "trials": len(study.trials)}
 
 

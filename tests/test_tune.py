@@ -178,3 +178,24 @@ def test_trial_of_a_killed_worker_fails_and_runs_again_in_the_same_run(tmp_path,
     complete = [t for t in trials if t.state == optuna.trial.TrialState.COMPLETE]
     assert len(complete) == 2 and len(trials) == 3  # the killed trial, its retry, one more
     print(f"killed worker's run: {wall:.0f} s")
+
+
+def test_planner_study_over_two_tracks_scores_seconds_per_km_and_exports(tmp_path, port):
+    """controller=planner over corkscrew and street-1: each track modelled once (warm-up laps into the given
+    cache), the trial's score the mean s/km of its two standing-start laps, the best point exported as
+    planner parameters."""
+    from racer.teacher.planner import PLANNER_SPACE, PlannerParams
+
+    db, best, cache = tmp_path / "study.db", tmp_path / "best.json", tmp_path / "tracks"
+    args = [sys.executable, "-m", "racer.tune", "controller=planner", "tracks=[corkscrew,street-1]", f"track_cache={cache}",
+            f"storage=sqlite:///{db}", f"export={best}", f"port={port}", "workers=2", "race.laps=1", "trial.score=first",
+            "n_trials=2", f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
+    run = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    assert sorted(p.name for p in cache.iterdir()) == ["road-corkscrew.json", "road-street-1.json"]
+    trials = optuna.load_study(study_name="racer-planner", storage=f"sqlite:///{db}").trials
+    assert len(_finished(trials)) == len(trials) == 2
+    first = trials[0]  # the defaults: a clean lap of each track (82.11 s and 83.76 s here)
+    assert set(first.user_attrs["laps"]) == {"corkscrew", "street-1"} and all(first.user_attrs["laps"].values())
+    assert 15 < first.value < 30  # s per km: 3,608 m in about 82 s is 22.8 s/km
+    assert set(PlannerParams.load(best).values) == set(PLANNER_SPACE)

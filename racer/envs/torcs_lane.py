@@ -91,12 +91,14 @@ class TorcsLane:
     ``track_length`` (m) is the loaded track's centre-line length, known once
     TORCS has started (after the first :meth:`start_episode`). The lane holds
     the one copy of the previous tick's steering command (the reward's
-    steer-rate term reads it).
+    steer-rate term reads it). ``rewards=False`` skips the reward (each tick's
+    ``reward`` and ``terms`` are 0) for drivers that score laps only.
     """
 
-    def __init__(self, config: TorcsEnvConfig, port: int) -> None:
+    def __init__(self, config: TorcsEnvConfig, port: int, rewards: bool = True) -> None:
         self.config = config
         self.port = port
+        self.rewards = rewards
         self.instance = TorcsInstance(race=config.race, port=port, timeout_us=config.timeout_us, bind=config.bind)
         self.client: ScrClient | None = None
         self.tracker = TerminationTracker(config.termination)
@@ -183,7 +185,11 @@ class TorcsLane:
         if cur[_F["curLapTime"]][0] < prev[_F["curLapTime"]][0] and cur[_F["lastLapTime"]][0] > 0:
             lap_time = float(cur[_F["lastLapTime"]][0])
         steer = self._sent[2]
-        terms = tuple(reward_terms(_reward_view(cur), _reward_view(prev), steer, self._prev_steer, lap_time).values())
+        terms = (
+            tuple(reward_terms(_reward_view(cur), _reward_view(prev), steer, self._prev_steer, lap_time).values())
+            if self.rewards
+            else _NO_TERMS
+        )
         reason = self.tracker.update(
             cur[_F["trackPos"]][0], cur[_F["angle"]][0], cur[_F["damage"]][0], cur[_F["distRaced"]][0]
         )

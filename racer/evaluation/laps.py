@@ -78,6 +78,7 @@ class LapResult:
         stale_ticks: ticks simulated on a stale command, in all.
         damage: damage points at the last tick.
         top_speed: km/h, the highest speedX.
+        track_length: m, the track's length when the driver's caller knows it (None otherwise).
     """
 
     wanted: int
@@ -88,6 +89,7 @@ class LapResult:
     stale_ticks: int = 0
     damage: float = 0.0
     top_speed: float = 0.0
+    track_length: float | None = None
 
     @property
     def complete(self) -> bool:

@@ -12,8 +12,10 @@ search still prefers attempts that got further, and it never crashes the study.
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -38,15 +40,24 @@ class TrialConditions:
             damage factor 1: scoring conditions).
         score: ``"best"`` lap or the ``"first"`` (standing-start) lap.
         max_ticks: bail-out for a car that is slow but never stuck, ticks.
+        tracks: the trial races ``race`` on each of these tracks (same
+            category); empty: on ``race.track`` alone.
+        track_cache: the planner's track models (None: ~/.cache/racer/tracks).
     """
 
     race: RaceConfig = field(default_factory=lambda: RaceConfig(laps=3))
     score: str = "best"
     max_ticks: int = 20_000
+    tracks: tuple[str, ...] = ()
+    track_cache: str | None = None
 
     def __post_init__(self) -> None:
         if self.score not in SCORES:
             raise ValueError(f"trial.score={self.score!r}: choose one of {SCORES}")
+
+    def races(self) -> list[RaceConfig]:
+        """The trial's races: ``race`` on each of ``tracks`` (or on its own track)."""
+        return [replace(self.race, track=t) for t in self.tracks] if self.tracks else [self.race]
 
     @property
     def scored_laps(self) -> int:
@@ -68,13 +79,23 @@ def score(result: LapResult, how: str) -> float:
     return min(result.laps) if how == "best" else result.laps[0]
 
 
+def trial_score(results: list[LapResult], how: str) -> float:
+    """A trial's score over its races: :func:`score` for one race; for several, the mean over the tracks of
+    the lap's seconds per kilometre (so long and short tracks weigh alike), a failed race counting its
+    :func:`score` (``FAILURE - metres / 100``, far above any lap)."""
+    if len(results) == 1:
+        return score(results[0], how)
+    per_track = [score(r, how) * 1000.0 / r.track_length if r.laps else score(r, how) for r in results]
+    return sum(per_track) / len(per_track)
+
+
 def teacher_commands(teacher: Teacher, aids: AidsConfig, lane: TorcsLane) -> Callable[[np.ndarray], protocol.Command]:
     """The teacher through ``aids`` as a function of the lane's raw sensor vector (NumPy throughout)."""
     return lane_commands(lambda scr: teacher.act(scr, lane.track_length), aids, TEACHER_FIELDS)
 
 
 def run_trial(params: TeacherParams, port: int, cond: TrialConditions) -> LapResult:
-    """Race the teacher once on ``port`` (synchronous server; deterministic).
+    """Race the teacher once on ``port`` (synchronous server; deterministic), on ``cond.race``.
 
     The trial drives a :class:`racer.envs.TorcsLane` (TorcsEnv's core: the same
     race, reward, lap detection and end predicates) with the teacher's and the
@@ -82,9 +103,83 @@ def run_trial(params: TeacherParams, port: int, cond: TrialConditions) -> LapRes
     transform) on the parameters' own aids, without TorchRL's per-step
     machinery (``benchmarks/tune_trial.py`` compares the two paths).
     """
-    lane = TorcsLane(cond.env_config(port), port)
+    lane = TorcsLane(cond.env_config(port), port, rewards=False)  # scored by its laps: no per-tick reward
+    return _race(lane, teacher_commands(Teacher(params), params.aids(), lane), cond.scored_laps)
+
+
+def _race(lane: TorcsLane, command: Callable[[np.ndarray], protocol.Command], laps: int) -> LapResult:
+    """Drive ``laps`` laps on ``lane`` with ``command`` (raw sensor vector to SCR command), then stop TORCS;
+    the result carries the track's length."""
+    collecting = gc.isenabled()
+    gc.disable()  # the ticks allocate no cycles; the collector's passes would only pause the loop
     try:
-        act = teacher_commands(Teacher(params), params.aids(), lane)
-        return drive(lane_steps(lane, act), laps=cond.scored_laps)
+        result = drive(lane_steps(lane, command), laps=laps)
+        result.track_length = lane.track_length
+        return result
     finally:
+        if collecting:
+            gc.enable()
         lane.close()
+
+
+def teacher_trial(params: TeacherParams, port: int, cond: TrialConditions) -> list[LapResult]:
+    """:func:`run_trial` on each of the trial's races."""
+    return [run_trial(params, port, replace(cond, race=race, tracks=())) for race in cond.races()]
+
+
+def planner_trial(params, port: int, cond: TrialConditions) -> list[LapResult]:
+    """The planning teacher (:class:`racer.teacher.planner.Planner` with ``params``) once on each of the
+    trial's races, each on its track's model (:func:`racer.track.track_model`: cached, or a warm-up lap
+    first)."""
+    from racer.teacher.planner import FIELDS, Planner
+    from racer.track import track_model
+
+    results = []
+    for race in cond.races():
+        model, _ = track_model(race, port, cond.track_cache)
+        planner = Planner(model, params)
+        one = replace(cond, race=race, tracks=())
+        lane = TorcsLane(one.env_config(port), port, rewards=False)
+        results.append(_race(lane, lane_commands(planner.act, planner.aids, FIELDS), one.scored_laps))
+    return results
+
+
+@dataclass(frozen=True)
+class Search:
+    """What ``racer.tune`` searches: a controller's parameter space (name -> (default, low, high)), its
+    parameters from and to a flat ``name -> value`` dict, its default point, and its trial (one
+    :class:`LapResult` per race of the conditions)."""
+
+    space: dict[str, tuple[float, float, float]]
+    from_flat: Callable[[dict[str, float]], Any]
+    to_flat: Callable[[Any], dict[str, float]]
+    default: Callable[[], Any]
+    trial: Callable[[Any, int, TrialConditions], list[LapResult]]
+
+    def load(self, path) -> Any:
+        """A parameter file (flat JSON) of this controller."""
+        import json
+        from pathlib import Path
+
+        try:
+            data = json.loads(Path(path).read_text())
+        except FileNotFoundError:
+            raise FileNotFoundError(f"no parameter file at {path}") from None
+        try:
+            return self.from_flat({k: float(v) for k, v in data.items()})
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from None
+
+
+def searches() -> dict[str, Search]:
+    """The controllers ``racer.tune controller=NAME`` searches: ``teacher`` and ``planner``."""
+    from racer.teacher import SPACE
+    from racer.teacher.planner import PLANNER_SPACE, PlannerParams
+
+    def planner_from_flat(flat: dict[str, float]) -> PlannerParams:
+        return PlannerParams({**{k: v[0] for k, v in PLANNER_SPACE.items()}, **flat})
+
+    return {
+        "teacher": Search(SPACE, TeacherParams.from_flat, TeacherParams.to_flat, TeacherParams, teacher_trial),
+        "planner": Search(PLANNER_SPACE, planner_from_flat, lambda p: dict(p.values), PlannerParams, planner_trial),
+    }

@@ -1,4 +1,4 @@
-"""The Optuna study over the teacher's parameter space, run by N worker processes.
+"""The Optuna study over a controller's parameter space (the teacher's or the planner's), run by N worker processes.
 
 Each worker owns one TORCS instance on its own port and runs trials while the
 parent hands it tickets, one per trial: a run delivers exactly ``n_trials``
@@ -30,8 +30,7 @@ from pathlib import Path
 import optuna
 
 from racer.envs.torcs.instance import port_is_free
-from racer.teacher import SPACE, TeacherParams
-from racer.tuning.objective import TrialConditions, run_trial, score
+from racer.tuning.objective import TrialConditions, searches, trial_score
 
 # heartbeats and their retry callback are marked experimental; they are what makes a killed run's trial rerun
 warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
@@ -68,8 +67,9 @@ def storage(url: str, heartbeat: int = 10, grace: int = 60) -> optuna.storages.R
     )  # fmt: skip
 
 
-def suggest(trial: optuna.Trial) -> TeacherParams:
-    return TeacherParams.from_flat({name: trial.suggest_float(name, low, high) for name, (_, low, high) in SPACE.items()})
+def suggest(trial: optuna.Trial, space: dict[str, tuple[float, float, float]]) -> dict[str, float]:
+    """One point of ``space`` (name -> (default, low, high)) as ``name -> value``."""
+    return {name: trial.suggest_float(name, low, high) for name, (_, low, high) in space.items()}
 
 
 def worker_seed(seed: int, trials: int, launch: int) -> int:
@@ -87,21 +87,31 @@ def worker_name(pid: int) -> str:
 
 
 def worker(
-    url: str, name: str, port: int, cond: TrialConditions, seed: int, beat: tuple[int, int], conn: Connection
-) -> None:
-    """Run trials on ``port``, one per ticket: ask the parent on ``conn`` before each trial."""
+    url: str, name: str, port: int, cond: TrialConditions, seed: int, beat: tuple[int, int], conn: Connection,
+    controller: str = "teacher",
+) -> None:  # fmt: skip
+    """Run trials of ``controller`` on ``port``, one per ticket: ask the parent on ``conn`` before each trial."""
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    search = searches()[controller]
     sampler = optuna.samplers.TPESampler(seed=seed)
     study = optuna.load_study(study_name=name, storage=storage(url, *beat), sampler=sampler)
     me = worker_name(os.getpid())
 
     def objective(trial: optuna.Trial) -> float:
         trial.set_user_attr("worker", me)  # how the parent finds this trial if this process dies
-        result = run_trial(suggest(trial), port, cond)
-        trial.set_user_attr("laps", result.laps)
-        trial.set_user_attr("failure", None if result.complete else result.outcome)
-        trial.set_user_attr("distance", result.distance)
-        return score(result, cond.score)
+        results = search.trial(search.from_flat(suggest(trial, search.space)), port, cond)
+        if len(results) == 1:
+            result = results[0]
+            trial.set_user_attr("laps", result.laps)
+            trial.set_user_attr("failure", None if result.complete else result.outcome)
+            trial.set_user_attr("distance", result.distance)
+        else:
+            races = cond.races()
+            trial.set_user_attr("laps", {race.track: r.laps for race, r in zip(races, results)})
+            failed = {race.track: r.outcome for race, r in zip(races, results) if not r.complete}
+            trial.set_user_attr("failure", failed or None)
+            trial.set_user_attr("distance", {race.track: r.distance for race, r in zip(races, results)})
+        return trial_score(results, cond.score)
 
     try:
         while True:
@@ -162,12 +172,13 @@ def wait_port_free(port: int, timeout: float = 30.0) -> bool:
 
 def run_study(
     url: str, name: str, n_trials: int, workers: int, port: int, cond: TrialConditions, seed: int = 0,
-    beat: tuple[int, int] = (10, 60), start: TeacherParams | None = None, echo=print,
+    beat: tuple[int, int] = (10, 60), start=None, echo=print, controller: str = "teacher",
 ) -> optuna.Study:  # fmt: skip
     """Create or resume the study, run ``n_trials`` more trials on ``workers`` processes, and return the study.
 
+    ``controller`` names the search (:func:`racer.tuning.objective.searches`: ``teacher`` or ``planner``);
     ``beat`` is (heartbeat interval, grace period) in s, see :func:`storage`;
-    ``start`` is the first trial of a new study (default: the hand-set teacher).
+    ``start`` is the first trial of a new study, the controller's parameters (default: its defaults).
     The parent hands out one ticket per trial; a worker that dies holding one
     has its trial failed and queued again (once), its ticket back in the pool,
     and is replaced on its port. Raises RuntimeError when the workers exited
@@ -177,8 +188,9 @@ def run_study(
     store = storage(url, *beat)
     study = optuna.create_study(study_name=name, storage=store, direction="minimize", load_if_exists=True)
     size = len(study.get_trials(deepcopy=False))  # the run's place in the study: its workers' seeds
-    if not size:  # start the search from the given point (default: the hand-set teacher)
-        study.enqueue_trial((start or TeacherParams()).to_flat())
+    search = searches()[controller]
+    if not size:  # start the search from the given point (default: the controller's defaults)
+        study.enqueue_trial(search.to_flat(start if start is not None else search.default()))
     optuna.storages.fail_stale_trials(study)  # a killed run's trial: failed now, its retry queued for this run
     ctx = mp.get_context("spawn")
     launches = 0
@@ -186,7 +198,7 @@ def run_study(
     def launch(slot: int) -> _Worker:
         nonlocal launches
         conn, child = ctx.Pipe()
-        args = (url, name, port + slot, cond, worker_seed(seed, size, launches), beat, child)
+        args = (url, name, port + slot, cond, worker_seed(seed, size, launches), beat, child, controller)
         proc = ctx.Process(target=worker, args=args, daemon=False)
         proc.start()
         child.close()
