@@ -37,8 +37,8 @@ class TeacherNode:
 
 @dataclass
 class PlannerNode:
-    """``policy=planner``: ``planner.params`` a JSON of planner parameters (None: the defaults of
-    racer.teacher.planner.PLANNER_SPACE); the track model comes from ``planner.cache`` (None:
+    """``policy=planner``: ``planner.params`` a JSON of planner parameters (None: the shipped tuned ones,
+    ``conf/planner/tuned.json``; ``defaults``: those of racer.teacher.planner.PLANNER_SPACE); the track model comes from ``planner.cache`` (None:
     ~/.cache/racer/tracks) or a warm-up lap at ``planner.warmup_speed`` km/h, run again with
     ``planner.rebuild=true``."""
 

@@ -58,7 +58,7 @@ def make_policy(cfg: EvaluateConfig, echo=print):
         from racer.teacher.planner import Planner, PlannerParams
         from racer.track.cache import track_model
 
-        params = PlannerParams.load(cfg.planner.params) if cfg.planner.params else PlannerParams()
+        params = PlannerParams.named(cfg.planner.params)
         model, warmup = track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed, cfg.planner.rebuild)
         if warmup is None:
             echo(f"track model: {model.name} ({model.length:.1f} m), cached")

@@ -123,3 +123,26 @@ def test_warmup_lap_models_the_track_and_the_planner_laps_it_cleanly(tmp_path, p
         lane.close()
     assert result.complete and result.damage == 0, result
     assert result.first_lap < 90.0
+
+
+@pytest.mark.torcs
+def test_evaluate_policy_planner_warms_up_apart_and_draws_the_map(tmp_path, port):
+    """python -m racer.evaluate policy=planner with the shipped parameters: the warm-up is reported apart from the
+    scored standing-start lap, which is clean; map.png is drawn from the model; a second run reuses the model."""
+    import subprocess
+    import sys
+
+    def evaluate(out):
+        cmd = [sys.executable, "-m", "racer.evaluate", "policy=planner", f"planner.cache={tmp_path / 'tracks'}",
+               f"hydra.run.dir={out}", f"env.port={port}", "env.timeout_us=0"]  # fmt: skip
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+        return proc.stdout, json.loads((out / "summary.json").read_text())
+
+    out, summary = evaluate(tmp_path / "first")
+    assert "from a warm-up lap of" in out and summary["warmup"]["ticks"] > 3000
+    assert summary["outcome"] == "complete" and summary["laps"][0]["damage"] == 0
+    assert summary["laps"][0]["off_track_time"] == 0 and summary["laps"][0]["time"] < 85.0
+    assert "map.png" in summary["plots"] and (tmp_path / "first" / "map.png").stat().st_size > 10_000
+    out, again = evaluate(tmp_path / "second")
+    assert "cached" in out and again["warmup"] is None and again["laps"][0]["time"] == summary["laps"][0]["time"]

@@ -40,7 +40,10 @@ from racer.track.model import TrackModel
 from racer.track.plan import CarLimits, line_curvature, racing_line, speed_profile
 from racer.transforms.aids import ACTION, AidsConfig, numpy_fields
 
-__all__ = ["FIELDS", "PLANNER_SPACE", "Planner", "PlannerParams"]
+__all__ = ["FIELDS", "PLANNER_SPACE", "Planner", "PlannerParams", "SHIPPED"]
+
+#: The shipped parameters: ``racer.tune controller=planner`` over the six development tracks (README).
+SHIPPED = Path(__file__).resolve().parents[2] / "conf" / "planner" / "tuned.json"
 
 #: every knob -> (default, low, high)
 PLANNER_SPACE: dict[str, tuple[float, float, float]] = {
@@ -91,6 +94,14 @@ class PlannerParams:
     def car(self) -> CarLimits:
         return CarLimits(grip=self.grip, downforce=self.downforce, accel=self.accel, top_speed=self.top_speed / 3.6,
                          brake=self.brake)  # fmt: skip
+
+    @classmethod
+    def named(cls, name: str | None) -> "PlannerParams":
+        """``None``: the shipped tuned parameters (:data:`SHIPPED`); ``"defaults"``: the space's defaults; else
+        a parameter file."""
+        if name == "defaults":
+            return cls()
+        return cls.load(SHIPPED if name is None else name)
 
     @classmethod
     def load(cls, path: str | Path) -> "PlannerParams":

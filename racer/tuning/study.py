@@ -105,12 +105,14 @@ def worker(
             trial.set_user_attr("laps", result.laps)
             trial.set_user_attr("failure", None if result.complete else result.outcome)
             trial.set_user_attr("distance", result.distance)
+            trial.set_user_attr("damage", result.damage)
         else:
             races = cond.races()
             trial.set_user_attr("laps", {race.track: r.laps for race, r in zip(races, results)})
             failed = {race.track: r.outcome for race, r in zip(races, results) if not r.complete}
             trial.set_user_attr("failure", failed or None)
             trial.set_user_attr("distance", {race.track: r.distance for race, r in zip(races, results)})
+            trial.set_user_attr("damage", {race.track: r.damage for race, r in zip(races, results)})
         return trial_score(results, cond.score)
 
     try:
