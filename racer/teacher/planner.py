@@ -11,9 +11,10 @@ profile of :class:`racer.track.plan.CarLimits` built from the parameters.
 
 Tracking, at the car's ``distFromStart`` s and speed v (m/s):
 
-- steering (Stanley): ``delta = angle + atan(dline/ds) + atan(k_lat * (line - d) / v)
-  + atan(wheelbase * kappa(s + v * lookahead))``, rad, over the steer lock; d is the
-  car's offset from the axis (``trackPos * width / 2``), ``line`` the planned one;
+- steering (Stanley): ``delta = angle + atan(dline/ds) + clip(atan(k_lat * (line - d) / v),
+  +-max_correction) + atan(wheelbase * kappa(s + v * lookahead))``, rad, over the steer lock; d
+  is the car's offset from the axis (``trackPos * width / 2``), ``line`` the planned one (the
+  clip keeps a large error, as on the grid, from turning the car across the track);
 - speed: the profile at ``s + v * lookahead``; throttle in proportion to the
   shortfall, less ``corner_throttle_cut * |steer|`` (grip that steering uses),
   brake in proportion to the excess beyond ``brake_margin``.
@@ -61,6 +62,7 @@ PLANNER_SPACE: dict[str, tuple[float, float, float]] = {
     "throttle_gain": (0.5, 0.05, 3.0),   # throttle per m/s under the target
     "brake_gain": (0.3, 0.02, 3.0),      # brake per m/s over the target plus the margin
     "brake_margin": (0.5, 0.0, 5.0),     # m/s over the target before braking
+    "max_correction": (0.3, 0.05, 1.5),  # rad, the most the lateral-error term may turn the wheels
     "corner_throttle_cut": (0.0, 0.0, 1.0),  # throttle removed per unit of |steer| (the tyres' grip is shared)
 }
 FIELDS = ("speedX", "angle", "trackPos", "distFromStart")  # the raw fields the planner reads
@@ -170,7 +172,7 @@ class Planner:
         delta = (
             angle
             + math.atan(self._at(self.slope, s))
-            + math.atan(p.k_lat * (self._at(self.offset, s) - d) / max(v, 5.0))
+            + max(min(math.atan(p.k_lat * (self._at(self.offset, s) - d) / max(v, 5.0)), p.max_correction), -p.max_correction)
             + math.atan(p.wheelbase * self._at(self.curvature, ahead))
         )
         steer = min(max(delta / self._lock, -1.0), 1.0)
