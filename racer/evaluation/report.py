@@ -131,7 +131,7 @@ def plot_map(rows: list[dict], model, out_dir: Path, title: str, reference: list
     laps = [(rows, title)] + ([(reference, "reference")] if reference else [])
     fig, axes = plt.subplots(1, len(laps), figsize=(7 * len(laps), 6.5), squeeze=False)
     x, y = model.centre_line()
-    theta = model.heading() + model.curvature * model.step / 2
+    theta = model.step_heading()
     nx, ny = -np.sin(theta), np.cos(theta)
     speeds = [r["speedX"] for lap, _ in laps for r in lap]
     for ax, (lap, name) in zip(axes[0], laps):

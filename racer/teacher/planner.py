@@ -70,10 +70,10 @@ FIELDS = ("speedX", "angle", "trackPos", "distFromStart")  # the raw fields the 
 
 @dataclass(frozen=True)
 class PlannerParams:
-    """One point of :data:`PLANNER_SPACE`; the driving aids keep their defaults unless ``aids`` says otherwise."""
+    """One point of :data:`PLANNER_SPACE`: ``values`` holds every knob (names left out take their defaults);
+    the driving aids keep their defaults."""
 
-    values: dict[str, float] = field(default_factory=lambda: {k: v[0] for k, v in PLANNER_SPACE.items()})
-    aids_overrides: dict[str, float] = field(default_factory=dict)
+    values: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.values) - set(PLANNER_SPACE))
@@ -83,15 +83,17 @@ class PlannerParams:
             _, low, high = PLANNER_SPACE[name]
             if not low <= value <= high:
                 raise ValueError(f"planner parameter {name}={value} is outside its bounds [{low}, {high}]")
+        object.__setattr__(self, "values", {**{k: v[0] for k, v in PLANNER_SPACE.items()}, **self.values})
 
     def __getattr__(self, name: str) -> float:
+        # knobs read as attributes: params.grip (the controller reads several a tick)
         try:
-            return {**{k: v[0] for k, v in PLANNER_SPACE.items()}, **self.__dict__["values"]}[name]
+            return self.__dict__["values"][name]
         except KeyError:
             raise AttributeError(name) from None
 
     def aids(self) -> AidsConfig:
-        return AidsConfig().with_overrides(**self.aids_overrides)
+        return AidsConfig()
 
     def car(self) -> CarLimits:
         return CarLimits(grip=self.grip, downforce=self.downforce, accel=self.accel, top_speed=self.top_speed / 3.6,
@@ -129,6 +131,7 @@ class Planner:
         offset: m, the planned line's offset from the axis at each model sample (positive left).
         speed: m/s, the planned speed at each sample.
         curvature: 1/m, the planned line's curvature at each sample.
+        steps: m, the line's length from each sample to the next.
     """
 
     stage = None  # reads raw fields only
@@ -137,8 +140,8 @@ class Planner:
         self.model, self.params = model, params or PlannerParams()
         p = self.params
         self.offset = racing_line(model, margin=p.margin, aggressiveness=p.aggressiveness)
-        self.curvature, steps = line_curvature(model, self.offset)
-        self.speed = speed_profile(self.curvature, steps, p.car())
+        self.curvature, self.steps = line_curvature(model, self.offset)
+        self.speed = speed_profile(self.curvature, self.steps, p.car())
         self.slope = (np.roll(self.offset, -1) - np.roll(self.offset, 1)) / (2 * model.step)  # d offset / ds
         self._lock = math.radians(p.steer_lock)
         #: the warm-up that built ``model`` for this run (ticks, wall times, file), or None when it was cached
@@ -150,8 +153,7 @@ class Planner:
 
     def planned_lap_time(self) -> float:
         """s, the profile's lap time along the line (no standing start)."""
-        _, steps = line_curvature(self.model, self.offset)
-        return float(np.sum(steps / self.speed))
+        return float(np.sum(self.steps / self.speed))
 
     def _at(self, table: np.ndarray, s: float) -> float:
         m = self.model

@@ -96,10 +96,15 @@ class TrackModel:
         """rad, the axis heading at each sample (0 at the start line), integrated from the curvature."""
         return np.concatenate([[0.0], np.cumsum(self.curvature[:-1] * self.step)])
 
+    def step_heading(self) -> np.ndarray:
+        """rad, the axis heading halfway through each sample's step: the direction of the step to the next
+        sample, and the frame (tangent, left normal) the x-y maps put offsets from the axis in."""
+        return self.heading() + self.curvature * self.step / 2
+
     def centre_line(self) -> tuple[np.ndarray, np.ndarray]:
         """m, the axis's x-y at each sample (start line at the origin, heading along +x), integrated from the
         heading; the small gap where the loop should close is spread along the lap."""
-        theta = self.heading() + self.curvature * self.step / 2  # midpoint heading of each step
+        theta = self.step_heading()
         dx, dy = np.cos(theta) * self.step, np.sin(theta) * self.step
         x, y = np.concatenate([[0.0], np.cumsum(dx)]), np.concatenate([[0.0], np.cumsum(dy)])
         frac = np.linspace(0.0, 1.0, len(x))

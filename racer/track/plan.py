@@ -53,7 +53,7 @@ def racing_line(model: TrackModel, margin: float = 1.5, aggressiveness: float = 
     """m, the line's offset from the axis at each sample (positive to the left): minimum curvature within
     ``width / 2 - margin`` of the axis, times ``aggressiveness`` (0: the centre line)."""
     x, y = model.centre_line()
-    theta = model.heading() + model.curvature * model.step / 2
+    theta = model.step_heading()
     nx, ny = -np.sin(theta), np.cos(theta)  # left normals
     n = len(x)
     # second difference D r over the loop: r_{i-1} - 2 r_i + r_{i+1}, r_i = c_i + alpha_i * n_i
@@ -98,7 +98,7 @@ def line_curvature(model: TrackModel, offset: np.ndarray) -> tuple[np.ndarray, n
     """(curvature 1/m, step m) of the line ``offset`` (m from the axis) at each sample: from its x-y points,
     by the turning angle between neighbouring steps."""
     x, y = model.centre_line()
-    theta = model.heading() + model.curvature * model.step / 2
+    theta = model.step_heading()
     px, py = x - offset * np.sin(theta), y + offset * np.cos(theta)
     dx, dy = np.roll(px, -1) - px, np.roll(py, -1) - py
     step = np.hypot(dx, dy)

@@ -147,28 +147,15 @@ def planner_trial(params, port: int, cond: TrialConditions) -> list[LapResult]:
 @dataclass(frozen=True)
 class Search:
     """What ``racer.tune`` searches: a controller's parameter space (name -> (default, low, high)), its
-    parameters from and to a flat ``name -> value`` dict, its default point, and its trial (one
-    :class:`LapResult` per race of the conditions)."""
+    parameters from and to a flat ``name -> value`` dict (and from such a JSON file), its default point, and
+    its trial (one :class:`LapResult` per race of the conditions)."""
 
     space: dict[str, tuple[float, float, float]]
     from_flat: Callable[[dict[str, float]], Any]
     to_flat: Callable[[Any], dict[str, float]]
+    load: Callable[[str], Any]
     default: Callable[[], Any]
     trial: Callable[[Any, int, TrialConditions], list[LapResult]]
-
-    def load(self, path) -> Any:
-        """A parameter file (flat JSON) of this controller."""
-        import json
-        from pathlib import Path
-
-        try:
-            data = json.loads(Path(path).read_text())
-        except FileNotFoundError:
-            raise FileNotFoundError(f"no parameter file at {path}") from None
-        try:
-            return self.from_flat({k: float(v) for k, v in data.items()})
-        except ValueError as e:
-            raise ValueError(f"{path}: {e}") from None
 
 
 def searches() -> dict[str, Search]:
@@ -176,10 +163,9 @@ def searches() -> dict[str, Search]:
     from racer.teacher import SPACE
     from racer.teacher.planner import PLANNER_SPACE, PlannerParams
 
-    def planner_from_flat(flat: dict[str, float]) -> PlannerParams:
-        return PlannerParams({**{k: v[0] for k, v in PLANNER_SPACE.items()}, **flat})
-
     return {
-        "teacher": Search(SPACE, TeacherParams.from_flat, TeacherParams.to_flat, TeacherParams, teacher_trial),
-        "planner": Search(PLANNER_SPACE, planner_from_flat, lambda p: dict(p.values), PlannerParams, planner_trial),
+        "teacher": Search(SPACE, TeacherParams.from_flat, TeacherParams.to_flat, TeacherParams.load, TeacherParams,
+                          teacher_trial),  # fmt: skip
+        "planner": Search(PLANNER_SPACE, PlannerParams, lambda p: dict(p.values), PlannerParams.load, PlannerParams,
+                          planner_trial),  # fmt: skip
     }
