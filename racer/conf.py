@@ -101,10 +101,12 @@ class HeartbeatNode:
 @dataclass
 class TrialNode:
     """``trial.score``: best lap or the first (standing-start) lap; ``trial.max_ticks``: bail-out for a car
-    that is slow but never stuck."""
+    that is slow but never stuck; ``trial.damage_penalty``: s added to a lap per point of damage (0: damage
+    is free)."""
 
     score: str = "best"
     max_ticks: int = 20_000
+    damage_penalty: float = 0.1
 
 
 @dataclass

@@ -8,7 +8,7 @@
     optuna-dashboard sqlite:///outputs/tune/teacher.db
 
 Each worker races the controller on its own TORCS instance and port; failed laps
-score as failures; the study lives in ``storage`` and resumes. A trial over
+score as failures, and a lap's damage costs ``trial.damage_penalty`` s a point; the study lives in ``storage`` and resumes. A trial over
 several ``tracks`` scores the mean seconds per kilometre of their laps. At the
 end the best parameters are written to ``export`` (``python -m racer.evaluate
 teacher.params=FILE`` / ``planner.params=FILE`` and ``python -m racer.train
@@ -41,7 +41,7 @@ def main(dcfg: DictConfig) -> dict:
     if search is None:
         raise ValueError(f"controller={cfg.controller!r}: choose one of {sorted(searches())}")
     cond = TrialConditions(race=cfg.race, score=cfg.trial.score, max_ticks=cfg.trial.max_ticks, tracks=tuple(cfg.tracks),
-                            track_cache=cfg.track_cache)  # fmt: skip
+                            track_cache=cfg.track_cache, damage_penalty=cfg.trial.damage_penalty)  # fmt: skip
     for race in cond.races():
         race.validate(torcs_paths())  # a misspelt track fails here, not in every worker
     workers = cfg.workers or os.cpu_count() or 1

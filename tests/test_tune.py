@@ -6,6 +6,7 @@ import sqlite3
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import optuna
 import pytest
@@ -13,7 +14,7 @@ import pytest
 from racer.teacher import TeacherParams
 from racer.envs import EndReason
 from racer.evaluation.laps import LapResult
-from racer.tuning.objective import FAILURE, score
+from racer.tuning.objective import FAILURE, TrialConditions, score, trial_score
 
 pytestmark = pytest.mark.torcs
 
@@ -28,6 +29,17 @@ def test_failed_trials_score_as_failures_that_still_rank_progress():
     assert score(result([90.0, 85.0], EndReason.NONE, 10000.0), "first") == 90.0
     # laps completed before a failure still count; the failed lap does not
     assert score(result([88.0], EndReason.OFF_TRACK, 5000.0), "best") == 88.0
+
+
+def test_damage_costs_its_penalty_and_tracks_weigh_by_length():
+    clean = LapResult(wanted=1, laps=[80.0], end_reason=EndReason.NONE, distance=4000.0, track_length=4000.0)
+    hit = replace(clean, damage=30.0)
+    assert score(hit, "first") == 80.0 and score(hit, "first", damage_penalty=0.1) == pytest.approx(83.0)
+    assert trial_score([clean, hit], "first", 0.1) == pytest.approx((20.0 + 83.0 / 4.0) / 2)
+    short = replace(clean, laps=[40.0], track_length=2000.0)
+    assert trial_score([clean, short], "first") == pytest.approx(20.0)  # s/km: both tracks alike
+    with pytest.raises(ValueError, match="damage_penalty=-1"):
+        TrialConditions(damage_penalty=-1.0)
 
 
 def _params(trial):

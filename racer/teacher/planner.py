@@ -20,7 +20,8 @@ Tracking, at the car's ``distFromStart`` s and speed v (m/s):
   brake in proportion to the excess beyond ``brake_margin``.
 
 Parameters are physical and few (:data:`PLANNER_SPACE`: default, low, high), in
-the flat JSON format of the teacher's parameter files.
+the flat JSON format of the teacher's parameter files; ``tcs_sigma0`` is the
+driving aids' traction-control threshold (Eq. 2), the one aid the planner sets.
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ PLANNER_SPACE: dict[str, tuple[float, float, float]] = {
     "brake_margin": (0.5, 0.0, 5.0),     # m/s over the target before braking
     "max_correction": (0.3, 0.05, 1.5),  # rad, the most the lateral-error term may turn the wheels
     "corner_throttle_cut": (0.0, 0.0, 1.0),  # throttle removed per unit of |steer| (the tyres' grip is shared)
+    "tcs_sigma0": (5.0, 1.0, 40.0),      # rad/s of rear-over-front wheel spin the traction control allows
 }
 FIELDS = ("speedX", "angle", "trackPos", "distFromStart")  # the raw fields the planner reads
 
@@ -71,7 +73,7 @@ FIELDS = ("speedX", "angle", "trackPos", "distFromStart")  # the raw fields the 
 @dataclass(frozen=True)
 class PlannerParams:
     """One point of :data:`PLANNER_SPACE`: ``values`` holds every knob (names left out take their defaults);
-    the driving aids keep their defaults."""
+    the driving aids take ``tcs_sigma0`` and keep their other defaults."""
 
     values: dict[str, float] = field(default_factory=dict)
 
@@ -93,7 +95,7 @@ class PlannerParams:
             raise AttributeError(name) from None
 
     def aids(self) -> AidsConfig:
-        return AidsConfig()
+        return AidsConfig(tcs_sigma0=self.tcs_sigma0)
 
     def car(self) -> CarLimits:
         return CarLimits(grip=self.grip, downforce=self.downforce, accel=self.accel, top_speed=self.top_speed / 3.6,

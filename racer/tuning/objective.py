@@ -43,6 +43,8 @@ class TrialConditions:
         tracks: the trial races ``race`` on each of these tracks (same
             category); empty: on ``race.track`` alone.
         track_cache: the planner's track models (None: ~/.cache/racer/tracks).
+        damage_penalty: s added to a lap per point of damage the car took in the race (0: damage is free),
+            so that a study prefers clean laps to slightly faster ones that touch a wall.
     """
 
     race: RaceConfig = field(default_factory=lambda: RaceConfig(laps=3))
@@ -50,10 +52,13 @@ class TrialConditions:
     max_ticks: int = 20_000
     tracks: tuple[str, ...] = ()
     track_cache: str | None = None
+    damage_penalty: float = 0.0
 
     def __post_init__(self) -> None:
         if self.score not in SCORES:
             raise ValueError(f"trial.score={self.score!r}: choose one of {SCORES}")
+        if not self.damage_penalty >= 0:
+            raise ValueError(f"trial.damage_penalty={self.damage_penalty}: give seconds per damage point, >= 0")
 
     def races(self) -> list[RaceConfig]:
         """The trial's races: ``race`` on each of ``tracks`` (or on its own track)."""
@@ -71,21 +76,21 @@ class TrialConditions:
         return TorcsEnvConfig(race=attempt_race(self.race), port=port, termination=termination)
 
 
-def score(result: LapResult, how: str) -> float:
-    """The trial's score (lower is better): the best or the first lap; an attempt without a lap
-    scores ``FAILURE - metres driven / 100``."""
+def score(result: LapResult, how: str, damage_penalty: float = 0.0) -> float:
+    """The trial's score (lower is better): the best or the first lap, plus ``damage_penalty`` s per point of
+    the race's damage; an attempt without a lap scores ``FAILURE - metres driven / 100``."""
     if not result.laps:
         return FAILURE - result.distance / 100.0
-    return min(result.laps) if how == "best" else result.laps[0]
+    return (min(result.laps) if how == "best" else result.laps[0]) + damage_penalty * result.damage
 
 
-def trial_score(results: list[LapResult], how: str) -> float:
+def trial_score(results: list[LapResult], how: str, damage_penalty: float = 0.0) -> float:
     """A trial's score over its races: :func:`score` for one race; for several, the mean over the tracks of
     the lap's seconds per kilometre (so long and short tracks weigh alike), a failed race counting its
     :func:`score` (``FAILURE - metres / 100``, far above any lap)."""
     if len(results) == 1:
-        return score(results[0], how)
-    per_track = [score(r, how) * 1000.0 / r.track_length if r.laps else score(r, how) for r in results]
+        return score(results[0], how, damage_penalty)
+    per_track = [score(r, how, damage_penalty) * 1000.0 / r.track_length if r.laps else score(r, how) for r in results]
     return sum(per_track) / len(per_track)
 
 
@@ -140,7 +145,9 @@ def planner_trial(params, port: int, cond: TrialConditions) -> list[LapResult]:
         planner = Planner(model, params)
         one = replace(cond, race=race, tracks=())
         lane = TorcsLane(one.env_config(port), port, rewards=False)
-        results.append(_race(lane, lane_commands(planner.act, planner.aids, FIELDS), one.scored_laps))
+        result = _race(lane, lane_commands(planner.act, planner.aids, FIELDS), one.scored_laps)
+        result.track_length = model.length  # measured on the warm-up: a standard server reports none
+        results.append(result)
     return results
 
 

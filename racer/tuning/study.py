@@ -113,7 +113,7 @@ def worker(
             trial.set_user_attr("failure", failed or None)
             trial.set_user_attr("distance", {race.track: r.distance for race, r in zip(races, results)})
             trial.set_user_attr("damage", {race.track: r.damage for race, r in zip(races, results)})
-        return trial_score(results, cond.score)
+        return trial_score(results, cond.score, cond.damage_penalty)
 
     try:
         while True:
