@@ -38,9 +38,9 @@ class TeacherNode:
 @dataclass
 class PlannerNode:
     """``policy=planner``: ``planner.params`` a JSON of planner parameters (None: the shipped tuned ones,
-    ``conf/planner/tuned.json``; ``defaults``: those of racer.teacher.planner.PLANNER_SPACE); the track model comes from ``planner.cache`` (None:
-    ~/.cache/racer/tracks) or a warm-up lap at ``planner.warmup_speed`` km/h, run again with
-    ``planner.rebuild=true``."""
+    ``conf/planner/tuned.json``; ``defaults``: those of racer.teacher.planner.PLANNER_SPACE); the track model
+    (the planner's, and a student's track preview's) comes from ``planner.cache`` (None: ~/.cache/racer/tracks)
+    or a warm-up lap at ``planner.warmup_speed`` km/h, run again with ``planner.rebuild=true``."""
 
     params: Optional[str] = None
     cache: Optional[str] = None
@@ -116,7 +116,8 @@ class TuneConfig:
     ``controller``: teacher | planner; ``study``: the study's name (None: ``racer-CONTROLLER``);
     ``tracks``: race ``race`` on each (empty: on ``race.track``); ``track_cache``: the planner's track
     models (None: ~/.cache/racer/tracks, built by a warm-up lap when missing); ``export``: the best point's file
-    (None: ``outputs/tune/best_CONTROLLER.json``)."""
+    (None: ``outputs/tune/best_CONTROLLER.json``); ``sampler``: ``tpe``, or ``cmaes`` for a local search from
+    ``start`` whose first step is ``sigma0`` of each parameter's range."""
 
     controller: str = "teacher"
     study: Optional[str] = None
@@ -132,6 +133,8 @@ class TuneConfig:
     tracks: list[str] = field(default_factory=list)
     track_cache: Optional[str] = None
     trial: TrialNode = field(default_factory=TrialNode)
+    sampler: str = "tpe"
+    sigma0: float = 0.1
 
 
 def register() -> None:

@@ -56,7 +56,7 @@ def make_policy(cfg: EvaluateConfig, echo=print):
     """The policy named by ``cfg.policy`` (each brings its ``aids`` and observation ``stage``; None: any)."""
     if cfg.policy == "planner":
         from racer.teacher.planner import Planner, PlannerParams
-        from racer.track.cache import track_model
+        from racer.track import track_model
 
         params = PlannerParams.named(cfg.planner.params)
         model, warmup = track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed, cfg.planner.rebuild)
@@ -109,13 +109,18 @@ def main(dcfg: DictConfig) -> dict:
     # trained through, or the defaults), then the command line's transforms.aids.* on top
     transforms = cfg.transforms.resolve(policy.aids)
     if policy.stage is not None:
-        transforms = replace(transforms, stage=policy.stage)
+        transforms = replace(transforms, stage=policy.stage, preview=list(getattr(policy, "preview", [])))
+    from racer.track import TrackModel, track_model
+
+    track = policy.model if isinstance(getattr(policy, "model", None), TrackModel) else None  # the planner's
+    if transforms.preview and track is None:  # the policy reads the track's model ahead
+        track, _ = track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed, cfg.planner.rebuild)
     env = env_config(cfg.env, attempt_race(cfg.race))
     label = {"checkpoint": f"checkpoint {cfg.checkpoint}", "run": f"run {cfg.run}"}.get(cfg.policy, cfg.policy)
     summary = run_laps(
         policy, env, transforms, out_dir, laps=cfg.race.laps, telemetry_format=cfg.telemetry.format,
         plots=cfg.telemetry.plots, reference=Path(cfg.reference) if cfg.reference else None, label=label,
-        track=getattr(policy, "model", None), extra=_planner_notes(policy),
+        track=track, extra=_planner_notes(policy),
     )  # fmt: skip
     for lap in summary["laps"]:
         print(f"lap {lap['lap']}: {lap['time']:.3f} s, top speed {lap['top_speed']:.1f} km/h, "

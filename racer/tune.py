@@ -5,6 +5,7 @@
     python -m racer.tune storage=postgresql://racer@db/racer workers=10
     python -m racer.tune trial.score=first race.laps=1
     python -m racer.tune start=conf/teacher/hillclimb.json      # a new study's first trial
+    python -m racer.tune controller=planner start=conf/planner/tuned.json sampler=cmaes sigma0=0.05   # local search
     optuna-dashboard sqlite:///outputs/tune/teacher.db
 
 Each worker races the controller on its own TORCS instance and port; failed laps
@@ -28,7 +29,7 @@ from racer.errors import exit_on_error
 from racer.atomic import write_json
 from racer.envs.torcs.paths import torcs_paths
 from racer.tuning.objective import TrialConditions, searches
-from racer.tuning.study import run_study
+from racer.tuning.study import Sampling, run_study
 
 register()
 
@@ -50,8 +51,9 @@ def main(dcfg: DictConfig) -> dict:
     beat = (cfg.heartbeat.interval, cfg.heartbeat.grace)
     start = search.load(cfg.start) if cfg.start else None
     name = cfg.study or f"racer-{cfg.controller}"
+    sampling = Sampling(cfg.sampler, cfg.sigma0)
     study = run_study(cfg.storage, name, cfg.n_trials, workers, cfg.port, cond, cfg.seed, beat, start,
-                      controller=cfg.controller)  # fmt: skip
+                      controller=cfg.controller, sampling=sampling)  # fmt: skip
     best = study.best_trial
     export = Path(cfg.export or f"outputs/tune/best_{cfg.controller}.json")
     write_json(export, search.to_flat(search.from_flat(best.params)))

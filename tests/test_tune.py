@@ -15,6 +15,7 @@ from racer.teacher import TeacherParams
 from racer.envs import EndReason
 from racer.evaluation.laps import LapResult
 from racer.tuning.objective import FAILURE, TrialConditions, score, trial_score
+from racer.tuning.study import Sampling
 
 pytestmark = pytest.mark.torcs
 
@@ -40,6 +41,10 @@ def test_damage_costs_its_penalty_and_tracks_weigh_by_length():
     assert trial_score([clean, short], "first") == pytest.approx(20.0)  # s/km: both tracks alike
     with pytest.raises(ValueError, match="damage_penalty=-1"):
         TrialConditions(damage_penalty=-1.0)
+    with pytest.raises(ValueError, match="sampler='grid'"):
+        Sampling("grid")
+    with pytest.raises(ValueError, match="sigma0=0"):
+        Sampling("cmaes", 0.0)
 
 
 def _params(trial):
@@ -195,18 +200,22 @@ def test_trial_of_a_killed_worker_fails_and_runs_again_in_the_same_run(tmp_path,
 def test_planner_study_over_two_tracks_scores_seconds_per_km_and_exports(tmp_path, port):
     """controller=planner over corkscrew and street-1: each track modelled once (warm-up laps into the given
     cache), the trial's score the mean s/km of its two standing-start laps, the best point exported as
-    planner parameters."""
+    planner parameters; sampler=cmaes draws its points near the start once the start has finished."""
     from racer.teacher.planner import PLANNER_SPACE, PlannerParams
 
     db, best, cache = tmp_path / "study.db", tmp_path / "best.json", tmp_path / "tracks"
     args = [sys.executable, "-m", "racer.tune", "controller=planner", "tracks=[corkscrew,street-1]", f"track_cache={cache}",
             f"storage=sqlite:///{db}", f"export={best}", f"port={port}", "workers=2", "race.laps=1", "trial.score=first",
-            "n_trials=2", f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
+            "n_trials=3", "sampler=cmaes", "sigma0=0.05", f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
     run = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     assert sorted(p.name for p in cache.iterdir()) == ["road-corkscrew.json", "road-street-1.json"]
     trials = optuna.load_study(study_name="racer-planner", storage=f"sqlite:///{db}").trials
-    assert len(_finished(trials)) == len(trials) == 2
+    assert len(_finished(trials)) == len(trials) == 3
+    later = [t for t in trials if t.datetime_start > trials[0].datetime_complete]
+    assert later  # drawn by CMA-ES from the start (the defaults), 0.05 of each range a step: none strays far
+    for t in later:
+        assert all(abs(v - PLANNER_SPACE[k][0]) < 0.3 * (PLANNER_SPACE[k][2] - PLANNER_SPACE[k][1]) for k, v in t.params.items())
     first = trials[0]  # the defaults: a clean lap of each track (82.11 s and 83.76 s here)
     assert set(first.user_attrs["laps"]) == {"corkscrew", "street-1"} and all(first.user_attrs["laps"].values())
     assert 15 < first.value < 30  # s per km: 3,608 m in about 82 s is 22.8 s/km

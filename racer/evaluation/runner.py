@@ -22,14 +22,13 @@ from dataclasses import asdict
 from pathlib import Path
 
 from tensordict import TensorDictBase
-from torchrl.envs import TransformedEnv
 
 from racer.atomic import write_json, write_text
-from racer.envs import TorcsEnv, TorcsEnvConfig
+from racer.envs import TorcsEnvConfig
 from racer.evaluation.laps import LapResult, Step, drive, env_steps
 from racer.evaluation.report import corner_table, find_corners, plot_lap, plot_map
 from racer.evaluation.telemetry import TelemetryRecorder, read_rows, write_rows
-from racer.transforms import TransformsConfig, build_transforms
+from racer.transforms import TransformsConfig, make_env
 
 Policy = Callable[[TensorDictBase], TensorDictBase]
 
@@ -52,10 +51,11 @@ def run_laps(
 
     The attempt ends at its laps or at the env's end predicates (``env_config.termination``,
     whose ``max_ticks`` is the tick limit). With ``track`` (a :class:`racer.track.TrackModel`) the lap is also
-    drawn on the track map (``map.png``); ``extra`` entries are added to the summary."""
+    drawn on the track map (``map.png``) and a track preview reads it; ``extra`` entries are added to the
+    summary."""
     if telemetry_format not in ("parquet", "csv"):
         raise ValueError(f"telemetry format {telemetry_format!r}: use 'parquet' or 'csv'")
-    env = TransformedEnv(TorcsEnv(env_config), build_transforms(transforms))
+    env = make_env(env_config, transforms, track=track)
     env.transform.eval()  # deterministic: no previous-steer noise
     recorder = TelemetryRecorder()
 
@@ -123,6 +123,7 @@ def _write(recorder, result: LapResult, out_dir, env_config, transforms, track_l
         "track_length": track_length,
         "timeout_us": env_config.timeout_us,
         "aids": transforms.aids.to_dict(),
+        "observation": {"stage": transforms.stage, "preview": list(transforms.preview)},
         "telemetry": str(telemetry.name),
         "plots": [p.name for p in pictures],
         "corners": [asdict(c) for c in corners],

@@ -30,12 +30,11 @@ from racer.losses import LinearDecay, ResidualSACLoss, SACLoss
 from racer.models import Student
 from racer.models.actor_critic import make_actor, make_critic
 from racer.models.residual import make_residual_actor, student_base
-from racer.transforms.observation import SIZES
 
 
 def build_actor_and_loss(s) -> tuple[ProbabilisticActor, SACLoss]:
     """The actor (SAC, or residual on the frozen base ``s.base``) and its loss, from a run's settings."""
-    obs_dim = SIZES[s.transforms.stage]
+    obs_dim = s.transforms.observation_size
     critic = make_critic(obs_dim, s.model.hidden)
     if s.loss.name == "residual_sac":
         actor = make_residual_actor(student_base(Student.load(s.base)), obs_dim, s.loss.delta, s.model.hidden)

@@ -1,4 +1,9 @@
-"""Distilling the analytic teacher into the student: BC, DAgger and DA-RB on real TORCS.
+"""Distilling an expert into the student: BC, DAgger and DA-RB on real TORCS, on one track or several.
+
+The expert is the analytic teacher (``expert=teacher``) or the planning
+teacher on each track's model (``expert=planner``); with ``tracks=[...]``
+every stage drives its steps split evenly over the tracks (one TORCS each, on
+consecutive ports from ``env.port``) and laps each of them.
 
 bc      record ``demo_steps`` teacher transitions through the same aids, train the
         student with Eq. 7 (corner weighting, previous-steer noise) on an 80/20
@@ -11,14 +16,14 @@ dagger  bc first (the aggregate is seeded with teacher demonstrations over the
 da_rb   as dagger, but only DA-RB's critical states of each iteration
         (criterion above ``alpha`` times its maximum) join, and they stay in a
         replay buffer across iterations.
-Every stage trains with one :class:`racer.losses.DAggerLoss` (the teacher as
-expert): ``drive`` labels each visited state through its ``relabel`` and
+Every stage trains with :class:`racer.losses.DAggerLoss` (one per track, each
+with its expert, all on the one student): ``drive`` labels each visited state through its ``relabel`` and
 ``fit`` minimises its Eq. 7 on the aggregate, which on labelled data is
 BCLoss's value. DA-RB's selection stays here (which states join the
 aggregate), so the loss itself weighs every aggregated state.
 Each stage's student is the best validation loss of its fit; the run keeps the
-stage whose closed-loop lap was fastest (without any lap, the one that drove
-furthest). Writes ``student.pt`` (the kept stage's student; the base for
+stage whose closed-loop laps were fastest (summed over the tracks; without a
+lap on each, the one that drove furthest). Writes ``student.pt`` (the kept stage's student; the base for
 residual_sac), ``distill.csv`` (one row per stage, ``kept`` = 1 on the kept
 one), ``dataset/`` (the aggregate, memmap) and, after every stage, ``stage/``
 (the student, the best so far, the aggregate, the rows and the random states,
@@ -30,6 +35,7 @@ from __future__ import annotations
 import csv
 import io
 import random
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import torch
@@ -38,16 +44,17 @@ from torchrl.envs import TransformedEnv
 from tqdm import tqdm
 
 from racer.atomic import atomic_dir, verify_dir, write_text
-from racer.envs import TorcsEnv
 from racer.envs.step import advance
 from racer.evaluation.laps import LapResult, drive, env_steps
 from racer.keys import ACTION, DONE, LEARNER_ACTION, NEXT, OBSERVATION
 from racer.losses import DAggerLoss, critical_states
 from racer.models import Student, StudentPolicy
-from racer.teacher import Teacher, TeacherParams
+from racer.teacher import Teacher
+from racer.teacher.planner import Planner
+from racer.track import track_model
 from racer.training.checkpoint import load_file, rng_state, set_rng_state
-from racer.transforms import build_transforms
-from racer.transforms.observation import SIZES
+from racer.training.settings import expert_params
+from racer.transforms import make_env
 
 MODES = ("bc", "dagger", "da_rb")
 STAGE = "stage"  # the last finished stage of a run: what resume= goes on from
@@ -61,38 +68,60 @@ class ImitationTrainer:
         if s.loss.name not in MODES:
             raise ValueError(f"loss={s.loss.name!r}: the imitation trainer runs {MODES}")
         self.run_dir = Path(run_dir)
-        params = TeacherParams.load(s.teacher_params) if s.teacher_params else TeacherParams()
-        self.teacher = Teacher(params)
-        self.env = TransformedEnv(TorcsEnv(s.env), build_transforms(s.transforms))
-        self.env.transform.eval()  # stored observations carry no noise; the loss perturbs each batch
-        self.student = Student(SIZES[s.transforms.stage], aids=s.transforms.aids.to_dict())
-        self.loss = DAggerLoss(self.student, self.teacher, corner_weight=s.loss.corner_weight, steer_noise=s.transforms.steer_noise)
+        self.student = Student(s.transforms.observation_size, aids=s.transforms.aids.to_dict(), preview=s.transforms.preview)
+        races = s.races or (s.env.race,)
+        self.courses = [self._course(race, s.env.port + i) for i, race in enumerate(races)]
         self.rows: list[dict] = []  # one per stage, as in distill.csv
         self.best_row: int | None = None  # the stage whose student is kept
         self.best_state: dict | None = None
 
+    def _course(self, race, port: int) -> Course:
+        """The env (its own TORCS on ``port``) and the expert's loss for one of the run's races."""
+        s = self.s
+        model = None
+        if s.expert == "planner" or s.transforms.preview:
+            model, _ = track_model(race, port, s.track_cache)
+        params = expert_params(s.expert, s.teacher_params)
+        expert = Planner(model, params) if s.expert == "planner" else Teacher(params)
+        env = make_env(replace(s.env, race=race, port=port), s.transforms, track=model)
+        env.transform.eval()  # stored observations carry no noise; the loss perturbs each batch
+        loss = DAggerLoss(self.student, expert, corner_weight=s.loss.corner_weight, steer_noise=s.transforms.steer_noise)
+        return Course(race.track, env, loss)
+
+    @property
+    def loss(self) -> DAggerLoss:
+        """The first course's loss (every course's loss trains the one student the same way)."""
+        return self.courses[0].loss
+
     # -- data ----------------------------------------------------------------
 
     def drive(self, steps: int, learner: bool, teacher_prob: float, desc: str) -> TensorDict:
-        """Drive ``steps`` steps, restarting after each episode; label every state with the teacher's action
-        (``self.loss.relabel`` on the step's td, once: the label is also what the teacher would execute).
+        """Drive ``steps`` steps, split evenly over the courses (each restarting after its episodes); label
+        every state with the course's expert's action (its loss's ``relabel`` on the step's td, once: the
+        label is also what the expert would execute).
 
-        The executed action is the teacher's (``learner=False``, or with probability
+        The executed action is the expert's (``learner=False``, or with probability
         ``teacher_prob``) or the student's. Returns ``observation`` (``(steps, obs)``),
-        ``action`` (teacher labels) and ``learner_action``.
+        ``action`` (expert labels) and ``learner_action``.
         """
         policy = StudentPolicy(self.student)
         obs, labels, mine = [], [], []
-        td = self.env.reset()
-        for _ in tqdm(range(steps), desc=desc, unit="step", leave=False):
-            label = self.loss.relabel(td).get(ACTION)
-            own = policy(td.clone())[ACTION] if learner else label
-            executed = label if (not learner or random.random() < teacher_prob) else own
-            obs.append(td[OBSERVATION])
-            labels.append(label)
-            mine.append(own)
-            td = self.env.step(td.set(ACTION, executed))
-            td = self.env.reset() if td[NEXT, DONE].item() else advance(td)
+        shares = [steps // len(self.courses) + (i < steps % len(self.courses)) for i in range(len(self.courses))]
+        bar = tqdm(total=steps, desc=desc, unit="step", leave=False)
+        for course, share in zip(self.courses, shares):
+            env = course.env
+            td = env.reset()
+            for _ in range(share):
+                label = course.loss.relabel(td).get(ACTION)
+                own = policy(td.clone())[ACTION] if learner else label
+                executed = label if (not learner or random.random() < teacher_prob) else own
+                obs.append(td[OBSERVATION])
+                labels.append(label)
+                mine.append(own)
+                td = env.step(td.set(ACTION, executed))
+                td = env.reset() if td[NEXT, DONE].item() else advance(td)
+                bar.update()
+        bar.close()
         return TensorDict(
             observation=torch.stack(obs), action=torch.stack(labels), learner_action=torch.stack(mine),
             batch_size=[steps],
@@ -128,25 +157,38 @@ class ImitationTrainer:
         self.student.load_state_dict(best_state)
         return best
 
-    def closed_loop_lap(self) -> LapResult:
-        """One deterministic standing-start attempt at a lap of the student (at most ``eval_max_ticks`` ticks)."""
-        return drive(env_steps(self.env, StudentPolicy(self.student)), laps=1, max_ticks=self.s.eval_max_ticks)
+    def closed_loop_laps(self) -> list[LapResult]:
+        """One deterministic standing-start attempt at a lap of the student on each course (at most
+        ``eval_max_ticks`` ticks each)."""
+        policy = StudentPolicy(self.student)
+        return [drive(env_steps(c.env, policy), laps=1, max_ticks=self.s.eval_max_ticks) for c in self.courses]
 
     def record(self, stage: str, data_size: int, val_loss: float) -> None:
-        """Drive the stage's closed-loop lap, keep the student if it is the best stage so far (the fastest
-        lap; without any lap, the longest drive) and write ``distill.csv``."""
-        attempt = self.closed_loop_lap()
-        lap = attempt.first_lap
-        row = {"stage": stage, "transitions": data_size, "val_loss": val_loss, "lap_time": lap if lap else "",
-               "distance": round(attempt.distance, 1), "kept": 0}  # fmt: skip
+        """Drive the stage's closed-loop laps, keep the student if it is the best stage so far (:func:`_better`)
+        and write ``distill.csv``: ``lap_time`` (s, the sum of the courses' laps when every course lapped, else
+        empty) and ``distance`` (m, summed), and with several courses ``lap_time/TRACK`` and ``distance/TRACK``
+        for each."""
+        attempts = self.closed_loop_laps()
+        laps = [a.first_lap for a in attempts]
+        row = {"stage": stage, "transitions": data_size, "val_loss": val_loss,
+               "lap_time": round(sum(laps), 3) if all(laps) else "",
+               "distance": round(sum(a.distance for a in attempts), 1)}  # fmt: skip
+        if len(self.courses) > 1:
+            for course, lap, attempt in zip(self.courses, laps, attempts):
+                row[f"lap_time/{course.track}"] = lap if lap else ""
+                row[f"distance/{course.track}"] = round(attempt.distance, 1)
+        row["kept"] = 0
         if self.best_row is None or _better(row, self.rows[self.best_row]):
             self.best_row = len(self.rows)
             self.best_state = {k: t.clone() for k, t in self.student.state_dict().items()}
         self.rows.append(row)
         for i, r in enumerate(self.rows):
             r["kept"] = int(i == self.best_row)
-        print(f"{stage}: {data_size} transitions, validation loss {val_loss:.5f}, "
-              + (f"lap {lap:.3f} s" if lap else f"no lap (drove {attempt.distance:.0f} m)"))  # fmt: skip
+        shown = ", ".join(
+            (f"{c.track} " if len(self.courses) > 1 else "") + (f"lap {lap:.3f} s" if lap else f"no lap (drove {a.distance:.0f} m)")
+            for c, lap, a in zip(self.courses, laps, attempts)
+        )  # fmt: skip
+        print(f"{stage}: {data_size} transitions, validation loss {val_loss:.5f}, {shown}")
         table = io.StringIO()
         writer = csv.DictWriter(table, fieldnames=list(row))
         writer.writeheader()
@@ -203,13 +245,24 @@ class ImitationTrainer:
             with atomic_dir(self.run_dir / "dataset") as tmp:
                 aggregate.memmap_(tmp)
         finally:
-            self.env.close()
+            for course in self.courses:
+                course.env.close()
         kept = self.rows[self.best_row]["stage"]
         return {"stages": len(self.rows), "kept": kept, "student": str(self.run_dir / "student.pt")}
 
 
+@dataclass
+class Course:
+    """One track of a distillation: its env (TorcsEnv under the run's stack) and the loss of its expert."""
+
+    track: str
+    env: TransformedEnv
+    loss: DAggerLoss
+
+
 def _better(row: dict, best: dict) -> bool:
-    """A faster lap wins; a lap beats no lap; without laps, the longer drive wins."""
+    """A faster lap (summed over the courses) wins; laps on every course beat a missing one; without, the
+    longer drive wins."""
     if row["lap_time"] != "" and best["lap_time"] != "":
         return row["lap_time"] < best["lap_time"]
     if row["lap_time"] != "" or best["lap_time"] != "":

@@ -27,11 +27,9 @@ from pathlib import Path
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import TensorDictReplayBuffer
-from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
-from racer.envs import TorcsEnv
 from racer.envs.step import advance
 from racer.evaluation.laps import drive, env_steps
 from racer.keys import ACTION, DONE, END_REASON, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
@@ -41,8 +39,7 @@ from racer.training.checkpoint import load_checkpoint, load_replay, save_best_po
 from racer.training.builders import build_actor_and_loss, demo_observations, make_optimisers, make_replay_buffer
 from racer.training.logging import MetricsLogger
 from racer.training.update import SACUpdate
-from racer.transforms import build_transforms
-from racer.transforms.observation import SIZES
+from racer.transforms import make_env
 
 KEEP = (OBSERVATION, ACTION, (NEXT, OBSERVATION), (NEXT, REWARD), (NEXT, DONE), (NEXT, TERMINATED))
 
@@ -58,9 +55,9 @@ class OffPolicyTrainer:
     def __init__(self, settings, run_dir: Path) -> None:
         s = self.s = settings
         self.run_dir = Path(run_dir)
-        self.env = TransformedEnv(TorcsEnv(s.env), build_transforms(s.transforms))
+        self.env = make_env(s.env, s.transforms, s.track_cache)
         self.env.transform.train()
-        obs_dim = SIZES[s.transforms.stage]
+        obs_dim = s.transforms.observation_size
         self.device = torch.device(s.device)
         self.actor, self.loss = build_actor_and_loss(s)
         self.loss.to(self.device)  # the actor's parameters too: the loss shares them

@@ -26,7 +26,7 @@ WEIGHTS = ("last", "best")
 class RunPolicy:
     """``td -> td`` with ``"action"``: the run's actor with its ``weights`` (last or best), deterministic, no gradients.
 
-    ``aids`` and ``stage`` are the run's own (the transform stack it trained through).
+    ``aids``, ``stage`` and ``preview`` are the run's own (the transform stack it trained through).
     """
 
     def __init__(self, run_dir: Path, weights: str = "last") -> None:
@@ -51,6 +51,7 @@ class RunPolicy:
         params.to_module(self.actor)  # once: swapping weights in per call costs milliseconds
         self.aids = self.settings.transforms.aids
         self.stage = self.settings.transforms.stage
+        self.preview = self.settings.transforms.preview
 
     @torch.no_grad()
     def __call__(self, td: TensorDictBase) -> TensorDictBase:

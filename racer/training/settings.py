@@ -12,7 +12,7 @@ residual base's files checked.
 from __future__ import annotations
 
 import os
-from dataclasses import MISSING, asdict, dataclass, field, fields, make_dataclass
+from dataclasses import MISSING, asdict, dataclass, field, fields, make_dataclass, replace
 from pathlib import Path
 from typing import Any, Optional, get_type_hints
 
@@ -26,6 +26,7 @@ BASE_HINT = (
 )
 OFF_POLICY = ("sac", "residual_sac")
 IMITATION = ("bc", "dagger", "da_rb")
+EXPERTS = ("teacher", "planner")
 SCHEDULES = ("per_step", "between_episodes")
 
 
@@ -227,7 +228,14 @@ class TrainConfig:
             every ``eval_every`` steps (0: never).
         eval_max_ticks: tick limit of an evaluation (and distillation) lap.
         base: residual_sac's frozen base (a student checkpoint); None = build one.
-        teacher_params: bc / dagger / da_rb: the teacher's parameter file (None: hand-set).
+        expert: bc / dagger / da_rb: who labels the states: ``teacher`` (the analytic teacher) or ``planner``
+            (the planning teacher on each track's model).
+        teacher_params: bc / dagger / da_rb: the expert's parameter file (None: the teacher's hand-set
+            parameters, the planner's shipped ones).
+        tracks: bc / dagger / da_rb: distil on each of these tracks (``race.category``; empty: ``race.track``
+            alone); every stage drives its steps split evenly over them and laps each.
+        track_cache: the folder of track models (the planner's and a track preview's; None:
+            ~/.cache/racer/tracks); a missing one is built by a warm-up lap.
     """
 
     race: RaceConfig = field(default_factory=lambda: RaceConfig(laps=2))
@@ -248,15 +256,19 @@ class TrainConfig:
     eval_max_ticks: int = 6000
     base: Optional[str] = None
     base_build: BaseBuildConfig = field(default_factory=BaseBuildConfig)
+    expert: str = "teacher"
     teacher_params: Optional[str] = None
+    tracks: list[str] = field(default_factory=list)
+    track_cache: Optional[str] = None
 
 
 @dataclass
 class RunSettings:
     """A run's settings with everything resolved: what the trainers read.
 
-    ``env.race`` is the run's race, ``transforms.aids`` the aids it drives
-    through; ``base`` and ``demo`` are set for residual_sac.
+    ``env.race`` is the run's race (``races`` every race of a distillation over
+    several tracks), ``transforms.aids`` the aids it drives through; ``base`` and
+    ``demo`` are set for residual_sac.
     """
 
     env: TorcsEnvConfig
@@ -275,6 +287,9 @@ class RunSettings:
     teacher_params: Path | None = None
     base: Path | None = None
     demo: Path | None = None
+    expert: str = "teacher"
+    races: tuple[RaceConfig, ...] = ()
+    track_cache: str | None = None
 
 
 def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = None) -> RunSettings:
@@ -297,25 +312,47 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         )
     if cfg.threads < 1:
         raise ValueError(f"threads={cfg.threads}: give a positive number of torch intra-op threads")
+    if cfg.expert not in EXPERTS:
+        raise ValueError(f"expert={cfg.expert!r}: choose one of {EXPERTS}")
+    if cfg.tracks and loss.name not in IMITATION:
+        raise ValueError(f"tracks={list(cfg.tracks)} is for bc / dagger / da_rb; {loss.name} trains on race.track alone")
     env = env_config(cfg.env, cfg.race)
     aids, base, demo, params = None, None, None, None
+    transforms = cfg.transforms
     if loss.name in IMITATION:
-        from racer.teacher import TeacherParams
-
         params = Path(teacher_params) if teacher_params else None
-        # the teacher's tuned aids knobs (shift points, traction, ABS, launch) are the run's aids
-        aids = (TeacherParams.load(params) if params else TeacherParams()).aids()
+        # the expert's aids (the teacher's tuned shift, traction, ABS and launch knobs) are the run's aids
+        aids = expert_params(cfg.expert, params).aids()
     elif loss.name == "residual_sac":
         base, demo = _base_files(cfg.base, loss.demo)
         from racer.models import Student
 
-        aids = AidsConfig.from_dict(Student.load(base).aids)  # drive the base through its own aids
+        student = Student.load(base)
+        aids = AidsConfig.from_dict(student.aids)  # drive the base through its own aids
+        preview = list(student.preview)  # and give it the observation it learnt from
+        if transforms.preview and list(transforms.preview) != preview:
+            raise ValueError(f"transforms.preview={list(transforms.preview)}: the base {base} reads the preview "
+                             f"{preview}; leave transforms.preview unset")  # fmt: skip
+        transforms = replace(transforms, preview=preview)
+    races = tuple(replace(cfg.race, track=t) for t in cfg.tracks) or (cfg.race,)
     return RunSettings(
-        env=env, transforms=cfg.transforms.resolve(aids), model=cfg.model, loss=loss, collector=cfg.collector,
+        env=env, transforms=transforms.resolve(aids), model=cfg.model, loss=loss, collector=cfg.collector,
         replay=cfg.replay, logger=cfg.logger, total_steps=cfg.total_steps, checkpoint_every=cfg.checkpoint_every,
         eval_every=cfg.eval_every, eval_max_ticks=cfg.eval_max_ticks, threads=cfg.threads, device=learner_device(cfg.device),
-        teacher_params=params, base=base, demo=demo,
+        teacher_params=params, base=base, demo=demo, expert=cfg.expert, races=races, track_cache=cfg.track_cache,
     )  # fmt: skip
+
+
+def expert_params(expert: str, path: Path | None):
+    """The parameters of ``expert`` (:data:`EXPERTS`) from ``path``: a TeacherParams (None: hand-set) or a
+    PlannerParams (None: the shipped tuned ones)."""
+    if expert == "planner":
+        from racer.teacher.planner import PlannerParams
+
+        return PlannerParams.named(None if path is None else str(path))
+    from racer.teacher import TeacherParams
+
+    return TeacherParams.load(path) if path else TeacherParams()
 
 
 def learner_device(device: str) -> str:

@@ -2,22 +2,27 @@
 
     env = TransformedEnv(TorcsEnv(port=3001), build_transforms(TransformsConfig()))
 
+    env = make_env(env_config, TransformsConfig(preview=[20, 50, 100]))   # the track's model first (cached)
+
 Order: DrivingAids (action -> command, applied on the way in), then on the way
-out ObservationVector, PrevSteerNoise (training mode only), optional VecNorm on
-the observation, optional reward scaling and clipping, and EpisodeStats.
-Every path that drives the car (collection, training, evaluation, scoring)
-builds its stack here from the same :class:`AidsConfig`.
+out ObservationVector, the optional TrackPreview (the track model's curvature
+ahead), PrevSteerNoise (training mode only), optional VecNorm on the
+observation, optional reward scaling and clipping, and EpisodeStats. Every
+path that drives the car (collection, training, evaluation, scoring) builds
+its stack here from the same :class:`AidsConfig`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
-from torchrl.envs.transforms import Compose, RewardClipping, RewardScaling, VecNormV2
+from torchrl.envs.transforms import Compose, RewardClipping, RewardScaling, TransformedEnv, VecNormV2
 
 from racer.transforms.aids import AidsConfig, DrivingAids
 from racer.transforms.episode_stats import EpisodeStats
-from racer.transforms.observation import OBSERVATION, ObservationVector
+from racer.transforms.observation import OBSERVATION, SIZES, ObservationVector
+from racer.transforms.preview import TrackPreview, check_preview
 from racer.transforms.steer_noise import PrevSteerNoise
 
 
@@ -28,6 +33,8 @@ class TransformsConfig:
     Attributes:
         aids: the driving aids (one object for every path).
         stage: observation stage, 1 (32 values) or 2 (68).
+        preview: m ahead of the car at which :class:`racer.transforms.preview.TrackPreview` appends the track
+            model's curvature to the observation, one value each; empty (the default): Table 1's values alone.
         steer_noise: sigma of the previous-steer noise in training mode; 0 disables.
         vecnorm: normalise the observation with running statistics (TorchRL VecNormV2).
         vecnorm_decay: the running statistics' decay.
@@ -37,6 +44,7 @@ class TransformsConfig:
 
     aids: AidsConfig = field(default_factory=AidsConfig)
     stage: int = 1
+    preview: list[float] = field(default_factory=list)
     steer_noise: float = 0.15
     vecnorm: bool = False
     vecnorm_decay: float = 0.9999
@@ -48,16 +56,25 @@ class TransformsConfig:
             raise ValueError(f"reward_clip={self.reward_clip}: give a positive bound or None to switch clipping off")
         if self.reward_scale <= 0:
             raise ValueError(f"reward_scale={self.reward_scale} must be positive")
+        self.preview = list(check_preview(self.preview))
+
+    @property
+    def observation_size(self) -> int:
+        """Values in ``"observation"``: Table 1's stage plus one per preview distance."""
+        return SIZES[self.stage] + len(self.preview)
 
 
-def build_transforms(cfg: TransformsConfig | None = None) -> Compose:
-    """The Compose of the stack for ``cfg`` (defaults: seed 004's aids, stage 1, noise 0.15)."""
+def build_transforms(cfg: TransformsConfig | None = None, track=None) -> Compose:
+    """The Compose of the stack for ``cfg`` (defaults: seed 004's aids, stage 1, noise 0.15); ``track`` is the
+    :class:`racer.track.TrackModel` a preview reads (needed when ``cfg.preview`` is set)."""
     cfg = cfg or TransformsConfig()
-    parts = [
-        DrivingAids(cfg.aids),
-        ObservationVector(cfg.stage),
-        PrevSteerNoise(cfg.steer_noise),
-    ]
+    parts = [DrivingAids(cfg.aids), ObservationVector(cfg.stage)]
+    if cfg.preview:
+        if track is None:
+            raise ValueError(f"transforms.preview={cfg.preview} needs the track's model: build the env with make_env "
+                             "(it loads or builds the model), or pass track=TrackModel")  # fmt: skip
+        parts.append(TrackPreview(track, cfg.preview))
+    parts.append(PrevSteerNoise(cfg.steer_noise))
     if cfg.vecnorm:
         parts.append(VecNormV2(in_keys=[OBSERVATION], decay=cfg.vecnorm_decay))
     if cfg.reward_scale != 1.0:
@@ -66,3 +83,18 @@ def build_transforms(cfg: TransformsConfig | None = None) -> Compose:
         parts.append(RewardClipping(-cfg.reward_clip, cfg.reward_clip))
     parts.append(EpisodeStats())
     return Compose(*parts)
+
+
+def make_env(env_config, cfg: TransformsConfig | None = None, track_cache: str | Path | None = None, port: int | None = None,
+             track=None) -> TransformedEnv:
+    """``TorcsEnv(env_config)`` under the stack of ``cfg``. With a preview, the race's track model comes from
+    ``track`` or from :func:`racer.track.track_model` (cached in ``track_cache``, else a warm-up lap first on
+    ``port``, default the env's)."""
+    from racer.envs import TorcsEnv
+
+    cfg = cfg or TransformsConfig()
+    if cfg.preview and track is None:
+        from racer.track import track_model
+
+        track, _ = track_model(env_config.race, env_config.port if port is None else port, track_cache)
+    return TransformedEnv(TorcsEnv(env_config), build_transforms(cfg, track))

@@ -86,14 +86,38 @@ def worker_name(pid: int) -> str:
     return f"{socket.gethostname()}:{pid}"
 
 
+SAMPLERS = ("tpe", "cmaes")
+
+
+@dataclass(frozen=True)
+class Sampling:
+    """How the workers draw points: ``tpe`` (Optuna's TPE) or ``cmaes`` (CMA-ES from the study's start point,
+    a local search; ``sigma0`` is its first step as a fraction of each parameter's range)."""
+
+    kind: str = "tpe"
+    sigma0: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.kind not in SAMPLERS:
+            raise ValueError(f"sampler={self.kind!r}: choose one of {SAMPLERS}")
+        if not 0 < self.sigma0 <= 1:
+            raise ValueError(f"sigma0={self.sigma0}: give the first step as a fraction of each range, in (0, 1]")
+
+    def sampler(self, seed: int, x0: dict[str, float]) -> optuna.samplers.BaseSampler:
+        if self.kind == "cmaes":
+            return optuna.samplers.CmaEsSampler(x0=x0, sigma0=self.sigma0, seed=seed)
+        return optuna.samplers.TPESampler(seed=seed)
+
+
 def worker(
     url: str, name: str, port: int, cond: TrialConditions, seed: int, beat: tuple[int, int], conn: Connection,
-    controller: str = "teacher",
+    controller: str = "teacher", sampling: Sampling = Sampling(), x0: dict[str, float] | None = None,
 ) -> None:  # fmt: skip
     """Run trials of ``controller`` on ``port``, one per ticket: ask the parent on ``conn`` before each trial."""
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     search = searches()[controller]
-    sampler = optuna.samplers.TPESampler(seed=seed)
+    sampler = sampling.sampler(seed, x0 or search.to_flat(search.default()))
     study = optuna.load_study(study_name=name, storage=storage(url, *beat), sampler=sampler)
     me = worker_name(os.getpid())
 
@@ -175,12 +199,14 @@ def wait_port_free(port: int, timeout: float = 30.0) -> bool:
 def run_study(
     url: str, name: str, n_trials: int, workers: int, port: int, cond: TrialConditions, seed: int = 0,
     beat: tuple[int, int] = (10, 60), start=None, echo=print, controller: str = "teacher",
+    sampling: Sampling = Sampling(),
 ) -> optuna.Study:  # fmt: skip
     """Create or resume the study, run ``n_trials`` more trials on ``workers`` processes, and return the study.
 
     ``controller`` names the search (:func:`racer.tuning.objective.searches`: ``teacher`` or ``planner``);
     ``beat`` is (heartbeat interval, grace period) in s, see :func:`storage`;
-    ``start`` is the first trial of a new study, the controller's parameters (default: its defaults).
+    ``start`` is the first trial of a new study, the controller's parameters (default: its defaults), and
+    where ``sampling`` CMA-ES starts.
     The parent hands out one ticket per trial; a worker that dies holding one
     has its trial failed and queued again (once), its ticket back in the pool,
     and is replaced on its port. Raises RuntimeError when the workers exited
@@ -191,8 +217,9 @@ def run_study(
     study = optuna.create_study(study_name=name, storage=store, direction="minimize", load_if_exists=True)
     size = len(study.get_trials(deepcopy=False))  # the run's place in the study: its workers' seeds
     search = searches()[controller]
+    x0 = search.to_flat(start if start is not None else search.default())
     if not size:  # start the search from the given point (default: the controller's defaults)
-        study.enqueue_trial(search.to_flat(start if start is not None else search.default()))
+        study.enqueue_trial(x0)
     optuna.storages.fail_stale_trials(study)  # a killed run's trial: failed now, its retry queued for this run
     ctx = mp.get_context("spawn")
     launches = 0
@@ -200,7 +227,7 @@ def run_study(
     def launch(slot: int) -> _Worker:
         nonlocal launches
         conn, child = ctx.Pipe()
-        args = (url, name, port + slot, cond, worker_seed(seed, size, launches), beat, child, controller)
+        args = (url, name, port + slot, cond, worker_seed(seed, size, launches), beat, child, controller, sampling, x0)
         proc = ctx.Process(target=worker, args=args, daemon=False)
         proc.start()
         child.close()
