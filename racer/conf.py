@@ -40,12 +40,15 @@ class PlannerNode:
     """``policy=planner``: ``planner.params`` a JSON of planner parameters (None: the shipped tuned ones,
     ``conf/planner/tuned.json``; ``defaults``: those of racer.teacher.planner.PLANNER_SPACE); the track model
     (the planner's, and a student's track preview's) comes from ``planner.cache`` (None: ~/.cache/racer/tracks)
-    or a warm-up lap at ``planner.warmup_speed`` km/h, run again with ``planner.rebuild=true``."""
+    or a warm-up lap at ``planner.warmup_speed`` km/h, run again with ``planner.rebuild=true``; then
+    ``planner.practice`` practice laps (synchronous, fresh races: racer.teacher.practice) slow its plan where it
+    ran wide, before the scored lap."""
 
     params: Optional[str] = None
     cache: Optional[str] = None
     warmup_speed: float = 120.0
     rebuild: bool = False
+    practice: int = 8
 
 
 @dataclass
@@ -102,11 +105,12 @@ class HeartbeatNode:
 class TrialNode:
     """``trial.score``: best lap or the first (standing-start) lap; ``trial.max_ticks``: bail-out for a car
     that is slow but never stuck; ``trial.damage_penalty``: s added to a lap per point of damage (0: damage
-    is free)."""
+    is free); ``trial.practice``: the planner's practice laps on each track before its scored one."""
 
     score: str = "best"
     max_ticks: int = 20_000
     damage_penalty: float = 0.1
+    practice: int = 8
 
 
 @dataclass

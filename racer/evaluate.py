@@ -56,6 +56,7 @@ def make_policy(cfg: EvaluateConfig, echo=print):
     """The policy named by ``cfg.policy`` (each brings its ``aids`` and observation ``stage``; None: any)."""
     if cfg.policy == "planner":
         from racer.teacher.planner import Planner, PlannerParams
+        from racer.teacher.practice import practise
         from racer.track import track_model
 
         params = PlannerParams.named(cfg.planner.params)
@@ -69,6 +70,12 @@ def make_policy(cfg: EvaluateConfig, echo=print):
         planner.warmup = None if warmup is None else {"ticks": warmup.ticks, "drive_s": warmup.drive_s,
                                                       "fit_s": warmup.fit_s, "model": str(warmup.path)}  # fmt: skip
         echo(f"planned lap (flying, on the model): {planner.planned_lap_time():.2f} s")
+        if cfg.planner.practice:
+            practice_race = replace(env_config(cfg.env, attempt_race(replace(cfg.race, laps=1))), timeout_us=0)
+            done = practise(planner, practice_race, cfg.env.port, cfg.planner.practice)
+            planner.practice = done.summary()
+            laps = ", ".join(f"{r.first_lap:.3f} s" if r.first_lap else r.outcome for r in done.laps)
+            echo(f"practice: {len(done.laps)} lap(s) in {done.wall_s:.1f} s ({laps}); spots {[len(x) for x in done.spots]}")
         return planner
     if cfg.policy == "teacher":
         from racer.teacher import Teacher, TeacherParams
@@ -92,10 +99,12 @@ def make_policy(cfg: EvaluateConfig, echo=print):
 
 
 def _planner_notes(policy) -> dict | None:
-    """The planner's warm-up (reported apart from the scored lap) and its planned lap time, for the summary."""
+    """The planner's warm-up and practice (reported apart from the scored lap) and its planned lap time, for the
+    summary."""
     if not hasattr(policy, "planned_lap_time"):
         return None
-    return {"warmup": policy.warmup, "planned_lap_time": policy.planned_lap_time(), "track_model": policy.model.name}
+    return {"warmup": policy.warmup, "practice": policy.practice, "planned_lap_time": policy.planned_lap_time(),
+            "track_model": policy.model.name}
 
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")

@@ -15,6 +15,7 @@ from racer.envs.torcs.paths import torcs_paths
 from racer.envs.torcs_lane import TorcsLane
 from racer.evaluation.laps import attempt_race, drive, lane_commands, lane_steps
 from racer.teacher.planner import FIELDS, PLANNER_SPACE, Planner, PlannerParams
+from racer.teacher.practice import trouble_spots
 from racer.track import CarLimits, TrackModel, racing_line, speed_profile, track_model
 from racer.track.plan import G, line_curvature
 from track_truth import curvature_profile
@@ -141,8 +142,29 @@ def test_evaluate_policy_planner_warms_up_apart_and_draws_the_map(tmp_path, port
 
     out, summary = evaluate(tmp_path / "first")
     assert "from a warm-up lap of" in out and summary["warmup"]["ticks"] > 3000
+    practice = summary["practice"]  # reported apart, and the scored lap drives the best practice lap's plan again
+    assert 1 <= practice["laps"] <= 8 and summary["laps"][0]["time"] == min(t for t in practice["lap_times"] if t)
     assert summary["outcome"] == "complete" and summary["laps"][0]["damage"] == 0
     assert summary["laps"][0]["off_track_time"] == 0 and summary["laps"][0]["time"] < 85.0
     assert "map.png" in summary["plots"] and (tmp_path / "first" / "map.png").stat().st_size > 10_000
     out, again = evaluate(tmp_path / "second")
     assert "cached" in out and again["warmup"] is None and again["laps"][0]["time"] == summary["laps"][0]["time"]
+
+
+def test_trouble_spots_split_hard_from_soft_and_slow_down_lowers_only_around_them():
+    s = np.arange(0.0, 100.0, 10.0)
+    pos = np.array([0, 0.95, 0.95, 0, 0, 1.2, 0, 0, 0, 0])
+    error = np.array([0, 0, 0, 0, 0, 0, 0, 2.0, 2.0, 0])
+    damage = np.array([0, 0, 0, 0, 0, 0, 0, 0, 0, 3.0])
+    hard, soft = trouble_spots(s, pos, error, damage, complete=True)
+    assert hard == [50.0, 90.0] and soft == [10.0, 70.0]  # off the track and damage; near the edge and off the line
+    assert trouble_spots(s, np.zeros(10), np.zeros(10), np.zeros(10), complete=False)[0] == [90.0]  # stopped short
+    model = TrackModel(name="road/oval", length=400.0, step=2.0, curvature=np.full(200, 2 * math.pi / 400.0),
+                       width=np.full(200, 12.0))  # fmt: skip
+    planner = Planner(model, PlannerParams({"margin": 5.0}))
+    before = planner.speed.copy()
+    planner.slow_down([100.0], factor=0.81, before=20.0, after=10.0)
+    window = (model.s >= 80.0) & (model.s <= 110.0)
+    assert np.allclose(planner.speed[window], before[window] * 0.9)  # a circle: the grip limit everywhere
+    assert np.allclose(planner.scale[window], 0.81) and (planner.scale[~window] == 1.0).all()
+    assert (planner.speed <= before + 1e-9).all()

@@ -205,16 +205,16 @@ def test_planner_study_over_two_tracks_scores_seconds_per_km_and_exports(tmp_pat
 
     db, best, cache = tmp_path / "study.db", tmp_path / "best.json", tmp_path / "tracks"
     args = [sys.executable, "-m", "racer.tune", "controller=planner", "tracks=[corkscrew,street-1]", f"track_cache={cache}",
-            f"storage=sqlite:///{db}", f"export={best}", f"port={port}", "workers=2", "race.laps=1", "trial.score=first",
-            "n_trials=3", "sampler=cmaes", "sigma0=0.05", f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
+            f"storage=sqlite:///{db}", f"export={best}", f"port={port}", "workers=1", "race.laps=1", "trial.score=first",
+            "n_trials=3", "sampler=cmaes", "sigma0=0.05", "trial.practice=1", f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
     run = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     assert sorted(p.name for p in cache.iterdir()) == ["road-corkscrew.json", "road-street-1.json"]
     trials = optuna.load_study(study_name="racer-planner", storage=f"sqlite:///{db}").trials
     assert len(_finished(trials)) == len(trials) == 3
-    later = [t for t in trials if t.datetime_start > trials[0].datetime_complete]
-    assert later  # drawn by CMA-ES from the start (the defaults), 0.05 of each range a step: none strays far
-    for t in later:
+    # one worker: trials 1 and 2 start once the start has finished, drawn by CMA-ES from it (the defaults)
+    # with a step of 0.05 of each range: none strays far
+    for t in trials[1:]:
         assert all(abs(v - PLANNER_SPACE[k][0]) < 0.3 * (PLANNER_SPACE[k][2] - PLANNER_SPACE[k][1]) for k, v in t.params.items())
     first = trials[0]  # the defaults: a clean lap of each track (82.11 s and 83.76 s here)
     assert set(first.user_attrs["laps"]) == {"corkscrew", "street-1"} and all(first.user_attrs["laps"].values())

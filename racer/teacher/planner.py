@@ -7,7 +7,9 @@ controller through the same driving aids as every policy.
 
 Plan (:mod:`racer.track.plan`): the minimum-curvature line within the width
 less ``margin`` (scaled by ``aggressiveness``), its curvature, and the speed
-profile of :class:`racer.track.plan.CarLimits` built from the parameters.
+profile of :class:`racer.track.plan.CarLimits` built from the parameters;
+practice laps (:mod:`racer.teacher.practice`) may lower its cornering limit
+where the car ran wide (:meth:`Planner.slow_down`).
 
 Tracking, at the car's ``distFromStart`` s and speed v (m/s):
 
@@ -134,6 +136,8 @@ class Planner:
         speed: m/s, the planned speed at each sample.
         curvature: 1/m, the planned line's curvature at each sample.
         steps: m, the line's length from each sample to the next.
+        scale: the factor on each sample's cornering limit (v^2) that practice laps set (:meth:`slow_down`; 1
+            where none did).
     """
 
     stage = None  # reads raw fields only
@@ -143,15 +147,37 @@ class Planner:
         p = self.params
         self.offset = racing_line(model, margin=p.margin, aggressiveness=p.aggressiveness)
         self.curvature, self.steps = line_curvature(model, self.offset)
+        self.scale = np.ones(len(self.offset))
         self.speed = speed_profile(self.curvature, self.steps, p.car())
         self.slope = (np.roll(self.offset, -1) - np.roll(self.offset, 1)) / (2 * model.step)  # d offset / ds
         self._lock = math.radians(p.steer_lock)
         #: the warm-up that built ``model`` for this run (ticks, wall times, file), or None when it was cached
         self.warmup: dict | None = None
+        #: what practice laps did to the plan (:meth:`racer.teacher.practice.Practice.summary`), or None
+        self.practice: dict | None = None
 
     @property
     def aids(self) -> AidsConfig:
         return self.params.aids()
+
+    def slow_down(self, spots, factor: float = 0.9, before: float = 60.0, after: float = 20.0) -> None:
+        """Lower the cornering limit (v^2 times ``factor``) from ``before`` m ahead of each of ``spots`` (m along
+        the lap, where the car ran wide) to ``after`` m past it, and plan the speeds again."""
+        m = self.model
+        scale = self.scale.copy()
+        for spot in spots:
+            reach = ((m.s - spot + before) % m.length) <= before + after
+            scale[reach] *= factor
+        self.set_scale(scale)
+
+    def set_scale(self, scale: np.ndarray) -> None:
+        """Plan the speeds with ``scale`` on each sample's cornering limit (v^2; 1: the grip's own)."""
+        self.scale = np.asarray(scale, dtype=np.float64).copy()
+        self.speed = speed_profile(self.curvature, self.steps, self.params.car(), self.scale)
+
+    def line_error(self, s: float, track_pos: float) -> float:
+        """m the car at ``distFromStart`` s and ``trackPos`` is left of the planned line."""
+        return track_pos * self._at(self.model.width, s) / 2 - self._at(self.offset, s)
 
     def planned_lap_time(self) -> float:
         """s, the profile's lap time along the line (no standing start)."""

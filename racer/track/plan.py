@@ -107,10 +107,11 @@ def line_curvature(model: TrackModel, offset: np.ndarray) -> tuple[np.ndarray, n
     return turn / ((step + np.roll(step, 1)) / 2), step
 
 
-def speed_profile(curvature: np.ndarray, step: np.ndarray | float, car: CarLimits) -> np.ndarray:
+def speed_profile(curvature: np.ndarray, step: np.ndarray | float, car: CarLimits, scale: np.ndarray | None = None) -> np.ndarray:
     """m/s at each sample of a closed line (``curvature`` 1/m and ``step`` m to the next sample).
 
-    The cornering limit solves ``v^2 |k| = grip (g + downforce v^2)``; the forward pass adds
+    The cornering limit solves ``v^2 |k| = grip (g + downforce v^2)``, times ``scale`` (per sample, on v^2;
+    None: 1) where practice found a corner too fast; the forward pass adds
     ``2 a ds`` to v^2 with the engine's ``a`` less what cornering uses of the grip, the backward pass the
     same for braking; each runs twice round the loop so that the start line is no boundary.
     """
@@ -118,6 +119,8 @@ def speed_profile(curvature: np.ndarray, step: np.ndarray | float, car: CarLimit
     ds = np.broadcast_to(np.asarray(step, dtype=np.float64), k.shape)
     denom = k - car.grip * car.downforce
     v2 = np.where(denom > 1e-9, car.grip * G / np.maximum(denom, 1e-9), car.top_speed**2)
+    if scale is not None:
+        v2 = v2 * scale
     v2 = np.minimum(v2, car.top_speed**2)
     n = len(k)
 

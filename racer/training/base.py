@@ -30,7 +30,7 @@ def base_key(cfg: TrainConfig) -> str:
     parts = {
         "format": BASE_FORMAT,
         "teacher": Path(b.teacher_params).read_text(),
-        **({} if cfg.expert == "teacher" else {"expert": cfg.expert}),  # (the teacher's keys stay as they were)
+        **({} if cfg.expert == "teacher" else {"expert": cfg.expert, "practice": cfg.practice}),  # (teacher keys as before)
         "build": asdict(b) | {"cache": None},
         "race": asdict(cfg.race),
         "termination": asdict(cfg.env.termination),

@@ -1,7 +1,7 @@
 """Distilling an expert into the student: BC, DAgger and DA-RB on real TORCS, on one track or several.
 
 The expert is the analytic teacher (``expert=teacher``) or the planning
-teacher on each track's model (``expert=planner``); with ``tracks=[...]``
+teacher on each track's model after its ``practice`` laps (``expert=planner``); with ``tracks=[...]``
 every stage drives its steps split evenly over the tracks (one TORCS each, on
 consecutive ports from ``env.port``) and laps each of them.
 
@@ -45,12 +45,14 @@ from tqdm import tqdm
 
 from racer.atomic import atomic_dir, verify_dir, write_text
 from racer.envs.step import advance
-from racer.evaluation.laps import LapResult, drive, env_steps
+from racer.envs import TorcsEnvConfig
+from racer.evaluation.laps import LapResult, attempt_race, drive, env_steps
 from racer.keys import ACTION, DONE, LEARNER_ACTION, NEXT, OBSERVATION
 from racer.losses import DAggerLoss, critical_states
 from racer.models import Student, StudentPolicy
 from racer.teacher import Teacher
 from racer.teacher.planner import Planner
+from racer.teacher.practice import practise
 from racer.track import track_model
 from racer.training.checkpoint import load_file, rng_state, set_rng_state
 from racer.training.settings import expert_params
@@ -82,7 +84,12 @@ class ImitationTrainer:
         if s.expert == "planner" or s.transforms.preview:
             model, _ = track_model(race, port, s.track_cache)
         params = expert_params(s.expert, s.teacher_params)
-        expert = Planner(model, params) if s.expert == "planner" else Teacher(params)
+        if s.expert == "planner":
+            expert = Planner(model, params)
+            practice_race = TorcsEnvConfig(race=attempt_race(replace(race, laps=1)), port=port, termination=s.env.termination)
+            practise(expert, practice_race, port, s.practice)
+        else:
+            expert = Teacher(params)
         env = make_env(replace(s.env, race=race, port=port), s.transforms, track=model)
         env.transform.eval()  # stored observations carry no noise; the loss perturbs each batch
         loss = DAggerLoss(self.student, expert, corner_weight=s.loss.corner_weight, steer_noise=s.transforms.steer_noise)

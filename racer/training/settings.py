@@ -236,6 +236,8 @@ class TrainConfig:
             alone); every stage drives its steps split evenly over them and laps each.
         track_cache: the folder of track models (the planner's and a track preview's; None:
             ~/.cache/racer/tracks); a missing one is built by a warm-up lap.
+        practice: expert=planner: its practice laps on each track before the distillation drives
+            (racer.teacher.practice).
     """
 
     race: RaceConfig = field(default_factory=lambda: RaceConfig(laps=2))
@@ -260,6 +262,7 @@ class TrainConfig:
     teacher_params: Optional[str] = None
     tracks: list[str] = field(default_factory=list)
     track_cache: Optional[str] = None
+    practice: int = 8
 
 
 @dataclass
@@ -290,6 +293,7 @@ class RunSettings:
     expert: str = "teacher"
     races: tuple[RaceConfig, ...] = ()
     track_cache: str | None = None
+    practice: int = 0
 
 
 def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = None) -> RunSettings:
@@ -314,6 +318,8 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         raise ValueError(f"threads={cfg.threads}: give a positive number of torch intra-op threads")
     if cfg.expert not in EXPERTS:
         raise ValueError(f"expert={cfg.expert!r}: choose one of {EXPERTS}")
+    if cfg.practice < 0:
+        raise ValueError(f"practice={cfg.practice}: give a number of practice laps, >= 0")
     if cfg.tracks and loss.name not in IMITATION:
         raise ValueError(f"tracks={list(cfg.tracks)} is for bc / dagger / da_rb; {loss.name} trains on race.track alone")
     env = env_config(cfg.env, cfg.race)
@@ -340,6 +346,7 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         replay=cfg.replay, logger=cfg.logger, total_steps=cfg.total_steps, checkpoint_every=cfg.checkpoint_every,
         eval_every=cfg.eval_every, eval_max_ticks=cfg.eval_max_ticks, threads=cfg.threads, device=learner_device(cfg.device),
         teacher_params=params, base=base, demo=demo, expert=cfg.expert, races=races, track_cache=cfg.track_cache,
+        practice=cfg.practice,
     )  # fmt: skip
 
 

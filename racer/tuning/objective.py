@@ -45,6 +45,8 @@ class TrialConditions:
         track_cache: the planner's track models (None: ~/.cache/racer/tracks).
         damage_penalty: s added to a lap per point of damage the car took in the race (0: damage is free),
             so that a study prefers clean laps to slightly faster ones that touch a wall.
+        practice: the planner's practice laps on each track before its scored race
+            (:func:`racer.teacher.practice.practise`; the teacher has none).
     """
 
     race: RaceConfig = field(default_factory=lambda: RaceConfig(laps=3))
@@ -53,10 +55,13 @@ class TrialConditions:
     tracks: tuple[str, ...] = ()
     track_cache: str | None = None
     damage_penalty: float = 0.0
+    practice: int = 0
 
     def __post_init__(self) -> None:
         if self.score not in SCORES:
             raise ValueError(f"trial.score={self.score!r}: choose one of {SCORES}")
+        if self.practice < 0:
+            raise ValueError(f"trial.practice={self.practice}: give a number of practice laps, >= 0")
         if not self.damage_penalty >= 0:
             raise ValueError(f"trial.damage_penalty={self.damage_penalty}: give seconds per damage point, >= 0")
 
@@ -135,8 +140,9 @@ def teacher_trial(params: TeacherParams, port: int, cond: TrialConditions) -> li
 def planner_trial(params, port: int, cond: TrialConditions) -> list[LapResult]:
     """The planning teacher (:class:`racer.teacher.planner.Planner` with ``params``) once on each of the
     trial's races, each on its track's model (:func:`racer.track.track_model`: cached, or a warm-up lap
-    first)."""
+    first), after ``cond.practice`` practice laps."""
     from racer.teacher.planner import FIELDS, Planner
+    from racer.teacher.practice import practise
     from racer.track import track_model
 
     results = []
@@ -144,6 +150,7 @@ def planner_trial(params, port: int, cond: TrialConditions) -> list[LapResult]:
         model, _ = track_model(race, port, cond.track_cache)
         planner = Planner(model, params)
         one = replace(cond, race=race, tracks=())
+        practise(planner, one.env_config(port), port, cond.practice)
         lane = TorcsLane(one.env_config(port), port, rewards=False)
         result = _race(lane, lane_commands(planner.act, planner.aids, FIELDS), one.scored_laps)
         result.track_length = model.length  # measured on the warm-up: a standard server reports none

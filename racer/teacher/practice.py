@@ -1,0 +1,115 @@
+"""Practice laps: the planner drives its plan in fresh races before the scored one and slows the corners where it
+ran wide, as the SCR championship's warm-up stage allowed.
+
+    result = practise(planner, env_config, port, laps=4)     # env_config: the scored race's
+
+Each practice lap is a standing-start lap of a fresh race (the scored race's
+conditions), ended by the env's predicates except that the car may run off
+the track for up to :data:`OFF_TRACK_TICKS` ticks and go on, so one lap shows
+every spot rather than only the first. A *spot* is where the car strayed more than ``max_error`` m
+from the planned line (once it has raced :data:`LAUNCH` m from its grid slot), came within ``1 - edge`` of the half-width of an edge
+(``|trackPos| > edge``), took damage, or the race ended short of the lap (off
+the track); runs of troubled ticks count once, at their first tick. After a lap with spots, :meth:`racer.teacher.planner.Planner.slow_down`
+lowers the cornering limit around each and the speeds are planned again;
+practice stops at the first lap without spots or after ``laps`` laps, and the
+planner keeps the plan of the best lap: of the complete laps that never left
+the track, the one with the least damage and then the fastest; without one,
+the last (slowest) plan. Laps are deterministic on a synchronous server, so the
+scored race then drives that lap again.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from racer.envs import TerminationConfig, TorcsEnvConfig
+from racer.envs.torcs import protocol
+from racer.envs.torcs_lane import TorcsLane
+from racer.evaluation.laps import LapResult, Step, drive, lane_commands, lane_steps
+from racer.teacher.planner import FIELDS, Planner
+
+__all__ = ["Practice", "practise", "trouble_spots"]
+
+_S, _POS, _RACED = (protocol.SENSOR_SLICES[name].start for name in ("distFromStart", "trackPos", "distRaced"))
+LAUNCH = 100.0  # m raced before the line error counts: the grid slot is off the line
+OFF_TRACK_TICKS = 150  # ticks (3 s) a practice lap may spend off the track before it ends
+
+
+@dataclass
+class Practice:
+    """What practice did: each lap's result and spots (m along the lap), and its wall time (s)."""
+
+    laps: list[LapResult] = field(default_factory=list)
+    spots: list[list[float]] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def summary(self) -> dict:
+        """For a run's summary: laps, their spots and outcomes, the wall time."""
+        return {"laps": len(self.laps), "outcomes": [r.outcome for r in self.laps], "lap_times": [r.first_lap for r in self.laps],
+                "spots": [[round(s, 1) for s in spots] for spots in self.spots], "wall_s": round(self.wall_s, 2)}  # fmt: skip
+
+
+def trouble_spots(dist_from_start: np.ndarray, track_pos: np.ndarray, error: np.ndarray, damage: np.ndarray,
+                  complete: bool, edge: float = 0.9, max_error: float = 1.5) -> tuple[list[float], list[float]]:  # fmt: skip
+    """m along the lap where trouble began (see the module docstring), from one lap's ticks (``error``: m
+    from the planned line): (the spots where the car left the track, took damage or stopped short; the spots
+    where it only strayed)."""
+    hard = np.abs(track_pos) > 1.0
+    hard[1:] |= np.diff(damage) > 0
+    if not complete and len(hard):
+        hard[-1] = True
+    soft = (np.abs(track_pos) > edge) | (np.abs(error) > max_error)
+    return _starts(dist_from_start, hard), _starts(dist_from_start, soft & ~hard)
+
+
+def _starts(dist_from_start: np.ndarray, hit: np.ndarray) -> list[float]:
+    """distFromStart at the first tick of each run of ``hit``."""
+    starts = np.flatnonzero(hit & ~np.concatenate([[False], hit[:-1]]))
+    return [float(dist_from_start[i]) for i in starts]
+
+
+def practise(planner: Planner, env_config: TorcsEnvConfig, port: int, laps: int, edge: float = 0.9,
+             max_error: float = 1.5, factor: float = 0.9, hard_factor: float = 0.8) -> Practice:  # fmt: skip
+    """Up to ``laps`` practice laps of ``planner``, each a fresh race of ``env_config`` on ``port``, slowing the
+    planner down around each lap's spots (:meth:`Planner.slow_down`: ``hard_factor`` on v^2 where the car left
+    the track, took damage or stopped, ``factor`` where it strayed)."""
+    limits = env_config.termination
+    lenient = TerminationConfig(off_track_pos=max(limits.off_track_pos, 1.0), off_track_ticks=OFF_TRACK_TICKS,
+                                max_damage=limits.max_damage, max_ticks=limits.max_ticks)  # fmt: skip
+    config = replace(env_config, termination=lenient)
+    out = Practice()
+    t0 = time.perf_counter()
+    best: tuple | None = None  # (rank, scale) of the best lap so far
+    for _ in range(laps):
+        ticks: list[tuple[float, float, float, float]] = []
+
+        def record(step: Step) -> None:
+            flat = step.data.obs
+            s, pos = float(flat[_S]), float(flat[_POS])
+            error = planner.line_error(s, pos) if flat[_RACED] > LAUNCH else 0.0
+            ticks.append((s, pos, error, step.damage))
+
+        lane = TorcsLane(config, port, rewards=False)
+        try:
+            result = drive(lane_steps(lane, lane_commands(planner.act, planner.aids, FIELDS)), laps=1, on_tick=record)
+        finally:
+            lane.close()
+        s, pos, error, damage = (np.asarray(c) for c in zip(*ticks)) if ticks else (np.empty(0),) * 4
+        hard, soft = trouble_spots(s, pos, error, damage, result.complete, edge, max_error)
+        out.laps.append(result)
+        out.spots.append(sorted(hard + soft))
+        off = bool(len(pos)) and float(np.abs(pos).max()) > 1.0
+        rank = (not result.complete, off, result.damage, result.first_lap or 0.0)
+        if best is None or rank < best[0]:
+            best = (rank, planner.scale.copy())
+        if not hard and not soft:
+            break
+        planner.slow_down(hard, hard_factor)
+        planner.slow_down(soft, factor)
+    if best is not None and not best[0][0] and not best[0][1]:  # a lap on the track: drive its plan again
+        planner.set_scale(best[1])
+    out.wall_s = time.perf_counter() - t0
+    return out
