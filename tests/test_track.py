@@ -15,6 +15,7 @@ from racer.envs.torcs.paths import torcs_paths
 from racer.envs.torcs_lane import TorcsLane
 from racer.evaluation.laps import attempt_race, drive, lane_commands, lane_steps
 from racer.teacher.planner import FIELDS, PLANNER_SPACE, Planner, PlannerParams
+from racer.evaluation.report import model_corners
 from racer.teacher.practice import trouble_spots
 from racer.track import CarLimits, TrackModel, racing_line, speed_profile, track_model
 from racer.track.plan import G, line_curvature
@@ -147,6 +148,8 @@ def test_evaluate_policy_planner_warms_up_apart_and_draws_the_map(tmp_path, port
     assert summary["outcome"] == "complete" and summary["laps"][0]["damage"] == 0
     assert summary["laps"][0]["off_track_time"] == 0 and summary["laps"][0]["time"] < 85.0
     assert "map.png" in summary["plots"] and (tmp_path / "first" / "map.png").stat().st_size > 10_000
+    corners = summary["corners"]  # the model's corners: corkscrew's hairpin and the corkscrew itself among them
+    assert len(corners) >= 8 and all(c["radius"] is not None for c in corners) and min(c["radius"] for c in corners) < 30
     out, again = evaluate(tmp_path / "second")
     assert "cached" in out and again["warmup"] is None and again["laps"][0]["time"] == summary["laps"][0]["time"]
 
@@ -168,3 +171,12 @@ def test_trouble_spots_split_hard_from_soft_and_slow_down_lowers_only_around_the
     assert np.allclose(planner.speed[window], before[window] * 0.9)  # a circle: the grip limit everywhere
     assert np.allclose(planner.scale[window], 0.81) and (planner.scale[~window] == 1.0).all()
     assert (planner.speed <= before + 1e-9).all()
+
+
+def test_model_corners_are_the_stretches_tighter_than_the_radius():
+    k = np.zeros(300)
+    k[50:90] = 1 / 50.0  # 80 m of a 50 m radius left
+    k[150:160] = -1 / 100.0  # 20 m of a 100 m radius right
+    k[200:203] = 1 / 20.0  # too short to count
+    model = TrackModel(name="road/t", length=600.0, step=2.0, curvature=k, width=np.full(300, 12.0))
+    assert model_corners(model) == [(100.0, 178.0, 50.0), (300.0, 318.0, 100.0)]

@@ -1,9 +1,12 @@
 """Plots and the per-corner table of one lap's telemetry.
 
 Distances are metres along the lap (``distRaced`` since the lap's first tick);
-speeds km/h; times s. Corners are found from the lap itself: stretches where
-the smoothed steering command exceeds ``steer_threshold``, merged across gaps
-shorter than ``merge_gap`` m and kept when at least ``min_length`` m long.
+speeds km/h; times s. With a :class:`racer.track.TrackModel` the corners are
+the track's own (:func:`model_corners`: stretches of the axis tighter than
+``max_radius`` m), the same for every policy on that track; without one they
+are found from the lap itself: stretches where the smoothed steering command
+exceeds ``steer_threshold``. Either way spans closer than ``merge_gap`` m merge
+and shorter than ``min_length`` m are dropped.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ class Corner:
     exit_speed: float
     time: float
     delta: float | None = None
+    radius: float | None = None  # m, the model's tightest radius in the corner (with a track model)
 
 
 def lap_distance(rows: list[dict]) -> list[float]:
@@ -44,6 +48,27 @@ def _time_at(dist: list[float], times: list[float], d: float) -> float:
     return times[i - 1] + w * (times[i] - times[i - 1])
 
 
+def _spans(dist, hit, merge_gap: float, min_length: float) -> list[list[int]]:
+    """Index spans of ``hit`` along increasing ``dist``, merged across gaps up to ``merge_gap`` m, at least
+    ``min_length`` m long."""
+    spans: list[list[int]] = []
+    for i, h in enumerate(hit):
+        if not h:
+            continue
+        if spans and dist[i] - dist[spans[-1][1]] <= merge_gap:
+            spans[-1][1] = i
+        else:
+            spans.append([i, i])
+    return [s for s in spans if dist[s[1]] - dist[s[0]] >= min_length]
+
+
+def model_corners(model, max_radius: float = 150.0, merge_gap: float = 25.0, min_length: float = 15.0):
+    """The model's corners as (start m, end m, tightest radius m) along ``distFromStart``."""
+    k = np.abs(model.curvature)
+    return [(float(model.s[a]), float(model.s[b]), float(1.0 / k[a : b + 1].max()))
+            for a, b in _spans(model.s, k > 1.0 / max_radius, merge_gap, min_length)]  # fmt: skip
+
+
 def find_corners(
     rows: list[dict],
     reference: list[dict] | None = None,
@@ -51,28 +76,36 @@ def find_corners(
     merge_gap: float = 25.0,
     min_length: float = 15.0,
     smooth: int = 5,
+    model=None,
 ) -> list[Corner]:
-    """The corners of one lap's rows (with ``cmd_steer``, ``speedX``, ``curLapTime``, ``distRaced``)."""
+    """The corners of one lap's rows (with ``cmd_steer``, ``speedX``, ``curLapTime``, ``distRaced`` and, with a
+    ``model``, ``distFromStart``)."""
     dist = lap_distance(rows)
-    steer = [abs(r["cmd_steer"]) for r in rows]
-    smoothed = [sum(steer[max(0, i - smooth + 1) : i + 1]) / len(steer[max(0, i - smooth + 1) : i + 1]) for i in range(len(steer))]
-    spans: list[list[int]] = []
-    for i, s in enumerate(smoothed):
-        if s <= steer_threshold:
-            continue
-        if spans and dist[i] - dist[spans[-1][1]] <= merge_gap:
-            spans[-1][1] = i
-        else:
-            spans.append([i, i])
-    spans = [s for s in spans if dist[s[1]] - dist[s[0]] >= min_length]
+    radii: list[float | None]
+    if model is not None:
+        start = rows[0]["distFromStart"]  # the lap's distance at a distFromStart s is (s - start) mod length
+        corners = model_corners(model, merge_gap=merge_gap, min_length=min_length)
+        spans, radii = [], []
+        for a, b, radius in corners:
+            da, db = (a - start) % model.length, (b - start) % model.length
+            if db < da or db > dist[-1]:
+                continue  # across the start line of this lap, or beyond its end
+            spans.append([bisect.bisect_left(dist, da), min(bisect.bisect_left(dist, db), len(dist) - 1)])
+            radii.append(radius)
+    else:
+        steer = [abs(r["cmd_steer"]) for r in rows]
+        smoothed = [sum(steer[max(0, i - smooth + 1) : i + 1]) / len(steer[max(0, i - smooth + 1) : i + 1])
+                    for i in range(len(steer))]  # fmt: skip
+        spans = _spans(dist, [x > steer_threshold for x in smoothed], merge_gap, min_length)
+        radii = [None] * len(spans)
     times = [r["curLapTime"] for r in rows]
     ref = None
     if reference:
         ref = (lap_distance(reference), [r["curLapTime"] for r in reference])
     out = []
-    for n, (a, b) in enumerate(spans, start=1):
+    for n, ((a, b), radius) in enumerate(zip(spans, radii), start=1):
         speeds = [r["speedX"] for r in rows[a : b + 1]]
-        c = Corner(n, dist[a], dist[b], speeds[0], min(speeds), speeds[-1], times[b] - times[a])
+        c = Corner(n, dist[a], dist[b], speeds[0], min(speeds), speeds[-1], times[b] - times[a], radius=radius)
         if ref is not None:
             c.delta = c.time - (_time_at(*ref, dist[b]) - _time_at(*ref, dist[a]))
         out.append(c)
@@ -81,12 +114,14 @@ def find_corners(
 
 def corner_table(corners: list[Corner]) -> str:
     """A fixed-width text table of the corners."""
-    head = f"{'corner':>6} {'from m':>7} {'to m':>7} {'entry':>6} {'min':>6} {'exit':>6} {'time s':>7} {'vs ref':>7}"
+    head = (f"{'corner':>6} {'from m':>7} {'to m':>7} {'radius':>6} {'entry':>6} {'min':>6} {'exit':>6} {'time s':>7} "
+            f"{'vs ref':>7}")  # fmt: skip
     lines = [head]
     for c in corners:
         delta = f"{c.delta:+7.3f}" if c.delta is not None else f"{'-':>7}"
+        radius = f"{c.radius:>6.0f}" if c.radius is not None else f"{'-':>6}"
         lines.append(
-            f"{c.index:>6} {c.start:>7.0f} {c.end:>7.0f} {c.entry_speed:>6.1f} {c.min_speed:>6.1f} "
+            f"{c.index:>6} {c.start:>7.0f} {c.end:>7.0f} {radius} {c.entry_speed:>6.1f} {c.min_speed:>6.1f} "
             f"{c.exit_speed:>6.1f} {c.time:>7.3f} {delta}"
         )
     return "\n".join(lines)

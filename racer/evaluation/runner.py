@@ -105,7 +105,7 @@ def _write(recorder, result: LapResult, out_dir, env_config, transforms, track_l
     telemetry = write_rows(out_dir / f"telemetry.{fmt}", recorder.rows)
     first = recorder.lap_rows(done[0]) if done else recorder.rows
     ref_rows = read_rows(reference) if reference else None
-    corners = find_corners(first, ref_rows)
+    corners = find_corners(first, ref_rows, model=track)
     write_text(out_dir / "corners.txt", corner_table(corners) + "\n")
     pictures = plot_lap(first, out_dir, label) if plots else []
     if plots and track is not None:

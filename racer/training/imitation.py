@@ -87,7 +87,10 @@ class ImitationTrainer:
         if s.expert == "planner":
             expert = Planner(model, params)
             practice_race = TorcsEnvConfig(race=attempt_race(replace(race, laps=1)), port=port, termination=s.env.termination)
-            practise(expert, practice_race, port, s.practice)
+            done = practise(expert, practice_race, port, s.practice)
+            laps = [r.first_lap for r in done.laps if r.first_lap]
+            print(f"{race.track}: the planner practised {len(done.laps)} lap(s) in {done.wall_s:.1f} s"
+                  + (f", fastest {min(laps):.3f} s" if laps else ", none complete"))  # fmt: skip
         else:
             expert = Teacher(params)
         env = make_env(replace(s.env, race=race, port=port), s.transforms, track=model)
