@@ -170,6 +170,10 @@ def test_a_killed_distillation_goes_on_after_its_last_stage(tmp_path, port):
     assert sum(int(r["kept"]) for r in rows(run / "distill.csv")) == 1
     a, b = Student.load(whole / "student.pt"), Student.load(run / "student.pt")
     assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
+    longer = subprocess.run([sys.executable, "-m", "racer.train", f"resume={run}", f"env.port={port}", "loss=dagger", "loss.iterations=3",
+                             f"hydra.run.dir={tmp_path / 'longer-log'}"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert longer.returncode == 0, longer.stdout[-2000:] + longer.stderr[-2000:]
+    assert [r["stage"] for r in rows(run / "distill.csv")] == ["bc", "dagger 1", "dagger 2", "dagger 3"]  # one more
 
 
 def test_multirun_sweep_gives_each_run_its_folder(tmp_path, port):

@@ -421,7 +421,10 @@ def train_config_from(raw, source) -> TrainConfig:
 
 
 #: What may change when a run is resumed: its length, where it runs, how it logs.
-RESUME_OVERRIDES = ("resume", "total_steps", "env.port", "threads", "device", "collector.update_threads", "logger.")
+#: what may change when a run resumes: its length (``total_steps``; a distillation's ``loss.iterations``), where and
+#: how fast it runs, and its logging
+RESUME_OVERRIDES = ("resume", "total_steps", "loss.iterations", "env.port", "threads", "device", "collector.update_threads",
+                    "logger.")  # fmt: skip
 
 
 def resume_config(run_dir: Path, overrides: list[str]):
@@ -433,15 +436,19 @@ def resume_config(run_dir: Path, overrides: list[str]):
     path = Path(run_dir) / "config.yaml"
     if not path.is_file():
         raise FileNotFoundError(f"resume={run_dir}: no config.yaml there; give the folder of a racer.train run")
+    saved = OmegaConf.load(path)
     keys = {o: o.lstrip("+~").split("=", 1)[0] for o in overrides}
-    refused = [o for o, k in keys.items() if not k.startswith(RESUME_OVERRIDES) and not k.startswith("hydra.")]
+    # ``loss=NAME`` naming the run's own loss only lets Hydra compose ``loss.iterations`` (the default group is sac)
+    same_loss = {o for o, k in keys.items() if k == "loss" and o.split("=", 1)[1] == saved.loss.name}
+    refused = [o for o, k in keys.items()
+               if not k.startswith(RESUME_OVERRIDES) and not k.startswith("hydra.") and o not in same_loss]  # fmt: skip
     if refused:
         raise ValueError(
             f"resume={run_dir} continues that run with its own settings ({path}); {refused} cannot change on resume. "
-            f"Give only resume=RUN and, if needed, total_steps=N, env.port=P, threads=N, device=D, "
-            "collector.update_threads=N or logger.*=..."
+            f"Give only resume=RUN and, if needed, total_steps=N (for bc/dagger/da_rb: loss=NAME loss.iterations=N), "
+            "env.port=P, threads=N, device=D, collector.update_threads=N or logger.*=..."
         )
-    allowed = [o.lstrip("+") for o, k in keys.items() if k != "resume" and not k.startswith("hydra.")]
-    raw = OmegaConf.merge(OmegaConf.load(path), OmegaConf.from_dotlist(allowed))
+    allowed = [o.lstrip("+") for o, k in keys.items() if k != "resume" and not k.startswith("hydra.") and o not in same_loss]
+    raw = OmegaConf.merge(saved, OmegaConf.from_dotlist(allowed))
     raw.resume = str(run_dir)
     return train_config_from(raw, path), raw
