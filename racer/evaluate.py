@@ -118,7 +118,8 @@ def main(dcfg: DictConfig) -> dict:
     # trained through, or the defaults), then the command line's transforms.aids.* on top
     transforms = cfg.transforms.resolve(policy.aids)
     if policy.stage is not None:
-        transforms = replace(transforms, stage=policy.stage, preview=list(getattr(policy, "preview", [])))
+        transforms = replace(transforms, stage=policy.stage, preview=list(getattr(policy, "preview", [])),
+                             lap_clock=getattr(policy, "lap_clock", True))  # the observation it learnt from
     from racer.track import TrackModel, track_model
 
     track = policy.model if isinstance(getattr(policy, "model", None), TrackModel) else None  # the planner's

@@ -223,6 +223,7 @@ def test_dagger_from_the_planner_on_two_tracks_with_a_track_preview(tmp_path, po
     run, cache = tmp_path / "multi", tmp_path / "tracks"
     preview = "transforms.preview=[20,50,100]"
     train(run, port, "+exp=dagger", "expert=planner", "tracks=[corkscrew,street-1]", preview, f"track_cache={cache}",
+          "transforms.lap_clock=false", "practice=2",
           "loss.demo_steps=600", "loss.epochs=2", "loss.iterations=1", "loss.steps_per_iter=300",
           "eval_max_ticks=300", timeout=400)  # fmt: skip
     assert sorted(p.name for p in cache.iterdir()) == ["road-corkscrew.json", "road-street-1.json"]
@@ -232,15 +233,17 @@ def test_dagger_from_the_planner_on_two_tracks_with_a_track_preview(tmp_path, po
         each = [float(r[f"distance/{t}"]) for t in ("corkscrew", "street-1")]
         assert min(each) > 0 and float(r["distance"]) == pytest.approx(sum(each), abs=0.2)
     student = Student.load(run / "student.pt")
-    assert student.obs_dim == 35 and student.preview == (20.0, 50.0, 100.0)
+    assert student.obs_dim == 35 and student.preview == (20.0, 50.0, 100.0) and not student.lap_clock
     assert student.aids["tcs_sigma0"] == PlannerParams.named(None).tcs_sigma0  # the planner's aids
     data = TensorDict.load_memmap(run / "dataset")
     assert data["observation"].shape == (900, 35) and data["observation"][:, 32:].abs().max() > 0.1
+    assert (data["observation"][:, 29:31] == 0).all()  # no lap clock: where and when on the lap read 0
     summary = evaluate(tmp_path / "eval", port, "policy=checkpoint", f"checkpoint={run / 'student.pt'}",
                        "race.track=street-1", f"planner.cache={cache}")  # fmt: skip
-    assert summary["ticks"] == 100 and summary["observation"]["preview"] == [20.0, 50.0, 100.0]
+    assert summary["ticks"] == 100 and summary["observation"] == {"stage": 1, "preview": [20.0, 50.0, 100.0], "lap_clock": False}
     residual = tmp_path / "residual"
     train(residual, port, "+exp=residual_sac", f"base={run / 'student.pt'}", f"loss.demo={run / 'dataset'}",
           f"track_cache={cache}", "total_steps=200", "collector.warmup_steps=100", "checkpoint_every=0")  # fmt: skip
     assert load_train_config(residual / "config.yaml").transforms.preview == []  # taken from the base, not given
-    assert resolve(load_train_config(residual / "config.yaml")).transforms.observation_size == 35
+    settings = resolve(load_train_config(residual / "config.yaml")).transforms
+    assert settings.observation_size == 35 and not settings.lap_clock  # the base's observation

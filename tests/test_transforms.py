@@ -99,6 +99,8 @@ def test_observation_vector_index_by_index():
     assert obs[29] == pytest.approx(0.5) and obs[30] == pytest.approx(0.5) and obs[31] == 0.25
     stage2 = observation_vector(raw(opponents=[20.0] + [200.0] * 35), torch.zeros(1), torch.tensor([3602.0]), stage=2)
     assert stage2.shape == (68,) and stage2[32] == pytest.approx(0.1) and stage2[67] == 1.0
+    blind = observation_vector(scr, torch.tensor([0.25]), track_length=3602.0, lap_clock=False)
+    assert blind[29] == 0.0 and blind[30] == 0.0 and torch.equal(blind[:29], obs[:29]) and blind[31] == obs[31]
 
 
 def test_prev_steer_noise_training_only_and_same_code_offline():

@@ -123,7 +123,7 @@ def _write(recorder, result: LapResult, out_dir, env_config, transforms, track_l
         "track_length": track_length,
         "timeout_us": env_config.timeout_us,
         "aids": transforms.aids.to_dict(),
-        "observation": {"stage": transforms.stage, "preview": list(transforms.preview)},
+        "observation": {"stage": transforms.stage, "preview": list(transforms.preview), "lap_clock": transforms.lap_clock},
         "telemetry": str(telemetry.name),
         "plots": [p.name for p in pictures],
         "corners": [asdict(c) for c in corners],

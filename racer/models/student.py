@@ -4,11 +4,12 @@
     (108,674 parameters for a 32-dim input).
 
 A checkpoint is a ``torch.save`` of ``{"format": "racer.student/1", "obs_dim": int,
-"hidden": [int, ...], "state_dict": {...}, "aids": {...} | None, "preview": [m, ...]}``, loaded with
-``weights_only=True``. ``aids`` holds the driving aids' settings the student
-was trained through (an ``AidsConfig`` as a dict) and ``preview`` the track
+"hidden": [int, ...], "state_dict": {...}, "aids": {...} | None, "preview": [m, ...], "lap_clock": bool}``,
+loaded with ``weights_only=True``. ``aids`` holds the driving aids' settings the student
+was trained through (an ``AidsConfig`` as a dict), ``preview`` the track
 preview's distances of its observation (``transforms.preview``; empty: Table 1
-alone): evaluation and residual training drive it through the same ones. It is written atomically (fsynced,
+alone) and ``lap_clock`` whether it reads Table 1's indices 29 and 30
+(``transforms.lap_clock``): evaluation and residual training drive it through the same ones. It is written atomically (fsynced,
 renamed into place); in a folder written by :func:`racer.atomic.atomic_dir`
 (a cached base) its manifest entry is checked on loading. A damaged or
 foreign file raises ValueError naming it.
@@ -46,11 +47,12 @@ class Student(nn.Module):
     """Observation (``batch + (obs_dim,)``) to action (``batch + (2,)``, in [-1, 1] through tanh)."""
 
     def __init__(self, obs_dim: int = 32, hidden: tuple[int, ...] = HIDDEN, aids: dict | None = None,
-                 preview: tuple[float, ...] = ()) -> None:  # fmt: skip
+                 preview: tuple[float, ...] = (), lap_clock: bool = True) -> None:  # fmt: skip
         super().__init__()
         self.obs_dim, self.hidden = obs_dim, tuple(hidden)
         self.aids = aids  # the AidsConfig (as a dict) of the data it learnt from
         self.preview = tuple(float(d) for d in preview)  # m, the track preview's distances in its observation
+        self.lap_clock = bool(lap_clock)  # whether its observation's indices 29 and 30 are live
         if obs_dim - len(self.preview) not in SIZES.values():
             raise ValueError(f"a student of {obs_dim} inputs with a {len(self.preview)}-value preview reads no stage "
                              f"of Table 1 ({SIZES})")  # fmt: skip
@@ -63,7 +65,7 @@ class Student(nn.Module):
         """Write the checkpoint atomically (a temporary file, fsynced, renamed into place)."""
         payload = {
             "format": FORMAT, "obs_dim": self.obs_dim, "hidden": list(self.hidden), "state_dict": self.state_dict(),
-            "aids": self.aids, "preview": list(self.preview),
+            "aids": self.aids, "preview": list(self.preview), "lap_clock": self.lap_clock,
         }  # fmt: skip
         with atomic_path(Path(path)) as tmp:
             torch.save(payload, tmp)
@@ -100,7 +102,8 @@ class Student(nn.Module):
         if not isinstance(payload, dict) or payload.get("format") != FORMAT:
             raise ValueError(f"{path} is not a racer student checkpoint (expected format {FORMAT!r})")
         try:
-            model = cls(payload["obs_dim"], tuple(payload["hidden"]), payload.get("aids"), tuple(payload.get("preview", ())))
+            model = cls(payload["obs_dim"], tuple(payload["hidden"]), payload.get("aids"), tuple(payload.get("preview", ())),
+                        payload.get("lap_clock", True))  # fmt: skip
             model.load_state_dict(payload["state_dict"])
         except (KeyError, TypeError, ValueError, RuntimeError) as e:
             raise ValueError(f"{damaged} (its contents do not fit the format {FORMAT!r}: {type(e).__name__})") from e
@@ -110,14 +113,15 @@ class Student(nn.Module):
 class StudentPolicy:
     """A :class:`Student` as a policy: reads ``"observation"``, writes ``"action"``, no gradients.
 
-    ``aids`` are the driving aids it was trained through, ``stage`` its observation stage and ``preview`` its
-    track preview's distances (m; empty: none).
+    ``aids`` are the driving aids it was trained through; ``stage``, ``preview`` (m; empty: none) and
+    ``lap_clock`` its observation's settings (:class:`racer.transforms.TransformsConfig`).
     """
 
     def __init__(self, model: Student) -> None:
         self.model = model.eval()
         self.aids = AidsConfig.from_dict(model.aids)
         self.preview = list(model.preview)
+        self.lap_clock = model.lap_clock
         self.stage = next(stage for stage, size in SIZES.items() if size == model.obs_dim - len(model.preview))
 
     @torch.no_grad()

@@ -70,7 +70,8 @@ class ImitationTrainer:
         if s.loss.name not in MODES:
             raise ValueError(f"loss={s.loss.name!r}: the imitation trainer runs {MODES}")
         self.run_dir = Path(run_dir)
-        self.student = Student(s.transforms.observation_size, aids=s.transforms.aids.to_dict(), preview=s.transforms.preview)
+        t = s.transforms
+        self.student = Student(t.observation_size, aids=t.aids.to_dict(), preview=t.preview, lap_clock=t.lap_clock)
         races = s.races or (s.env.race,)
         self.courses = [self._course(race, s.env.port + i) for i, race in enumerate(races)]
         self.rows: list[dict] = []  # one per stage, as in distill.csv

@@ -26,7 +26,7 @@ WEIGHTS = ("last", "best")
 class RunPolicy:
     """``td -> td`` with ``"action"``: the run's actor with its ``weights`` (last or best), deterministic, no gradients.
 
-    ``aids``, ``stage`` and ``preview`` are the run's own (the transform stack it trained through).
+    ``aids``, ``stage``, ``preview`` and ``lap_clock`` are the run's own (the transform stack it trained through).
     """
 
     def __init__(self, run_dir: Path, weights: str = "last") -> None:
@@ -52,6 +52,7 @@ class RunPolicy:
         self.aids = self.settings.transforms.aids
         self.stage = self.settings.transforms.stage
         self.preview = self.settings.transforms.preview
+        self.lap_clock = self.settings.transforms.lap_clock
 
     @torch.no_grad()
     def __call__(self, td: TensorDictBase) -> TensorDictBase:

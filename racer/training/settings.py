@@ -339,7 +339,7 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         if transforms.preview and list(transforms.preview) != preview:
             raise ValueError(f"transforms.preview={list(transforms.preview)}: the base {base} reads the preview "
                              f"{preview}; leave transforms.preview unset")  # fmt: skip
-        transforms = replace(transforms, preview=preview)
+        transforms = replace(transforms, preview=preview, lap_clock=student.lap_clock)
     races = tuple(replace(cfg.race, track=t) for t in cfg.tracks) or (cfg.race,)
     return RunSettings(
         env=env, transforms=transforms.resolve(aids), model=cfg.model, loss=loss, collector=cfg.collector,

@@ -14,8 +14,11 @@ Stage 1 (32 values, index by index):
     31     previous steering command: the steer the env reports as ``"sent"``
            by the step that led here (0 after a reset)
 
-Stage 2 appends the 36 opponent sectors / 200 (68 values). The vector is a
-function of one env output alone: the transform keeps no state.
+Stage 2 appends the 36 opponent sectors / 200 (68 values). With
+``lap_clock=False`` indices 29 and 30 read 0: a student of several tracks then
+cannot tell them apart by where and when it is on the lap, and must read the
+track from its sensors (and the track preview). The vector is a function of
+one env output alone: the transform keeps no state.
 """
 
 from __future__ import annotations
@@ -34,11 +37,12 @@ SIZES = {1: 32, 2: 68}
 _SENT_STEER = slice(2, 3)  # steer in the env's "sent" command (accel, brake, steer, clutch, gear)
 
 
-def observation_vector(scr: TensorDictBase, prev_steer: torch.Tensor, track_length, stage: int = 1) -> torch.Tensor:
+def observation_vector(scr: TensorDictBase, prev_steer: torch.Tensor, track_length, stage: int = 1,
+                       lap_clock: bool = True) -> torch.Tensor:  # fmt: skip
     """Table 1's vector, shape ``batch + (32,)`` (stage 1) or ``batch + (68,)`` (stage 2), float32.
 
     ``scr`` holds the raw fields (each ``batch + (n,)``); ``prev_steer`` is ``batch + (1,)``;
-    ``track_length`` (m) a float or a ``batch + (1,)`` tensor.
+    ``track_length`` (m) a float or a ``batch + (1,)`` tensor; ``lap_clock=False`` zeroes indices 29 and 30.
     """
     parts = [
         (scr.get("track") / 200.0).clamp(0.0, 1.0),
@@ -49,13 +53,20 @@ def observation_vector(scr: TensorDictBase, prev_steer: torch.Tensor, track_leng
         (scr.get("rpm") / 1e4).clamp(0.0, 1.0),
         scr.get("gear") / 7.0,
         scr.get("wheelSpinVel") / 100.0,
-        scr.get("distFromStart") / track_length,
-        scr.get("curLapTime") / 120.0,
+        *_lap_clock(scr, track_length, lap_clock),
         prev_steer.to(torch.float32),
     ]
     if stage == 2:
         parts.append(scr.get("opponents") / 200.0)
     return torch.cat(parts, dim=-1).to(torch.float32)
+
+
+def _lap_clock(scr: TensorDictBase, track_length, on: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """Indices 29 and 30: distFromStart / track_length and curLapTime / 120, or zeros."""
+    s, t = scr.get("distFromStart"), scr.get("curLapTime")
+    if not on:
+        return torch.zeros_like(s), torch.zeros_like(t)
+    return s / track_length, t / 120.0
 
 
 class ObservationVector(Transform):
@@ -66,17 +77,19 @@ class ObservationVector(Transform):
 
     Args:
         stage: 1 (32 values) or 2 (68, with opponents).
+        lap_clock: False writes 0 at indices 29 and 30 (where and when on the lap).
     """
 
-    def __init__(self, stage: int = 1) -> None:
+    def __init__(self, stage: int = 1, lap_clock: bool = True) -> None:
         if stage not in SIZES:
             raise ValueError(f"stage={stage}: Table 1 defines stage 1 (32 values) and stage 2 (68)")
         super().__init__(in_keys=[SCR, SENT, TRACK_LENGTH], out_keys=[OBSERVATION])
-        self.stage = stage
+        self.stage, self.lap_clock = stage, lap_clock
 
     def _write(self, out: TensorDictBase) -> TensorDictBase:
         steer = out.get(SENT)[..., _SENT_STEER]
-        return out.set(OBSERVATION, observation_vector(out.get(SCR), steer, out.get(TRACK_LENGTH), self.stage))
+        return out.set(OBSERVATION, observation_vector(out.get(SCR), steer, out.get(TRACK_LENGTH), self.stage,
+                                                       self.lap_clock))  # fmt: skip
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         return self._write(tensordict_reset)

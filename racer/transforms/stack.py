@@ -33,6 +33,8 @@ class TransformsConfig:
     Attributes:
         aids: the driving aids (one object for every path).
         stage: observation stage, 1 (32 values) or 2 (68).
+        lap_clock: Table 1's indices 29 and 30 (distFromStart / length, curLapTime / 120); False writes 0
+            there (a student of several tracks then reads the track from its sensors, not its place on the lap).
         preview: m ahead of the car at which :class:`racer.transforms.preview.TrackPreview` appends the track
             model's curvature to the observation, one value each; empty (the default): Table 1's values alone.
         steer_noise: sigma of the previous-steer noise in training mode; 0 disables.
@@ -44,6 +46,7 @@ class TransformsConfig:
 
     aids: AidsConfig = field(default_factory=AidsConfig)
     stage: int = 1
+    lap_clock: bool = True
     preview: list[float] = field(default_factory=list)
     steer_noise: float = 0.15
     vecnorm: bool = False
@@ -68,7 +71,7 @@ def build_transforms(cfg: TransformsConfig | None = None, track=None) -> Compose
     """The Compose of the stack for ``cfg`` (defaults: seed 004's aids, stage 1, noise 0.15); ``track`` is the
     :class:`racer.track.TrackModel` a preview reads (needed when ``cfg.preview`` is set)."""
     cfg = cfg or TransformsConfig()
-    parts = [DrivingAids(cfg.aids), ObservationVector(cfg.stage)]
+    parts = [DrivingAids(cfg.aids), ObservationVector(cfg.stage, cfg.lap_clock)]
     if cfg.preview:
         if track is None:
             raise ValueError(f"transforms.preview={cfg.preview} needs the track's model: build the env with make_env "
