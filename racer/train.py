@@ -6,9 +6,12 @@
     python -m racer.train +exp=sac collector=between_episodes loss.lr=1e-4
     python -m racer.train -m +exp=sac loss.lr=1e-4,3e-4          # a sweep, one folder per run
     python -m racer.train resume=outputs/train/2026-12-13_15-00-00     # its own settings; total_steps= may grow
+    python -m racer.train +exp=dagger expert=planner 'tracks=[corkscrew,wheel-1]' 'transforms.preview=[25,50,100]'
+    python -m racer.train resume=RUN loss=dagger loss.iterations=6     # more DAgger iterations for a finished run
 
 Presets (``conf/exp/``): ``sac``, ``residual_sac``, ``bc``, ``dagger``, ``da_rb``
-(the last three distil the teacher into ``student.pt``, the base of residual_sac). The configuration is
+(the last three distil the teacher, or with ``expert=planner`` the planning teacher on each of ``tracks``, into
+``student.pt``, the base of residual_sac). The configuration is
 :class:`racer.training.settings.TrainConfig` (nodes race, env, transforms, model, loss, collector, replay,
 logger; groups loss, collector, logger). Each run writes into its
 Hydra folder: ``config.yaml`` (the resolved configuration), CSV logs (metrics, episodes, laps, evals), ``checkpoint/``
