@@ -17,9 +17,10 @@ from racer.keys import ACTION, DONE, NEXT, OBSERVATION, REWARD, TERMINATED
 from racer.models import Student
 from racer.training import checkpoint as ck
 from racer.training.builders import build_actor_and_loss, make_optimisers, make_replay_buffer
+from racer.transforms import TransformsConfig
 
 SETTINGS = SimpleNamespace(
-    transforms=SimpleNamespace(stage=1),
+    transforms=TransformsConfig(),
     model=SimpleNamespace(hidden=(16, 16)),
     loss=SimpleNamespace(name="sac", gamma=0.99, alpha_init=1.0, fixed_alpha=False),
 )
