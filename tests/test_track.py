@@ -144,7 +144,7 @@ def test_evaluate_policy_planner_warms_up_apart_and_draws_the_map(tmp_path, port
     out, summary = evaluate(tmp_path / "first")
     assert "from a warm-up lap of" in out and summary["warmup"]["ticks"] > 3000
     practice = summary["practice"]  # reported apart, and the scored lap drives the best practice lap's plan again
-    assert 1 <= practice["laps"] <= 8 and summary["laps"][0]["time"] == min(t for t in practice["lap_times"] if t)
+    assert 1 <= practice["laps"] <= 8 and summary["laps"][0]["time"] == practice["lap_times"][practice["kept"]]
     assert summary["outcome"] == "complete" and summary["laps"][0]["damage"] == 0
     assert summary["laps"][0]["off_track_time"] == 0 and summary["laps"][0]["time"] < 85.0
     assert "map.png" in summary["plots"] and (tmp_path / "first" / "map.png").stat().st_size > 10_000

@@ -40,16 +40,19 @@ OFF_TRACK_TICKS = 150  # ticks (3 s) a practice lap may spend off the track befo
 
 @dataclass
 class Practice:
-    """What practice did: each lap's result and spots (m along the lap), and its wall time (s)."""
+    """What practice did: each lap's result and spots (m along the lap), the lap whose plan was kept (index;
+    None: no lap stayed on the track, the last plan is kept), and its wall time (s)."""
 
     laps: list[LapResult] = field(default_factory=list)
     spots: list[list[float]] = field(default_factory=list)
+    kept: int | None = None
     wall_s: float = 0.0
 
     def summary(self) -> dict:
         """For a run's summary: laps, their spots and outcomes, the wall time."""
         return {"laps": len(self.laps), "outcomes": [r.outcome for r in self.laps], "lap_times": [r.first_lap for r in self.laps],
-                "spots": [[round(s, 1) for s in spots] for spots in self.spots], "wall_s": round(self.wall_s, 2)}  # fmt: skip
+                "spots": [[round(s, 1) for s in spots] for spots in self.spots], "kept": self.kept,
+                "wall_s": round(self.wall_s, 2)}  # fmt: skip
 
 
 def trouble_spots(dist_from_start: np.ndarray, track_pos: np.ndarray, error: np.ndarray, damage: np.ndarray,
@@ -82,7 +85,7 @@ def practise(planner: Planner, env_config: TorcsEnvConfig, port: int, laps: int,
     config = replace(env_config, termination=lenient)
     out = Practice()
     t0 = time.perf_counter()
-    best: tuple | None = None  # (rank, scale) of the best lap so far
+    best: tuple | None = None  # (rank, scale, index) of the best lap so far
     for _ in range(laps):
         ticks: list[tuple[float, float, float, float]] = []
 
@@ -104,12 +107,13 @@ def practise(planner: Planner, env_config: TorcsEnvConfig, port: int, laps: int,
         off = bool(len(pos)) and float(np.abs(pos).max()) > 1.0
         rank = (not result.complete, off, result.damage, result.first_lap or 0.0)
         if best is None or rank < best[0]:
-            best = (rank, planner.scale.copy())
+            best = (rank, planner.scale.copy(), len(out.laps) - 1)
         if not hard and not soft:
             break
         planner.slow_down(hard, hard_factor)
         planner.slow_down(soft, factor)
     if best is not None and not best[0][0] and not best[0][1]:  # a lap on the track: drive its plan again
         planner.set_scale(best[1])
+        out.kept = best[2]
     out.wall_s = time.perf_counter() - t0
     return out
