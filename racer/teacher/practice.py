@@ -1,10 +1,11 @@
 """Practice laps: the planner drives its plan in fresh races before the scored one and slows the corners where it
 ran wide, as the SCR championship's warm-up stage allowed.
 
-    result = practise(planner, env_config, port, laps=4)     # env_config: the scored race's
+    result = practise(planner, race, port, laps=4)     # race: the scored race's RaceConfig
 
-Each practice lap is a standing-start lap of a fresh race (the scored race's
-conditions), ended by the env's predicates except that the car may run off
+Each practice lap is the standing-start lap of a fresh synchronous race of
+``race``'s track, car and conditions, ended by the env's predicates at the
+scored trial's limits (:data:`MAX_TICKS`) except that the car may run off
 the track for up to :data:`OFF_TRACK_TICKS` ticks and go on, so one lap shows
 every spot rather than only the first. A *spot* is where the car strayed more than ``max_error`` m
 from the planned line (once it has raced :data:`LAUNCH` m from its grid slot), came within ``1 - edge`` of the half-width of an edge
@@ -25,10 +26,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from racer.envs import TerminationConfig, TorcsEnvConfig
+from racer.envs import RaceConfig, TerminationConfig, TorcsEnvConfig
 from racer.envs.torcs import protocol
 from racer.envs.torcs_lane import TorcsLane
-from racer.evaluation.laps import LapResult, Step, drive, lane_commands, lane_steps
+from racer.evaluation.laps import LapResult, Step, attempt_race, drive, lane_commands, lane_steps
 from racer.teacher.planner import FIELDS, Planner
 
 __all__ = ["Practice", "practise", "trouble_spots"]
@@ -36,6 +37,7 @@ __all__ = ["Practice", "practise", "trouble_spots"]
 _S, _POS, _RACED = (protocol.SENSOR_SLICES[name].start for name in ("distFromStart", "trackPos", "distRaced"))
 LAUNCH = 100.0  # m raced before the line error counts: the grid slot is off the line
 OFF_TRACK_TICKS = 150  # ticks (3 s) a practice lap may spend off the track before it ends
+MAX_TICKS = 20_000  # ticks a practice lap may last (racer.tune's trial limit)
 
 
 @dataclass
@@ -74,15 +76,13 @@ def _starts(dist_from_start: np.ndarray, hit: np.ndarray) -> list[float]:
     return [float(dist_from_start[i]) for i in starts]
 
 
-def practise(planner: Planner, env_config: TorcsEnvConfig, port: int, laps: int, edge: float = 0.9,
+def practise(planner: Planner, race: RaceConfig, port: int, laps: int, edge: float = 0.9,
              max_error: float = 1.5, factor: float = 0.9, hard_factor: float = 0.8) -> Practice:  # fmt: skip
-    """Up to ``laps`` practice laps of ``planner``, each a fresh race of ``env_config`` on ``port``, slowing the
+    """Up to ``laps`` practice laps of ``planner``, each a fresh race of ``race`` on ``port``, slowing the
     planner down around each lap's spots (:meth:`Planner.slow_down`: ``hard_factor`` on v^2 where the car left
     the track, took damage or stopped, ``factor`` where it strayed)."""
-    limits = env_config.termination
-    lenient = TerminationConfig(off_track_pos=max(limits.off_track_pos, 1.0), off_track_ticks=OFF_TRACK_TICKS,
-                                max_damage=limits.max_damage, max_ticks=limits.max_ticks)  # fmt: skip
-    config = replace(env_config, termination=lenient)
+    lenient = TerminationConfig(off_track_pos=1.0, off_track_ticks=OFF_TRACK_TICKS, max_ticks=MAX_TICKS)
+    config = TorcsEnvConfig(race=attempt_race(replace(race, laps=1)), port=port, termination=lenient)
     out = Practice()
     t0 = time.perf_counter()
     best: tuple | None = None  # (rank, scale, index) of the best lap so far

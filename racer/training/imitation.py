@@ -45,8 +45,7 @@ from tqdm import tqdm
 
 from racer.atomic import atomic_dir, verify_dir, write_text
 from racer.envs.step import advance
-from racer.envs import TorcsEnvConfig
-from racer.evaluation.laps import LapResult, attempt_race, drive, env_steps
+from racer.evaluation.laps import LapResult, drive, env_steps
 from racer.keys import ACTION, DONE, LEARNER_ACTION, NEXT, OBSERVATION
 from racer.losses import DAggerLoss, critical_states
 from racer.models import Student, StudentPolicy
@@ -87,8 +86,7 @@ class ImitationTrainer:
         params = expert_params(s.expert, s.teacher_params)
         if s.expert == "planner":
             expert = Planner(model, params)
-            practice_race = TorcsEnvConfig(race=attempt_race(replace(race, laps=1)), port=port, termination=s.env.termination)
-            done = practise(expert, practice_race, port, s.practice)
+            done = practise(expert, race, port, s.practice)
             laps = [r.first_lap for r in done.laps if r.first_lap]
             print(f"{race.track}: the planner practised {len(done.laps)} lap(s) in {done.wall_s:.1f} s"
                   + (f", fastest {min(laps):.3f} s" if laps else ", none complete"))  # fmt: skip

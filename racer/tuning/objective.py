@@ -150,7 +150,7 @@ def planner_trial(params, port: int, cond: TrialConditions) -> list[LapResult]:
         model, _ = track_model(race, port, cond.track_cache)
         planner = Planner(model, params)
         one = replace(cond, race=race, tracks=())
-        practise(planner, one.env_config(port), port, cond.practice)
+        practise(planner, race, port, cond.practice)
         lane = TorcsLane(one.env_config(port), port, rewards=False)
         result = _race(lane, lane_commands(planner.act, planner.aids, FIELDS), one.scored_laps)
         result.track_length = model.length  # measured on the warm-up: a standard server reports none

@@ -111,13 +111,14 @@ class Sampling:
 
 def worker(
     url: str, name: str, port: int, cond: TrialConditions, seed: int, beat: tuple[int, int], conn: Connection,
-    controller: str = "teacher", sampling: Sampling = Sampling(), x0: dict[str, float] | None = None,
+    controller: str, sampling: Sampling, x0: dict[str, float],
 ) -> None:  # fmt: skip
-    """Run trials of ``controller`` on ``port``, one per ticket: ask the parent on ``conn`` before each trial."""
+    """Run trials of ``controller`` on ``port``, one per ticket: ask the parent on ``conn`` before each trial;
+    ``x0`` is the study's start point (where CMA-ES starts)."""
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     search = searches()[controller]
-    sampler = sampling.sampler(seed, x0 or search.to_flat(search.default()))
+    sampler = sampling.sampler(seed, x0)
     study = optuna.load_study(study_name=name, storage=storage(url, *beat), sampler=sampler)
     me = worker_name(os.getpid())
 
