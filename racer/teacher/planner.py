@@ -16,7 +16,10 @@ Tracking, at the car's ``distFromStart`` s and speed v (m/s):
 - steering (Stanley): ``delta = angle + atan(dline/ds) + clip(atan(k_lat * (line - d) / v),
   +-max_correction) + atan(wheelbase * kappa(s + v * lookahead))``, rad, over the steer lock; d
   is the car's offset from the axis (``trackPos * width / 2``), ``line`` the planned one (the
-  clip keeps a large error, as on the grid, from turning the car across the track);
+  clip keeps a large error, as on the grid, from turning the car across the track); |delta| is
+  bounded by ``atan(wheelbase * a_max / v^2) + max_slip``, the tightest turn the grip allows
+  (a_max = grip (g + downforce v^2)) plus a slip angle, since wheels turned beyond that scrub
+  speed without turning the car more;
 - speed: the profile at ``s + v * lookahead``; throttle in proportion to the
   shortfall, less ``corner_throttle_cut * |steer|`` (grip that steering uses),
   brake in proportion to the excess beyond ``brake_margin``.
@@ -41,7 +44,7 @@ from tensordict import TensorDictBase
 from racer.atomic import write_json
 from racer.keys import SCR
 from racer.track.model import TrackModel
-from racer.track.plan import CarLimits, line_curvature, racing_line, speed_profile
+from racer.track.plan import G, CarLimits, line_curvature, racing_line, speed_profile
 from racer.transforms.aids import ACTION, AidsConfig, numpy_fields
 
 __all__ = ["FIELDS", "PLANNER_SPACE", "Planner", "PlannerParams", "SHIPPED"]
@@ -68,6 +71,7 @@ PLANNER_SPACE: dict[str, tuple[float, float, float]] = {
     "max_correction": (0.3, 0.05, 1.5),  # rad, the most the lateral-error term may turn the wheels
     "corner_throttle_cut": (0.0, 0.0, 1.0),  # throttle removed per unit of |steer| (the tyres' grip is shared)
     "tcs_sigma0": (5.0, 1.0, 40.0),      # rad/s of rear-over-front wheel spin the traction control allows
+    "max_slip": (1.5, 0.01, 1.5),        # rad the steering may exceed the grip's tightest turn by (1.5: no bound)
 }
 FIELDS = ("speedX", "angle", "trackPos", "distFromStart")  # the raw fields the planner reads
 
@@ -205,7 +209,8 @@ class Planner:
             + max(min(math.atan(p.k_lat * (self._at(self.offset, s) - d) / max(v, 5.0)), p.max_correction), -p.max_correction)
             + math.atan(p.wheelbase * self._at(self.curvature, ahead))
         )
-        steer = min(max(delta / self._lock, -1.0), 1.0)
+        bound = math.atan(p.wheelbase * p.grip * (G + p.downforce * v * v) / max(v * v, 1.0)) + p.max_slip
+        steer = min(max(max(min(delta, bound), -bound) / self._lock, -1.0), 1.0)
         gap = self._at(self.speed, ahead) - v
         if gap > 0:
             ab = min(gap * p.throttle_gain, 1.0) * (1.0 - p.corner_throttle_cut * abs(steer))
