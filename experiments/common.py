@@ -134,6 +134,18 @@ def write_table(rows: list[dict], out: Path, name: str, title: str) -> str:
     return md
 
 
+def write_comparison(results: dict[str, list[float]], out: Path, name: str, title: str, metric: str) -> str:
+    """Write ``NAME.csv|md``: :func:`racer.stats.compare` of ``{method: per-seed results}`` (the first method
+    is the baseline; methods without results are left out, methods with one value get no tests). Returns the
+    Markdown, or a line saying there was nothing to compare."""
+    from racer import stats
+
+    have = {k: v for k, v in results.items() if v}
+    if not have:
+        return f"# {title}\n\nno method has a result to compare\n"
+    return write_table(stats.compare(have, metric=metric).rows, out, name, title)
+
+
 def save_plot(fig, path: Path) -> None:
     """Save a matplotlib figure atomically (temporary file in the same folder, then rename)."""
     from racer.atomic import atomic_path

@@ -12,7 +12,10 @@ each student's validation loss (noise-free in both cases) and its
 closed-loop standing-start attempt (lap time, or metres driven before it
 failed; corkscrew, fuel and damage 1, synchronous).
 
-Writes ``copycat.csv|md`` (per run, and the mean of each setting) and
+Writes ``copycat.csv|md`` (per run, and the mean of each setting),
+``copycat_stats.csv|md`` (distance driven over the seeds, sigma 0.15 against
+0: interquartile mean with its bootstrap interval, Hedges' g, Welch's and
+Mann-Whitney's p-values; :func:`racer.stats.compare`) and
 ``copycat.png`` (validation loss against distance driven). Finished runs are
 kept and skipped on a rerun.
 """
@@ -21,7 +24,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from common import Job, arguments, mean_std, number, read_csv, run_jobs, save_plot, write_table
+from common import Job, arguments, mean_std, number, read_csv, run_jobs, save_plot, write_comparison, write_table
 
 NOISE = (0.15, 0.0)
 
@@ -76,6 +79,8 @@ def main() -> None:
     rows = [row(noise, seed, j) for noise, seed, j in runs]
     table = [{**r, "laps_completed": ""} for r in rows] + [summary(noise, rows) for noise in NOISE]
     print(write_table(table, out, "copycat", f"Copycat check, {args.demo_steps} teacher transitions per student"))
+    driven = {f"sigma {noise:g}": [r["distance_m"] for r in rows if r["steer_noise"] == noise] for noise in NOISE}
+    print(write_comparison(driven, out, "copycat_stats", "Distance driven in closed loop, m", "distance_m"))
     plot(rows, out / "copycat.png")
     print(f"table and plot in {out}")
 

@@ -1,4 +1,4 @@
-"""DAgger against DA-RB over several training seeds: lap completion and lap time, mean and spread.
+"""DAgger against DA-RB over several training seeds: lap completion and lap time, with intervals and tests.
 
     python experiments/dagger_vs_darb.py                     # 5 seeds each; writes outputs/experiments/dagger_vs_darb/
     python experiments/dagger_vs_darb.py --seeds 0 1 --iterations 2 --steps-per-iter 3000
@@ -11,6 +11,9 @@ standing-start lap (corkscrew, fuel and damage 1, synchronous).
 
 Writes ``dagger_vs_darb.csv|md`` (per method and iteration: laps completed
 out of the seeds, lap time mean and standard deviation, aggregate size) and
+``dagger_vs_darb_stats.csv|md`` (the last stage's lap times over the seeds that
+lapped: interquartile mean with its bootstrap interval, Hedges' g, Welch's and
+Mann-Whitney's p-values, Holm-corrected; :func:`racer.stats.compare`) and
 ``dagger_vs_darb.png`` (lap time of every seed after every iteration; a
 failed lap is drawn at the bottom with the metres it drove). Finished runs
 are kept and skipped on a rerun.
@@ -20,7 +23,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from common import Job, arguments, mean_std, number, read_csv, run_jobs, save_plot, write_table
+from common import Job, arguments, mean_std, number, read_csv, run_jobs, save_plot, write_comparison, write_table
 
 METHODS = ("dagger", "da_rb")
 
@@ -90,6 +93,9 @@ def main() -> None:
     stages = {m: [read_csv(j.folder / "distill.csv") for j in js] for m, js in jobs.items()}
     md = write_table(table(stages), out, "dagger_vs_darb", f"DAgger against DA-RB over seeds {args.seeds}")
     print(md)
+    final = {m: [number(run[-1]["lap_time"]) for run in runs if number(run[-1]["lap_time"]) is not None]
+             for m, runs in stages.items()}  # fmt: skip
+    print(write_comparison(final, out, "dagger_vs_darb_stats", "Last stage's lap time, s, over the seeds that lapped", "lap_s"))
     plot(stages, out / "dagger_vs_darb.png")
     print(f"table and plot in {out}")
 

@@ -16,8 +16,10 @@ Before learning, and at the first episode end after every ``--steps / 10`` steps
 lap is driven (synchronous, fuel and damage 1).
 
 Writes ``residual_schedules.csv|md`` (per run: base lap, lap before learning,
-best and last evaluation lap, clean evaluation laps, episodes, wall minutes)
-and ``residual_schedules.png`` (evaluation lap time and episode return against
+best and last evaluation lap, clean evaluation laps, episodes, wall minutes),
+``residual_schedules_stats.csv|md`` (the last evaluation lap over the seeds:
+interquartile mean with its bootstrap interval, and with two or more seeds
+Hedges' g, Welch's and Mann-Whitney's p-values; :func:`racer.stats.compare`) and ``residual_schedules.png`` (evaluation lap time and episode return against
 environment steps). Finished runs are kept and skipped on a rerun.
 """
 
@@ -26,7 +28,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from common import Job, arguments, number, read_csv, run_jobs, save_plot, write_table
+from common import Job, arguments, number, read_csv, run_jobs, save_plot, write_comparison, write_table
 
 SCHEDULES = ("per_step", "between_episodes")
 
@@ -95,6 +97,9 @@ def main() -> None:
     run_jobs([j for _, _, j in jobs], out, args.port, args.parallel)
     rows = [summarise(j, sch, seed, base_lap) for sch, seed, j in jobs]
     print(write_table(rows, out, "residual_schedules", f"Residual SAC schedules, {args.steps} steps per run"))
+    last = {sch: [r["last_eval_s"] for r in rows if r["schedule"] == sch and r["last_eval_s"] is not None]
+            for sch in SCHEDULES}  # fmt: skip
+    print(write_comparison(last, out, "residual_schedules_stats", "Last evaluation lap, s, over the seeds", "lap_s"))
     plot([(f"{sch} seed {seed}", j) for sch, seed, j in jobs], base_lap, out / "residual_schedules.png")
     print(f"table and plot in {out}")
 

@@ -11,7 +11,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "experiments"))
 
-from common import mean_std, number, write_table  # noqa: E402
+from common import mean_std, number, write_comparison, write_table  # noqa: E402
 
 
 def test_table_helpers(tmp_path):
@@ -23,6 +23,16 @@ def test_table_helpers(tmp_path):
     assert (tmp_path / "t.md").read_text() == md
     assert [r["a"] for r in csv.DictReader((tmp_path / "t.csv").open())] == ["1", "2"]
     assert not list(tmp_path.glob(".*"))  # no temporary files left behind
+
+
+def test_comparison_table_of_an_experiment(tmp_path):
+    md = write_comparison({"dagger": [84.1, 84.6, 85.0], "da_rb": [85.2, 85.9, 85.5], "none": []}, tmp_path, "s", "S", "lap_s")
+    rows = {r["method"]: r for r in csv.DictReader((tmp_path / "s.csv").open())}
+    assert set(rows) == {"dagger", "da_rb"}  # a method without results is left out
+    assert float(rows["da_rb"]["diff"]) == pytest.approx(85.5333 - 84.5667, abs=1e-3)
+    assert 0 < float(rows["da_rb"]["welch_p_holm"]) < 1 and rows["dagger"]["welch_p"] == ""
+    assert md.startswith("# S") and "IQM 95% CI" in md
+    assert "nothing" not in md and "no method" in write_comparison({"a": []}, tmp_path, "e", "E", "x")
 
 
 @pytest.mark.torcs
