@@ -1,0 +1,164 @@
+"""PPO's actor and value networks, with the action distribution as a choice (seed 003).
+
+    actor = make_ppo_actor(obs_dim=32, act_dim=1, distribution="beta")
+    value = make_value(obs_dim=32)
+
+Keys: the actor reads ``"observation"`` (``batch + (obs_dim,)``) and writes its
+distribution's two parameters, ``"action"`` (``batch + (act_dim,)``) and
+``"action_log_prob"`` (``batch``, summed over the action's dimensions); the
+value network writes ``"state_value"`` (``batch + (1,)``).
+
+:data:`DISTRIBUTIONS` (``model.distribution``), each on a trunk (LayerNorm MLP)
+and one linear layer giving two parameters per action dimension:
+
+- ``normal``: a Gaussian, mean and log-std (clamped to [-5, 2]); samples are
+  not bounded: the driving aids clamp the command to [-1, 1], the log-prob is
+  the unclipped sample's (seed 003's Gaussian, with its bias at the bounds);
+- ``tanh_normal``: the Gaussian squashed by tanh into [-1, 1] (TorchRL's
+  TanhNormal, as SAC's actor; entropy by Monte-Carlo);
+- ``truncated_normal``: TorchRL's TruncatedNormal on [-1, 1], mean and log-std
+  of the untruncated Gaussian;
+- ``beta``: :class:`IntervalBeta`, a Beta on [0, 1] mapped to [-1, 1], with
+  concentrations ``softplus(x) + 1`` (above 1: unimodal); entropy and
+  log-prob in closed form.
+
+Deterministic actions (evaluation laps) are each distribution's
+``deterministic_sample``: the mean of normal and truncated_normal, the mode
+of beta, tanh of the mean for tanh_normal.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from tensordict.nn import TensorDictModule
+from torch import distributions as D
+from torch import nn
+from torchrl.data import Bounded
+from torchrl.modules import IndependentNormal, ProbabilisticActor, TanhNormal, TruncatedNormal, ValueOperator
+
+from racer.keys import ACTION, OBSERVATION
+from racer.models.student import HIDDEN, mlp
+
+__all__ = ["DISTRIBUTIONS", "IntervalBeta", "ParamHead", "make_ppo_actor", "make_value"]
+
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+_EPS = 1e-6  # how close to a bound a Beta sample's log-prob is taken
+
+
+class IntervalBeta(D.Distribution):
+    """Independent Beta distributions over ``[low, high]^d``: ``low + (high - low) * Beta(c1, c0)``.
+
+    Args:
+        concentration1, concentration0: ``batch + (d,)`` (alpha and beta of the Beta on [0, 1]).
+        low, high: the interval's bounds.
+
+    ``log_prob`` and ``entropy`` sum over the last dimension (an event of ``d`` values) and include the
+    interval's Jacobian, ``-d log(high - low)`` and ``+d log(high - low)``.
+    """
+
+    arg_constraints = {"concentration1": D.constraints.positive, "concentration0": D.constraints.positive}
+    has_rsample = True
+
+    def __init__(self, concentration1: torch.Tensor, concentration0: torch.Tensor, low: float = -1.0,
+                 high: float = 1.0) -> None:  # fmt: skip
+        if not high > low:
+            raise ValueError(f"IntervalBeta needs high > low; got low={low}, high={high}")
+        self.beta = D.Beta(concentration1, concentration0)
+        self.low, self.width = float(low), float(high - low)
+        super().__init__(concentration1.shape[:-1], concentration1.shape[-1:], validate_args=False)
+
+    @property
+    def concentration1(self) -> torch.Tensor:
+        return self.beta.concentration1
+
+    @property
+    def concentration0(self) -> torch.Tensor:
+        return self.beta.concentration0
+
+    @property
+    def support(self):
+        return D.constraints.independent(D.constraints.interval(self.low, self.low + self.width), 1)
+
+    def rsample(self, sample_shape=torch.Size()) -> torch.Tensor:
+        return self.low + self.width * self.beta.rsample(sample_shape)
+
+    def sample(self, sample_shape=torch.Size()) -> torch.Tensor:
+        with torch.no_grad():
+            return self.rsample(sample_shape)
+
+    def log_prob(self, value: torch.Tensor) -> torch.Tensor:
+        unit = ((value - self.low) / self.width).clamp(_EPS, 1 - _EPS)
+        return (self.beta.log_prob(unit) - math.log(self.width)).sum(-1)
+
+    def entropy(self) -> torch.Tensor:
+        return (self.beta.entropy() + math.log(self.width)).sum(-1)
+
+    @property
+    def mean(self) -> torch.Tensor:
+        return self.low + self.width * self.beta.mean
+
+    @property
+    def mode(self) -> torch.Tensor:
+        c1, c0 = self.concentration1, self.concentration0  # both > 1 from ParamHead: the mode is interior
+        return self.low + self.width * (c1 - 1) / (c1 + c0 - 2).clamp_min(_EPS)
+
+    @property
+    def deterministic_sample(self) -> torch.Tensor:
+        return self.mode
+
+
+#: model.distribution -> (TorchRL distribution class, its fixed keyword arguments, the parameter keys)
+DISTRIBUTIONS: dict[str, tuple[type, dict, tuple[str, str]]] = {
+    "normal": (IndependentNormal, {"tanh_loc": False}, ("loc", "scale")),
+    "tanh_normal": (TanhNormal, {"low": -1.0, "high": 1.0}, ("loc", "scale")),
+    "truncated_normal": (TruncatedNormal, {"low": -1.0, "high": 1.0, "tanh_loc": False}, ("loc", "scale")),
+    "beta": (IntervalBeta, {"low": -1.0, "high": 1.0}, ("concentration1", "concentration0")),
+}
+
+
+class ParamHead(nn.Module):
+    """Trunk -> two parameters per action dimension: (mean, std = exp(clamped log-std)) for the Gaussian
+    family, (softplus + 1, softplus + 1) for beta."""
+
+    def __init__(self, obs_dim: int, act_dim: int, distribution: str, hidden: tuple[int, ...] = HIDDEN) -> None:
+        super().__init__()
+        if distribution not in DISTRIBUTIONS:
+            raise ValueError(f"model.distribution={distribution!r}: choose one of {sorted(DISTRIBUTIONS)}")
+        self.beta = distribution == "beta"
+        self.trunk = mlp(obs_dim, hidden[-1], hidden[:-1])
+        self.trunk.append(nn.LayerNorm(hidden[-1]))
+        self.trunk.append(nn.ReLU())
+        self.out = nn.Linear(hidden[-1], 2 * act_dim)
+        nn.init.orthogonal_(self.out.weight, gain=0.01)  # a near-constant first policy: centred, std 1
+        nn.init.zeros_(self.out.bias)
+
+    def forward(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        a, b = self.out(self.trunk(observation)).chunk(2, dim=-1)
+        if self.beta:
+            return F.softplus(a) + 1.0, F.softplus(b) + 1.0
+        return a, b.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
+
+
+def make_ppo_actor(obs_dim: int = 32, act_dim: int = 2, distribution: str = "beta",
+                   hidden: tuple[int, ...] = HIDDEN) -> ProbabilisticActor:  # fmt: skip
+    """PPO's actor: ``"observation"`` -> :data:`DISTRIBUTIONS` ``[distribution]`` -> ``"action"`` and its
+    log-prob (``"action_log_prob"``)."""
+    head = ParamHead(obs_dim, act_dim, distribution, hidden)
+    cls, kwargs, keys = DISTRIBUTIONS[distribution]
+    return ProbabilisticActor(
+        TensorDictModule(head, in_keys=[OBSERVATION], out_keys=list(keys)),
+        in_keys=list(keys),
+        out_keys=[ACTION],
+        spec=Bounded(-1.0, 1.0, shape=(act_dim,)),
+        distribution_class=cls,
+        distribution_kwargs=dict(kwargs),
+        return_log_prob=True,
+    )
+
+
+def make_value(obs_dim: int = 32, hidden: tuple[int, ...] = HIDDEN) -> ValueOperator:
+    """The state-value network ``"observation"`` -> ``"state_value"`` (``batch + (1,)``)."""
+    return ValueOperator(mlp(obs_dim, 1, hidden), in_keys=[OBSERVATION])
