@@ -5,7 +5,7 @@
 - ``train_schema`` (:class:`racer.training.settings.TrainConfig`), ``evaluate_schema``
   (:class:`EvaluateConfig`) and ``tune_schema`` (:class:`TuneConfig`): the first entry of
   ``conf/train.yaml``, ``conf/evaluate.yaml`` and ``conf/tune.yaml``'s defaults;
-- the options of the groups ``loss`` (sac, residual_sac, bc, dagger, da_rb), ``collector``
+- the options of the groups ``loss`` (sac, residual_sac, ppo, bc, dagger, da_rb), ``collector``
   (per_step, between_episodes) and ``logger`` (csv, wandb).
 
 Every node is typed, so an unknown key is an error that names it, and

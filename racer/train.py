@@ -1,6 +1,8 @@
 """``python -m racer.train +exp=NAME``: train on real TORCS (Hydra).
 
     python -m racer.train +exp=sac total_steps=200000
+    python -m racer.train +exp=ppo_steer model.distribution=beta      # seed 003's steering task
+    python -m racer.train +exp=ppo model.distribution=truncated_normal collector.envs=4
     python -m racer.train +exp=residual_sac                       # builds (or reuses) a base first
     python -m racer.train +exp=residual_sac base=student.pt
     python -m racer.train +exp=sac collector=between_episodes loss.lr=1e-4
@@ -9,7 +11,7 @@
     python -m racer.train +exp=dagger expert=planner 'tracks=[corkscrew,wheel-1]' 'transforms.preview=[25,50,100]'
     python -m racer.train resume=RUN loss=dagger loss.iterations=6     # more DAgger iterations for a finished run
 
-Presets (``conf/exp/``): ``sac``, ``residual_sac``, ``bc``, ``dagger``, ``da_rb``
+Presets (``conf/exp/``): ``sac``, ``residual_sac``, ``ppo``, ``ppo_steer``, ``bc``, ``dagger``, ``da_rb``
 (the last three distil the teacher, or with ``expert=planner`` the planning teacher on each of ``tracks``, into
 ``student.pt``, the base of residual_sac). The configuration is
 :class:`racer.training.settings.TrainConfig` (nodes race, env, transforms, model, loss, collector, replay,
@@ -36,7 +38,8 @@ from racer.errors import exit_on_error
 from racer.training.base import ensure_base
 from racer.training.imitation import ImitationTrainer
 from racer.training.off_policy import OffPolicyTrainer
-from racer.training.settings import IMITATION, resume_config, resolve
+from racer.training.on_policy import PPOTrainer
+from racer.training.settings import IMITATION, ON_POLICY, resume_config, resolve
 
 register()
 
@@ -62,10 +65,10 @@ def main(dcfg: DictConfig) -> dict:
         result = ImitationTrainer(resolve(cfg), run_dir).run(resume=bool(cfg.resume))
         print(f"done: {result}")
         return result
-    trainer = OffPolicyTrainer(resolve(cfg), run_dir)
+    trainer = (PPOTrainer if cfg.loss.name in ON_POLICY else OffPolicyTrainer)(resolve(cfg), run_dir)
     if cfg.resume:
         trainer.restore()
-        print(f"resumed {run_dir} at {trainer.counters['env_steps']} steps, {len(trainer.buffer)} transitions")
+        print(f"resumed {run_dir} at {trainer.counters['env_steps']} steps")
     counters = trainer.run()
     print(f"done: {counters}; files in {run_dir}")
     return counters

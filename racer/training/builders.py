@@ -2,6 +2,8 @@
 
 - :func:`build_actor_and_loss`: the actor (SAC, or residual on the frozen base
   ``settings.base``) and its loss (twin critics and their targets inside);
+- :func:`build_ppo`: PPO's actor (``model.distribution``'s head) and its
+  ClipPPOLoss (the value network inside);
 - :func:`make_optimisers`: one Adam per parameter group, keyed ``"actor"``,
   ``"critic"`` and, unless alpha is fixed, ``"alpha"`` (the keys of a
   checkpoint's ``optimisers``); fused Adam on request;
@@ -23,12 +25,14 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from torchrl.modules import ProbabilisticActor
+from torchrl.objectives import ClipPPOLoss
 
 from racer.atomic import MANIFEST, verify_dir
 from racer.keys import OBSERVATION
 from racer.losses import LinearDecay, ResidualSACLoss, SACLoss
 from racer.models import Student
 from racer.models.actor_critic import make_actor, make_critic
+from racer.models.ppo import make_ppo_actor, make_value
 from racer.models.residual import make_residual_actor, student_base
 
 
@@ -45,6 +49,19 @@ def build_actor_and_loss(s) -> tuple[ProbabilisticActor, SACLoss]:
         return actor, loss
     actor = make_actor(obs_dim, s.model.hidden)
     return actor, SACLoss(actor, critic, gamma=s.loss.gamma, alpha_init=s.loss.alpha_init, fixed_alpha=s.loss.fixed_alpha)
+
+
+def build_ppo(s) -> tuple[ProbabilisticActor, ClipPPOLoss]:
+    """PPO's actor (:func:`racer.models.ppo.make_ppo_actor`) and its ClipPPOLoss with the value network
+    (squared-error value loss; the entropy is computed, and weighted by ``loss.entropy_coeff``)."""
+    obs_dim, p = s.transforms.observation_size, s.loss
+    actor = make_ppo_actor(obs_dim, s.transforms.action_size, s.model.distribution, s.model.hidden)
+    loss = ClipPPOLoss(
+        actor, make_value(obs_dim, s.model.hidden), clip_epsilon=p.clip_epsilon, entropy_bonus=True,
+        entropy_coeff=p.entropy_coeff, critic_coeff=p.critic_coeff, loss_critic_type="l2",
+        normalize_advantage=p.normalize_advantage,
+    )  # fmt: skip
+    return actor, loss
 
 
 def make_optimisers(

@@ -1,4 +1,4 @@
-"""The files a SAC or residual SAC run keeps in its folder, written atomically and read back verified.
+"""The files a SAC, residual SAC or PPO run keeps in its folder, written atomically and read back verified.
 
 ``checkpoint/`` (:data:`CHECKPOINT`), written as a whole by :func:`save_checkpoint`
 through :func:`racer.atomic.atomic_dir`: a symlink to the current complete
@@ -27,7 +27,12 @@ unverified, with a warning.
 ``best_policy.pt`` (:data:`BEST_POLICY`), replaced by :func:`save_best_policy`
 at each evaluation lap faster than the earlier ones: ``"actor"`` (the actor's
 parameters, keys flattened with ``"."``), ``"lap_time"`` (s) and
-``"env_steps"``.
+``"env_steps"``; a ppo run's also ``"obs_norm"`` (its observation statistics
+then, or None).
+
+A ppo run's ``state.pt`` has no ``replay/`` beside it and adds ``"transforms"``
+(the transform stack's state dict: VecNorm's running statistics),
+``"obs_norm"`` and ``"first_lap_steps"``.
 
 A missing file raises :class:`FileNotFoundError`, an unreadable, damaged or
 incomplete one :class:`ValueError`; both name the file and what to give instead.
@@ -56,7 +61,7 @@ STATE = "state.pt"
 REPLAY = "replay"
 BEST_POLICY = "best_policy.pt"  # the actor of the fastest evaluation lap: {"actor", "lap_time", "env_steps"}
 STATE_KEYS = ("loss", "optimisers", "counters", "rng")
-HINT = ("give the folder of a racer.train sac or residual_sac run that wrote a checkpoint (it writes checkpoint/ "
+HINT = ("give the folder of a racer.train sac, residual_sac or ppo run that wrote a checkpoint (it writes checkpoint/ "
         "every checkpoint_every steps and at the end)")  # fmt: skip
 
 
@@ -68,11 +73,13 @@ def save_checkpoint(
     loss: nn.Module,
     optimisers: dict[str, torch.optim.Optimizer],
     counters: dict[str, int],
-    buffer: ReplayBuffer,
+    buffer: ReplayBuffer | None,
     best_lap: float | None = None,
+    extra: dict | None = None,
 ) -> Path:
     """Write a new version of ``run_dir/checkpoint/`` (:func:`racer.atomic.atomic_dir`: manifest, fsync, one
-    rename; the version it replaces is kept); returns ``run_dir/checkpoint``."""
+    rename; the version it replaces is kept); returns ``run_dir/checkpoint``. ``buffer`` None (an on-policy
+    run) writes no ``replay/``; ``extra`` entries (tensors, numbers, dicts of them) join ``state.pt``."""
     final = Path(run_dir) / CHECKPOINT
     with atomic_dir(final) as tmp:
         torch.save(
@@ -83,10 +90,12 @@ def save_checkpoint(
                 "best_lap": best_lap,
                 "rng": rng_state(),
                 "time": time.time(),
+                **(extra or {}),
             },
             tmp / STATE,
         )
-        buffer.dumps(tmp / REPLAY)
+        if buffer is not None:
+            buffer.dumps(tmp / REPLAY)
     return final
 
 
@@ -206,27 +215,30 @@ def _verify(folder: Path, only: tuple[str, ...] | None) -> tuple[str | None, boo
 # -- best_policy.pt ---------------------------------------------------------------
 
 
-def save_best_policy(run_dir: Path, loss: nn.Module, lap_time: float, env_steps: int) -> Path:
-    """Write the actor's parameters of ``loss`` to ``run_dir/best_policy.pt`` atomically; returns the path."""
+def save_best_policy(run_dir: Path, loss: nn.Module, lap_time: float, env_steps: int, extra: dict | None = None) -> Path:
+    """Write the actor's parameters of ``loss`` to ``run_dir/best_policy.pt`` atomically (``extra`` entries
+    beside them: ppo's observation statistics); returns the path."""
     path = Path(run_dir) / BEST_POLICY
     actor = loss.actor_network_params.data.cpu().flatten_keys(".").to_dict()
     with atomic_path(path) as tmp:
-        torch.save({"actor": actor, "lap_time": lap_time, "env_steps": env_steps}, tmp)
+        torch.save({"actor": actor, "lap_time": lap_time, "env_steps": env_steps, **(extra or {})}, tmp)
     return path
 
 
-def load_best_policy(run_dir: Path) -> TensorDictBase:
-    """The actor's parameters saved in ``run_dir/best_policy.pt`` (nested keys, ready for ``to_module``)."""
+def load_best_policy(run_dir: Path, with_extra: bool = False):
+    """The actor's parameters saved in ``run_dir/best_policy.pt`` (nested keys, ready for ``to_module``); with
+    ``with_extra``, (parameters, the file's other entries)."""
     path = Path(run_dir) / BEST_POLICY
     if not path.is_file():
         raise FileNotFoundError(f"{Path(run_dir)} holds no {BEST_POLICY}: none of the run's evaluations completed "
-                                "a lap (or it is not a racer.train sac or residual_sac run); use run_weights=last, "
+                                "a lap (or it is not a racer.train sac, residual_sac or ppo run); use run_weights=last, "
                                 "or a run whose evaluations lapped")  # fmt: skip
     hint = "use run_weights=last, or a run whose evaluations lapped"
     saved = load_file(path, hint)
     if not isinstance(saved, dict) or "actor" not in saved:
         raise ValueError(f"{path} holds no actor parameters; {hint}")
-    return TensorDict(saved["actor"], batch_size=[]).unflatten_keys(".")
+    params = TensorDict(saved["actor"], batch_size=[]).unflatten_keys(".")
+    return (params, {k: v for k, v in saved.items() if k != "actor"}) if with_extra else params
 
 
 def load_file(path: Path, hint: str = HINT):

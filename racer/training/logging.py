@@ -1,7 +1,7 @@
 """Training logs: CSV files in the run folder, and wandb when asked for (offline unless configured).
 
     metrics.csv    every ``log_every`` steps: counters, every loss term, alpha, entropy, Q mean,
-                   lambda and beta_bc (residual SAC)
+                   lambda and beta_bc (residual SAC); ppo: once per batch, its loss terms
     episodes.csv   every episode: return, length, end reason
     laps.csv       every completed lap: its time
     evals.csv      every evaluation: the deterministic episode's lap time
@@ -76,6 +76,10 @@ class MetricsLogger:
             row[key] = out.get(key).item() if key in out.keys() else ""
         row["q_mean"] = q_mean
         self._write("metrics", row)
+
+    def values(self, counters: dict, values: dict) -> None:
+        """A ``metrics.csv`` row of ``values`` (name -> number, or "" for none) beside the counters."""
+        self._write("metrics", {**counters, **values})
 
     def episode(self, counters: dict, ret: float, length: int, reason: int) -> None:
         self._write("episodes", {**counters, "return": ret, "length": length, "end_reason": EndReason(reason).name})

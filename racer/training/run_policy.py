@@ -1,11 +1,15 @@
-"""A trained SAC or residual SAC run as a deterministic policy (``python -m racer.evaluate policy=run run=DIR``).
+"""A trained SAC, residual SAC or PPO run as a deterministic policy (``python -m racer.evaluate policy=run run=DIR``).
 
 A run folder holds ``config.yaml`` (the run's configuration as resolved by
 ``racer.train``, the base's path included), ``checkpoint/state.pt`` (the last weights) and,
 once an evaluation lapped, ``best_policy.pt`` (the fastest evaluation's
 weights); :mod:`racer.training.checkpoint` reads both. The policy is the actor
 with the chosen weights, acting on its mean (``ExplorationType.DETERMINISTIC``):
-for residual SAC, base + delta * tanh(mean).
+for residual SAC, base + delta * tanh(mean); for PPO its distribution's
+``deterministic_sample`` on the observation normalised by the statistics saved
+with the weights, and for the steering task (``transforms.constant_speed``)
+the pedals of :class:`racer.transforms.steer_task.ConstantSpeed` beside it, so
+the policy drives the 2-dim stack every evaluation builds.
 """
 
 from __future__ import annotations
@@ -16,9 +20,11 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from racer.training.builders import build_actor_and_loss
+from racer.training.builders import build_actor_and_loss, build_ppo
 from racer.training.checkpoint import BEST_POLICY, CHECKPOINT, STATE, load_best_policy, load_networks
-from racer.training.settings import RunSettings, load_train_config, resolve
+from racer.training.on_policy import PPOPolicy
+from racer.training.settings import ON_POLICY, RunSettings, load_train_config, resolve
+from racer.transforms.steer_task import ConstantSpeed
 
 WEIGHTS = ("last", "best")
 
@@ -39,16 +45,21 @@ class RunPolicy:
         for path in (config, state):
             if not path.is_file():
                 raise FileNotFoundError(f"run={run_dir}: {path.name} is missing; give the folder of a racer.train "
-                                        "sac or residual_sac run that wrote a checkpoint (run_weights=best: one "
+                                        "sac, residual_sac or ppo run that wrote a checkpoint (run_weights=best: one "
                                         "whose evaluations completed a lap)")  # fmt: skip
         self.settings: RunSettings = resolve(load_train_config(config))
-        self.actor, loss = build_actor_and_loss(self.settings)
+        ppo = self.settings.loss.name in ON_POLICY
+        self.actor, loss = (build_ppo if ppo else build_actor_and_loss)(self.settings)
         if weights == "best":
-            params = load_best_policy(run_dir)
+            params, saved = load_best_policy(run_dir, with_extra=True)
         else:
-            load_networks(run_dir, loss)
+            saved = load_networks(run_dir, loss)
             params = loss.actor_network_params
         params.to_module(self.actor)  # once: swapping weights in per call costs milliseconds
+        self.policy = self.actor
+        if ppo:  # its observation statistics, and the pedals of the steering task
+            speed = self.settings.transforms.constant_speed
+            self.policy = PPOPolicy(self.actor, saved.get("obs_norm"), ConstantSpeed(speed) if speed is not None else None)
         self.aids = self.settings.transforms.aids
         self.stage = self.settings.transforms.stage
         self.preview = self.settings.transforms.preview
@@ -57,4 +68,4 @@ class RunPolicy:
     @torch.no_grad()
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
         with set_exploration_type(ExplorationType.DETERMINISTIC):
-            return self.actor(td)
+            return self.policy(td)

@@ -25,6 +25,7 @@ BASE_HINT = (
     "`python -m racer.train +exp=dagger teacher_params=conf/teacher/hillclimb.json` (writes <run folder>/student.pt)."
 )
 OFF_POLICY = ("sac", "residual_sac")
+ON_POLICY = ("ppo",)
 IMITATION = ("bc", "dagger", "da_rb")
 EXPERTS = ("teacher", "planner")
 SCHEDULES = ("per_step", "between_episodes")
@@ -80,9 +81,12 @@ for _generated in (AidsOverrides, EnvSettings, TransformsSettings):
 
 @dataclass
 class ModelConfig:
-    """Actor and critics: hidden layer widths, LayerNorm after every hidden layer (seed 004, Table 4)."""
+    """Actor and critics: hidden layer widths, LayerNorm after every hidden layer (seed 004, Table 4);
+    ``distribution``: ppo's action head (:data:`racer.models.ppo.DISTRIBUTIONS`: normal, tanh_normal,
+    truncated_normal, beta)."""
 
     hidden: tuple[int, ...] = (256, 256, 128)
+    distribution: str = "beta"
 
 
 @dataclass
@@ -148,6 +152,33 @@ class ImitationConfig:
     corner_weight: float = 4.0
 
 
+@dataclass
+class PPOConfig:
+    """``loss=ppo``: TorchRL's ClipPPOLoss with GAE; the defaults are seed 003's (from SB3's).
+
+    Attributes:
+        frames_per_batch: environment steps collected per batch, over all ``collector.envs`` TORCS instances
+            (a multiple of them).
+        epochs: passes over each batch; minibatch_size: transitions per gradient step.
+        clip_epsilon: the ratio's clip; entropy_coeff, critic_coeff: weights of the entropy bonus and the
+            value loss (squared error); max_grad_norm: the gradients' norm bound.
+        gamma, lmbda: discount and GAE's lambda; normalize_advantage: per minibatch.
+    """
+
+    name: str = "ppo"
+    lr: float = 3.0e-4
+    gamma: float = 0.99
+    lmbda: float = 0.95
+    clip_epsilon: float = 0.1
+    entropy_coeff: float = 0.0
+    critic_coeff: float = 0.5
+    max_grad_norm: float = 0.5
+    frames_per_batch: int = 1024
+    epochs: int = 10
+    minibatch_size: int = 128
+    normalize_advantage: bool = True
+
+
 #: The loss group's options.
 LOSSES = {
     "sac": SACConfig(),
@@ -155,6 +186,7 @@ LOSSES = {
     "bc": ImitationConfig(),
     "dagger": ImitationConfig(name="dagger", iterations=5, steps_per_iter=20_000),
     "da_rb": ImitationConfig(name="da_rb", iterations=5, steps_per_iter=20_000),
+    "ppo": PPOConfig(),
 }
 
 
@@ -164,12 +196,15 @@ class CollectorConfig:
     (``utd`` per collected step while the car is parked); ``warmup_steps`` before learning (sac: uniform
     random actions; residual_sac: its untrained residual). ``update_threads``: torch intra-op threads of the
     gradient steps (None: the run's ``threads``; 0: every CPU this process may use). The between_episodes
-    option sets 0: the car is parked while the steps run, so the core TORCS drives on is free."""
+    option sets 0: the car is parked while the steps run, so the core TORCS drives on is free.
+    ``envs``: ppo: TORCS instances batched in one env (``TorcsEnv(num_envs=N)``, ports ``env.port`` ..
+    ``env.port + N - 1``; evaluation laps run on ``env.port + N``)."""
 
     schedule: str = "per_step"
     warmup_steps: int = 10_000
     utd: int = 1
     update_threads: Optional[int] = None
+    envs: int = 1
 
     def gradient_threads(self, threads: int) -> int:
         """The intra-op thread count of the gradient steps, for a run of ``threads`` threads."""
@@ -303,8 +338,9 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
     runs its own distillation loss within the main job's config)."""
     loss = loss if loss is not None else cfg.loss
     teacher_params = teacher_params if teacher_params is not None else cfg.teacher_params
-    if loss is None or loss.name not in OFF_POLICY + IMITATION:
-        raise ValueError(f"loss={getattr(loss, 'name', None)!r}: choose one of {OFF_POLICY + IMITATION} (+exp=NAME)")
+    if loss is None or loss.name not in OFF_POLICY + ON_POLICY + IMITATION:
+        raise ValueError(f"loss={getattr(loss, 'name', None)!r}: choose one of {OFF_POLICY + ON_POLICY + IMITATION} "
+                         "(+exp=NAME)")  # fmt: skip
     if cfg.total_steps < 1:
         raise ValueError(f"total_steps={cfg.total_steps}: give a positive number of environment steps")
     if cfg.collector.schedule not in SCHEDULES:
@@ -316,6 +352,14 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         )
     if cfg.threads < 1:
         raise ValueError(f"threads={cfg.threads}: give a positive number of torch intra-op threads")
+    if cfg.collector.envs < 1 or (cfg.collector.envs > 1 and loss.name not in ON_POLICY):
+        raise ValueError(f"collector.envs={cfg.collector.envs}: ppo collects from 1 or more TORCS instances; "
+                         f"{loss.name} drives one (collector.envs=1)")  # fmt: skip
+    if loss.name in ON_POLICY:
+        _check_ppo(loss, cfg)
+    elif cfg.transforms.constant_speed is not None:
+        raise ValueError(f"transforms.constant_speed={cfg.transforms.constant_speed} (the steering-only task) is for "
+                         f"ppo; {loss.name}'s networks act (steer, accel-brake)")  # fmt: skip
     if cfg.expert not in EXPERTS:
         raise ValueError(f"expert={cfg.expert!r}: choose one of {EXPERTS}")
     if cfg.practice < 0:
@@ -348,6 +392,24 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         teacher_params=params, base=base, demo=demo, expert=cfg.expert, races=races, track_cache=cfg.track_cache,
         practice=cfg.practice,
     )  # fmt: skip
+
+
+def _check_ppo(loss: PPOConfig, cfg: TrainConfig) -> None:
+    from racer.models.ppo import DISTRIBUTIONS
+
+    if cfg.model.distribution not in DISTRIBUTIONS:
+        raise ValueError(f"model.distribution={cfg.model.distribution!r}: choose one of {sorted(DISTRIBUTIONS)}")
+    envs = cfg.collector.envs
+    if loss.frames_per_batch < envs or loss.frames_per_batch % envs:
+        raise ValueError(f"loss.frames_per_batch={loss.frames_per_batch}: give a multiple of collector.envs={envs} "
+                         "(each instance drives the same number of steps a batch)")  # fmt: skip
+    if not 0 < loss.minibatch_size <= loss.frames_per_batch:
+        raise ValueError(f"loss.minibatch_size={loss.minibatch_size}: give 1 .. loss.frames_per_batch "
+                         f"({loss.frames_per_batch})")  # fmt: skip
+    if loss.epochs < 1:
+        raise ValueError(f"loss.epochs={loss.epochs}: give at least one pass over each batch")
+    if not 0 < loss.clip_epsilon < 1:
+        raise ValueError(f"loss.clip_epsilon={loss.clip_epsilon}: give a ratio clip in (0, 1), e.g. 0.1 or 0.2")
 
 
 def expert_params(expert: str, path: Path | None):

@@ -4,7 +4,9 @@
 
     env = make_env(env_config, TransformsConfig(preview=[20, 50, 100]))   # the track's model first (cached)
 
-Order: DrivingAids (action -> command, applied on the way in), then on the way
+Order: the optional StartNoise (on the command), DrivingAids (action -> command,
+applied on the way in), the optional ConstantSpeed (seed 003's steering task: a
+1-dim action, the pedals hold a speed), then on the way
 out ObservationVector, the optional TrackPreview (the track model's curvature
 ahead), PrevSteerNoise (training mode only), optional VecNorm on the
 observation, optional reward scaling and clipping, and EpisodeStats. Every
@@ -24,6 +26,7 @@ from racer.transforms.episode_stats import EpisodeStats
 from racer.transforms.observation import OBSERVATION, SIZES, ObservationVector
 from racer.transforms.preview import TrackPreview, check_preview
 from racer.transforms.steer_noise import PrevSteerNoise
+from racer.transforms.steer_task import ConstantSpeed, StartNoise
 
 
 @dataclass
@@ -42,6 +45,12 @@ class TransformsConfig:
         vecnorm_decay: the running statistics' decay.
         reward_scale: multiply rewards by this (1 = off).
         reward_clip: clip rewards to [-reward_clip, reward_clip] after scaling (None = off).
+        constant_speed: km/h; set, the policy's action is the steer alone and
+            :class:`racer.transforms.steer_task.ConstantSpeed` holds this speed (seed 003's task); None: the
+            policy's action is (steer, accel-brake).
+        start_noise: sigma of N(0, sigma) on the command's steer over each episode's first
+            ``start_noise_ticks`` ticks (:class:`racer.transforms.steer_task.StartNoise`); 0 disables.
+        start_noise_ticks: ticks (50 a second) the start noise lasts.
     """
 
     aids: AidsConfig = field(default_factory=AidsConfig)
@@ -53,6 +62,9 @@ class TransformsConfig:
     vecnorm_decay: float = 0.9999
     reward_scale: float = 1.0
     reward_clip: float | None = None
+    constant_speed: float | None = None
+    start_noise: float = 0.0
+    start_noise_ticks: int = 150
 
     def __post_init__(self) -> None:
         if self.reward_clip is not None and self.reward_clip <= 0:
@@ -66,12 +78,21 @@ class TransformsConfig:
         """Values in ``"observation"``: Table 1's stage plus one per preview distance."""
         return SIZES[self.stage] + len(self.preview)
 
+    @property
+    def action_size(self) -> int:
+        """Values in the policy's ``"action"``: 1 (the steer) under ``constant_speed``, else 2."""
+        return 1 if self.constant_speed is not None else 2
+
 
 def build_transforms(cfg: TransformsConfig | None = None, track=None) -> Compose:
     """The Compose of the stack for ``cfg`` (defaults: seed 004's aids, stage 1, noise 0.15); ``track`` is the
     :class:`racer.track.TrackModel` a preview reads (needed when ``cfg.preview`` is set)."""
     cfg = cfg or TransformsConfig()
-    parts = [DrivingAids(cfg.aids), ObservationVector(cfg.stage, cfg.lap_clock)]
+    parts = [StartNoise(cfg.start_noise, cfg.start_noise_ticks)] if cfg.start_noise > 0 else []
+    parts.append(DrivingAids(cfg.aids))
+    if cfg.constant_speed is not None:
+        parts.append(ConstantSpeed(cfg.constant_speed))
+    parts.append(ObservationVector(cfg.stage, cfg.lap_clock))
     if cfg.preview:
         if track is None:
             raise ValueError(f"transforms.preview={cfg.preview} needs the track's model: build the env with make_env "
@@ -79,7 +100,7 @@ def build_transforms(cfg: TransformsConfig | None = None, track=None) -> Compose
         parts.append(TrackPreview(track, cfg.preview))
     parts.append(PrevSteerNoise(cfg.steer_noise))
     if cfg.vecnorm:
-        parts.append(VecNormV2(in_keys=[OBSERVATION], decay=cfg.vecnorm_decay))
+        parts.append(VecNormV2(in_keys=[OBSERVATION], decay=cfg.vecnorm_decay, reduce_batch_dims=True))
     if cfg.reward_scale != 1.0:
         parts.append(RewardScaling(loc=0.0, scale=cfg.reward_scale))
     if cfg.reward_clip is not None:
@@ -89,10 +110,10 @@ def build_transforms(cfg: TransformsConfig | None = None, track=None) -> Compose
 
 
 def make_env(env_config, cfg: TransformsConfig | None = None, track_cache: str | Path | None = None, port: int | None = None,
-             track=None) -> TransformedEnv:
-    """``TorcsEnv(env_config)`` under the stack of ``cfg``. With a preview, the race's track model comes from
-    ``track`` or from :func:`racer.track.track_model` (cached in ``track_cache``, else a warm-up lap first on
-    ``port``, default the env's)."""
+             track=None, num_envs: int | None = None) -> TransformedEnv:
+    """``TorcsEnv(env_config, num_envs=num_envs)`` under the stack of ``cfg``. With a preview, the race's track
+    model comes from ``track`` or from :func:`racer.track.track_model` (cached in ``track_cache``, else a
+    warm-up lap first on ``port``, default the env's)."""
     from racer.envs import TorcsEnv
 
     cfg = cfg or TransformsConfig()
@@ -100,4 +121,4 @@ def make_env(env_config, cfg: TransformsConfig | None = None, track_cache: str |
         from racer.track import track_model
 
         track, _ = track_model(env_config.race, env_config.port if port is None else port, track_cache)
-    return TransformedEnv(TorcsEnv(env_config), build_transforms(cfg, track))
+    return TransformedEnv(TorcsEnv(env_config, num_envs=num_envs), build_transforms(cfg, track))

@@ -1,0 +1,233 @@
+"""The on-policy training loop: PPO (TorchRL's ClipPPOLoss with GAE) on a batched TorcsEnv.
+
+Each batch, ``collector.envs`` TORCS instances (one ``TorcsEnv(num_envs=N)``,
+ports ``env.port + i``) each drive ``loss.frames_per_batch / N`` steps of the
+stochastic policy, resetting each car's race when its episode ends
+(``step_and_maybe_reset``). GAE gives the advantages and value targets of the
+batch (``(N, T)``, time last) once; then ``loss.epochs`` passes over it in
+shuffled minibatches of ``loss.minibatch_size``, one Adam step each with the
+gradients' norm clipped to ``loss.max_grad_norm``.
+
+The actor and value networks are :mod:`racer.models.ppo`'s (``model.distribution``
+picks the action head); the observation may be normalised by the stack's
+VecNorm (``transforms.vecnorm``), whose statistics the checkpoint keeps. At the
+first batch end after every ``eval_every`` steps, a deterministic lap (the
+distribution's ``deterministic_sample``) runs on a separate TORCS at
+``env.port + N`` under the training stack's frozen statistics; each faster
+one saves ``best_policy.pt``. The checkpoint (:mod:`racer.training.checkpoint`:
+networks, optimiser, counters, random states, the stack's state; no replay)
+is written every ``checkpoint_every`` steps (at a batch end) and at the end;
+``resume=`` continues from it with fresh races.
+
+Logs (:mod:`racer.training.logging`): ``metrics.csv`` once per batch (the loss
+terms, entropy, KL, clip fraction, explained variance, the mean return of
+the batch's finished episodes), ``episodes.csv``, ``laps.csv``, ``evals.csv``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs.transforms import VecNormV2
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives.value import GAE
+from tqdm import tqdm
+
+from racer.evaluation.laps import drive, env_steps
+from racer.keys import ACTION, DONE, END_REASON, EPISODE, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
+from racer.training.builders import build_ppo
+from racer.training.checkpoint import load_checkpoint, save_best_policy, save_checkpoint
+from racer.training.logging import MetricsLogger
+from racer.transforms import make_env
+
+__all__ = ["PPOPolicy", "PPOTrainer", "observation_norm"]
+
+LOG_PROB = "action_log_prob"
+KEEP = (OBSERVATION, ACTION, LOG_PROB, (NEXT, OBSERVATION), (NEXT, REWARD), (NEXT, DONE), (NEXT, TERMINATED),
+        (NEXT, "truncated"))  # fmt: skip
+LOSS_TERMS = ("loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx", "clip_fraction",
+              "explained_variance")  # fmt: skip
+
+
+class PPOTrainer:
+    """Builds the batched env, networks, loss and optimiser from a run's settings, and runs the loop.
+
+    Args:
+        settings: a :class:`racer.training.settings.RunSettings` with ``loss`` a PPOConfig.
+        run_dir: the run's folder.
+    """
+
+    def __init__(self, settings, run_dir: Path) -> None:
+        s = self.s = settings
+        self.run_dir = Path(run_dir)
+        self.envs = s.collector.envs
+        self.env = make_env(s.env, s.transforms, s.track_cache, num_envs=self.envs)
+        self.env.transform.train()
+        self.actor, self.loss = build_ppo(s)
+        self.value = self.loss.critic_network
+        p = s.loss
+        self.gae = GAE(gamma=p.gamma, lmbda=p.lmbda, value_network=self.value, average_gae=False)
+        self.optimisers = {"ppo": torch.optim.Adam(self.loss.parameters(), lr=p.lr)}
+        self.counters = {"env_steps": 0, "updates": 0, "episodes": 0}
+        self.logger = MetricsLogger(self.run_dir, s.logger.backend, s.logger.project, s.logger.log_every)
+        self.eval_env = None
+        self.eval_lap: float | None = None
+        self.best_lap: float | None = None
+        self.first_lap_steps: int | None = None  # env steps at the first training episode that completed a lap
+
+    # -- collection -------------------------------------------------------------
+
+    def collect(self, td: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase, list[float]]:
+        """``frames_per_batch / envs`` steps of every env: the batch ``(envs, T)``, the next root, and the returns
+        of the episodes that ended in it."""
+        steps, returns = [], []
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+            for _ in range(self.s.loss.frames_per_batch // self.envs):
+                td, root = self.env.step_and_maybe_reset(self.actor(td))
+                steps.append(td.select(*KEEP).clone())
+                self._bookkeep(td[NEXT], returns)
+                td = root
+        return torch.stack(steps, dim=1), td, returns
+
+    def _bookkeep(self, nxt: TensorDictBase, returns: list[float]) -> None:
+        c = self.counters
+        c["env_steps"] += self.envs
+        laps, done = nxt[LAP_TIME].reshape(-1), nxt[DONE].reshape(-1)
+        for i in torch.nonzero(laps > 0).flatten().tolist():
+            self.logger.lap(c, float(laps[i]))
+            if self.first_lap_steps is None:
+                self.first_lap_steps = c["env_steps"]
+        for i in torch.nonzero(done).flatten().tolist():
+            c["episodes"] += 1
+            ret = float(nxt[EPISODE, "return"].reshape(-1)[i])
+            returns.append(ret)
+            self.logger.episode(c, ret, int(nxt[EPISODE, "ticks"].reshape(-1)[i]), int(nxt[END_REASON].reshape(-1)[i]))
+
+    # -- learning ---------------------------------------------------------------
+
+    def learn(self, batch: TensorDictBase) -> dict[str, float]:
+        """GAE on ``batch`` (``(envs, T)``), then the epochs of minibatch steps; the last minibatch's terms."""
+        p = self.s.loss
+        with torch.no_grad():
+            self.gae(batch)
+        flat = batch.reshape(-1)
+        n = flat.shape[0]
+        opt = self.optimisers["ppo"]
+        out = None
+        for _ in range(p.epochs):
+            for idx in torch.randperm(n).split(p.minibatch_size):
+                out = self.loss(flat[idx])
+                total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", torch.zeros(()))
+                opt.zero_grad(set_to_none=True)
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), p.max_grad_norm)
+                opt.step()
+                self.counters["updates"] += 1
+        return {k: float(out[k].detach()) for k in LOSS_TERMS if k in out.keys()}
+
+    # -- the loop ---------------------------------------------------------------
+
+    def run(self) -> dict:
+        s, c = self.s, self.counters
+        bar = tqdm(total=s.total_steps, initial=c["env_steps"], desc=f"ppo/{s.model.distribution}", unit="step",
+                   dynamic_ncols=True)  # fmt: skip
+        try:
+            if s.eval_every and c["env_steps"] == 0:
+                self.record_evaluation(self.evaluate())
+            td = self.env.reset()
+            last_eval = c["env_steps"]
+            while c["env_steps"] < s.total_steps:
+                before = c["env_steps"]
+                batch, td, returns = self.collect(td)
+                terms = self.learn(batch)
+                mean_return = sum(returns) / len(returns) if returns else ""
+                self.logger.values(c, {**terms, "episodes_in_batch": len(returns), "mean_return": mean_return})
+                bar.update(c["env_steps"] - before)
+                if s.eval_every and c["env_steps"] - last_eval >= s.eval_every:
+                    self.record_evaluation(self.evaluate())
+                    last_eval = c["env_steps"]
+                bar.set_postfix({k: v for k, v in self._postfix(mean_return).items()})
+                if s.checkpoint_every and c["env_steps"] // s.checkpoint_every > before // s.checkpoint_every:
+                    self.checkpoint()
+            self.checkpoint()
+        finally:
+            bar.close()
+            self.logger.close()
+            self.env.close()
+            if self.eval_env is not None:
+                self.eval_env.close()
+        return {**c, "first_lap_steps": self.first_lap_steps, "best_eval_lap": self.best_lap}
+
+    def _postfix(self, mean_return) -> dict[str, str]:
+        out = {"return": f"{mean_return:.1f}"} if mean_return != "" else {}
+        if self.eval_lap is not None:
+            out["eval_lap"] = f"{self.eval_lap:.2f} s"
+        return out
+
+    # -- evaluation ---------------------------------------------------------------
+
+    def evaluate(self) -> float | None:
+        """One deterministic attempt at a lap on the evaluation TORCS (``env.port + envs``; no start noise), the observation
+        normalised by the training stack's statistics of now (:func:`observation_norm`); its lap time or None."""
+        if self.eval_env is None:
+            cfg = replace(self.s.env, port=self.s.env.port + self.envs)
+            self.eval_env = make_env(cfg, replace(self.s.transforms, vecnorm=False, start_noise=0.0), self.s.track_cache)
+        policy = PPOPolicy(self.actor, observation_norm(self.env))
+        return drive(env_steps(self.eval_env, policy), laps=1, max_ticks=self.s.eval_max_ticks).first_lap
+
+    def record_evaluation(self, lap: float | None) -> None:
+        """Log an evaluation; a lap faster than every earlier one saves the actor as ``best_policy.pt``."""
+        self.eval_lap = lap
+        self.logger.evaluation(self.counters, lap)
+        if lap is not None and (self.best_lap is None or lap < self.best_lap):
+            self.best_lap = lap
+            extra = {"obs_norm": observation_norm(self.env)}
+            save_best_policy(self.run_dir, self.loss, lap, self.counters["env_steps"], extra)
+
+    # -- checkpoints ----------------------------------------------------------------
+
+    def checkpoint(self):
+        """Write ``checkpoint/`` atomically: networks, optimiser, counters, random states, the stack's state."""
+        extra = {"transforms": self.env.transform.state_dict(), "obs_norm": observation_norm(self.env),
+                 "first_lap_steps": self.first_lap_steps}  # fmt: skip
+        return save_checkpoint(self.run_dir, self.loss, self.optimisers, self.counters, None, self.best_lap, extra)
+
+    def restore(self) -> None:
+        """Load ``checkpoint/`` (the stack's statistics too) and cut the logs back to its step count."""
+        state = load_checkpoint(self.run_dir, self.loss, self.optimisers, self.counters)
+        self.best_lap = state.get("best_lap")
+        self.first_lap_steps = state.get("first_lap_steps")
+        self.env.transform.load_state_dict(state["transforms"])
+        self.logger.truncate(self.counters["env_steps"])
+
+
+def observation_norm(env) -> dict[str, torch.Tensor] | None:
+    """The VecNorm statistics of ``env``'s stack now, ``{"loc", "scale"}`` (``(obs_dim,)``; the observation
+    becomes ``(x - loc) / scale``), bias-corrected as VecNorm applies them; None without a VecNorm or before its
+    first update."""
+    norm = next((t for t in env.transform if isinstance(t, VecNormV2)), None)
+    if norm is None or norm._loc is None or int(norm._count[OBSERVATION]) == 0:
+        return None
+    loc, scale = norm._get_loc_scale()
+    return {"loc": loc[OBSERVATION].detach().clone(), "scale": scale[OBSERVATION].detach().clone()}
+
+
+class PPOPolicy:
+    """A PPO actor as a deterministic policy ``td -> td``: the observation normalised by ``obs_norm``
+    (:func:`observation_norm`; None: as it comes), the distribution's ``deterministic_sample`` as ``"action"``,
+    and with ``pedals`` (a :class:`racer.transforms.steer_task.ConstantSpeed`) the steer made into the aids'
+    (steer, accel-brake)."""
+
+    def __init__(self, actor, obs_norm: dict | None = None, pedals=None) -> None:
+        self.actor, self.obs_norm, self.pedals = actor, obs_norm, pedals
+
+    @torch.no_grad()
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        if self.obs_norm is not None:
+            td.set(OBSERVATION, (td.get(OBSERVATION) - self.obs_norm["loc"]) / self.obs_norm["scale"])
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            td = self.actor(td)
+        return self.pedals._inv_call(td) if self.pedals is not None else td

@@ -1,0 +1,92 @@
+"""PPO on real TORCS: each head learns seed 003's steering task over its first batches; a run resumes and its
+weights drive racer.evaluate."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from racer.models.ppo import DISTRIBUTIONS
+
+pytestmark = pytest.mark.torcs
+
+
+def train(run_dir, port, *overrides, timeout=600):
+    cmd = [sys.executable, "-m", "racer.train", f"hydra.run.dir={run_dir}", f"env.port={port}", *overrides]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc
+
+
+def rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize("head", sorted(DISTRIBUTIONS))
+def test_ppo_steer_improves_its_return(tmp_path, port, head):
+    """8 batches of 1,024 steps from two TORCS instances: the episodes of the last 3,072 steps earn at least
+    1.5 times the return of the first four (seed 0: 2.1x for beta, 6-14x for the others)."""
+    run = tmp_path / head
+    train(run, port, "+exp=ppo_steer", f"model.distribution={head}", "seed=0", "total_steps=8192",
+          "loss.frames_per_batch=1024", "eval_every=0", "checkpoint_every=0")  # fmt: skip
+    episodes = rows(run / "episodes.csv")
+    early = [float(r["return"]) for r in episodes[:4]]
+    late = [float(r["return"]) for r in episodes if int(r["env_steps"]) > 8192 - 3072]
+    assert len(early) == 4 and late, episodes
+    assert sum(late) / len(late) > 1.5 * sum(early) / len(early), [round(float(r["return"])) for r in episodes]
+    metrics = rows(run / "metrics.csv")
+    assert len(metrics) == 8 and {"loss_objective", "loss_critic", "entropy", "kl_approx", "clip_fraction"} <= set(metrics[0])
+    assert all(r["end_reason"] in ("OFF_TRACK", "LAP", "MAX_TICKS", "STUCK", "BACKWARDS") for r in episodes)
+
+
+def test_ppo_full_task_resumes_and_its_weights_drive_evaluate(tmp_path, port):
+    """The 2-dim task with VecNorm: a checkpoint at 1,024 steps, resumed to 2,048 (no log row repeated, the
+    statistics restored), then racer.evaluate policy=run drives its weights."""
+    run = tmp_path / "ppo"
+    common = ("loss.frames_per_batch=512", "loss.epochs=2", "eval_every=1024", "eval_max_ticks=200")
+    train(run, port, "+exp=ppo", "total_steps=1024", "checkpoint_every=1024", *common)
+    state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)
+    assert state["counters"]["env_steps"] == 1024 and state["obs_norm"]["loc"].shape == (32,)
+    assert torch.isfinite(state["obs_norm"]["scale"]).all() and (state["obs_norm"]["scale"] > 0).all()
+    assert not (run / "checkpoint" / "replay").exists()
+    train(run, port, f"resume={run}", "total_steps=2048")
+    state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)
+    assert state["counters"]["env_steps"] == 2048
+    steps = [int(r["env_steps"]) for r in rows(run / "metrics.csv")]
+    assert steps == [512, 1024, 1536, 2048]
+    assert [int(r["env_steps"]) for r in rows(run / "evals.csv")] == [0, 1024, 2048]
+    assert evaluate(tmp_path / "eval", port, run)["ticks"] == 100
+    # a steering-only run: its policy brings the constant-speed pedals, so the 2-dim stack of racer.evaluate drives it
+    steer = tmp_path / "steer"
+    train(steer, port, "+exp=ppo_steer", "total_steps=512", "loss.frames_per_batch=512", "loss.epochs=1", "eval_every=0")
+    summary = evaluate(tmp_path / "eval-steer", port, steer)
+    assert summary["ticks"] == 100 and summary["top_speed"] > 20.0  # km/h: the pedals drove it off the grid
+
+
+def evaluate(out, port, run):
+    """``python -m racer.evaluate policy=run`` for 100 synchronous ticks; its summary.json."""
+    cmd = [sys.executable, "-m", "racer.evaluate", f"hydra.run.dir={out}", f"env.port={port}", "env.timeout_us=0",
+           "env.termination.max_ticks=100", "telemetry.plots=false", "policy=run", f"run={run}"]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    summary = json.loads((Path(out) / "summary.json").read_text())
+    assert summary["policy"] == f"run {run}"
+    return summary
+
+
+def test_ppo_settings_errors_name_the_fix(tmp_path, port):
+    bad = [
+        (("+exp=ppo", "model.distribution=gamma"), "model.distribution='gamma'"),
+        (("+exp=ppo", "loss.frames_per_batch=1025"), "multiple of collector.envs=2"),
+        (("+exp=sac", "collector.envs=2"), "collector.envs=2"),
+        (("+exp=sac", "transforms.constant_speed=60"), "steering-only task"),
+    ]
+    for overrides, message in bad:
+        cmd = [sys.executable, "-m", "racer.train", f"hydra.run.dir={tmp_path / 'x'}", f"env.port={port}", *overrides]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 2 and message in proc.stderr, (overrides, proc.stderr[-1500:])
