@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDict
 from torch import nn
 from torchrl.data import ReplayBuffer
 
