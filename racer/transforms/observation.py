@@ -34,6 +34,19 @@ from racer.keys import OBSERVATION, SCR, SENT, TRACK_LENGTH
 
 PREV_STEER_INDEX = 31
 SIZES = {1: 32, 2: 68}
+BEAMS = slice(0, 19)  # the 19 range finders' indices
+
+
+def observation_names(stage: int = 1, preview=()) -> list[str]:
+    """One name per value of the observation (the table above; a preview's values after Table 1's)."""
+    from racer.envs.torcs.protocol import DEFAULT_ANGLES
+
+    names = [f"track[{a:+d}]" for a in DEFAULT_ANGLES]
+    names += ["speedX", "speedY", "angle", "trackPos", "rpm", "gear", *(f"wheelSpinVel[{i}]" for i in range(4)),
+              "distFromStart", "curLapTime", "prev_steer"]  # fmt: skip
+    if stage == 2:
+        names += [f"opponents[{i}]" for i in range(36)]
+    return names + [f"preview[{d:g} m]" for d in preview]
 _SENT_STEER = slice(2, 3)  # steer in the env's "sent" command (accel, brake, steer, clutch, gear)
 
 

@@ -1,0 +1,159 @@
+"""``python -m racer.explain``: attributions of a trained policy over one recorded lap (Hydra).
+
+    python -m racer.explain policy=checkpoint checkpoint=runs/bc/student.pt
+    python -m racer.explain policy=run run=outputs/train/2026-12-14_12-00-00 method=saliency component=1
+    python -m racer.explain policy=run run=RUN frame=1200          # the bars of the frame nearest 1,200 m
+
+Drives one standing-start attempt at a lap (synchronous, the policy's own
+aids and observation, as racer.evaluate does), then attributes action
+``component`` (0: steer, 1: accel-brake) to every input at every tick
+(:func:`racer.explain.attribute`). Writes into Hydra's run folder:
+
+    attributions.csv   per tick: distFromStart (m), the action, one column per input (Table 1's names)
+    deviance.csv       per tick: distFromStart, the reference beam angle (deg), the weighted beam deviance (deg)
+    beams.png          the range finders' weights along the lap beside the track map (racer.explain.plots)
+    frame.png          the chosen frame's attribution per input (``frame``: m along the lap; None: the tick
+                       of the largest |action|)
+    deviance.png       the deviance's distribution
+    summary.json       policy, method, component, ticks, the deviance's median and quartiles, the outcome
+
+The track map needs the track's model (``planner.cache``, else a warm-up lap
+builds it). The schema is :class:`ExplainConfig`.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Optional
+
+import hydra
+import numpy as np
+import torch
+from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from racer.atomic import write_text
+from racer.conf import EvaluateConfig, register, to_object
+from racer.errors import exit_on_error
+
+NETWORK_POLICIES = ("checkpoint", "run")
+
+
+@dataclass
+class ExplainConfig(EvaluateConfig):
+    """racer.evaluate's policy, race and env settings (``policy=checkpoint|run``), and:
+
+    Attributes:
+        method: integrated_gradients | saliency.
+        component: the action's value to explain (0: steer, 1: accel-brake; a steering-only PPO run has 0).
+        frame: m along the lap of the frame whose bars are drawn (None: the tick of the largest |action|).
+        n_steps: integrated gradients' steps from the baseline (zeros) to the input.
+        max_ticks: the recorded attempt's tick limit.
+    """
+
+    policy: str = "checkpoint"
+    method: str = "integrated_gradients"
+    component: int = 0
+    frame: Optional[float] = None
+    n_steps: int = 32
+    max_ticks: int = 12_000
+
+
+register()
+ConfigStore.instance().store(name="explain_schema", node=ExplainConfig)
+
+
+def record_lap(policy, cfg: ExplainConfig):
+    """One attempt at a lap of ``policy``: (LapResult, observations ``(T, obs_dim)``, actions ``(T, A)``,
+    distFromStart ``(T,)``, the raw range finders ``(T, 19)``, the track model or None)."""
+    from racer.evaluation import attempt_race
+    from racer.evaluation.laps import drive, env_steps
+    from racer.keys import ACTION, OBSERVATION, SCR
+    from racer.track import track_model
+    from racer.training.settings import env_config
+    from racer.transforms import make_env
+
+    transforms = cfg.transforms.resolve(policy.aids)
+    transforms = replace(transforms, stage=policy.stage, preview=list(policy.preview), lap_clock=policy.lap_clock,
+                         steer_noise=0.0)  # fmt: skip
+    model, _ = track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed, cfg.planner.rebuild)
+    env = make_env(env_config(replace(cfg.env, timeout_us=0), attempt_race(replace(cfg.race, laps=1))), transforms,
+                   track=model)  # fmt: skip
+    obs, act, s, beams = [], [], [], []
+
+    def on_tick(step) -> None:  # the state each action was chosen in: the step's root
+        td = step.data
+        obs.append(td.get(OBSERVATION).clone())
+        act.append(td.get(ACTION).clone())
+        beams.append(td.get((SCR, "track")).numpy().astype(np.float64).reshape(-1))
+        s.append(float(td.get((SCR, "distFromStart")).reshape(-1)[0]))
+
+    try:
+        result = drive(env_steps(env, policy), laps=1, max_ticks=cfg.max_ticks, on_tick=on_tick)
+    finally:
+        env.close()
+    return result, torch.stack(obs), torch.stack(act), np.asarray(s), np.stack(beams), model
+
+
+def _csv(header: list[str], rows) -> str:
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(rows)
+    return buf.getvalue()
+
+
+@hydra.main(config_path="../../conf", config_name="explain", version_base="1.3")
+@exit_on_error
+def main(dcfg: DictConfig) -> dict:
+    from racer.evaluate import make_policy
+    from racer.explain import METHODS, action_function, attribute, beam_weights, reference_angles, weighted_deviance
+    from racer.explain.plots import beam_map, deviance_plot, frame_bars
+    from racer.transforms.observation import observation_names
+
+    cfg: ExplainConfig = to_object(dcfg)
+    out = Path(HydraConfig.get().runtime.output_dir)
+    if cfg.policy not in NETWORK_POLICIES:
+        raise ValueError(f"policy={cfg.policy!r}: attributions need a network; choose one of {NETWORK_POLICIES} "
+                         "(checkpoint=PATH a student, run=DIR a racer.train sac, residual_sac or ppo run)")  # fmt: skip
+    if cfg.method not in METHODS:
+        raise ValueError(f"method={cfg.method!r}: choose one of {METHODS}")
+    torch.set_num_threads(cfg.threads)
+    policy = make_policy(cfg)
+    result, obs, act, s, beams, model = record_lap(policy, cfg)
+    f = action_function(policy)
+    width = f(obs[:1]).shape[-1]
+    if not 0 <= cfg.component < width:
+        raise ValueError(f"component={cfg.component}: the policy's network acts {width} value(s); give 0 .. {width - 1}")
+    print(f"recorded {len(obs)} ticks ({result.outcome}); attributing action {cfg.component} by {cfg.method}")
+    attr = attribute(f, obs, cfg.component, cfg.method, n_steps=cfg.n_steps).numpy()
+    names = observation_names(policy.stage, policy.preview)
+    action = f(obs).detach()[:, cfg.component].numpy()
+    write_text(out / "attributions.csv", _csv(["tick", "distFromStart", "action", *names],
+               ([i, s[i], action[i], *attr[i]] for i in range(len(attr)))))  # fmt: skip
+    ref = reference_angles(beams)
+    dev = weighted_deviance(beam_weights(attr), ref)
+    write_text(out / "deviance.csv", _csv(["tick", "distFromStart", "reference_angle", "deviance"],
+               ([i, s[i], ref[i], dev[i]] for i in range(len(dev)))))  # fmt: skip
+    label = {"checkpoint": f"checkpoint {cfg.checkpoint}", "run": f"run {cfg.run}"}[cfg.policy]
+    beam_map(s, beam_weights(attr), dev, out / "beams.png", model, f"{cfg.method}, action {cfg.component}: {label}")
+    tick = int(np.argmin(np.abs(s - cfg.frame))) if cfg.frame is not None else int(np.argmax(np.abs(action)))
+    frame_bars(names, attr[tick], out / "frame.png", f"tick {tick} at {s[tick]:.0f} m, action {action[tick]:+.3f}")
+    deviance_plot(dev, out / "deviance.png", f"{label}: weighted beam deviance over {np.isfinite(dev).sum()} frames")
+    finite = dev[np.isfinite(dev)]
+    q = np.percentile(finite, [25, 50, 75]).tolist() if len(finite) else [None] * 3
+    summary = {"policy": label, "method": cfg.method, "component": cfg.component, "ticks": len(obs),
+               "outcome": result.outcome, "lap_time": result.first_lap, "frame": {"tick": tick, "distFromStart": s[tick]},
+               "deviance": {"q25": q[0], "median": q[1], "q75": q[2], "frames": int(len(finite))}}  # fmt: skip
+    write_text(out / "summary.json", json.dumps(summary, indent=2))
+    print(f"deviance median {q[1]} deg over {len(finite)} frames; files in {out}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()
