@@ -48,8 +48,10 @@ def arguments(doc: str, name: str, port: int) -> argparse.ArgumentParser:
     return parser
 
 
-def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1) -> None:
-    """Run the jobs not yet done (``parallel`` at a time, ports ``port .. port + parallel - 1``).
+def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1, stride: int = 1) -> None:
+    """Run the jobs not yet done (``parallel`` at a time, on ports ``port + k * stride`` for k below
+    ``parallel``: a job that starts several TORCS instances, as ppo's ``collector.envs`` and its evaluation
+    instance, takes ``stride`` consecutive ports).
 
     Output of each job goes to ``FOLDER/stdout.log``; a failed job stops the
     experiment with the end of its log and the command to rerun it. (racer.train
@@ -62,7 +64,7 @@ def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1) -> None:
     skipped = len(jobs) - len(todo)
     if skipped:
         print(f"{skipped} of {len(jobs)} runs already done in {out} (delete their folders to redo them)")
-    free = list(range(port, port + parallel))
+    free = list(range(port, port + parallel * stride, stride))
 
     def run(job: Job) -> None:
         p = free.pop()

@@ -1,0 +1,150 @@
+"""PPO's action heads on seed 003's steering task over several seeds: sample efficiency, success, lap time,
+statistics and attributions.
+
+    python experiments/ppo_distributions.py                       # 3 heads x 5 seeds, 100,000 steps each
+    python experiments/ppo_distributions.py --heads beta normal --seeds 0 1 --steps 20000
+
+Each run is ``python -m racer.train +exp=ppo_steer model.distribution=HEAD
+seed=S total_steps=STEPS eval_every=EVAL``: the policy steers, the pedals hold
+60 km/h, the first 3 s of each episode carry steering noise, leaving the
+track ends the episode; two TORCS instances collect and a third drives the
+deterministic evaluation laps (corkscrew, synchronous), so a completed
+evaluation lap is a clean one. Then ``python -m racer.explain policy=run``
+attributes each run's final steering to its inputs over one attempt at a lap
+(integrated gradients) for the weighted beam deviance.
+
+Writes into ``--out`` (default ``outputs/experiments/ppo_distributions``):
+
+- ``ppo_distributions.csv|md``: per run, the steps to the first clean
+  training lap and to the first clean evaluation lap, the share of clean
+  evaluation laps, the last evaluation's lap time, the mean return of the
+  last 10 % of the steps' episodes, the median deviance;
+- ``ppo_distributions_METRIC.csv|md``: per metric, :func:`racer.stats.compare`
+  of the heads over the seeds (interquartile mean and its bootstrap interval,
+  Hedges' g, Welch's and Mann-Whitney's p-values, Holm-corrected over the
+  heads; the first head is the baseline). Steps to the first clean lap count
+  the whole budget for a run without one (censored: the test then compares
+  the budget, a lower bound);
+- ``ppo_curves.png``: the training episodes' mean return in bins of
+  ``--bin`` steps, mean over the seeds with a 95 % bootstrap band;
+- ``ppo_deviance.png``: the deviance's distribution per head (all frames of
+  all seeds).
+
+Finished runs are kept and skipped on a rerun.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from common import Job, arguments, number, read_csv, run_jobs, save_plot, write_comparison, write_table
+
+HEADS = ("normal", "truncated_normal", "beta")
+PORTS_PER_RUN = 3  # two collecting TORCS instances and the evaluation one
+
+
+def train_job(head: str, seed: int, args) -> Job:
+    return Job(f"{head}-seed{seed}", "racer.train", (
+        "+exp=ppo_steer", f"model.distribution={head}", f"seed={seed}", f"total_steps={args.steps}",
+        f"eval_every={args.eval_every}", f"checkpoint_every={args.eval_every}",
+    ))  # fmt: skip
+
+
+def explain_job(train: Job, args) -> Job:
+    return Job(f"{train.name}-explain", "racer.explain", (
+        "policy=run", f"run={train.folder}", "component=0", f"max_ticks={args.explain_ticks}",
+        f"planner.cache={args.out.resolve() / 'tracks'}",
+    ))  # fmt: skip
+
+
+def summarise(head: str, seed: int, job: Job, explained: Job, budget: int) -> dict:
+    evals = read_csv(job.folder / "evals.csv")
+    laps = read_csv(job.folder / "laps.csv")
+    episodes = read_csv(job.folder / "episodes.csv")
+    clean = [int(r["env_steps"]) for r in evals if number(r["lap_time"]) is not None]
+    late = [float(r["return"]) for r in episodes if int(r["env_steps"]) > 0.9 * budget]
+    dev = [float(r["deviance"]) for r in read_csv(explained.folder / "deviance.csv") if r["deviance"] != "nan"]
+    return {
+        "head": head, "seed": seed,
+        "first_training_lap_steps": int(laps[0]["env_steps"]) if laps else None,
+        "first_eval_lap_steps": clean[0] if clean else None,
+        "clean_evals": f"{len(clean)}/{len(evals)}",
+        "last_eval_lap_s": number(evals[-1]["lap_time"]) if evals else None,
+        "late_mean_return": sum(late) / len(late) if late else None,
+        "median_deviance_deg": float(np.median(dev)) if dev else None,
+    }  # fmt: skip
+
+
+def curves(jobs: dict[str, list[Job]], budget: int, bin_steps: int) -> dict:
+    """``{head: (bin ends, (seeds, bins) mean episode return)}``; NaN in a bin where a seed ended no episode."""
+    edges = np.arange(bin_steps, budget + bin_steps, bin_steps)
+    out = {}
+    for head, runs in jobs.items():
+        grid = np.full((len(runs), len(edges)), np.nan)
+        for i, job in enumerate(runs):
+            ep = read_csv(job.folder / "episodes.csv")
+            steps = np.array([int(r["env_steps"]) for r in ep])
+            ret = np.array([float(r["return"]) for r in ep])
+            for j, end in enumerate(edges):
+                inside = (steps > end - bin_steps) & (steps <= end)
+                if inside.any():
+                    grid[i, j] = ret[inside].mean()
+        out[head] = (edges, grid)
+    return out
+
+
+def plot_deviance(deviance: dict[str, list[float]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    heads = [h for h, d in deviance.items() if d]
+    ax.boxplot([deviance[h] for h in heads])
+    ax.set_xticks(range(1, len(heads) + 1), heads)
+    ax.set(ylabel="weighted beam deviance, deg", title="Steering attributions over a lap, all seeds")
+    save_plot(fig, path)
+
+
+def main() -> None:
+    parser = arguments(__doc__, "ppo_distributions", 3801)
+    parser.add_argument("--heads", nargs="+", default=list(HEADS), help="model.distribution values")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--steps", type=int, default=100_000, help="environment steps per run")
+    parser.add_argument("--eval-every", type=int, default=10_240, help="steps between evaluation laps")
+    parser.add_argument("--bin", type=int, default=8192, help="steps per point of the learning curves")
+    parser.add_argument("--explain-ticks", type=int, default=6000, help="tick limit of the explained attempt")
+    parser.set_defaults(parallel=1)
+    args = parser.parse_args()
+    out = args.out.resolve()
+    jobs = {h: [train_job(h, s, args) for s in args.seeds] for h in args.heads}
+    run_jobs([j for js in jobs.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
+    explained = {h: [explain_job(j, args) for j in js] for h, js in jobs.items()}
+    run_jobs([j for js in explained.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
+    rows = [summarise(h, s, j, e, args.steps) for h in args.heads
+            for s, j, e in zip(args.seeds, jobs[h], explained[h])]  # fmt: skip
+    print(write_table(rows, out, "ppo_distributions", f"PPO heads on ppo_steer, {args.steps} steps per run"))
+    stats = []
+    for metric, censor in (("first_eval_lap_steps", args.steps), ("first_training_lap_steps", args.steps),
+                           ("late_mean_return", None), ("median_deviance_deg", None)):  # fmt: skip
+        values = {h: [r[metric] if r[metric] is not None else censor for r in rows if r["head"] == h] for h in args.heads}
+        values = {h: [v for v in vs if v is not None and not (isinstance(v, float) and math.isnan(v))] for h, vs in values.items()}
+        table = write_comparison(values, out, f"ppo_distributions_{metric}", metric, metric)
+        stats.append(table)
+        print(table)
+    from racer import stats as st
+
+    fig_ax = st.plot_curves(curves(jobs, args.steps, args.bin), ylabel="mean training episode return")
+    fig_ax.set_title(f"PPO heads on ppo_steer, {len(args.seeds)} seeds, 95 % bootstrap bands")
+    save_plot(fig_ax.figure, out / "ppo_curves.png")
+    deviance = {h: [float(r["deviance"]) for e in explained[h] for r in read_csv(e.folder / "deviance.csv")
+                    if r["deviance"] != "nan"] for h in args.heads}  # fmt: skip
+    plot_deviance(deviance, out / "ppo_deviance.png")
+    print(f"tables and plots in {out}")
+
+
+if __name__ == "__main__":
+    main()
