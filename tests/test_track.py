@@ -180,3 +180,17 @@ def test_model_corners_are_the_stretches_tighter_than_the_radius():
     k[200:203] = 1 / 20.0  # too short to count
     model = TrackModel(name="road/t", length=600.0, step=2.0, curvature=k, width=np.full(300, 12.0))
     assert model_corners(model) == [(100.0, 178.0, 50.0), (300.0, 318.0, 100.0)]
+
+
+def test_max_slip_bounds_the_steering_at_the_grips_tightest_turn():
+    model = TrackModel(name="road/oval", length=400.0, step=2.0, curvature=np.full(200, 2 * math.pi / 400.0),
+                       width=np.full(200, 12.0))  # fmt: skip
+    scr = {"speedX": np.array([200.0]), "angle": np.array([0.5]), "trackPos": np.array([0.0]),
+           "distFromStart": np.array([10.0])}  # fmt: skip
+    params = PlannerParams({"max_slip": 0.02, "steer_lock": 21.0})
+    steer = float(Planner(model, params).act(scr)[0])
+    v = 200.0 / 3.6
+    bound = math.atan(params.wheelbase * params.grip * (9.81 + params.downforce * v * v) / (v * v)) + 0.02
+    assert 0 < steer * math.radians(21.0) <= bound + 1e-6
+    free = float(Planner(model, PlannerParams({"steer_lock": 21.0})).act(scr)[0])  # max_slip 1.5: no bound here
+    assert free * math.radians(21.0) > bound + 0.1
