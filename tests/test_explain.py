@@ -102,3 +102,15 @@ def test_explain_writes_attributions_deviance_and_plots(tmp_path, port):
         assert (out / name).stat().st_size > 1000
     bad = subprocess.run([*cmd[:4], "policy=teacher"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "attributions need a network" in bad.stderr
+
+
+def test_action_function_of_a_sac_actor_is_tanh_of_its_mean():
+    from racer.models.actor_critic import make_actor
+
+    actor = make_actor(32, (16, 16))
+    x = torch.randn(4, 32)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        want = actor(TensorDict(observation=x, batch_size=[4]))["action"]
+    got = action_function(actor)(x).detach()
+    torch.testing.assert_close(got, want)
+    assert got.abs().max() < 1.0 and attribute(action_function(actor), x, 1, method="saliency").abs().sum() > 0
