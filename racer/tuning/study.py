@@ -105,7 +105,9 @@ class Sampling:
 
     def sampler(self, seed: int, x0: dict[str, float]) -> optuna.samplers.BaseSampler:
         if self.kind == "cmaes":
-            return optuna.samplers.CmaEsSampler(x0=x0, sigma0=self.sigma0, seed=seed)
+            with warnings.catch_warnings():  # Optuna 4.9 deprecates x0 and sigma0 (for OptunaHub) with no in-core successor
+                warnings.filterwarnings("ignore", message=r".*`(x0|sigma0)`.*", category=FutureWarning)
+                return optuna.samplers.CmaEsSampler(x0=x0, sigma0=self.sigma0, seed=seed)
         return optuna.samplers.TPESampler(seed=seed)
 
 
