@@ -68,7 +68,8 @@ def main(dcfg: DictConfig) -> dict:
     trainer = (PPOTrainer if cfg.loss.name in ON_POLICY else OffPolicyTrainer)(resolve(cfg), run_dir)
     if cfg.resume:
         trainer.restore()
-        print(f"resumed {run_dir} at {trainer.counters['env_steps']} steps")
+        held = f", {len(trainer.buffer)} transitions" if hasattr(trainer, "buffer") else ""  # ppo keeps no replay
+        print(f"resumed {run_dir} at {trainer.counters['env_steps']} steps{held}")
     counters = trainer.run()
     print(f"done: {counters}; files in {run_dir}")
     return counters
