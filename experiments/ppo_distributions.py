@@ -35,7 +35,6 @@ Finished runs are kept and skipped on a rerun.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -127,14 +126,11 @@ def main() -> None:
     rows = [summarise(h, s, j, e, args.steps) for h in args.heads
             for s, j, e in zip(args.seeds, jobs[h], explained[h])]  # fmt: skip
     print(write_table(rows, out, "ppo_distributions", f"PPO heads on ppo_steer, {args.steps} steps per run"))
-    stats = []
     for metric, censor in (("first_eval_lap_steps", args.steps), ("first_training_lap_steps", args.steps),
                            ("late_mean_return", None), ("median_deviance_deg", None)):  # fmt: skip
         values = {h: [r[metric] if r[metric] is not None else censor for r in rows if r["head"] == h] for h in args.heads}
-        values = {h: [v for v in vs if v is not None and not (isinstance(v, float) and math.isnan(v))] for h, vs in values.items()}
-        table = write_comparison(values, out, f"ppo_distributions_{metric}", metric, metric)
-        stats.append(table)
-        print(table)
+        values = {h: [v for v in vs if v is not None] for h, vs in values.items()}  # no result and no censoring
+        print(write_comparison(values, out, f"ppo_distributions_{metric}", metric, metric))
     from racer import stats as st
 
     fig_ax = st.plot_curves(curves(jobs, args.steps, args.bin), ylabel="mean training episode return")

@@ -120,7 +120,7 @@ class PPOTrainer:
         for _ in range(p.epochs):
             for idx in torch.randperm(n).split(p.minibatch_size):
                 out = self.loss(flat[idx])
-                total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", torch.zeros(()))
+                total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]  # build_ppo: entropy always
                 opt.zero_grad(set_to_none=True)
                 total.backward()
                 torch.nn.utils.clip_grad_norm_(self.loss.parameters(), p.max_grad_norm)
@@ -149,7 +149,7 @@ class PPOTrainer:
                 if s.eval_every and c["env_steps"] - last_eval >= s.eval_every:
                     self.record_evaluation(self.evaluate())
                     last_eval = c["env_steps"]
-                bar.set_postfix({k: v for k, v in self._postfix(mean_return).items()})
+                bar.set_postfix(self._postfix(mean_return))
                 if s.checkpoint_every and c["env_steps"] // s.checkpoint_every > before // s.checkpoint_every:
                     self.checkpoint()
             self.checkpoint()
