@@ -13,6 +13,7 @@ OBSERVATION = "observation"  # the policy's input vector (seed 004, Table 1)
 COMMAND = "command"
 END_REASON = "end_reason"
 STALE_TICKS = "stale_ticks"
+CONTACT = "contact"  # 1 when a contact with another car began at the step
 LAP_TIME = "lap_time"
 TRACK_LENGTH = "track_length"  # m, the loaded track's centre-line length (from TORCS)
 SENT = "sent"  # the command a step sent, after clamping: (accel, brake, steer, clutch, gear)

@@ -40,7 +40,7 @@ def test_opponent_sectors_match_the_cars_positions(port):
     of the other is checked exactly; the robot's grid slot (corkscrew: 7 m back
     and 4 m across per slot, 15 m back per row) fixes where scr_server 1 must see it.
     """
-    race = RaceConfig(opponents=(Opponent("inferno", 1), Opponent("scr_server", 1)))
+    race = RaceConfig(racers=2, opponents=(Opponent("inferno", 1),), grid=(1, 3))
     seen: dict[int, list] = {0: [], 1: []}
 
     def drive(index: int) -> None:

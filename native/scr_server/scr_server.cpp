@@ -10,9 +10,11 @@
 //                         (synchronous: no tick ever runs on a stale command)
 //   RACER_SCR_CLIENT      ADDRESS:PORT of the only client this process obeys
 //                         (racer's TorcsInstance sets it to its client's
-//                         socket); unset, the first client to identify is
-//                         the one, and another sender may identify only after
-//                         it has been silent for 5 s
+//                         socket), or a comma-separated list whose entry i is
+//                         index i's (an empty entry pins nothing); unset, the
+//                         first client to identify is the one, and another
+//                         sender may identify only after it has been silent
+//                         for 5 s
 //   RACER_SCR_EXTRA_FIELDS  1 appends x, y (m), roll, pitch, yaw (rad) and
 //                         speedGlobalX, speedGlobalY (m/s) after focus, as
 //                         some server builds do (default 0: standard fields only)
@@ -67,6 +69,7 @@ struct Driver {
     bool restarting = false;
     long timeout_us = 10000;
     bool extra_fields = false;
+    tCarElt* car = nullptr;    // this index's car in the current race (null when it does not race)
 };
 
 Driver g_drivers[kBots];
@@ -362,11 +365,23 @@ void new_track(int index, tTrack* track, void*, void** car_params, tSituation*) 
     std::fflush(stdout);
 }
 
-// RACER_SCR_CLIENT=ADDRESS:PORT pins the client of every index of this process.
+// RACER_SCR_CLIENT=ADDRESS:PORT pins the client of every index of this
+// process; ADDRESS:PORT,ADDRESS:PORT,... pins index i to entry i.
 void pin_client(int index) {
     const char* v = std::getenv("RACER_SCR_CLIENT");
     if (v == nullptr || *v == '\0' || g_peers[index].pinned) return;
     std::string text(v);
+    if (text.find(',') != std::string::npos) {
+        std::size_t begin = 0;
+        for (int i = 0; i < index && begin != std::string::npos; ++i) {
+            begin = text.find(',', begin);
+            if (begin != std::string::npos) ++begin;
+        }
+        if (begin == std::string::npos) return;
+        std::size_t end = text.find(',', begin);
+        text = text.substr(begin, end == std::string::npos ? std::string::npos : end - begin);
+        if (text.empty()) return;
+    }
     std::size_t colon = text.rfind(':');
     sockaddr_in addr{};
     addr.sin_family = AF_INET;
@@ -383,11 +398,15 @@ void pin_client(int index) {
     g_peers[index].pinned = true;
 }
 
-void new_race(int index, tCarElt*, tSituation*) {
+double g_tick_time = -1e30;  // s->currentTime of the tick exchanged last (drive, exchange_tick)
+
+void new_race(int index, tCarElt* car, tSituation*) {
+    g_tick_time = -1e30;
     Driver& d = g_drivers[index];
     Link keep = d.link;
     d = Driver();
     d.link = keep;
+    d.car = car;
     d.timeout_us = env_long("RACER_SCR_TIMEOUT_US", 10000);
     d.extra_fields = env_long("RACER_SCR_EXTRA_FIELDS", 0) == 1;
     pin_client(index);
@@ -395,11 +414,20 @@ void new_race(int index, tCarElt*, tSituation*) {
     identify(index);
 }
 
-void drive(int index, tCarElt* car, tSituation* s) {
-    Driver& d = g_drivers[index];
-    if (!d.restarting) {
-        std::string m = sensor_message(d, car, s);
+// One tick of every racer car in this race at once: all sensor messages go
+// out (computed before any command of the tick is applied, so each sees the
+// same instant) before any reply is awaited. Each client still receives one
+// message a tick and answers it, as the protocol has it; its clients can
+// simulate side by side instead of in turn.
+void exchange_tick(tSituation* s) {
+    for (Driver& d : g_drivers) {
+        if (d.car == nullptr || d.restarting) continue;
+        std::string m = sensor_message(d, d.car, s);
         send_text(d.link, m.data(), m.size());
+    }
+    for (int index = 0; index < kBots; ++index) {
+        Driver& d = g_drivers[index];
+        if (d.car == nullptr || d.restarting) continue;
         scr::Command c;
         if (receive_command(index, &c)) {
             d.cmd = c;
@@ -409,6 +437,14 @@ void drive(int index, tCarElt* car, tSituation* s) {
                 d.restarting = true;
             }
         }
+    }
+}
+
+void drive(int index, tCarElt* car, tSituation* s) {
+    Driver& d = g_drivers[index];
+    if (s->currentTime != g_tick_time) {  // the first of racer's cars the engine asks at this tick
+        g_tick_time = s->currentTime;
+        exchange_tick(s);
     }
     if (d.restarting) end_race_now(s);
     apply(d.cmd, car);
@@ -424,6 +460,7 @@ void shutdown_driver(int index) {
     }
     if (d.link.fd >= 0) close(d.link.fd);
     d.link = Link();
+    d.car = nullptr;
     if (g_ignored[index] > 0) log_ignored(index);
 }
 

@@ -1,4 +1,4 @@
-"""The stage-1 time-trial reward of seed 004 (Eq. 3 and the lap bonus of Eq. 4).
+"""Seed 004's rewards: the stage-1 time trial (Eq. 3 and the lap bonus of Eq. 4) and stage 2's race terms.
 
 Pure functions of one tick's raw SCR fields and the tick before; no state.
 Fields are read from mappings keyed by SCR names
@@ -14,6 +14,18 @@ dd: increment of distRaced in m, clamped to [0, 50]; rho: trackPos; psi: angle
 beyond 150 m; tau = max(0, 1 - min(track[7:12]) / 150), the corner gate over
 beams 7-11 (a -1 beam counts as 0 m); events: -1 per tick with |rho| > 1, -10
 per tick with cos psi < 0, and 500 + max(0, 90 - T_lap) per completed lap.
+
+Stage 2 (section 3.4's racing variant, :func:`race_terms`) adds
+
+    proximity  -0.1 (1 - d / 10) for the nearest opponent inside 10 m (d: m, the ``opponents`` sectors)
+    overtake   +5 per position gained at the tick, -5 per position lost (racePos)
+    contact    -5 at the first tick of a contact: damage rose while an opponent was within 6 m
+
+The seed names the three terms and the 10 m, the +5 and the -5; the proximity
+weight (0.1 a tick at 0 m, the scale of Eq. 3's shaping terms) and the 6 m of a
+contact (centre to centre: nose to tail of two car1-ow1 is about 4.5 m) are
+racer's. A lost position costs what a gained one pays, so dropping back to
+pass again earns nothing.
 """
 
 from __future__ import annotations
@@ -22,10 +34,22 @@ import math
 from collections.abc import Mapping, Sequence
 
 #: Names of the terms :func:`reward_terms` returns, in order.
-TERMS = (
+TIME_TRIAL_TERMS = (
     "progress", "time", "lateral", "heading", "steer_rate", "straight",
     "corner", "damage", "off_track", "backwards", "lap",
 )  # fmt: skip
+#: Names of the terms :func:`race_terms` returns, in order.
+RACE_TERMS = ("proximity", "overtake", "contact")
+#: Every term an env reports (``"reward_terms"``): the race terms are 0 under the time-trial reward.
+TERMS = TIME_TRIAL_TERMS + RACE_TERMS
+#: The rewards :class:`racer.envs.TorcsEnvConfig` offers.
+REWARDS = ("time_trial", "race")
+
+PROXIMITY_RANGE = 10.0  # m
+PROXIMITY_WEIGHT = 0.1  # per tick, at 0 m
+OVERTAKE_BONUS = 5.0  # per position
+CONTACT_PENALTY = 5.0  # per contact
+CONTACT_DISTANCE = 6.0  # m, centre to centre
 
 
 def lap_bonus(lap_time: float) -> float:
@@ -71,6 +95,19 @@ def reward_terms(
     }
 
 
+def race_terms(
+    cur: Mapping[str, Sequence[float]], prev: Mapping[str, Sequence[float]], contact: bool
+) -> dict[str, float]:
+    """Stage 2's terms for the tick ``prev`` -> ``cur`` (fields as for :func:`reward_terms`, with
+    ``opponents`` and ``racePos``); ``contact``: a contact began at this tick."""
+    near = float(min(cur["opponents"]))
+    return {
+        "proximity": -PROXIMITY_WEIGHT * max(0.0, 1.0 - near / PROXIMITY_RANGE),
+        "overtake": OVERTAKE_BONUS * float(prev["racePos"][0] - cur["racePos"][0]),
+        "contact": -CONTACT_PENALTY if contact else 0.0,
+    }
+
+
 def reward(
     cur: Mapping[str, Sequence[float]],
     prev: Mapping[str, Sequence[float]],
@@ -78,5 +115,5 @@ def reward(
     prev_steer: float,
     lap_time: float | None = None,
 ) -> float:
-    """The scalar reward of Eq. 3 (the sum of :func:`reward_terms`)."""
+    """The scalar time-trial reward of Eq. 3 (the sum of :func:`reward_terms`)."""
     return sum(reward_terms(cur, prev, steer, prev_steer, lap_time).values())

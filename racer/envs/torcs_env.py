@@ -6,6 +6,15 @@ size ``[N]``, partial resets through ``"_reset"``): every step sends all N
 commands before it waits for any reply, so the TORCS processes simulate side
 by side while TorchRL's per-step work is paid once for all N.
 
+A race with ``race.racers = N > 1`` puts N of racer's cars in one TORCS
+process (ports ``port .. port + N - 1``): the env's batch is those cars
+(batch size ``[N]``), so one batched policy races itself, or each row is
+another checkpoint's. racer's robot sends every car its sensors for a tick
+before it waits for any reply, so a step is the same send-all, receive-all.
+The cars share one race, so they share one episode: when any car's episode
+ends, every other car's ends with it (``RACE_OVER``, truncated), and a reset
+restarts them all (a partial reset is an error).
+
 Keys (every leaf has shape ``batch + (n,)``):
 
 Observation
@@ -25,7 +34,12 @@ Action (the SCR command)
     ``("command", "steer")``: float32 in [-1, 1], +1 full left;
     ``("command", "gear")``: int64 in [-1, 7]. Optionally
     ``("command", "focus")``: degrees in [-90, 90] to ask for focus beams.
-Reward ``"reward"`` (1): seed 004's Eq. 3-4 (:mod:`racer.envs.reward`).
+Race
+    ``"contact"``          int64 (1): 1 when a contact with another car began
+                           at this step (damage rose with an opponent within
+                           6 m), else 0. The race position is ``("scr", "racePos")``.
+Reward ``"reward"`` (1): seed 004's Eq. 3-4 (:mod:`racer.envs.reward`), or
+with ``reward="race"`` stage 2's proximity, overtake and contact terms on top.
 Done ``"done"``, ``"terminated"``, ``"truncated"`` (1): failures terminate,
 time limits and the end of the race truncate (:mod:`racer.envs.termination`).
 
@@ -36,6 +50,7 @@ command.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
@@ -45,11 +60,11 @@ from torchrl.envs import EnvBase
 
 from racer.envs.termination import EndReason
 from racer.envs.torcs import protocol
-from racer.envs.torcs.client import ScrClient
-from racer.envs.torcs.instance import TorcsInstance
+from racer.envs.torcs.client import ScrClient, ServerLost
+from racer.envs.torcs.instance import TorcsCrashed, TorcsInstance
 from racer.envs.torcs_lane import Tick, TorcsEnvConfig, TorcsLane
 from racer.envs.reward import TERMS
-from racer.keys import COMMAND, END_REASON, LAP_TIME, REWARD_TERMS, SCR, SENT, STALE_TICKS, TRACK_LENGTH
+from racer.keys import CONTACT, COMMAND, END_REASON, LAP_TIME, REWARD_TERMS, SCR, SENT, STALE_TICKS, TRACK_LENGTH
 
 __all__ = ["COMMAND_FIELDS", "TorcsEnv", "TorcsEnvConfig", "commands_from", "scr_fields"]
 
@@ -122,25 +137,37 @@ class TorcsEnv(EnvBase):
             (``TorcsEnv(port=3002, timeout_us=10000)``).
         num_envs: None for one instance (batch size ``[]``), or N instances
             batched in this process (batch size ``[N]``, ports ``port + i``).
+            A race of several racer cars (``race.racers > 1``) is one instance
+            whose batch is its cars; it takes no ``num_envs``.
 
     TORCS starts lazily at the first ``reset()``; ``close()`` stops it.
-    ``reset()`` restarts the race at the grid (same first observation every time).
+    ``reset()`` restarts the race at the grid (same first observation every
+    time, unless ``random_grid`` draws another grid).
     """
 
     def __init__(self, config: TorcsEnvConfig | None = None, *, num_envs: int | None = None, **overrides) -> None:
         if num_envs is not None and num_envs < 1:
             raise ValueError(f"num_envs={num_envs}: use None for one unbatched instance or a count >= 1")
-        batch = torch.Size([] if num_envs is None else [num_envs])
-        super().__init__(device="cpu", batch_size=batch)
         cfg = config or TorcsEnvConfig()
         for k, v in overrides.items():
             if not hasattr(cfg, k):
                 raise TypeError(f"TorcsEnv got an unknown option {k!r}; options: {list(TorcsEnvConfig.__annotations__)}")
             setattr(cfg, k, v)
-        if cfg.on_crash not in ("raise", "restart"):
-            raise ValueError(f"on_crash={cfg.on_crash!r}: use 'raise' or 'restart'")
+        cfg.validate()
+        racers = cfg.race.racers
+        if racers > 1 and num_envs is not None:
+            raise ValueError(
+                f"num_envs={num_envs} with race.racers={racers}: a race of several racer cars is one TORCS "
+                "process whose batch is its cars; leave num_envs unset"
+            )
+        batch = torch.Size([racers] if racers > 1 else [] if num_envs is None else [num_envs])
+        super().__init__(device="cpu", batch_size=batch)
         self.config = cfg
-        self.lanes = [TorcsLane(cfg, cfg.port + i) for i in range(num_envs or 1)]
+        if racers > 1:
+            shared = TorcsInstance(race=cfg.race, port=cfg.port, timeout_us=cfg.timeout_us, bind=cfg.bind)
+            self.lanes = [TorcsLane(cfg, cfg.port + i, instance=shared) for i in range(racers)]
+        else:
+            self.lanes = [TorcsLane(cfg, cfg.port + i) for i in range(num_envs or 1)]
         self._command_shape = tuple(batch) + (1,)
         self._make_specs()
 
@@ -157,7 +184,7 @@ class TorcsEnv(EnvBase):
     @property
     def ignored_datagrams(self) -> int:
         """Datagrams the robots ignored because a stranger (not this env's client) sent them, all lanes."""
-        return sum(lane.instance.ignored_datagrams() for lane in self.lanes)
+        return sum(instance.ignored_datagrams() for instance in {id(lane.instance): lane.instance for lane in self.lanes}.values())
 
     @property
     def client(self) -> ScrClient | None:
@@ -181,6 +208,7 @@ class TorcsEnv(EnvBase):
                 SCR: Composite(scr, shape=b),
                 END_REASON: leaf(Unbounded, 1, torch.int64),
                 STALE_TICKS: leaf(Unbounded, 1, torch.int64),
+                CONTACT: leaf(Unbounded, 1, torch.int64),
                 LAP_TIME: leaf(Unbounded, 1, torch.float32),
                 TRACK_LENGTH: leaf(Unbounded, 1, torch.float32),
                 SENT: leaf(Unbounded, len(COMMAND_FIELDS), torch.float32),
@@ -207,16 +235,51 @@ class TorcsEnv(EnvBase):
 
     # -- EnvBase -------------------------------------------------------------
 
+    @property
+    def shared_race(self) -> bool:
+        """True when the lanes are racer's cars in one race (``race.racers > 1``)."""
+        return self.config.race.racers > 1
+
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = tensordict.get("_reset", None) if tensordict is not None else None
         which = [True] * len(self.lanes) if mask is None else mask.reshape(-1).tolist()
+        if self.shared_race:
+            if not all(which):
+                raise ValueError(
+                    f"_reset={which}: racer's cars of one race share its episode; reset all of them or none"
+                )
+            return self._output([Tick(obs) for obs in self._start_race()], with_reward=False)
         ticks = [Tick(lane.start_episode() if reset else lane.obs) for lane, reset in zip(self.lanes, which)]
         return self._output(ticks, with_reward=False)
+
+    def _start_race(self) -> list[np.ndarray]:
+        """A fresh standing start of every car of the shared race: each car's client asks for the next race at
+        once (the robot waits for all of them), TORCS (re)started when it does not answer."""
+        lanes, instance = self.lanes, self.lanes[0].instance
+        instance.client = [lane.open_client().local_address for lane in lanes]
+        fresh = self.config.random_grid and lanes[0].new_grid()
+        with ThreadPoolExecutor(len(lanes)) as pool:
+            if instance.running and not fresh:
+                try:
+                    return [lane.begin(flat) for lane, flat in zip(lanes, pool.map(TorcsLane.next_race, lanes))]
+                except ServerLost:
+                    pass  # the race file ran out of races, or TORCS died between episodes
+            instance.restart_process() if instance.running else instance.start()
+            try:
+                return [lane.begin(flat) for lane, flat in zip(lanes, pool.map(TorcsLane.identify, lanes))]
+            except TorcsCrashed:
+                instance.stop()  # the cars that did identify wait in vain: no half-started race is kept
+                raise
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         for lane, cmd in zip(self.lanes, self._commands(tensordict)):
             lane.send(cmd)
-        return self._output([lane.receive() for lane in self.lanes], with_reward=True)
+        ticks = [lane.receive() for lane in self.lanes]
+        if self.shared_race and any(t.reason != EndReason.NONE for t in ticks):
+            for t in ticks:  # one car's end is the race's
+                if t.reason == EndReason.NONE:
+                    t.reason = EndReason.RACE_OVER
+        return self._output(ticks, with_reward=True)
 
     def _commands(self, td: TensorDictBase) -> list[protocol.Command]:
         command = td.get(COMMAND, None)
@@ -230,7 +293,7 @@ class TorcsEnv(EnvBase):
     def _output(self, ticks: list[Tick], with_reward: bool) -> TensorDictBase:
         b = self.batch_size
         flats = ticks[0].obs if not b else np.stack([t.obs for t in ticks])
-        ints = torch.tensor([[int(t.reason), t.stale] for t in ticks]).reshape(*b, 2)
+        ints = torch.tensor([[int(t.reason), t.stale, t.contact] for t in ticks]).reshape(*b, 3)
         floats = torch.tensor(
             [[t.lap_time, t.reward, lane.track_length, *t.sent, *t.terms] for t, lane in zip(ticks, self.lanes)],
             dtype=torch.float32,
@@ -244,6 +307,7 @@ class TorcsEnv(EnvBase):
             SCR: scr_fields(flats, b),
             END_REASON: ints[..., 0:1],
             STALE_TICKS: ints[..., 1:2],
+            CONTACT: ints[..., 2:3],
             LAP_TIME: floats[..., 0:1],
             TRACK_LENGTH: floats[..., 2:3],
             SENT: floats[..., 3:_TERMS_AT],
@@ -269,7 +333,9 @@ class TorcsEnv(EnvBase):
         return next_tensordict_out
 
     def _set_seed(self, seed: int | None) -> None:
-        """TORCS physics is deterministic: there is nothing to seed."""
+        """TORCS physics is deterministic: only ``random_grid``'s draws are seeded (lane i by ``seed + i``)."""
+        for i, lane in enumerate(self.lanes):
+            lane.rng = np.random.default_rng(None if seed is None else seed + i)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         """Stop every TORCS instance (by its own process group) and release the sockets."""

@@ -10,11 +10,11 @@ it waits for any, letting the TORCS processes simulate side by side.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from racer.envs.reward import TERMS, reward_terms
+from racer.envs.reward import CONTACT_DISTANCE, RACE_TERMS, REWARDS, TERMS, race_terms, reward_terms
 from racer.envs.termination import EndReason, TerminationConfig, TerminationTracker
 from racer.envs.torcs import protocol
 from racer.envs.torcs.client import RaceOver, ScrClient, ServerLost
@@ -23,8 +23,17 @@ from racer.envs.torcs.race_file import RaceConfig
 
 _F = protocol.SENSOR_SLICES
 _NO_TERMS = (0.0,) * len(TERMS)
+_NO_RACE_TERMS = (0.0,) * len(RACE_TERMS)
 _NO_COMMAND = (0.0, 0.0, 0.0, 0.0, 0.0)
-_REWARD_FIELDS = {name: _F[name] for name in ("angle", "damage", "distRaced", "speedX", "track", "trackPos")}
+_REWARD_FIELDS = {
+    name: _F[name] for name in ("angle", "damage", "distRaced", "speedX", "track", "trackPos", "opponents", "racePos")
+}
+_DAMAGE, _OPPONENTS = _F["damage"].start, _F["opponents"]
+
+
+def draw_grid(race: RaceConfig, rng: np.random.Generator) -> tuple[int, ...]:
+    """Random distinct grid slots (1-based, sorted) for racer's cars among the race's cars."""
+    return tuple(sorted(int(g) + 1 for g in rng.choice(race.cars, size=race.racers, replace=False)))
 
 
 def _reward_view(flat: np.ndarray) -> dict[str, list[float]]:
@@ -49,6 +58,10 @@ class TorcsEnvConfig:
             ends the episode (SERVER_LOST) and starts TORCS again at reset.
         server_timeout: s without a message before the server counts as lost.
         angles: the 19 range-finder angles, degrees, negative to the left.
+        reward: ``"time_trial"`` (Eq. 3-4) or ``"race"`` (Eq. 3-4 plus stage 2's proximity, overtake and
+            contact terms, :mod:`racer.envs.reward`).
+        random_grid: draw racer's grid slots at random at every reset (seeded by ``env.set_seed``); TORCS
+            starts again with the new grid when it differs from the last one. False: ``race.grid``.
     """
 
     race: RaceConfig = field(default_factory=RaceConfig)
@@ -59,6 +72,15 @@ class TorcsEnvConfig:
     on_crash: str = "raise"
     server_timeout: float = 2.0
     angles: tuple[float, ...] = protocol.DEFAULT_ANGLES
+    reward: str = "time_trial"
+    random_grid: bool = False
+
+    def validate(self) -> None:
+        """Raise ValueError naming a bad value (the race's own checks need TORCS's paths: TorcsInstance)."""
+        if self.on_crash not in ("raise", "restart"):
+            raise ValueError(f"on_crash={self.on_crash!r}: use 'raise' or 'restart'")
+        if self.reward not in REWARDS:
+            raise ValueError(f"reward={self.reward!r}: use one of {REWARDS}")
 
 
 @dataclass
@@ -74,6 +96,8 @@ class Tick:
         stale: ticks the server simulated on a stale command during the step.
         sent: the command this step sent, after clamping: (accel, brake, steer,
             clutch, gear); zeros at the start of an episode.
+        contact: 1 when a contact with another car began at this step (damage rose while an opponent was
+            within :data:`racer.envs.reward.CONTACT_DISTANCE`), else 0.
     """
 
     obs: np.ndarray
@@ -83,6 +107,7 @@ class Tick:
     lap_time: float = 0.0
     stale: int = 0
     sent: tuple[float, ...] = _NO_COMMAND
+    contact: int = 0
 
 
 class TorcsLane:
@@ -93,13 +118,24 @@ class TorcsLane:
     the one copy of the previous tick's steering command (the reward's
     steer-rate term reads it). ``rewards=False`` skips the reward (each tick's
     ``reward`` and ``terms`` are 0) for drivers that score laps only.
+
+    ``instance``: a TORCS process this lane shares with other lanes (racer's
+    other cars in the same race, :class:`racer.envs.TorcsEnv` with
+    ``race.racers > 1``); its owner starts and restarts it, and such a lane
+    starts its episodes with :meth:`next_race` and :meth:`begin`. None: the
+    lane's own instance, started by :meth:`start_episode`.
     """
 
-    def __init__(self, config: TorcsEnvConfig, port: int, rewards: bool = True) -> None:
+    def __init__(self, config: TorcsEnvConfig, port: int, rewards: bool = True,
+                 instance: TorcsInstance | None = None) -> None:  # fmt: skip
+        config.validate()
         self.config = config
         self.port = port
         self.rewards = rewards
-        self.instance = TorcsInstance(race=config.race, port=port, timeout_us=config.timeout_us, bind=config.bind)
+        self.instance = instance or TorcsInstance(
+            race=config.race, port=port, timeout_us=config.timeout_us, bind=config.bind
+        )
+        self.rng = np.random.default_rng()  # the random grid's draws (TorcsEnv.set_seed seeds it)
         self.client: ScrClient | None = None
         self.tracker = TerminationTracker(config.termination)
         self.obs = np.zeros(protocol.SENSOR_SIZE)
@@ -109,44 +145,75 @@ class TorcsLane:
         self._prev_steer = 0.0
         self._stale_before = 0
         self._race_over = False
+        self._contact = False
 
     # -- episodes ------------------------------------------------------------
 
     def start_episode(self) -> np.ndarray:
-        """A fresh standing start; returns its first sensor vector (owned by the lane)."""
-        flat = self._new_race()
+        """A fresh standing start on this lane's own instance; returns its first sensor vector (owned by the
+        lane)."""
+        if self.config.random_grid and self.new_grid():
+            self.instance.stop()  # the next race needs a new race file
+        return self.begin(self._new_race())
+
+    def new_grid(self) -> bool:
+        """Draw the instance's race a random grid; True when it differs from the one TORCS runs."""
+        grid = draw_grid(self.instance.race, self.rng)
+        if grid == self.instance.race.slots:
+            return False
+        self.instance.race = replace(self.instance.race, grid=grid)
+        return True
+
+    def begin(self, flat: np.ndarray) -> np.ndarray:
+        """Start the episode whose first sensor vector is ``flat``; returns the lane's copy of it."""
         self._in_race = True
         self.tracker.reset()
         self.obs = flat.copy()
         self._sent = _NO_COMMAND
         self._prev_steer = 0.0
+        self._contact = False
+        if self.track_length is None:
+            self.track_length = self.instance.track_length()
         return self.obs
 
-    def _connect(self) -> np.ndarray:
-        """Start (or restart) TORCS and identify; returns the first sensor vector."""
+    def open_client(self) -> ScrClient:
+        """This lane's SCR client (made at the first call)."""
         if self.client is None:
             host = "127.0.0.1" if self.config.bind in ("0.0.0.0", "") else self.config.bind
             self.client = ScrClient(self.port, host, angles=self.config.angles, server_timeout=self.config.server_timeout)
-            self.instance.client = self.client.local_address  # the robot obeys this socket alone
+        return self.client
+
+    def identify(self) -> np.ndarray:
+        """Identify to a freshly started TORCS; raises :class:`TorcsCrashed` (with the log) when it does not
+        answer."""
+        try:
+            return self.client.identify(deadline=10.0)
+        except ServerLost as e:
+            self.instance.check_health()  # a precise error when TORCS died (busy port, bad race)
+            raise TorcsCrashed(f"{e}; TORCS log {self.instance.log_path}:\n{self.instance.log_tail()}") from None
+
+    def _connect(self) -> np.ndarray:
+        """Start (or restart) TORCS and identify; returns the first sensor vector."""
+        self.instance.client = self.open_client().local_address  # the robot obeys this socket alone
         if self.instance.running:
             self.instance.restart_process()
         else:
             self.instance.start()
-        try:
-            flat = self.client.identify(deadline=10.0)
-        except ServerLost as e:
-            self.instance.check_health()  # a precise error when TORCS died (busy port, bad race)
-            raise TorcsCrashed(f"{e}; TORCS log {self.instance.log_path}:\n{self.instance.log_tail()}") from None
-        self.track_length = self.instance.track_length()
-        return flat
+        return self.identify()
+
+    def next_race(self) -> np.ndarray:
+        """The next race of the running TORCS: ask for a restart when a race runs, else identify to the
+        race that waits. Raises :class:`ServerLost` when TORCS does not answer (it ran out of races, or
+        died)."""
+        if self._in_race:
+            return self.client.restart()
+        return self.client.identify(deadline=2.0)
 
     def _new_race(self) -> np.ndarray:
         if self.client is None or not self.instance.running:
             return self._connect()
         try:
-            if self._in_race:
-                return self.client.restart()
-            return self.client.identify(deadline=2.0)  # the next race of the file waits for us
+            return self.next_race()
         except ServerLost:
             return self._connect()  # the race file ran out of races, or TORCS died between episodes
 
@@ -185,21 +252,23 @@ class TorcsLane:
         if cur[_F["curLapTime"]][0] < prev[_F["curLapTime"]][0] and cur[_F["lastLapTime"]][0] > 0:
             lap_time = float(cur[_F["lastLapTime"]][0])
         steer = self._sent[2]
-        terms = (
-            tuple(reward_terms(_reward_view(cur), _reward_view(prev), steer, self._prev_steer, lap_time).values())
-            if self.rewards
-            else _NO_TERMS
-        )
+        contact = cur[_DAMAGE] > prev[_DAMAGE] and cur[_OPPONENTS].min() < CONTACT_DISTANCE
+        onset, self._contact = contact and not self._contact, contact
+        terms = _NO_TERMS
+        if self.rewards:
+            now, before = _reward_view(cur), _reward_view(prev)
+            race = race_terms(now, before, onset).values() if self.config.reward == "race" else _NO_RACE_TERMS
+            terms = (*reward_terms(now, before, steer, self._prev_steer, lap_time).values(), *race)
         reason = self.tracker.update(
             cur[_F["trackPos"]][0], cur[_F["angle"]][0], cur[_F["damage"]][0], cur[_F["distRaced"]][0]
         )
         self.obs = cur
         self._prev_steer = steer
         stale = self.client.stale_ticks - self._stale_before
-        return Tick(cur, reason, sum(terms), terms, lap_time or 0.0, stale, self._sent)
+        return Tick(cur, reason, sum(terms), terms, lap_time or 0.0, stale, self._sent, int(onset))
 
     def close(self) -> None:
-        """Stop TORCS (by its own process group) and release the socket."""
+        """Release the socket and stop TORCS (by its own process group; a shared instance's owner does)."""
         if self.client is not None:
             self.client.close()
             self.client = None

@@ -103,8 +103,9 @@ class TorcsInstance:
             speedGlobalY (m/s) to every sensor message, as some standard server
             builds do (for tests and telemetry).
         client: (address, port) of the only client the robot obeys (its
-            socket's own address); None lets the first client to identify be
-            the one (another may take over after 5 s of its silence).
+            socket's own address), or a list of them, one for each of the
+            race's racer cars in index order; None lets the first client to
+            identify be the one (another may take over after 5 s of its silence).
     """
 
     race: RaceConfig = field(default_factory=RaceConfig)
@@ -113,7 +114,7 @@ class TorcsInstance:
     bind: str = "127.0.0.1"
     workdir: Path | None = None
     extra_fields: bool = False
-    client: tuple[str, int] | None = None
+    client: tuple[str, int] | list[tuple[str, int]] | None = None
     paths: TorcsPaths = field(default_factory=torcs_paths)
 
     def __post_init__(self) -> None:
@@ -171,7 +172,7 @@ class TorcsInstance:
             RACER_SCR_TIMEOUT_US=str(int(self.timeout_us)),
             RACER_SCR_BIND=self.bind,
             RACER_SCR_EXTRA_FIELDS="1" if self.extra_fields else "0",
-            RACER_SCR_CLIENT=f"{self.client[0]}:{self.client[1]}" if self.client else "",
+            RACER_SCR_CLIENT=self._client_setting(),
         )
         local = self.workdir / "home" / ".torcs"
         argv = [
@@ -195,6 +196,17 @@ class TorcsInstance:
         )
         self._finalizer = weakref.finalize(self, _stop_group, self._proc)
         self.starts += 1
+
+    def _client_setting(self) -> str:
+        """RACER_SCR_CLIENT: ``ADDRESS:PORT`` for every index, or one entry per index 0-9 (empty: not pinned)."""
+        if not self.client:
+            return ""
+        if isinstance(self.client, tuple):
+            return f"{self.client[0]}:{self.client[1]}"
+        entries = [""] * 10
+        for k, (host, port) in enumerate(self.client):
+            entries[self.race.driver_index + k] = f"{host}:{port}"
+        return ",".join(entries)
 
     def check_health(self) -> None:
         """Raise :class:`TorcsCrashed` (with the log tail) when the process has exited."""
