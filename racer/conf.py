@@ -75,6 +75,11 @@ class EvaluateConfig:
         transforms: the policy's observation stage and ``transforms.aids.*`` overrides
             of the aids the policy brings.
         reference: telemetry of a reference lap, for the corner table's deltas.
+        races: races to run (:func:`racer.evaluation.run_races`): None runs 10 when the race has opponents or
+            several racer cars (``+race=inferno5``, ``race.opponents=[...]``), else the time trial of ``race.laps``.
+        rivals: student checkpoints (files) or racer.train run folders driving racer's other cars, head to head
+            (``race.racers`` becomes 1 + their number); with none and ``race.racers > 1`` the policy races itself.
+        seed: the random grid's seed (``env.random_grid=true``).
     """
 
     policy: str = "teacher"
@@ -91,6 +96,14 @@ class EvaluateConfig:
     threads: int = 1
     telemetry: TelemetryNode = field(default_factory=TelemetryNode)
     reference: Optional[str] = None
+    races: Optional[int] = None
+    rivals: list[str] = field(default_factory=list)
+    seed: int = 0
+
+    @property
+    def racing(self) -> bool:
+        """True when the evaluation is races in traffic rather than a time trial."""
+        return self.races is not None or bool(self.race.opponents) or self.race.racers > 1 or bool(self.rivals)
 
 
 @dataclass

@@ -7,10 +7,17 @@
     python -m racer.evaluate policy=run run=outputs/train/2026-12-13_16-00-00    # a sac / residual_sac run
     python -m racer.evaluate race.track=alpine-1 transforms.aids.upshift_rpm=8200 transforms.aids.downshift_rpm=4500
 
-Prints each lap's time, top speed, damage and time off track, and writes
-``summary.json``, ``telemetry.parquet``, ``speed.png``, ``line.png`` and
-``corners.txt`` into Hydra's run folder (``hydra.run.dir``). See
-``conf/evaluate.yaml`` for every option.
+    python -m racer.evaluate +race=inferno5 policy=checkpoint checkpoint=student.pt     # 10 races, starting last
+    python -m racer.evaluate +race=inferno5 env.random_grid=true races=20 policy=planner
+    python -m racer.evaluate policy=checkpoint checkpoint=a.pt 'rivals=[b.pt]' races=10  # head to head
+
+A time trial prints each lap's time, top speed, damage and time off track, and
+writes ``summary.json``, ``telemetry.parquet``, ``speed.png``, ``line.png`` and
+``corners.txt`` into Hydra's run folder (``hydra.run.dir``). Races (a race
+with opponents, several racer cars, or ``races=N``) print the per-race table
+and write ``races.csv``, ``standings.csv``, ``races.json`` and
+``positions.png`` (:mod:`racer.evaluation.races`). See ``conf/evaluate.yaml``
+for every option.
 """
 
 from __future__ import annotations
@@ -25,7 +32,7 @@ from omegaconf import DictConfig
 
 from racer.conf import EvaluateConfig, register, to_object
 from racer.errors import exit_on_error
-from racer.evaluation import attempt_race, run_laps
+from racer.evaluation import CarResult, attempt_race, results_table, run_laps, run_races
 from racer.keys import ACTION
 from racer.training.settings import env_config
 from racer.transforms import AidsConfig
@@ -106,6 +113,63 @@ def _planner_notes(policy) -> dict | None:
             "track_model": policy.model.name}
 
 
+def rival_policy(spec: str, run_weights: str = "last"):
+    """A rival's policy: a student checkpoint (a file) or a racer.train run folder."""
+    path = Path(spec)
+    if path.is_dir():
+        from racer.training.run_policy import RunPolicy
+
+        return RunPolicy(path, run_weights)
+    if path.is_file():
+        from racer.models import Student, StudentPolicy
+
+        return StudentPolicy(Student.load(path))
+    raise FileNotFoundError(f"rivals: {spec!r} is neither a student checkpoint nor a racer.train run folder")
+
+
+def race_field(cfg: EvaluateConfig, policy, label: str, transforms):
+    """The policies (one per racer car), their labels and the transforms of a race: one observation stage for
+    all (a stage-1 student widened to stage 2 when another reads stage 2: racer.models.expand) and one set of
+    aids (ValueError when the cars' differ)."""
+    from racer.models import StudentPolicy
+
+    if cfg.rivals:
+        policies = [policy] + [rival_policy(r, cfg.run_weights) for r in cfg.rivals]
+        labels = [label] + list(cfg.rivals)
+    else:
+        policies = [policy] * cfg.race.racers
+        labels = [label] + [f"{label} (car {i + 1})" for i in range(1, cfg.race.racers)]
+    stage = max(p.stage or 1 for p in policies)
+    for i, p in enumerate(policies):
+        if p.stage == 1 and stage == 2:
+            if not isinstance(p, StudentPolicy):
+                raise ValueError(f"{labels[i]} reads stage 1 and another car stage 2; only a student checkpoint is "
+                                 "widened to stage 2 (racer.models.expand)")  # fmt: skip
+            policies[i] = StudentPolicy(p.model.to_stage2())
+        if p.aids != policy.aids:
+            raise ValueError(f"{labels[i]} drives through other aids than {label}: the cars of one race share the "
+                             "driving-aids transform; race policies trained through the same aids")  # fmt: skip
+        if list(getattr(p, "preview", [])) != list(transforms.preview):
+            raise ValueError(f"{labels[i]} reads the preview {getattr(p, 'preview', [])}, {label} {transforms.preview}: "
+                             "the cars of one race share the observation")  # fmt: skip
+    return policies, labels, replace(transforms, stage=stage)
+
+
+def _race(cfg: EvaluateConfig, policy, label: str, transforms, track, out_dir: Path) -> dict:
+    policies, labels, transforms = race_field(cfg, policy, label, transforms)
+    race = replace(cfg.race, racers=len(policies))
+    summary = run_races(policies, labels, env_config(cfg.env, race), transforms, out_dir, races=cfg.races or 10,
+                        seed=cfg.seed, track=track)  # fmt: skip
+    print(results_table([CarResult(**c) for c in summary["cars"]]))
+    for name, t in summary["totals"].items():
+        field_damage = "-" if t["field_mean_damage"] is None else f"{t['field_mean_damage']:.0f}"
+        print(f"{name}: finished {t['finished']} of {t['races']}, mean position {t['mean_position']:.2f}, gained "
+              f"{t['mean_gained']:+.2f}, positions {t['positions']}, laps led {t['laps_led']}, contacts "
+              f"{t['contacts']}, damage {t['mean_damage']:.0f} (robots {field_damage})")  # fmt: skip
+    print(f"files in {out_dir}")
+    return summary
+
+
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
 @exit_on_error
 def main(dcfg: DictConfig) -> dict:
@@ -124,8 +188,10 @@ def main(dcfg: DictConfig) -> dict:
     track = policy.model if isinstance(getattr(policy, "model", None), TrackModel) else None  # the planner's
     if transforms.preview and track is None:  # the policy reads the track's model ahead
         track, _ = track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed, cfg.planner.rebuild)
-    env = env_config(cfg.env, attempt_race(cfg.race))
     label = {"checkpoint": f"checkpoint {cfg.checkpoint}", "run": f"run {cfg.run}"}.get(cfg.policy, cfg.policy)
+    if cfg.racing:
+        return _race(cfg, policy, label, transforms, track, out_dir)
+    env = env_config(cfg.env, attempt_race(cfg.race))
     summary = run_laps(
         policy, env, transforms, out_dir, laps=cfg.race.laps, telemetry_format=cfg.telemetry.format,
         plots=cfg.telemetry.plots, reference=Path(cfg.reference) if cfg.reference else None, label=label,

@@ -399,6 +399,7 @@ void pin_client(int index) {
 }
 
 double g_tick_time = -1e30;  // s->currentTime of the tick exchanged last (drive, exchange_tick)
+const tSituation* g_situation = nullptr;  // the race's situation (drive), until its standings are logged
 
 void new_race(int index, tCarElt* car, tSituation*) {
     g_tick_time = -1e30;
@@ -444,6 +445,7 @@ void drive(int index, tCarElt* car, tSituation* s) {
     Driver& d = g_drivers[index];
     if (s->currentTime != g_tick_time) {  // the first of racer's cars the engine asks at this tick
         g_tick_time = s->currentTime;
+        g_situation = s;
         exchange_tick(s);
     }
     if (d.restarting) end_race_now(s);
@@ -452,7 +454,27 @@ void drive(int index, tCarElt* car, tSituation* s) {
 
 void end_race(int, tCarElt*, tSituation*) {}
 
+// The standings when a race ends, every car's (built-in robots' too, whose
+// damage SCR does not report): a header line and one line per car in
+// position order, written by the first of racer's cars shut down; racer's
+// TorcsInstance.standings() reads them from TORCS's log.
+
+void log_standings() {
+    const tSituation* s = g_situation;
+    if (s == nullptr || s->cars == nullptr) return;
+    g_situation = nullptr;
+    std::printf("scr_server: standings of %d cars at %.3f s\n", s->_ncars, s->currentTime);
+    for (int i = 0; i < s->_ncars; ++i) {
+        const tCarElt* c = s->cars[i];
+        std::printf("scr_server: car pos %d module %s index %d laps %d damage %d best %.3f finished %d name %s\n",
+                    c->_pos, c->_modName, c->_driverIndex, c->_laps, c->_dammage,
+                    static_cast<double>(c->_bestLapTime), (c->_state & RM_CAR_STATE_FINISH) ? 1 : 0, c->_name);
+    }
+    std::fflush(stdout);
+}
+
 void shutdown_driver(int index) {
+    log_standings();
     Driver& d = g_drivers[index];
     if (!d.restarting) {
         static const char kShutdown[] = "***shutdown***";

@@ -259,9 +259,12 @@ class TorcsEnv(EnvBase):
         instance.client = [lane.open_client().local_address for lane in lanes]
         fresh = self.config.random_grid and lanes[0].new_grid()
         with ThreadPoolExecutor(len(lanes)) as pool:
-            if instance.running and not fresh:
+            if instance.running:
                 try:
-                    return [lane.begin(flat) for lane, flat in zip(lanes, pool.map(TorcsLane.next_race, lanes))]
+                    # the race ends in TORCS (its standings logged) even when a new grid needs a new process
+                    flats = list(pool.map(TorcsLane.next_race, lanes))
+                    if not fresh:
+                        return [lane.begin(flat) for lane, flat in zip(lanes, flats)]
                 except ServerLost:
                     pass  # the race file ran out of races, or TORCS died between episodes
             instance.restart_process() if instance.running else instance.start()

@@ -152,8 +152,12 @@ class TorcsLane:
     def start_episode(self) -> np.ndarray:
         """A fresh standing start on this lane's own instance; returns its first sensor vector (owned by the
         lane)."""
-        if self.config.random_grid and self.new_grid():
-            self.instance.stop()  # the next race needs a new race file
+        if self.config.random_grid and self.new_grid() and self.instance.running:
+            try:
+                self.next_race()  # the race ends in TORCS (its standings logged) before the new grid's process
+            except ServerLost:
+                pass
+            self.instance.stop()
         return self.begin(self._new_race())
 
     def new_grid(self) -> bool:

@@ -17,6 +17,7 @@ foreign file raises ValueError naming it.
 
 from __future__ import annotations
 
+import copy
 import warnings
 from pathlib import Path
 
@@ -26,6 +27,7 @@ from torch import nn
 
 from racer.atomic import atomic_path, read_manifest, verify_dir
 from racer.keys import ACTION, OBSERVATION
+from racer.models.expand import OPPONENT_COLUMNS, WidenedLinear, widen_inputs
 from racer.transforms.aids import AidsConfig
 from racer.transforms.observation import SIZES
 
@@ -61,10 +63,34 @@ class Student(nn.Module):
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         return torch.tanh(self.net(observation))
 
+    @property
+    def stage(self) -> int:
+        """The stage of Table 1 its observation is (1: 32 values, 2: 68), before any preview."""
+        return next(stage for stage, size in SIZES.items() if size == self.obs_dim - len(self.preview))
+
+    def to_stage2(self) -> Student:
+        """A copy that reads stage 2's observation (the opponent sectors inserted at index 32, zero weights:
+        :mod:`racer.models.expand`); on an empty track it acts exactly as this stage-1 student does."""
+        if self.stage != 1:
+            raise ValueError(f"this student reads stage {self.stage} already; only a stage-1 student is widened")
+        out = copy.deepcopy(self)
+        widen_inputs(out.net)
+        out.obs_dim += OPPONENT_COLUMNS
+        return out
+
+    def _plain_state_dict(self) -> dict:
+        """The state dict of a plain :func:`mlp` (a widened first layer merged into one Linear)."""
+        if not isinstance(self.net[0], WidenedLinear):
+            return self.state_dict()
+        net = copy.deepcopy(self.net)
+        net[0] = net[0].merged()
+        return {f"net.{k}": v for k, v in net.state_dict().items()}
+
     def save(self, path: str | Path) -> None:
-        """Write the checkpoint atomically (a temporary file, fsynced, renamed into place)."""
+        """Write the checkpoint atomically (a temporary file, fsynced, renamed into place). A widened student
+        (:meth:`to_stage2`) is saved as a plain one of its input size (the same function up to float rounding)."""
         payload = {
-            "format": FORMAT, "obs_dim": self.obs_dim, "hidden": list(self.hidden), "state_dict": self.state_dict(),
+            "format": FORMAT, "obs_dim": self.obs_dim, "hidden": list(self.hidden), "state_dict": self._plain_state_dict(),
             "aids": self.aids, "preview": list(self.preview), "lap_clock": self.lap_clock,
         }  # fmt: skip
         with atomic_path(Path(path)) as tmp:
@@ -122,7 +148,7 @@ class StudentPolicy:
         self.aids = AidsConfig.from_dict(model.aids)
         self.preview = list(model.preview)
         self.lap_clock = model.lap_clock
-        self.stage = next(stage for stage, size in SIZES.items() if size == model.obs_dim - len(model.preview))
+        self.stage = model.stage
 
     @torch.no_grad()
     def __call__(self, td: TensorDictBase) -> TensorDictBase:

@@ -78,11 +78,12 @@ def _starts(dist_from_start: np.ndarray, hit: np.ndarray) -> list[float]:
 
 def practise(planner: Planner, race: RaceConfig, port: int, laps: int, edge: float = 0.9,
              max_error: float = 1.5, factor: float = 0.9, hard_factor: float = 0.8) -> Practice:  # fmt: skip
-    """Up to ``laps`` practice laps of ``planner``, each a fresh race of ``race`` on ``port``, slowing the
+    """Up to ``laps`` practice laps of ``planner``, each a fresh race of ``race`` on ``port`` (its car alone on
+    the track: :meth:`racer.envs.RaceConfig.alone`), slowing the
     planner down around each lap's spots (:meth:`Planner.slow_down`: ``hard_factor`` on v^2 where the car left
     the track, took damage or stopped, ``factor`` where it strayed)."""
     lenient = TerminationConfig(off_track_pos=1.0, off_track_ticks=OFF_TRACK_TICKS, max_ticks=MAX_TICKS)
-    config = TorcsEnvConfig(race=attempt_race(replace(race, laps=1)), port=port, termination=lenient)
+    config = TorcsEnvConfig(race=attempt_race(replace(race.alone(), laps=1)), port=port, termination=lenient)
     out = Practice()
     t0 = time.perf_counter()
     best: tuple | None = None  # (rank, scale, index) of the best lap so far

@@ -32,6 +32,7 @@ from racer.keys import OBSERVATION
 from racer.losses import LinearDecay, ResidualSACLoss, SACLoss
 from racer.models import Student
 from racer.models.actor_critic import make_actor, make_critic
+from racer.models.expand import OPPONENT_COLUMNS, empty_track_columns
 from racer.models.ppo import make_ppo_actor, make_value
 from racer.models.residual import make_residual_actor, student_base
 
@@ -41,7 +42,7 @@ def build_actor_and_loss(s) -> tuple[ProbabilisticActor, SACLoss]:
     obs_dim = s.transforms.observation_size
     critic = make_critic(obs_dim, s.model.hidden)
     if s.loss.name == "residual_sac":
-        actor = make_residual_actor(student_base(Student.load(s.base)), obs_dim, s.loss.delta, s.model.hidden)
+        actor = make_residual_actor(student_base(load_base(s.base, s.transforms.stage)), obs_dim, s.loss.delta, s.model.hidden)
         loss = ResidualSACLoss(
             actor, critic, alpha_n=s.loss.alpha_n, beta=LinearDecay(s.loss.beta_start, 0.0, s.loss.beta_steps), gamma=s.loss.gamma,
             alpha_init=s.loss.alpha_init, fixed_alpha=s.loss.fixed_alpha,
@@ -49,6 +50,19 @@ def build_actor_and_loss(s) -> tuple[ProbabilisticActor, SACLoss]:
         return actor, loss
     actor = make_actor(obs_dim, s.model.hidden)
     return actor, SACLoss(actor, critic, gamma=s.loss.gamma, alpha_init=s.loss.alpha_init, fixed_alpha=s.loss.fixed_alpha)
+
+
+def load_base(path, stage: int) -> Student:
+    """The residual's frozen base, a student checkpoint, read for an observation of ``stage``: a stage-1 student
+    under stage 2 is widened (:meth:`racer.models.Student.to_stage2`: in traffic it starts from the driving it
+    learnt on an empty track)."""
+    base = Student.load(path)
+    if base.stage == stage:
+        return base
+    if (base.stage, stage) == (1, 2):
+        return base.to_stage2()
+    raise ValueError(f"base={path} reads stage {base.stage}, the run's transforms.stage={stage}: give a base of "
+                     "stage 1 or of the run's stage")  # fmt: skip
 
 
 def build_ppo(s) -> tuple[ProbabilisticActor, ClipPPOLoss]:
@@ -92,6 +106,8 @@ def make_replay_buffer(size: int, batch_size: int, scratch_dir: Path) -> TensorD
 
 def demo_observations(folder: Path, obs_dim: int) -> torch.Tensor:
     """The ``observation`` column (``(N, obs_dim)``) of a distillation ``dataset/`` folder: D_demo of Eq. 6.
+    Stage-1 demonstrations for a stage-2 run (``obs_dim`` 36 wider) read as stage 2 on an empty track
+    (:func:`racer.models.expand.empty_track_columns`).
 
     Raises:
         FileNotFoundError: ``folder`` holds no memmap dataset.
@@ -104,6 +120,8 @@ def demo_observations(folder: Path, obs_dim: int) -> torch.Tensor:
     if (folder / MANIFEST).is_file():  # written by racer: verified, a damaged file is named
         verify_dir(folder)
     obs = TensorDict.load_memmap(folder)[OBSERVATION]
+    if obs.ndim == 2 and obs.shape[1] + OPPONENT_COLUMNS == obs_dim:
+        obs = empty_track_columns(obs)
     if obs.ndim != 2 or obs.shape[1] != obs_dim or len(obs) == 0:
         raise ValueError(f"loss.demo={folder}: observations of shape {tuple(obs.shape)}, the run needs (N, {obs_dim}); "
                          "use the dataset of a distillation run with the same transforms.stage")  # fmt: skip

@@ -35,6 +35,26 @@ LEAGUE_TIMEOUT_US = 10_000
 """The standard server's reply timeout, 10 ms of wall time."""
 
 
+@dataclass(frozen=True)
+class Standing:
+    """One car's place when a race ended, as racer's robot logged it (built-in robots included).
+
+    Attributes:
+        position: 1-based race position. module, index: the driver (``scr_server`` for racer's cars).
+        laps: TORCS's lap counter (laps started: 1 on the first lap). damage: damage points.
+        best_lap: s, the best lap (0 before one). finished: the car had taken the flag. name: the driver's name.
+    """
+
+    position: int
+    module: str
+    index: int
+    laps: int
+    damage: int
+    best_lap: float
+    finished: bool
+    name: str
+
+
 class PortBusy(RuntimeError):
     """The UDP port an instance needs is held by another process."""
 
@@ -81,6 +101,12 @@ def _free_port_hint(port: int, host: str) -> str:
 
 #: The line racer's robot writes to the log when a race loads its track (native/scr_server).
 _TRACK_LINE = re.compile(r"^scr_server \d+: track \S+ length ([0-9.]+) m", re.MULTILINE)
+#: The standings racer's robot writes to the log when a race ends: a header, then one line per car.
+_STANDINGS_LINE = re.compile(r"^scr_server: standings of (\d+) cars", re.MULTILINE)
+_CAR_LINE = re.compile(
+    r"^scr_server: car pos (\d+) module (\S+) index (\d+) laps (\d+) damage (-?\d+) best ([0-9.]+) "
+    r"finished ([01]) name (.*)$", re.MULTILINE
+)
 #: The robot's count of datagrams it ignored because they came from another sender than its client.
 _IGNORED_LINE = re.compile(rb"^scr_server \d+: ignored (\d+) datagram", re.MULTILINE)
 
@@ -249,6 +275,23 @@ class TorcsInstance:
                 "load a track (or an old build runs); rebuild it with native/build.sh. Log tail:\n" + self.log_tail()
             )
         return float(found[-1])
+
+    def standings(self) -> list[Standing]:
+        """Every car's standing when the last race in the log ended, in position order (empty before a race
+        ended)."""
+        try:
+            text = self.log_path.read_text(errors="replace")
+        except FileNotFoundError:
+            return []
+        headers = list(_STANDINGS_LINE.finditer(text))
+        if not headers:
+            return []
+        block = text[headers[-1].end():]
+        cars = [
+            Standing(int(p), m, int(i), int(lp), int(dm), float(b), f == "1", n.strip())
+            for p, m, i, lp, dm, b, f, n in _CAR_LINE.findall(block)[: int(headers[-1].group(1))]
+        ]
+        return sorted(cars, key=lambda c: c.position)
 
     def log_tail(self, lines: int = 15) -> str:
         try:

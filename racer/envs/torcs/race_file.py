@@ -14,7 +14,7 @@ a fresh process.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from xml.sax.saxutils import quoteattr
 
 from racer.envs.torcs.paths import TorcsPaths
@@ -92,6 +92,10 @@ class RaceConfig:
     def slots(self) -> tuple[int, ...]:
         """The 1-based grid slot of each of racer's cars."""
         return self.grid or tuple(range(1, self.racers + 1))
+
+    def alone(self) -> RaceConfig:
+        """This track, car and conditions with one of racer's cars alone on it (a practice session)."""
+        return replace(self, session="practice", racers=1, opponents=(), grid=())
 
     def drivers(self) -> list[tuple[str, int]]:
         """(module, index) of every car in grid order."""

@@ -1,0 +1,247 @@
+"""Races in traffic: N races of racer's cars among built-in robots, with a result per car and race.
+
+:func:`run_races` drives one policy per racer car (``race.racers`` of them, in
+index order) through the transform stack, race after race, and writes into
+``out_dir``:
+
+    races.csv        one row per racer car and race (:class:`CarResult`'s fields)
+    standings.csv    every car of every race when it ended (robots included: their damage)
+    races.json       the conditions, the rows and the totals per policy (:func:`summarise`)
+    positions.png    each racer car's race position over the race, one line per race
+
+A car's race ends when it has driven ``race.laps`` laps (its finishing
+position is its ``racePos`` on that tick) or when the episode ends. The race
+runs in TORCS with one lap more (:func:`racer.evaluation.attempt_race`), so
+the last counted lap ends on a sensor message, and it ends for every car once
+all racer cars are done: the robots' standings (and damage) are those of that
+moment. Files are written atomically.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+
+from racer.atomic import write_json, write_text
+from racer.envs import TorcsEnvConfig
+from racer.envs.step import advance
+from racer.envs.termination import EndReason
+from racer.evaluation.laps import _decimal, attempt_race
+from racer.evaluation.report import _save
+from racer.keys import ACTION, CONTACT, END_REASON, LAP_TIME, NEXT, SCR
+from racer.transforms import TransformsConfig, make_env
+
+Policy = Callable[[TensorDictBase], TensorDictBase]
+SAMPLE_TICKS = 50  # one position sample a second for the plot
+
+
+@dataclass
+class CarResult:
+    """One racer car in one race.
+
+    Attributes:
+        race: 0-based race number. car: racer car (0 = ``race.driver_index``). policy: its label.
+        start: grid slot (1-based, the position at the start). position: at the finish, or where its race ended.
+        finished: drove all the race's laps. gained: ``start - position``.
+        laps: s, each completed lap. best_lap: s (None before a lap). laps_led: laps completed in first place.
+        contacts: contacts with other cars (:data:`racer.envs.reward.CONTACT_DISTANCE`). damage: points.
+        end_reason: ``NONE`` when finished, else why its episode ended (``TIME_LIMIT``: the tick limit).
+        field_damage: the robots' mean damage when the race ended (None without robots).
+    """
+
+    race: int
+    car: int
+    policy: str
+    start: int
+    position: int
+    finished: bool = False
+    gained: int = 0
+    laps: list[float] = field(default_factory=list)
+    best_lap: float | None = None
+    laps_led: int = 0
+    contacts: int = 0
+    damage: float = 0.0
+    end_reason: str = "NONE"
+    field_damage: float | None = None
+
+
+def _act(policies: Sequence[Policy], td: TensorDictBase) -> TensorDictBase:
+    """Each policy acts for its row of a batched td (one policy: the whole td)."""
+    if len(policies) == 1:
+        return policies[0](td)
+    actions = [p(td[i].clone())[ACTION] for i, p in enumerate(policies)]
+    return td.set(ACTION, torch.stack(actions))
+
+
+def race_once(env, policies: Sequence[Policy], labels: Sequence[str], laps: int, number: int,
+              max_ticks: int) -> tuple[list[CarResult], list[list[int]]]:  # fmt: skip
+    """One race on ``env`` (its batch: the racer cars, or none for one car); returns each car's result and its
+    position every :data:`SAMPLE_TICKS` ticks."""
+    n = len(policies)
+    td = env.reset()
+    start = td.get((SCR, "racePos")).reshape(n).long().tolist()
+    cars = [CarResult(number, i, labels[i], start[i], start[i]) for i in range(n)]
+    trace = [[s] for s in start]
+    done = [False] * n
+    for tick in range(1, max_ticks + 1):
+        td = env.step(_act(policies, td))
+        nxt = td.get(NEXT)
+        pos = nxt.get((SCR, "racePos")).reshape(n).long().tolist()
+        lap = nxt.get(LAP_TIME).reshape(n)
+        contact = nxt.get(CONTACT).reshape(n).tolist()
+        damage = nxt.get((SCR, "damage")).reshape(n).tolist()
+        reason = nxt.get(END_REASON).reshape(n).tolist()
+        for i, car in enumerate(cars):
+            if done[i]:
+                continue
+            car.position, car.damage, car.contacts = pos[i], damage[i], car.contacts + contact[i]
+            if lap[i] > 0:
+                car.laps.append(_decimal(lap[i]))
+                car.laps_led += pos[i] == 1
+                if len(car.laps) >= laps:
+                    car.finished, done[i] = True, True
+            if not done[i] and reason[i] != EndReason.NONE:
+                car.end_reason, done[i] = EndReason(reason[i]).name, True
+        if tick % SAMPLE_TICKS == 0:
+            for i in range(n):
+                trace[i].append(pos[i])
+        if all(done):
+            break
+        td = advance(td)
+    for i, car in enumerate(cars):
+        if not done[i]:
+            car.end_reason = EndReason.TIME_LIMIT.name
+        car.gained = car.start - car.position
+        car.best_lap = min(car.laps) if car.laps else None
+    return cars, trace
+
+
+def run_races(
+    policies: Sequence[Policy],
+    labels: Sequence[str],
+    env_config: TorcsEnvConfig,
+    transforms: TransformsConfig,
+    out_dir: Path,
+    races: int = 10,
+    seed: int = 0,
+    echo: Callable[[str], None] = print,
+    track=None,
+) -> dict:
+    """Drive ``races`` races of ``env_config.race`` (``race.racers`` cars, one policy each) and write the files
+    of the module docstring; returns the summary (``races.json``).
+
+    ``env_config.random_grid`` draws racer's grid slots anew for each race (seeded by ``seed``); otherwise
+    ``race.grid`` holds. The tick limit of each race is ``env_config.termination.max_ticks``."""
+    race = env_config.race
+    if len(policies) != race.racers or len(labels) != race.racers:
+        raise ValueError(f"{len(policies)} policies for race.racers={race.racers}: give one policy per racer car")
+    if races < 1:
+        raise ValueError(f"races={races}: run at least one race")
+    config = replace(env_config, race=attempt_race(race))
+    env = make_env(config, transforms, track=track)
+    env.transform.eval()
+    env.set_seed(seed)
+    instance = env.base_env.lanes[0].instance
+    rows, traces, standings = [], [], []
+    try:
+        for number in range(races):
+            cars, trace = race_once(env, policies, labels, race.laps, number, config.termination.max_ticks)
+            env.reset()  # ends this race in TORCS, which logs every car's standing
+            table = instance.standings()
+            robots = [s.damage for s in table if s.module != "scr_server"]
+            for car in cars:
+                car.field_damage = sum(robots) / len(robots) if robots else None
+            standings += [{"race": number, **asdict(s)} for s in table]
+            rows += cars
+            traces.append(trace)
+            echo("race {}: ".format(number + 1) + "; ".join(
+                f"{c.policy} P{c.start} -> P{c.position}{'' if c.finished else ' (' + c.end_reason + ')'}, "
+                f"best {c.best_lap or 0:.3f} s, {c.contacts} contact(s), damage {c.damage:.0f}" for c in cars
+            ))  # fmt: skip
+    finally:
+        env.close()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _write_csv(out_dir / "races.csv", [asdict(r) for r in rows])
+    if standings:
+        _write_csv(out_dir / "standings.csv", standings)
+    plot_positions(traces, labels, race.cars, out_dir / "positions.png")
+    summary = {"race": asdict(race), "random_grid": env_config.random_grid, "seed": seed,
+               "totals": summarise(rows), "cars": [asdict(r) for r in rows]}  # fmt: skip
+    write_json(out_dir / "races.json", summary)
+    return summary
+
+
+def summarise(rows: Sequence[CarResult]) -> dict[str, dict]:
+    """Per policy label: races, finishes, mean position, mean positions gained, the position distribution
+    (position -> races), laps led, contacts and mean damage, beside the robots' mean damage."""
+    out = {}
+    for label in dict.fromkeys(r.policy for r in rows):
+        mine = [r for r in rows if r.policy == label]
+        field_damage = [r.field_damage for r in mine if r.field_damage is not None]
+        distribution: dict[int, int] = {}
+        for r in mine:
+            distribution[r.position] = distribution.get(r.position, 0) + 1
+        out[label] = {
+            "races": len(mine),
+            "finished": sum(r.finished for r in mine),
+            "mean_position": sum(r.position for r in mine) / len(mine),
+            "mean_gained": sum(r.gained for r in mine) / len(mine),
+            "positions": dict(sorted(distribution.items())),
+            "laps_led": sum(r.laps_led for r in mine),
+            "contacts": sum(r.contacts for r in mine),
+            "mean_damage": sum(r.damage for r in mine) / len(mine),
+            "field_mean_damage": sum(field_damage) / len(field_damage) if field_damage else None,
+            "best_lap": min((r.best_lap for r in mine if r.best_lap), default=None),
+        }
+    return out
+
+
+def results_table(rows: Sequence[CarResult]) -> str:
+    """The per-race table as text, one line per car and race."""
+    head = f"{'race':>4} {'policy':<24} {'grid':>4} {'pos':>4} {'gain':>5} {'laps':>4} {'best':>8} {'led':>3} " \
+           f"{'cont':>4} {'dmg':>6} {'robots':>6}  end"  # fmt: skip
+    lines = [head]
+    for r in rows:
+        fd = f"{r.field_damage:.0f}" if r.field_damage is not None else "-"
+        lines.append(f"{r.race + 1:>4} {r.policy[:24]:<24} {r.start:>4} {r.position:>4} {r.gained:>+5} "
+                     f"{len(r.laps):>4} {r.best_lap or 0:>8.3f} {r.laps_led:>3} {r.contacts:>4} {r.damage:>6.0f} "
+                     f"{fd:>6}  {'finished' if r.finished else r.end_reason}")  # fmt: skip
+    return "\n".join(lines)
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text(path, buf.getvalue())
+
+
+def plot_positions(traces: list[list[list[int]]], labels: Sequence[str], cars: int, path: Path) -> Path:
+    """positions.png: each racer car's position (1 at the top) against race time, one thin line per race."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 4))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for trace in traces:
+        for i, positions in enumerate(trace):
+            ax.step(range(len(positions)), positions, where="post", lw=1, alpha=0.6, color=colours[i % len(colours)],
+                    label=labels[i] if trace is traces[0] else None)  # fmt: skip
+    ax.set(xlabel="race time (s)", ylabel="position", ylim=(cars + 0.5, 0.5), yticks=range(1, cars + 1),
+           title=f"race positions over {len(traces)} race(s)")  # fmt: skip
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    return _save(fig, path)
+
+
+__all__ = ["CarResult", "plot_positions", "race_once", "results_table", "run_races", "summarise"]
