@@ -9,7 +9,8 @@ applied on the way in), the optional ConstantSpeed (seed 003's steering task: a
 1-dim action, the pedals hold a speed), then on the way
 out ObservationVector, the optional TrackPreview (the track model's curvature
 ahead), PrevSteerNoise (training mode only), optional VecNorm on the
-observation, optional reward scaling and clipping, and EpisodeStats. Every
+observation, optional reward scaling and clipping, and EpisodeStats (with the
+race's totals under stage 2). Every
 path that drives the car (collection, training, evaluation, scoring) builds
 its stack here from the same :class:`AidsConfig`.
 """
@@ -105,7 +106,7 @@ def build_transforms(cfg: TransformsConfig | None = None, track=None) -> Compose
         parts.append(RewardScaling(loc=0.0, scale=cfg.reward_scale))
     if cfg.reward_clip is not None:
         parts.append(RewardClipping(-cfg.reward_clip, cfg.reward_clip))
-    parts.append(EpisodeStats())
+    parts.append(EpisodeStats(race=cfg.stage == 2))
     return Compose(*parts)
 
 

@@ -1,0 +1,105 @@
+"""Races without TORCS: the grid and race file, stage 2's reward terms, input-layer expansion."""
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from racer.envs import Opponent, RaceConfig
+from racer.envs.reward import race_terms
+from racer.envs.torcs.paths import torcs_paths
+from racer.envs.torcs.race_file import race_xml
+from racer.envs.torcs_lane import draw_grid
+from racer.models import Student
+from racer.models.actor_critic import make_actor, make_critic
+from racer.models.expand import WidenedLinear, empty_track_columns, widen_inputs
+
+FIELD = tuple(Opponent("inferno", i) for i in (1, 2, 3))
+
+
+def test_grid_slots_place_racer_cars_among_the_robots():
+    race = RaceConfig(racers=2, driver_index=3, opponents=FIELD, grid=(2, 5))
+    assert race.drivers() == [("inferno", 1), ("scr_server", 3), ("inferno", 2), ("inferno", 3), ("scr_server", 4)]
+    assert RaceConfig(opponents=FIELD).drivers()[0] == ("scr_server", 0)  # no grid: racer's car first
+    xml = race_xml(RaceConfig(session="race", opponents=FIELD, grid=(4,)))
+    assert '<attstr name="type" val="race"/>' in xml and '<section name="Race">' in xml
+    assert xml.index('name="module" val="inferno"') < xml.index('name="module" val="scr_server"')
+
+
+@pytest.mark.parametrize("bad, word", [
+    (dict(grid=(1, 1), racers=2), "distinct slot"), (dict(grid=(5,)), "distinct slot"),
+    (dict(racers=0), "at least one"), (dict(driver_index=8, racers=3), "at most 10"),
+    (dict(session="qualifying"), "sessions"),
+])  # fmt: skip
+def test_bad_races_are_refused_with_the_value(bad, word):
+    with pytest.raises(ValueError, match=word):
+        RaceConfig(opponents=FIELD, **bad).validate()
+
+
+def test_unknown_robots_and_indices_are_refused():
+    paths = torcs_paths()
+    if paths.problems():
+        pytest.skip("TORCS's data is needed to list the robots")  # pragma: no cover - CI installs it
+    with pytest.raises(ValueError, match=r"inferno has driver indices \[1, 2"):
+        RaceConfig(opponents=(Opponent("inferno", 11),)).validate(paths)
+    with pytest.raises(ValueError, match="racers=N"):
+        RaceConfig(opponents=(Opponent("scr_server", 1),)).validate(paths)
+
+
+def test_random_grids_are_seeded_and_distinct():
+    race = RaceConfig(racers=2, opponents=FIELD)
+    draws = [draw_grid(race, np.random.default_rng(7)) for _ in range(2)]
+    assert draws[0] == draws[1]
+    many = {draw_grid(race, np.random.default_rng(s)) for s in range(40)}
+    assert all(len(set(g)) == 2 and all(1 <= x <= 5 for x in g) for g in many) and len(many) > 5
+
+
+def fields(pos, opponents, damage=0.0):
+    return {"racePos": [pos], "opponents": opponents, "damage": [damage]}
+
+
+def test_race_terms_proximity_overtake_contact():
+    far = [200.0] * 36
+    assert race_terms(fields(3, far), fields(3, far), False) == {"proximity": 0.0, "overtake": 0.0, "contact": 0.0}
+    near = [4.0] + [200.0] * 35
+    terms = race_terms(fields(2, near), fields(3, far), True)
+    assert terms["proximity"] == pytest.approx(-0.1 * 0.6) and terms["overtake"] == 5.0 and terms["contact"] == -5.0
+    assert race_terms(fields(4, far), fields(2, far), False)["overtake"] == -10.0  # two places lost
+
+
+def test_widened_networks_act_bit_for_bit_as_before_on_an_empty_track():
+    torch.manual_seed(0)
+    obs = torch.randn(512, 35)  # a stage-1 observation with a 3-value preview
+    wide = empty_track_columns(obs)
+    assert wide.shape == (512, 71) and torch.equal(wide[:, 32:68], torch.ones(512, 36))
+    assert torch.equal(wide[:, :32], obs[:, :32]) and torch.equal(wide[:, 68:], obs[:, 32:])
+    student = Student(35, preview=(20.0, 50.0, 100.0))
+    assert torch.equal(student.to_stage2()(wide), student(obs))
+    actor = make_actor(35)
+    before = actor(TensorDict(observation=obs, batch_size=[512]))["loc"]
+    widen_inputs(actor)
+    assert torch.equal(actor(TensorDict(observation=wide, batch_size=[512]))["loc"], before)
+    critic = make_critic(35)
+    action = torch.rand(512, 2) * 2 - 1
+    q = critic(TensorDict(observation=obs, action=action, batch_size=[512]))["state_action_value"]
+    widen_inputs(critic)
+    assert torch.equal(critic(TensorDict(observation=wide, action=action, batch_size=[512]))["state_action_value"], q)
+
+
+def test_the_opponent_columns_learn_and_merge_into_a_plain_layer(tmp_path):
+    student = Student(32).to_stage2()
+    assert isinstance(student.net[0], WidenedLinear) and student.obs_dim == 68 and student.stage == 2
+    x = torch.rand(64, 68)
+    loss = (student(x) - 0.5).pow(2).mean()
+    loss.backward()
+    assert student.net[0].new.weight.grad.abs().sum() > 0  # traffic can teach the new columns
+    with torch.no_grad():
+        student.net[0].new.weight.normal_()
+    student.save(tmp_path / "s.pt")
+    plain = Student.load(tmp_path / "s.pt")
+    assert isinstance(plain.net[0], torch.nn.Linear) and plain.obs_dim == 68
+    assert torch.allclose(plain(x), student(x), atol=1e-6)
+    with pytest.raises(ValueError, match="stage 2 already"):
+        student.to_stage2()
+    with pytest.raises(ValueError, match="widened already"):
+        widen_inputs(student.net)

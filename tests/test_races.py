@@ -1,0 +1,132 @@
+"""Races on real TORCS: racer's cars among built-in robots, several racer cars in one race, race results."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from racer.envs import EndReason, Opponent, RaceConfig, TerminationConfig, TorcsEnv, TorcsEnvConfig
+from racer.envs.simple_driver import SimpleDriver
+from racer.evaluate import SimplePolicy
+from racer.evaluation import CarResult, run_races
+from racer.keys import ACTION, CONTACT, NEXT, OBSERVATION, SCR
+from racer.models import Student, StudentPolicy
+from racer.transforms import TransformsConfig, make_env
+
+pytestmark = pytest.mark.torcs
+
+
+def test_racer_cars_of_one_race_tick_together(port):
+    """Two racer cars (grid slots 1 and 3) and inferno 1 (slot 2): one env whose batch is the two cars."""
+    race = RaceConfig(session="race", racers=2, opponents=(Opponent("inferno", 1),), grid=(1, 3))
+    env = TorcsEnv(TorcsEnvConfig(race=race, port=port, reward="race"))
+    driver = SimpleDriver()
+    try:
+        td = env.reset()
+        assert env.batch_size == torch.Size([2])
+        assert td[SCR, "racePos"].flatten().tolist() == [1.0, 3.0]
+        assert ((td[SCR, "opponents"] < 200).sum(-1) == 2).all()  # each sees the other two cars
+        first = td[SCR].clone()
+        for _ in range(150):
+            td = env.step(driver(td))[NEXT]
+            clock = td[SCR, "curLapTime"].flatten()
+            assert clock[0] == clock[1]  # the same tick for both cars
+            assert td[CONTACT].shape == (2, 1) and td["reward_terms"].shape == (2, 14)
+        assert (td[SCR, "distRaced"] > 10).all()
+        with pytest.raises(ValueError, match="share its episode"):
+            env.reset(TensorDict(_reset=torch.tensor([[True], [False]]), batch_size=[2]))
+        again = env.reset()
+        assert torch.equal(again[SCR, "angle"], first["angle"]) and torch.equal(again[SCR, "racePos"], first["racePos"])
+    finally:
+        env.close()
+
+
+def test_one_cars_end_ends_the_race_for_every_car(port):
+    race = RaceConfig(racers=2)
+    env = TorcsEnv(TorcsEnvConfig(race=race, port=port, termination=TerminationConfig(max_ticks=30)))
+    try:
+        td = env.reset()
+        for _ in range(29):
+            td = env.step(SimpleDriver()(td))[NEXT]
+        assert not td["done"].any()
+        td = env.step(SimpleDriver()(td))[NEXT]
+        assert td["done"].all() and td["truncated"].all()
+        assert set(td["end_reason"].flatten().tolist()) <= {int(EndReason.TIME_LIMIT), int(EndReason.RACE_OVER)}
+    finally:
+        env.close()
+
+
+def test_random_grid_is_drawn_per_episode_and_seeded(port):
+    race = RaceConfig(opponents=(Opponent("inferno", 1), Opponent("inferno", 2)))
+    starts = []
+    for _ in range(2):
+        env = TorcsEnv(TorcsEnvConfig(race=race, port=port, random_grid=True))
+        env.set_seed(5)
+        try:
+            starts.append([int(env.reset()[SCR, "racePos"].item()) for _ in range(5)])
+        finally:
+            env.close()
+    assert starts[0] == starts[1] and len(set(starts[0])) > 1  # seeded, and not one slot every time
+    assert set(starts[0]) <= {1, 2, 3}
+
+
+def test_run_races_writes_results_with_the_robots_standings(port, tmp_path):
+    race = RaceConfig(session="race", opponents=(Opponent("inferno", 1),), grid=(2,), laps=1)
+    env = TorcsEnvConfig(race=race, port=port, termination=TerminationConfig(max_ticks=400))
+    summary = run_races([SimplePolicy()], ["simple"], env, TransformsConfig(), tmp_path, races=2, echo=lambda s: None)
+    cars = [CarResult(**c) for c in summary["cars"]]
+    assert [c.race for c in cars] == [0, 1] and all(c.start == 2 and c.end_reason == "TIME_LIMIT" for c in cars)
+    assert cars[0] == CarResult(**{**summary["cars"][1], "race": 0})  # the same race twice
+    assert all(c.field_damage is not None for c in cars)
+    standings = (tmp_path / "standings.csv").read_text().splitlines()
+    assert len(standings) == 1 + 2 * 2 and any(",inferno,1," in row for row in standings)
+    assert json.loads((tmp_path / "races.json").read_text())["totals"]["simple"]["races"] == 2
+    assert (tmp_path / "positions.png").stat().st_size > 0 and (tmp_path / "races.csv").is_file()
+
+
+def test_a_widened_student_drives_exactly_as_before_on_an_empty_track(port):
+    """A stage-1 student and its stage-2 widening (racer.models.expand) on real TORCS: every action equal to the
+    last bit, and so every tick."""
+    torch.manual_seed(3)
+    student = Student(32)
+    runs = []
+    for stage, model in ((1, student), (2, student.to_stage2())):
+        env = make_env(TorcsEnvConfig(port=port), TransformsConfig(stage=stage))
+        env.transform.eval()
+        policy = StudentPolicy(model)
+        actions = []
+        try:
+            td = env.reset()
+            for _ in range(250):
+                td = policy(td)
+                actions.append(td[ACTION].clone())
+                td = env.step(td)[NEXT]
+                assert td[OBSERVATION].shape[-1] == (32 if stage == 1 else 68)
+                if td["done"].item():
+                    break
+        finally:
+            env.close()
+        runs.append(torch.stack(actions))
+    assert runs[0].shape == runs[1].shape and len(runs[0]) > 50
+    assert torch.equal(runs[0], runs[1])
+    assert np.isfinite(runs[0].numpy()).all()
+
+
+def test_stage_2_episodes_count_positions_gained_and_contacts(port):
+    from torchrl.envs.utils import check_env_specs
+
+    race = RaceConfig(session="race", opponents=(Opponent("inferno", 2), Opponent("inferno", 3)), grid=(3,))
+    env = make_env(TorcsEnvConfig(race=race, port=port, reward="race"), TransformsConfig(stage=2))
+    try:
+        check_env_specs(env)
+        td = env.reset()
+        assert td["episode", "start_position"].item() == 3
+        for _ in range(300):
+            td = env.step(SimplePolicy()(td))[NEXT]
+        ep = td["episode"]
+        assert ep["positions_gained"].item() == 3 - td[SCR, "racePos"].item()
+        assert ep["start_position"].item() == 3 and ep["contacts"].item() >= 0
+    finally:
+        env.close()
