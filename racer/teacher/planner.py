@@ -22,7 +22,10 @@ Tracking, at the car's ``distFromStart`` s and speed v (m/s):
   speed without turning the car more;
 - speed: the profile at ``s + v * lookahead``; throttle in proportion to the
   shortfall, less ``corner_throttle_cut * |steer|`` (grip that steering uses),
-  brake in proportion to the excess beyond ``brake_margin``.
+  brake in proportion to the excess beyond ``brake_margin``;
+- traffic (:mod:`racer.teacher.traffic`): with a car in its path ahead, the line
+  to follow moves beside it on the side with room and the speed is capped to
+  follow it; with none in range the plan alone drives.
 
 Parameters are physical and few (:data:`PLANNER_SPACE`: default, low, high), in
 the flat JSON format of the teacher's parameter files; ``tcs_sigma0`` is the
@@ -44,6 +47,7 @@ from tensordict import TensorDictBase
 from racer.atomic import write_json
 from racer.keys import SCR
 from racer.track.model import TrackModel
+from racer.teacher.traffic import RANGE, Traffic
 from racer.track.plan import G, CarLimits, line_curvature, racing_line, speed_profile
 from racer.transforms.aids import ACTION, AidsConfig, numpy_fields
 
@@ -73,7 +77,9 @@ PLANNER_SPACE: dict[str, tuple[float, float, float]] = {
     "tcs_sigma0": (5.0, 1.0, 40.0),      # rad/s of rear-over-front wheel spin the traction control allows
     "max_slip": (1.5, 0.01, 1.5),        # rad the steering may exceed the grip's tightest turn by (1.5: no bound)
 }
-FIELDS = ("speedX", "angle", "trackPos", "distFromStart")  # the raw fields the planner reads
+FIELDS = ("speedX", "angle", "trackPos", "distFromStart", "opponents")  # the raw fields the planner reads
+PASS_CURVATURE = 1.0 / 400.0  # 1/m: the line's curvature here and PASS_PREVIEW m ahead below which it may pass
+PASS_PREVIEW = 60.0  # m
 
 
 @dataclass(frozen=True)
@@ -133,7 +139,8 @@ class PlannerParams:
 
 class Planner:
     """The planning teacher on one track model; a policy ``td -> td`` writing ``"action"``, or :meth:`act` on
-    NumPy fields. Reads ``("scr", NAME)`` for :data:`FIELDS`.
+    NumPy fields. Reads ``("scr", NAME)`` for :data:`FIELDS`. Called every tick of an episode in order (its
+    :attr:`traffic` estimates the closing speed of the car ahead from one tick to the next).
 
     Attributes:
         offset: m, the planned line's offset from the axis at each model sample (positive left).
@@ -155,6 +162,7 @@ class Planner:
         self.speed = speed_profile(self.curvature, self.steps, p.car())
         self.slope = (np.roll(self.offset, -1) - np.roll(self.offset, 1)) / (2 * model.step)  # d offset / ds
         self._lock = math.radians(p.steer_lock)
+        self.traffic = Traffic()
         #: the warm-up that built ``model`` for this run (ticks, wall times, file), or None when it was cached
         self.warmup: dict | None = None
         #: what practice laps did to the plan (:meth:`racer.teacher.practice.Practice.summary`), or None
@@ -202,16 +210,25 @@ class Planner:
         v = max(float(scr["speedX"][0]) / 3.6, 0.0)
         angle, pos = float(scr["angle"][0]), float(scr["trackPos"][0])
         ahead = s + v * p.lookahead
-        d = pos * self._at(self.model.width, s) / 2
+        half = self._at(self.model.width, s) / 2
+        d = pos * half
+        line, cap = None, None
+        opponents = scr.get("opponents")
+        if opponents is not None and opponents.min() < RANGE:
+            passing = abs(self._at(self.curvature, s + PASS_PREVIEW)) < PASS_CURVATURE > abs(self._at(self.curvature, s))
+            line, cap = self.traffic.update(opponents, v, d, half, passing)
+        if line is None:
+            line = self._at(self.offset, s)
         delta = (
             angle
             + math.atan(self._at(self.slope, s))
-            + max(min(math.atan(p.k_lat * (self._at(self.offset, s) - d) / max(v, 5.0)), p.max_correction), -p.max_correction)
+            + max(min(math.atan(p.k_lat * (line - d) / max(v, 5.0)), p.max_correction), -p.max_correction)
             + math.atan(p.wheelbase * self._at(self.curvature, ahead))
         )
         bound = math.atan(p.wheelbase * p.grip * (G + p.downforce * v * v) / max(v * v, 1.0)) + p.max_slip
         steer = min(max(max(min(delta, bound), -bound) / self._lock, -1.0), 1.0)
-        gap = self._at(self.speed, ahead) - v
+        target = self._at(self.speed, ahead)
+        gap = (target if cap is None else min(target, cap)) - v
         if gap > 0:
             ab = min(gap * p.throttle_gain, 1.0) * (1.0 - p.corner_throttle_cut * abs(steer))
         else:

@@ -1,0 +1,129 @@
+"""Opponent awareness for the planning teacher: brake for a slower car ahead, pass it on the side with room,
+and hold the line against cars behind (they are not looked at).
+
+Each tick, the 36 ``opponents`` sectors (m, 10 degrees each from behind,
+counter-clockwise: sector 18 looks straight ahead, 19 and up to the right) give
+every car in range a position relative to the car: ``x`` m ahead and ``y`` m to
+the right, from the sector's middle bearing. A car is in the corridor when
+``0 < x < look`` and ``|y| < corridor``; the nearest such car is the one to
+deal with. Its closing speed comes from its ``x`` a tick before (the same car
+while ``x`` moves less than ``jump`` m a tick).
+
+- **Passing** (where the plan ahead is straight enough, ``passing``): the
+  car's offset from the track axis is ours minus its ``y``; the side we are
+  on already (or, squarely behind it, the side with more room between it and
+  an edge) is taken, sticky while that car stays the one ahead, and the line
+  to follow becomes its offset plus or minus ``clearance`` m (at least
+  ``edge`` m from the edge). When that side has no room, the planner follows.
+- **Alongside** (a car within ``gap`` m fore or aft): the line keeps
+  ``clearance`` m from it on our side, before anything else.
+- **Following**: while the car still blocks (``|y| < width``), the speed is
+  capped at its speed plus ``follow_gain`` times the distance beyond the gap
+  (``v_o + k (x - gap - headway v_o)``), so the car brakes to the other's
+  speed before it reaches it, and slower still inside the gap.
+
+With no car in the corridor :meth:`Traffic.update` returns ``(None, None)`` and
+the planner drives its own plan: on an empty track every lap is the same to
+the millisecond as without this module.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_BEARING = np.radians(np.arange(36) * 10.0 + 5.0 - 180.0)  # each sector's middle, + to the right of ahead
+_COS, _SIN = np.cos(_BEARING), np.sin(_BEARING)
+RANGE = 200.0  # m, the opponents sensor's "nobody there"
+TICK = 0.02  # s between two ticks at 50 Hz
+
+
+@dataclass(frozen=True)
+class TrafficRules:
+    """The distances and gains of :class:`Traffic` (m, s); fixed, not tuned.
+
+    Attributes:
+        look: m ahead within which a car counts. corridor: m either side of the car's path that count.
+        width: |y| below which the car ahead blocks the path (two cars' width and a little).
+        gap: m, centre to centre, kept behind a car ahead at a standstill, and the fore-and-aft reach of "alongside".
+        headway: s of the other car's speed added to ``gap`` behind it.
+        follow_gain: 1/s, speed allowed per m beyond the gap.
+        clearance: m beside the other car's centre when passing. edge: m kept from the track's edge.
+        jump: m a tick beyond which the nearest car is taken for another.
+    """
+
+    look: float = 80.0
+    corridor: float = 4.0
+    width: float = 2.4
+    gap: float = 6.0
+    headway: float = 0.25
+    follow_gain: float = 1.0
+    clearance: float = 3.0
+    edge: float = 1.5
+    jump: float = 3.0
+
+
+class Traffic:
+    """The planner's view of the cars around it; one per car, called every tick of an episode in order."""
+
+    def __init__(self, rules: TrafficRules | None = None) -> None:
+        self.rules = rules or TrafficRules()
+        self.reset()
+
+    def reset(self) -> None:
+        self._x: float | None = None  # m, the nearest car ahead a tick before
+        self._closing = 0.0  # m/s
+        self._side = 0  # +1 passing on the left, -1 on the right, 0 none chosen
+
+    def update(self, opponents: np.ndarray, v: float, d: float, half_width: float,
+               passing: bool = True) -> tuple[float | None, float | None]:  # fmt: skip
+        """``(line, speed cap)`` for this tick: the offset from the axis to follow (m, + left; None: the plan's
+        line) and the highest speed allowed (m/s; None: the plan's).
+
+        Args:
+            opponents: the 36 sectors, m. v: the car's speed, m/s. d: its offset from the axis, m (+ left).
+            half_width: m, half the track's width here. passing: the plan ahead allows leaving the line to pass
+                (False in corners: then the car follows).
+        """
+        r = self.rules
+        x, y = opponents * _COS, opponents * _SIN
+        seen = (opponents < RANGE) & (x > -r.gap) & (x < r.look) & (np.abs(y) < r.corridor)
+        if not seen.any():
+            self.reset()
+            return None, None
+        reach = half_width - r.edge
+        line, cap = None, None
+        beside = seen & (np.abs(x) < r.gap)
+        if beside.any():  # keep the clearance from a car alongside, on our side of it
+            j = int(np.argmin(np.where(beside, np.abs(y), np.inf)))
+            line = self._beside(d - float(y[j]), 1 if y[j] > 0 else -1, reach)
+        ahead = seen & (x > 0.0)
+        if not ahead.any():
+            self._x = None
+            return line, None
+        i = int(np.argmin(np.where(ahead, x, np.inf)))
+        xb, yb = float(x[i]), float(y[i])
+        if self._x is not None and abs(self._x - xb) < r.jump:
+            self._closing = 0.7 * self._closing + 0.3 * (self._x - xb) / TICK
+        else:
+            self._closing, self._side = 0.0, 0  # another car (or the first sight of one)
+        self._x = xb
+        if abs(yb) < r.width:  # it blocks the path: follow it, and pass where the plan allows
+            other_v = max(v - self._closing, 0.0)
+            cap = max(other_v + r.follow_gain * (xb - r.gap - r.headway * other_v), 0.0)
+            other = d - yb
+            if not self._side:  # already offset from it: stay on that side; else the side with more room
+                room = 1 if reach - other >= other + reach else -1
+                self._side = (1 if yb > 0 else -1) if abs(yb) > r.width / 2 else room
+            if passing and line is None:
+                line = self._beside(other, self._side, reach)
+        return line, cap
+
+    def _beside(self, other: float, side: int, reach: float) -> float | None:
+        """The offset ``clearance`` m to ``side`` (+1 left) of a car at offset ``other``; None off the track."""
+        line = other + side * self.rules.clearance
+        return line if abs(line) <= reach else None
+
+
+__all__ = ["Traffic", "TrafficRules"]
