@@ -24,14 +24,17 @@ def test_no_car_in_range_leaves_the_plan_alone():
 def test_a_slower_car_ahead_caps_the_speed_and_is_passed_on_the_roomier_side():
     traffic = Traffic()
     caps = []
-    for distance in (40.0, 39.6, 39.2, 38.8, 38.4):  # closing at 20 m/s
+    for distance in np.arange(40.0, 11.9, -0.4):  # closing at 20 m/s, 12 m behind it at the end
         line, cap = traffic.update(sectors(s18=distance), 50.0, -2.0, 6.0)
         caps.append(cap)
-    assert traffic._closing == pytest.approx(20.0 * np.cos(np.radians(5.0)) * (1 - 0.7**4), rel=1e-6)
-    assert caps[-1] < 50.0 and caps[-1] < caps[0]  # it brakes harder as it closes in
-    other = -2.0 - 38.4 * np.sin(np.radians(5.0))  # the other car's offset from the axis, right of us
+    assert traffic._closing == pytest.approx(20.0 * np.cos(np.radians(5.0)), rel=1e-6)
+    assert caps[0] is None  # at 40 m, 3.5 m to the side: not in the way yet
+    capped = [c for c in caps if c is not None]
+    assert capped == sorted(capped, reverse=True) and capped[0] < 50.0  # it brakes as it closes in
+    assert capped[-1] < 50.0 - traffic._closing  # inside its gap: slower than the other car
+    other = -2.0 - 12.0 * np.sin(np.radians(5.0))  # its offset: sector 18's middle bearing, 5 degrees right
     assert line == pytest.approx(other + traffic.rules.clearance)  # more room on its left
-    line, cap = Traffic().update(sectors(s18=30.0), 50.0, -2.0, 6.0, passing=False)
+    line, cap = Traffic().update(sectors(s18=20.0), 50.0, -2.0, 6.0, passing=False)
     assert line is None and cap is not None  # in a corner it follows
 
 
@@ -39,7 +42,7 @@ def test_a_car_alongside_keeps_its_distance_on_our_side():
     traffic = Traffic()
     # a car 2 m to our right and level with us (sector 27: bearing +95 degrees)
     line, cap = traffic.update(sectors(s27=2.0), 40.0, 1.0, 6.0)
-    other = 1.0 - 2.0 * np.sin(np.radians(95.0))
+    other = 1.0 - 2.0 * np.sin(np.radians(95.0))  # sector 27: 90-100 degrees
     assert line == pytest.approx(other + traffic.rules.clearance) and cap is None
     # no room on our side (we are at the left edge): no line that leaves the track
     assert traffic.update(sectors(s27=2.0), 40.0, 4.0, 6.0)[0] is None

@@ -4,7 +4,10 @@ and hold the line against cars behind (they are not looked at).
 Each tick, the 36 ``opponents`` sectors (m, 10 degrees each from behind,
 counter-clockwise: sector 18 looks straight ahead, 19 and up to the right) give
 every car in range a position relative to the car: ``x`` m ahead and ``y`` m to
-the right, from the sector's middle bearing. A car is in the corridor when
+the right, from the sector's middle bearing (a sector is 10 degrees wide: 1.7 m
+across at 10 m, 7 m at 40 m; the test of a car that blocks matters close
+behind it, where the estimate is good; taking each sector's edge nearer the
+path instead lost more races than it saved). A car is in the corridor when
 ``0 < x < look`` and ``|y| < corridor``; the nearest such car is the one to
 deal with. Its closing speed comes from its ``x`` a tick before (the same car
 while ``x`` moves less than ``jump`` m a tick).
