@@ -23,17 +23,22 @@ def test_no_car_in_range_leaves_the_plan_alone():
 
 def test_a_slower_car_ahead_caps_the_speed_and_is_passed_on_the_roomier_side():
     traffic = Traffic()
-    caps = []
-    for distance in np.arange(40.0, 11.9, -0.4):  # closing at 20 m/s, 12 m behind it at the end
+    caps, lines = [], []
+    distances = np.arange(40.0, 11.9, -0.4)  # closing at 20 m/s, 12 m behind it at the end
+    for distance in distances:
         line, cap = traffic.update(sectors(s18=distance), 50.0, -2.0, 6.0)
         caps.append(cap)
+        lines.append(line)
     assert traffic._closing == pytest.approx(20.0 * np.cos(np.radians(5.0)), rel=1e-6)
     assert caps[0] is None  # at 40 m, 3.5 m to the side: not in the way yet
     capped = [c for c in caps if c is not None]
     assert capped == sorted(capped, reverse=True) and capped[0] < 50.0  # it brakes as it closes in
     assert capped[-1] < 50.0 - traffic._closing  # inside its gap: slower than the other car
-    other = -2.0 - 12.0 * np.sin(np.radians(5.0))  # its offset: sector 18's middle bearing, 5 degrees right
-    assert line == pytest.approx(other + traffic.rules.clearance)  # more room on its left
+    start = next(i for i, line in enumerate(lines) if line is not None)  # the pass begins where it blocks
+    assert start == next(i for i, cap in enumerate(caps) if cap is not None)
+    other = -2.0 - distances[start] * np.sin(np.radians(5.0))  # its offset: sector 18's middle, 5 degrees right
+    assert lines[start] == pytest.approx(other + traffic.rules.clearance)  # more room on its left
+    assert all(line == lines[start] for line in lines[start:])  # held while that car is ahead
     line, cap = Traffic().update(sectors(s18=20.0), 50.0, -2.0, 6.0, passing=False)
     assert line is None and cap is not None  # in a corner it follows
 

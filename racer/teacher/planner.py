@@ -78,8 +78,9 @@ PLANNER_SPACE: dict[str, tuple[float, float, float]] = {
     "max_slip": (1.5, 0.01, 1.5),        # rad the steering may exceed the grip's tightest turn by (1.5: no bound)
 }
 FIELDS = ("speedX", "angle", "trackPos", "distFromStart", "opponents")  # the raw fields the planner reads
-PASS_CURVATURE = 1.0 / 400.0  # 1/m: the line's curvature here and PASS_PREVIEW m ahead below which it may pass
-PASS_PREVIEW = 60.0  # m
+PASS_CURVATURE = 1.0 / 250.0  # 1/m: the line's curvature below which it may leave the line to pass ...
+PASS_TIME = 3.0  # s: ... over this much travel ahead (at least PASS_PREVIEW m)
+PASS_PREVIEW = 50.0  # m
 
 
 @dataclass(frozen=True)
@@ -191,6 +192,14 @@ class Planner:
         """m the car at ``distFromStart`` s and ``trackPos`` is left of the planned line."""
         return track_pos * self._at(self.model.width, s) / 2 - self._at(self.offset, s)
 
+    def straight_ahead(self, s: float, v: float) -> bool:
+        """True when the line is straighter than :data:`PASS_CURVATURE` from ``s`` over :data:`PASS_TIME` s of
+        travel at ``v`` m/s (at least :data:`PASS_PREVIEW` m), sampled every 10 m: room to pass and rejoin."""
+        ahead = np.arange(0.0, max(PASS_PREVIEW, PASS_TIME * v) + 10.0, 10.0) + s
+        x = (ahead % self.model.length) / self.model.step
+        i = x.astype(int) % len(self.curvature)
+        return bool(np.abs(self.curvature[i]).max() < PASS_CURVATURE)
+
     def planned_lap_time(self) -> float:
         """s, the profile's lap time along the line (no standing start)."""
         return float(np.sum(self.steps / self.speed))
@@ -215,8 +224,7 @@ class Planner:
         line, cap = None, None
         opponents = scr.get("opponents")
         if opponents is not None and opponents.min() < RANGE:
-            passing = abs(self._at(self.curvature, s + PASS_PREVIEW)) < PASS_CURVATURE > abs(self._at(self.curvature, s))
-            line, cap = self.traffic.update(opponents, v, d, half, passing)
+            line, cap = self.traffic.update(opponents, v, d, half, self.straight_ahead(s, v))
         if line is None:
             line = self._at(self.offset, s)
         delta = (

@@ -15,9 +15,13 @@ while ``x`` moves less than ``jump`` m a tick).
 - **Passing** (where the plan ahead is straight enough, ``passing``): the
   car's offset from the track axis is ours minus its ``y``; the side we are
   on already (or, squarely behind it, the side with more room between it and
-  an edge) is taken, sticky while that car stays the one ahead, and the line
-  to follow becomes its offset plus or minus ``clearance`` m (at least
-  ``edge`` m from the edge). When that side has no room, the planner follows.
+  an edge) is taken, and the line to follow becomes its offset plus or minus
+  ``clearance`` m (at least ``edge`` m from the edge), held until that car is
+  ``gap`` m behind (followed from tick to tick by its distance ahead, on any
+  side within ``pass_window`` m: the sectors' bearings are too coarse at 20 m
+  to tell 3 m aside from in the path). When that side has no room the other
+  is taken, and when neither has, the planner follows. A pass is given up
+  where the plan bends while the other car is still ahead.
 - **Alongside** (a car within ``gap`` m fore or aft): the line keeps
   ``clearance`` m from it on our side, before anything else.
 - **Following**: while the car still blocks (``|y| < width``), the speed is
@@ -54,6 +58,7 @@ class TrafficRules:
         follow_gain: 1/s, speed allowed per m beyond the gap.
         clearance: m beside the other car's centre when passing. edge: m kept from the track's edge.
         jump: m a tick beyond which the nearest car is taken for another.
+        pass_window: m either side within which the car being passed is followed until it is behind.
     """
 
     look: float = 80.0
@@ -65,6 +70,7 @@ class TrafficRules:
     clearance: float = 3.0
     edge: float = 1.5
     jump: float = 3.0
+    pass_window: float = 8.0
 
 
 class Traffic:
@@ -78,6 +84,8 @@ class Traffic:
         self._x: float | None = None  # m, the nearest car ahead a tick before
         self._closing = 0.0  # m/s
         self._side = 0  # +1 passing on the left, -1 on the right, 0 none chosen
+        self._pass: float | None = None  # m, the line of a pass under way (offset from the axis)
+        self._pass_x = 0.0  # m, how far ahead the car being passed is
 
     def update(self, opponents: np.ndarray, v: float, d: float, half_width: float,
                passing: bool = True) -> tuple[float | None, float | None]:  # fmt: skip
@@ -87,41 +95,69 @@ class Traffic:
         Args:
             opponents: the 36 sectors, m. v: the car's speed, m/s. d: its offset from the axis, m (+ left).
             half_width: m, half the track's width here. passing: the plan ahead allows leaving the line to pass
-                (False in corners: then the car follows).
+                (False in corners: then the car follows, and a pass under way is given up while the other car is
+                still ahead).
         """
         r = self.rules
         x, y = opponents * _COS, opponents * _SIN
-        seen = (opponents < RANGE) & (x > -r.gap) & (x < r.look) & (np.abs(y) < r.corridor)
-        if not seen.any():
-            self.reset()
-            return None, None
+        around = (opponents < RANGE) & (x > -r.gap) & (x < r.look)
+        seen = around & (np.abs(y) < r.corridor)
         reach = half_width - r.edge
-        line, cap = None, None
+        line = self._passing(x, y, around, passing, reach)
+        if not seen.any():
+            if line is None:
+                self.reset()
+            return line, None
         beside = seen & (np.abs(x) < r.gap)
         if beside.any():  # keep the clearance from a car alongside, on our side of it
             j = int(np.argmin(np.where(beside, np.abs(y), np.inf)))
-            line = self._beside(d - float(y[j]), 1 if y[j] > 0 else -1, reach)
+            line = self._beside(d - float(y[j]), 1 if y[j] > 0 else -1, reach) or line
         ahead = seen & (x > 0.0)
         if not ahead.any():
-            self._x = None
             return line, None
         i = int(np.argmin(np.where(ahead, x, np.inf)))
         xb, yb = float(x[i]), float(y[i])
         if self._x is not None and abs(self._x - xb) < r.jump:
             self._closing = 0.7 * self._closing + 0.3 * (self._x - xb) / TICK
         else:
-            self._closing, self._side = 0.0, 0  # another car (or the first sight of one)
+            self._closing = 0.0  # another car (or the first sight of one)
+            if self._pass is None:
+                self._side = 0
         self._x = xb
-        if abs(yb) < r.width:  # it blocks the path: follow it, and pass where the plan allows
-            other_v = max(v - self._closing, 0.0)
-            cap = max(other_v + r.follow_gain * (xb - r.gap - r.headway * other_v), 0.0)
+        if abs(yb) >= r.width:
+            return line, None
+        # it blocks the path: follow it, and start passing where the plan allows
+        other_v = max(v - self._closing, 0.0)
+        cap = max(other_v + r.follow_gain * (xb - r.gap - r.headway * other_v), 0.0)
+        if passing and line is None and self._pass is None:
             other = d - yb
             if not self._side:  # already offset from it: stay on that side; else the side with more room
                 room = 1 if reach - other >= other + reach else -1
                 self._side = (1 if yb > 0 else -1) if abs(yb) > r.width / 2 else room
-            if passing and line is None:
-                line = self._beside(other, self._side, reach)
+            line = self._beside(other, self._side, reach)
+            if line is None:  # no room on that side: the other, if it has room
+                line = self._beside(other, -self._side, reach)
+                self._side = -self._side if line is not None else self._side
+            self._pass, self._pass_x = line, xb
         return line, cap
+
+    def _passing(self, x: np.ndarray, y: np.ndarray, around: np.ndarray, passing: bool, reach: float) -> float | None:
+        """The line of a pass under way, while the car being passed (followed by its distance ahead from tick
+        to tick, at any side within ``pass_window`` m) is not yet ``gap`` m behind; None when no pass runs or it
+        ended (passed, lost sight, no room, or a corner with the car still ahead)."""
+        r = self.rules
+        if self._pass is None:
+            return None
+        tracked = around & (np.abs(y) < r.pass_window) & (np.abs(x - self._pass_x) < r.jump)
+        if not tracked.any() or abs(self._pass) > reach:
+            self._pass = None
+            return None
+        i = int(np.argmin(np.where(tracked, np.abs(x - self._pass_x), np.inf)))
+        self._pass_x = float(x[i])
+        if not passing and self._pass_x > 0.0:
+            self._pass = None
+            return None
+        return self._pass
 
     def _beside(self, other: float, side: int, reach: float) -> float | None:
         """The offset ``clearance`` m to ``side`` (+1 left) of a car at offset ``other``; None off the track."""
