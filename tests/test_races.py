@@ -130,3 +130,22 @@ def test_stage_2_episodes_count_positions_gained_and_contacts(port):
         assert ep["start_position"].item() == 3 and ep["contacts"].item() >= 0
     finally:
         env.close()
+
+
+def test_the_planning_teacher_passes_a_slower_robot_without_touching_it(port, tmp_path):
+    """corkscrew, 1 lap of a race: a touring car (inferno 3) on pole, the planner second; it practises alone,
+    then takes the lead without contact or damage."""
+    from racer.teacher.planner import Planner, PlannerParams
+    from racer.teacher.practice import practise
+    from racer.track import track_model
+
+    race = RaceConfig(session="race", opponents=(Opponent("inferno", 3),), grid=(2,), laps=1)
+    model, _ = track_model(race, port, cache=tmp_path)
+    planner = Planner(model, PlannerParams.named(None))
+    practise(planner, race, port, 8)
+    env = TorcsEnvConfig(race=race, port=port, termination=TerminationConfig(max_ticks=6000))
+    summary = run_races([planner], ["planner"], env, TransformsConfig(aids=planner.aids), tmp_path, races=1,
+                        echo=lambda s: None)  # fmt: skip
+    car = CarResult(**summary["cars"][0])
+    assert car.finished and car.position == 1 and car.gained == 1, car
+    assert car.contacts == 0 and car.damage == 0
