@@ -16,3 +16,5 @@ transforms:
 env:
   reward: race
   random_grid: true
+  termination:
+    max_ticks: 15000       # 3 laps of a race (about 11,500 ticks on corkscrew) within one episode
