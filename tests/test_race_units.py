@@ -52,6 +52,7 @@ def test_random_grids_are_seeded_and_distinct():
     assert draws[0] == draws[1]
     many = {draw_grid(race, np.random.default_rng(s)) for s in range(40)}
     assert all(len(set(g)) == 2 and all(1 <= x <= 5 for x in g) for g in many) and len(many) > 5
+    assert any(g[0] > g[1] for g in many)  # either car may start ahead
 
 
 def fields(pos, opponents, damage=0.0):

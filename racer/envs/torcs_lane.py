@@ -32,8 +32,9 @@ _DAMAGE, _OPPONENTS = _F["damage"].start, _F["opponents"]
 
 
 def draw_grid(race: RaceConfig, rng: np.random.Generator) -> tuple[int, ...]:
-    """Random distinct grid slots (1-based, sorted) for racer's cars among the race's cars."""
-    return tuple(sorted(int(g) + 1 for g in rng.choice(race.cars, size=race.racers, replace=False)))
+    """Random distinct grid slots (1-based) for racer's cars among the race's cars, in racer's car order: any car
+    may start ahead of the others (head to head, each policy gets the pole as often)."""
+    return tuple(int(g) + 1 for g in rng.choice(race.cars, size=race.racers, replace=False))
 
 
 def _reward_view(flat: np.ndarray) -> dict[str, list[float]]:
