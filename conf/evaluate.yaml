@@ -3,6 +3,8 @@
 # timeout) on corkscrew with car1-ow1 by default. The schema is racer.conf.EvaluateConfig: race.* is the
 # race (race.laps laps are driven), env.* the port, timeout and end predicates, transforms.aids.* override
 # the aids the policy brings, transforms.stage its observation stage.
+# Races in traffic: +race=inferno5 (or race.opponents=[{module: inferno, index: 1}, ...]), races=N,
+# env.random_grid=true, 'rivals=[student.pt, run_dir]' for racer's other cars (racer.evaluation.races).
 defaults:
   - evaluate_schema
   - _self_
