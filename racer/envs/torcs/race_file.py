@@ -21,6 +21,8 @@ from racer.envs.torcs.paths import TorcsPaths
 
 
 SESSIONS = ("practice", "race")
+#: Driver modules that are no opponent: racer's own (``racers=N``) and TORCS's human driver (no console races).
+NOT_OPPONENTS = ("scr_server", "human")
 
 
 @dataclass
@@ -145,8 +147,8 @@ class RaceConfig:
                 raise ValueError(f"car {self.car!r} is not installed; known cars: {known}")
             robots = paths.datadir / "drivers"
             for o in self.opponents:
-                if o.module == "scr_server" or not (paths.overlay / "drivers" / o.module).is_dir():
-                    known = sorted(p.name for p in (paths.overlay / "drivers").iterdir() if p.name != "scr_server")
+                if o.module in NOT_OPPONENTS or not (paths.overlay / "drivers" / o.module).is_dir():
+                    known = sorted(p.name for p in (paths.overlay / "drivers").iterdir() if p.name not in NOT_OPPONENTS)
                     raise ValueError(
                         f"opponent robot {o.module!r} is not installed; known robots: {known} (racer's own cars "
                         "are set by racers=N)"
