@@ -25,9 +25,8 @@ _F = protocol.SENSOR_SLICES
 _NO_TERMS = (0.0,) * len(TERMS)
 _NO_RACE_TERMS = (0.0,) * len(RACE_TERMS)
 _NO_COMMAND = (0.0, 0.0, 0.0, 0.0, 0.0)
-_REWARD_FIELDS = {
-    name: _F[name] for name in ("angle", "damage", "distRaced", "speedX", "track", "trackPos", "opponents", "racePos")
-}
+_REWARD_FIELDS = {name: _F[name] for name in ("angle", "damage", "distRaced", "speedX", "track", "trackPos")}
+_RACE_REWARD_FIELDS = {**_REWARD_FIELDS, **{name: _F[name] for name in ("opponents", "racePos")}}
 _DAMAGE, _OPPONENTS = _F["damage"].start, _F["opponents"]
 
 
@@ -37,10 +36,10 @@ def draw_grid(race: RaceConfig, rng: np.random.Generator) -> tuple[int, ...]:
     return tuple(int(g) + 1 for g in rng.choice(race.cars, size=race.racers, replace=False))
 
 
-def _reward_view(flat: np.ndarray) -> dict[str, list[float]]:
-    """The fields the reward reads, as lists of Python floats (cheaper than numpy scalars here)."""
+def _reward_view(flat: np.ndarray, fields: dict[str, slice]) -> dict[str, list[float]]:
+    """The ``fields`` the reward reads, as lists of Python floats (cheaper than numpy scalars here)."""
     values = flat.tolist()
-    return {name: values[s] for name, s in _REWARD_FIELDS.items()}
+    return {name: values[s] for name, s in fields.items()}
 
 
 @dataclass
@@ -122,9 +121,10 @@ class TorcsLane:
 
     ``instance``: a TORCS process this lane shares with other lanes (racer's
     other cars in the same race, :class:`racer.envs.TorcsEnv` with
-    ``race.racers > 1``); its owner starts and restarts it, and such a lane
-    starts its episodes with :meth:`next_race` and :meth:`begin`. None: the
-    lane's own instance, started by :meth:`start_episode`.
+    ``race.racers > 1``); the env starts and restarts it, and such a lane
+    starts its episodes with :meth:`next_race` (or :meth:`identify`) and
+    :meth:`begin`. None: the lane's own instance, started by
+    :meth:`start_episode`.
     """
 
     def __init__(self, config: TorcsEnvConfig, port: int, rewards: bool = True,
@@ -261,8 +261,10 @@ class TorcsLane:
         onset, self._contact = contact and not self._contact, contact
         terms = _NO_TERMS
         if self.rewards:
-            now, before = _reward_view(cur), _reward_view(prev)
-            race = race_terms(now, before, onset).values() if self.config.reward == "race" else _NO_RACE_TERMS
+            race_reward = self.config.reward == "race"
+            fields = _RACE_REWARD_FIELDS if race_reward else _REWARD_FIELDS
+            now, before = _reward_view(cur, fields), _reward_view(prev, fields)
+            race = race_terms(now, before, onset).values() if race_reward else _NO_RACE_TERMS
             terms = (*reward_terms(now, before, steer, self._prev_steer, lap_time).values(), *race)
         reason = self.tracker.update(
             cur[_F["trackPos"]][0], cur[_F["angle"]][0], cur[_F["damage"]][0], cur[_F["distRaced"]][0]
@@ -273,7 +275,8 @@ class TorcsLane:
         return Tick(cur, reason, sum(terms), terms, lap_time or 0.0, stale, self._sent, int(onset))
 
     def close(self) -> None:
-        """Release the socket and stop TORCS (by its own process group; a shared instance's owner does)."""
+        """Release the socket and stop TORCS (by its own process group; a shared instance is stopped once, by
+        whichever lane closes first)."""
         if self.client is not None:
             self.client.close()
             self.client = None

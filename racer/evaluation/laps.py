@@ -168,13 +168,13 @@ def env_steps(env: EnvBase, policy: Callable[[TensorDictBase], TensorDictBase]) 
         scr = nxt.get(SCR)
         yield Step(
             distance=scr.get("distRaced").item(), speed=scr.get("speedX").item(), damage=scr.get("damage").item(),
-            lap_time=_decimal(nxt.get(LAP_TIME)), reason=EndReason(nxt.get(END_REASON).item()),
+            lap_time=decimal_seconds(nxt.get(LAP_TIME)), reason=EndReason(nxt.get(END_REASON).item()),
             stale=nxt.get(STALE_TICKS).item(), data=td,
         )  # fmt: skip
         td = advance(td)
 
 
-def _decimal(value) -> float:
+def decimal_seconds(value) -> float:
     """A float32 tensor's value as the shortest decimal that rounds to it (84.768, not 84.76799774),
     so both sources report a lap time alike."""
     return float(str(np.float32(value.item())))

@@ -32,8 +32,8 @@ from racer.atomic import write_json, write_text
 from racer.envs import TorcsEnvConfig
 from racer.envs.step import advance
 from racer.envs.termination import EndReason
-from racer.evaluation.laps import _decimal, attempt_race
-from racer.evaluation.report import _save
+from racer.evaluation.laps import decimal_seconds, attempt_race
+from racer.evaluation.report import save_figure
 from racer.keys import ACTION, CONTACT, END_REASON, LAP_TIME, NEXT, SCR
 from racer.transforms import TransformsConfig, make_env
 
@@ -102,7 +102,7 @@ def race_once(env, policies: Sequence[Policy], labels: Sequence[str], laps: int,
                 continue
             car.position, car.damage, car.contacts = pos[i], damage[i], car.contacts + contact[i]
             if lap[i] > 0:
-                car.laps.append(_decimal(lap[i]))
+                car.laps.append(decimal_seconds(lap[i]))
                 car.laps_led += pos[i] == 1
                 if len(car.laps) >= laps:
                     car.finished, done[i] = True, True
@@ -241,7 +241,7 @@ def plot_positions(traces: list[list[list[int]]], labels: Sequence[str], cars: i
            title=f"race positions over {len(traces)} race(s)")  # fmt: skip
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 __all__ = ["CarResult", "plot_positions", "race_once", "results_table", "run_races", "summarise"]

@@ -140,7 +140,7 @@ def plot_lap(rows: list[dict], out_dir: Path, title: str) -> list[Path]:
     ax.plot(dist, [r["speedX"] for r in rows], lw=1)
     ax.set(xlabel="distance along the lap (m)", ylabel="speed (km/h)", title=f"{title}: speed")
     ax.grid(alpha=0.3)
-    written.append(_save(fig, out_dir / "speed.png"))
+    written.append(save_figure(fig, out_dir / "speed.png"))
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
     top.plot(dist, [r["cmd_steer"] for r in rows], lw=0.8)
     top.set(ylabel="steer (+ left)", title=f"{title}: steering and lateral position")
@@ -150,7 +150,7 @@ def plot_lap(rows: list[dict], out_dir: Path, title: str) -> list[Path]:
     bottom.set(xlabel="distance along the lap (m)", ylabel="trackPos (+1 left edge)")
     for a in (top, bottom):
         a.grid(alpha=0.3)
-    written.append(_save(fig, out_dir / "line.png"))
+    written.append(save_figure(fig, out_dir / "line.png"))
     return written
 
 
@@ -180,10 +180,11 @@ def plot_map(rows: list[dict], model, out_dir: Path, title: str, reference: list
                             cmap="viridis", vmin=min(speeds), vmax=max(speeds))  # fmt: skip
         ax.set(title=f"{name}: line coloured by speed", aspect="equal", xlabel="x (m)", ylabel="y (m)")
     fig.colorbar(points, ax=axes[0].tolist(), label="speed (km/h)")
-    return _save(fig, Path(out_dir) / "map.png")
+    return save_figure(fig, Path(out_dir) / "map.png")
 
 
-def _save(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
+    """Write ``fig`` as a PNG atomically and close it; returns ``path``."""
     import matplotlib.pyplot as plt
 
     with atomic_path(path) as tmp:

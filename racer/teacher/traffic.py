@@ -6,8 +6,7 @@ counter-clockwise: sector 18 looks straight ahead, 19 and up to the right) give
 every car in range a position relative to the car: ``x`` m ahead and ``y`` m to
 the right, from the sector's middle bearing (a sector is 10 degrees wide: 1.7 m
 across at 10 m, 7 m at 40 m; the test of a car that blocks matters close
-behind it, where the estimate is good; taking each sector's edge nearer the
-path instead lost more races than it saved). A car is in the corridor when
+behind it, where the estimate is good). A car is in the corridor when
 ``0 < x < look`` and ``|y| < corridor``; the nearest such car is the one to
 deal with. Its closing speed comes from its ``x`` a tick before (the same car
 while ``x`` moves less than ``jump`` m a tick).
@@ -111,7 +110,8 @@ class Traffic:
         beside = seen & (np.abs(x) < r.gap)
         if beside.any():  # keep the clearance from a car alongside, on our side of it
             j = int(np.argmin(np.where(beside, np.abs(y), np.inf)))
-            line = self._beside(d - float(y[j]), 1 if y[j] > 0 else -1, reach) or line
+            guard = self._beside(d - float(y[j]), 1 if y[j] > 0 else -1, reach)
+            line = guard if guard is not None else line
         ahead = seen & (x > 0.0)
         if not ahead.any():
             return line, None
