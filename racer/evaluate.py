@@ -140,19 +140,24 @@ def race_field(cfg: EvaluateConfig, policy, label: str, transforms):
         policies = [policy] * cfg.race.racers
         labels = [label] + [f"{label} (car {i + 1})" for i in range(1, cfg.race.racers)]
     stage = max(p.stage or 1 for p in policies)
+    readers = [p for p in policies if p.stage == 2]  # their encoding of the opponent sectors is the race's
+    encoding = getattr(readers[0], "opponent_encoding", "linear") if readers else transforms.opponent_encoding
     for i, p in enumerate(policies):
         if p.stage == 1 and stage == 2:
             if not isinstance(p, StudentPolicy):
                 raise ValueError(f"{labels[i]} reads stage 1 and another car stage 2; only a student checkpoint is "
                                  "widened to stage 2 (racer.models.expand)")  # fmt: skip
-            policies[i] = StudentPolicy(p.model.to_stage2())
+            policies[i] = StudentPolicy(p.model.to_stage2(encoding))
+        elif p.stage == 2 and getattr(p, "opponent_encoding", "linear") != encoding:
+            raise ValueError(f"{labels[i]} reads the opponent sectors {p.opponent_encoding!r}, another car {encoding!r}: "
+                             "the cars of one race share the observation")  # fmt: skip
         if p.aids != policy.aids:
             raise ValueError(f"{labels[i]} drives through other aids than {label}: the cars of one race share the "
                              "driving-aids transform; race policies trained through the same aids")  # fmt: skip
         if list(getattr(p, "preview", [])) != list(transforms.preview):
             raise ValueError(f"{labels[i]} reads the preview {getattr(p, 'preview', [])}, {label} {transforms.preview}: "
                              "the cars of one race share the observation")  # fmt: skip
-    return policies, labels, replace(transforms, stage=stage)
+    return policies, labels, replace(transforms, stage=stage, opponent_encoding=encoding)
 
 
 def _race(cfg: EvaluateConfig, policy, label: str, transforms, track, out_dir: Path) -> dict:
@@ -181,8 +186,7 @@ def main(dcfg: DictConfig) -> dict:
     # trained through, or the defaults), then the command line's transforms.aids.* on top
     transforms = cfg.transforms.resolve(policy.aids)
     if policy.stage is not None:
-        transforms = replace(transforms, stage=policy.stage, preview=list(getattr(policy, "preview", [])),
-                             lap_clock=getattr(policy, "lap_clock", True))  # the observation it learnt from
+        transforms = transforms.observed_by(policy)  # the observation it learnt from
     from racer.track import TrackModel, track_model
 
     track = policy.model if isinstance(getattr(policy, "model", None), TrackModel) else None  # the planner's

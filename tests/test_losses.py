@@ -132,6 +132,26 @@ def test_bc_corner_weighting_hand_computed():
     assert loss(td)["loss_bc"].item() == pytest.approx(0.515)
 
 
+def test_traffic_weight_hand_computed_and_refused_without_opponent_sectors():
+    class Zero(torch.nn.Module):
+        stage = 2
+
+        def forward(self, obs):
+            return torch.zeros(obs.shape[:-1] + (2,))
+
+    obs = torch.ones(2, 68)  # every sector at 200 m: nobody there
+    obs[0, 50] = 5.0 / 200.0  # a car 5 m away: closeness 1 - 5/20 = 0.75
+    td = TensorDict(observation=obs, action=torch.tensor([[0.0, 0.4], [0.0, 0.4]]), batch_size=[2])
+    # (1 + 2 * 0.75) * 0.16 = 0.4 and 1 * 0.16 -> mean 0.28; without the weight both are 0.16
+    assert BCLoss(Zero(), steer_noise=0.0, traffic_weight=2.0)(td)["loss_bc"].item() == pytest.approx(0.28)
+    assert DAggerLoss(Zero(), None, steer_noise=0.0, traffic_weight=2.0)(td)["loss_dagger"].item() == pytest.approx(0.28)
+    assert BCLoss(Zero(), steer_noise=0.0)(td)["loss_bc"].item() == pytest.approx(0.16)
+    with pytest.raises(ValueError, match="stage 1.*transforms.stage=2"):
+        DAggerLoss(Student(32), None, traffic_weight=2.0)
+    with pytest.raises(ValueError, match=">= 0"):
+        BCLoss(Zero(), traffic_weight=-1.0)
+
+
 def test_bc_noise_only_in_training_mode():
     seen = []
 

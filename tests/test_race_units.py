@@ -102,5 +102,27 @@ def test_the_opponent_columns_learn_and_merge_into_a_plain_layer(tmp_path):
     assert torch.allclose(plain(x), student(x), atol=1e-6)
     with pytest.raises(ValueError, match="stage 2 already"):
         student.to_stage2()
+    logged = Student(32).to_stage2("log")
+    logged.save(tmp_path / "log.pt")
+    assert Student.load(tmp_path / "log.pt").opponent_encoding == "log" and plain.opponent_encoding == "linear"
     with pytest.raises(ValueError, match="widened already"):
         widen_inputs(student.net)
+
+
+def test_a_race_field_shares_one_opponent_encoding(tmp_path):
+    from racer.conf import EvaluateConfig
+    from racer.evaluate import race_field
+    from racer.models import StudentPolicy
+    from racer.transforms import TransformsConfig
+
+    Student(32).save(tmp_path / "stage1.pt")
+    Student(68, opponent_encoding="linear").save(tmp_path / "linear.pt")
+    mine = StudentPolicy(Student(68, opponent_encoding="log"))
+    transforms = TransformsConfig().observed_by(mine)
+    assert transforms.stage == 2 and transforms.opponent_encoding == "log"
+    cfg = EvaluateConfig(rivals=[str(tmp_path / "stage1.pt")])
+    policies, _, race_transforms = race_field(cfg, mine, "mine", transforms)
+    assert policies[1].stage == 2 and policies[1].opponent_encoding == "log"  # widened to the race's encoding
+    assert race_transforms.opponent_encoding == "log"
+    with pytest.raises(ValueError, match="opponent sectors 'linear', another car 'log'"):
+        race_field(EvaluateConfig(rivals=[str(tmp_path / "linear.pt")]), mine, "mine", transforms)

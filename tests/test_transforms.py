@@ -9,6 +9,7 @@ from tensordict import TensorDict
 
 from racer.transforms import AidsConfig, PrevSteerNoise, apply_aids, observation_vector, perturb_prev_steer
 from racer.transforms.aids import SCR_RPM_PER_RPM, gear_box, traction_factor
+from racer.transforms.observation import encode_opponents, opponent_distance
 
 
 def raw(batch=(), **values):
@@ -99,6 +100,15 @@ def test_observation_vector_index_by_index():
     assert obs[29] == pytest.approx(0.5) and obs[30] == pytest.approx(0.5) and obs[31] == 0.25
     stage2 = observation_vector(raw(opponents=[20.0] + [200.0] * 35), torch.zeros(1), torch.tensor([3602.0]), stage=2)
     assert stage2.shape == (68,) and stage2[32] == pytest.approx(0.1) and stage2[67] == 1.0
+    log = observation_vector(raw(opponents=[5.0, 6.0] + [200.0] * 34), torch.zeros(1), torch.tensor([3602.0]), stage=2,
+                             opponent_encoding="log")  # fmt: skip
+    assert log[32] == pytest.approx(1 - math.log(6) / math.log(201)) and log[67] == 0.0  # nobody there reads 0
+    assert log[32] - log[33] > 5 * (6.0 - 5.0) / 200  # the near field spread: 5 m and 6 m apart by 0.03
+    for encoding in ("linear", "log"):
+        d = torch.tensor([0.0, 2.5, 6.0, 40.0, 200.0])
+        torch.testing.assert_close(opponent_distance(encode_opponents(d, encoding), encoding), d, atol=1e-4, rtol=1e-5)
+    with pytest.raises(ValueError, match="opponent_encoding='inverse'.*'linear', 'log'"):
+        encode_opponents(d, "inverse")
     blind = observation_vector(scr, torch.tensor([0.25]), track_length=3602.0, lap_clock=False)
     assert blind[29] == 0.0 and blind[30] == 0.0 and torch.equal(blind[:29], obs[:29]) and blind[31] == obs[31]
 

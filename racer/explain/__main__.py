@@ -79,8 +79,7 @@ def record_lap(policy, cfg: ExplainConfig):
     from racer.transforms import make_env
 
     transforms = cfg.transforms.resolve(policy.aids)
-    transforms = replace(transforms, stage=policy.stage, preview=list(policy.preview), lap_clock=policy.lap_clock,
-                         steer_noise=0.0)  # fmt: skip
+    transforms = replace(transforms.observed_by(policy), steer_noise=0.0)
     model, _ = track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed, cfg.planner.rebuild)
     env = make_env(env_config(replace(cfg.env, timeout_us=0), attempt_race(replace(cfg.race, laps=1))), transforms,
                    track=model)  # fmt: skip

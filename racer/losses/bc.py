@@ -1,6 +1,12 @@
 """Behavioural cloning with corner weighting (seed 004, Eq. 7) and previous-steer noise.
 
-    L_BC = mean_i (1 + k |a_i^steer|) * || f(s_i) - a_i ||^2,   k = 4
+    L_BC = mean_i (1 + k |a_i^steer|) * (1 + k_t c_i) * || f(s_i) - a_i ||^2,   k = 4
+
+with the traffic factor ``1 + k_t c_i`` racer's own addition for stage 2
+(``k_t = 0``, Eq. 7 itself, by default): ``c_i = max(0, 1 - d_i / r)`` with
+``d_i`` the nearest opponent's distance (m, from the observation's 36 sectors)
+and ``r`` the ``traffic_range`` (20 m), so the rare states close to other cars
+weigh up to ``1 + k_t`` times as much as a car alone.
 
 Keys: ``"observation"`` (``batch + (obs_dim,)``) and the teacher's
 ``"action"`` (``batch + (2,)``). In training mode each batch's observations
@@ -19,7 +25,33 @@ from torch import nn
 from torchrl.objectives import LossModule
 
 from racer.keys import ACTION, OBSERVATION
+from racer.transforms.observation import SIZES, opponent_distance
 from racer.transforms.steer_noise import perturb_prev_steer
+
+TRAFFIC_RANGE = 20.0  # m, the nearest opponent's distance below which a state weighs more (traffic_weight)
+
+
+def traffic_closeness(observation: torch.Tensor, encoding: str = "linear",
+                      traffic_range: float = TRAFFIC_RANGE) -> torch.Tensor:  # fmt: skip
+    """``max(0, 1 - d / traffic_range)`` per state (shape ``batch``), ``d`` the nearest opponent's distance in m
+    read from a stage-2 observation's 36 sectors (``batch + (obs_dim,)``, sectors at 32..67 under ``encoding``:
+    :func:`racer.transforms.observation.opponent_distance`)."""
+    distance = opponent_distance(observation[..., SIZES[1] : SIZES[2]], encoding)
+    return (1.0 - distance.min(-1).values / traffic_range).clamp(min=0.0)
+
+
+def student_encoding(student: nn.Module) -> str:
+    """How the student's observation carries the opponent sectors (Table 1's ``"linear"`` unless it says)."""
+    return getattr(student, "opponent_encoding", "linear")
+
+
+def check_traffic_weight(student: nn.Module, traffic_weight: float) -> None:
+    """Refuse a traffic weight the student's observation cannot carry (no opponent sectors: stage 1)."""
+    if traffic_weight < 0:
+        raise ValueError(f"traffic_weight={traffic_weight}: the weight of states near other cars is >= 0")
+    if traffic_weight > 0 and getattr(student, "stage", 2) != 2:
+        raise ValueError(f"traffic_weight={traffic_weight}: the student reads stage {student.stage}, which has no "
+                         "opponent sectors; set transforms.stage=2 or traffic_weight=0")  # fmt: skip
 
 
 def corner_weighted_loss(
@@ -29,17 +61,23 @@ def corner_weighted_loss(
     corner_weight: float = 4.0,
     steer_noise: float = 0.0,
     mask: torch.Tensor | None = None,
+    traffic_weight: float = 0.0,
+    opponent_encoding: str = "linear",
 ) -> torch.Tensor:
-    """Eq. 7, the scalar mean_i (1 + k |a_i^steer|) * || f(s_i) - a_i ||^2.
+    """Eq. 7, the scalar mean_i (1 + k |a_i^steer|) * (1 + k_t c_i) * || f(s_i) - a_i ||^2.
 
     ``observation`` is ``batch + (obs_dim,)``, ``target`` (a) ``batch + (2,)``; ``steer_noise`` > 0
-    perturbs the observations' previous steer first (callers pass 0 outside training). ``mask``
+    perturbs the observations' previous steer first (callers pass 0 outside training).
+    ``traffic_weight`` (k_t) > 0 reads c_i (:func:`traffic_closeness`) from a stage-2 observation whose sectors
+    are under ``opponent_encoding``. ``mask``
     (boolean, ``batch``) restricts the mean to the states it marks: the others contribute nothing, and
     with none marked the loss is 0 (still part of the graph).
     """
     if steer_noise > 0:
         observation = perturb_prev_steer(observation, steer_noise)
     weight = 1.0 + corner_weight * target[..., 0].abs()
+    if traffic_weight > 0:
+        weight = weight * (1.0 + traffic_weight * traffic_closeness(observation, opponent_encoding))
     per_state = weight * (student(observation) - target).pow(2).sum(-1)
     if mask is None:
         return per_state.mean()
@@ -53,17 +91,22 @@ class BCLoss(LossModule):
         student: a module ``observation -> action`` (``racer.models.Student``).
         corner_weight: k of Eq. 7 (4).
         steer_noise: sigma of the previous-steer noise (0.15; 0 disables).
+        traffic_weight: k_t, the extra weight of states near other cars (0; stage-2 students only).
     """
 
-    def __init__(self, student: nn.Module, corner_weight: float = 4.0, steer_noise: float = 0.15) -> None:
+    def __init__(self, student: nn.Module, corner_weight: float = 4.0, steer_noise: float = 0.15,
+                 traffic_weight: float = 0.0) -> None:  # fmt: skip
         super().__init__()
+        check_traffic_weight(student, traffic_weight)
         self.student = student
         self.corner_weight = corner_weight
         self.steer_noise = steer_noise
+        self.traffic_weight = traffic_weight
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         noise = self.steer_noise if self.training else 0.0
         loss = corner_weighted_loss(
-            self.student, tensordict.get(OBSERVATION), tensordict.get(ACTION), self.corner_weight, noise
+            self.student, tensordict.get(OBSERVATION), tensordict.get(ACTION), self.corner_weight, noise, None,
+            self.traffic_weight, student_encoding(self.student),
         )
         return TensorDict({"loss_bc": loss}, batch_size=[])

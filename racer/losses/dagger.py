@@ -28,7 +28,7 @@ from torchrl.envs.utils import set_exploration_type
 from torchrl.objectives import LossModule
 
 from racer.keys import ACTION, LEARNER_ACTION, OBSERVATION
-from racer.losses.bc import corner_weighted_loss
+from racer.losses.bc import check_traffic_weight, corner_weighted_loss, student_encoding
 
 CRITERIA = ("brake", "all")
 
@@ -85,6 +85,8 @@ class DAggerLoss(LossModule):
             training mode (0.15; 0 disables), as :class:`racer.losses.BCLoss`.
         critical_alpha: None (every state counts) or DA-RB's alpha in [0, 1).
         criterion: DA-RB's H, ``"brake"`` or ``"all"`` (see :func:`selection_criterion`).
+        traffic_weight: k_t, the extra weight of states near other cars (0; stage-2 students only;
+            :func:`racer.losses.bc.corner_weighted_loss`).
 
     Keys in (names settable with :meth:`set_keys`):
         ``"observation"`` (``batch + (obs_dim,)``, the policy's normalised vector);
@@ -121,8 +123,10 @@ class DAggerLoss(LossModule):
         steer_noise: float = 0.15,
         critical_alpha: float | None = None,
         criterion: str = "brake",
+        traffic_weight: float = 0.0,
     ) -> None:
         super().__init__()
+        check_traffic_weight(student, traffic_weight)
         if critical_alpha is not None:
             _check_alpha(critical_alpha)
             _check_criterion(criterion)
@@ -132,6 +136,7 @@ class DAggerLoss(LossModule):
         self.steer_noise = steer_noise
         self.critical_alpha = critical_alpha
         self.criterion = criterion
+        self.traffic_weight = traffic_weight
 
     def relabel(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Write the expert's action for every state of ``tensordict`` under the label key (in place); returns it.
@@ -169,5 +174,7 @@ class DAggerLoss(LossModule):
             mask = critical_states(learner, target, self.critical_alpha, self.criterion)
             out["critical_fraction"] = mask.float().mean()
         noise = self.steer_noise if self.training else 0.0
-        out["loss_dagger"] = corner_weighted_loss(self.student, obs, target, self.corner_weight, noise, mask)
+        out["loss_dagger"] = corner_weighted_loss(
+            self.student, obs, target, self.corner_weight, noise, mask, self.traffic_weight, student_encoding(self.student)
+        )
         return TensorDict(out, batch_size=[])

@@ -4,12 +4,15 @@
     (108,674 parameters for a 32-dim input).
 
 A checkpoint is a ``torch.save`` of ``{"format": "racer.student/1", "obs_dim": int,
-"hidden": [int, ...], "state_dict": {...}, "aids": {...} | None, "preview": [m, ...], "lap_clock": bool}``,
+"hidden": [int, ...], "state_dict": {...}, "aids": {...} | None, "preview": [m, ...], "lap_clock": bool,
+"opponent_encoding": str}``,
 loaded with ``weights_only=True``. ``aids`` holds the driving aids' settings the student
 was trained through (an ``AidsConfig`` as a dict), ``preview`` the track
 preview's distances of its observation (``transforms.preview``; empty: Table 1
-alone) and ``lap_clock`` whether it reads Table 1's indices 29 and 30
-(``transforms.lap_clock``): evaluation and residual training drive it through the same ones. It is written atomically (fsynced,
+alone), ``lap_clock`` whether it reads Table 1's indices 29 and 30
+(``transforms.lap_clock``) and ``opponent_encoding`` how its stage-2 observation
+carries the opponent sectors (``transforms.opponent_encoding``; a checkpoint
+without it reads ``"linear"``, Table 1's): evaluation and residual training drive it through the same ones. It is written atomically (fsynced,
 renamed into place); in a folder written by :func:`racer.atomic.atomic_dir`
 (a cached base) its manifest entry is checked on loading. A damaged or
 foreign file raises ValueError naming it.
@@ -29,7 +32,7 @@ from racer.atomic import atomic_path, read_manifest, verify_dir
 from racer.keys import ACTION, OBSERVATION
 from racer.models.expand import OPPONENT_COLUMNS, WidenedLinear, widen_inputs
 from racer.transforms.aids import AidsConfig
-from racer.transforms.observation import SIZES
+from racer.transforms.observation import SIZES, check_opponent_encoding
 
 FORMAT = "racer.student/1"
 HIDDEN = (256, 256, 128)
@@ -49,12 +52,14 @@ class Student(nn.Module):
     """Observation (``batch + (obs_dim,)``) to action (``batch + (2,)``, in [-1, 1] through tanh)."""
 
     def __init__(self, obs_dim: int = 32, hidden: tuple[int, ...] = HIDDEN, aids: dict | None = None,
-                 preview: tuple[float, ...] = (), lap_clock: bool = True) -> None:  # fmt: skip
+                 preview: tuple[float, ...] = (), lap_clock: bool = True,
+                 opponent_encoding: str = "linear") -> None:  # fmt: skip
         super().__init__()
         self.obs_dim, self.hidden = obs_dim, tuple(hidden)
         self.aids = aids  # the AidsConfig (as a dict) of the data it learnt from
         self.preview = tuple(float(d) for d in preview)  # m, the track preview's distances in its observation
         self.lap_clock = bool(lap_clock)  # whether its observation's indices 29 and 30 are live
+        self.opponent_encoding = check_opponent_encoding(opponent_encoding)  # how stage 2 carries the sectors
         if obs_dim - len(self.preview) not in SIZES.values():
             raise ValueError(f"a student of {obs_dim} inputs with a {len(self.preview)}-value preview reads no stage "
                              f"of Table 1 ({SIZES})")  # fmt: skip
@@ -68,14 +73,16 @@ class Student(nn.Module):
         """The stage of Table 1 its observation is (1: 32 values, 2: 68), before any preview."""
         return next(stage for stage, size in SIZES.items() if size == self.obs_dim - len(self.preview))
 
-    def to_stage2(self) -> Student:
-        """A copy that reads stage 2's observation (the opponent sectors inserted at index 32, zero weights:
-        :mod:`racer.models.expand`); on an empty track it acts exactly as this stage-1 student does."""
+    def to_stage2(self, opponent_encoding: str = "linear") -> Student:
+        """A copy that reads stage 2's observation (the opponent sectors inserted at index 32 under
+        ``opponent_encoding``, zero weights: :mod:`racer.models.expand`); on an empty track it acts exactly as this
+        stage-1 student does."""
         if self.stage != 1:
             raise ValueError(f"this student reads stage {self.stage} already; only a stage-1 student is widened")
         out = copy.deepcopy(self)
         widen_inputs(out.net)
         out.obs_dim += OPPONENT_COLUMNS
+        out.opponent_encoding = check_opponent_encoding(opponent_encoding)
         return out
 
     def _plain_state_dict(self) -> dict:
@@ -92,6 +99,7 @@ class Student(nn.Module):
         payload = {
             "format": FORMAT, "obs_dim": self.obs_dim, "hidden": list(self.hidden), "state_dict": self._plain_state_dict(),
             "aids": self.aids, "preview": list(self.preview), "lap_clock": self.lap_clock,
+            "opponent_encoding": self.opponent_encoding,
         }  # fmt: skip
         with atomic_path(Path(path)) as tmp:
             torch.save(payload, tmp)
@@ -129,7 +137,7 @@ class Student(nn.Module):
             raise ValueError(f"{path} is not a racer student checkpoint (expected format {FORMAT!r})")
         try:
             model = cls(payload["obs_dim"], tuple(payload["hidden"]), payload.get("aids"), tuple(payload.get("preview", ())),
-                        payload.get("lap_clock", True))  # fmt: skip
+                        payload.get("lap_clock", True), payload.get("opponent_encoding", "linear"))  # fmt: skip
             model.load_state_dict(payload["state_dict"])
         except (KeyError, TypeError, ValueError, RuntimeError) as e:
             raise ValueError(f"{damaged} (its contents do not fit the format {FORMAT!r}: {type(e).__name__})") from e
@@ -139,8 +147,8 @@ class Student(nn.Module):
 class StudentPolicy:
     """A :class:`Student` as a policy: reads ``"observation"``, writes ``"action"``, no gradients.
 
-    ``aids`` are the driving aids it was trained through; ``stage``, ``preview`` (m; empty: none) and
-    ``lap_clock`` its observation's settings (:class:`racer.transforms.TransformsConfig`).
+    ``aids`` are the driving aids it was trained through; ``stage``, ``preview`` (m; empty: none),
+    ``lap_clock`` and ``opponent_encoding`` its observation's settings (:class:`racer.transforms.TransformsConfig`).
     """
 
     def __init__(self, model: Student) -> None:
@@ -148,6 +156,7 @@ class StudentPolicy:
         self.aids = AidsConfig.from_dict(model.aids)
         self.preview = list(model.preview)
         self.lap_clock = model.lap_clock
+        self.opponent_encoding = model.opponent_encoding
         self.stage = model.stage
 
     @torch.no_grad()

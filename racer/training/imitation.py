@@ -23,7 +23,8 @@ BCLoss's value. DA-RB's selection stays here (which states join the
 aggregate), so the loss itself weighs every aggregated state.
 Each stage's student is the best validation loss of its fit; the run keeps the
 stage whose closed-loop laps were fastest (summed over the tracks; without a
-lap on each, the one that drove furthest). Writes ``student.pt`` (the kept stage's student; the base for
+lap on each, the one that drove furthest; with opponents, the least damaged of
+those that lapped every track, then the fastest). Writes ``student.pt`` (the kept stage's student; the base for
 residual_sac), ``distill.csv`` (one row per stage, ``kept`` = 1 on the kept
 one), ``dataset/`` (the aggregate, memmap) and, after every stage, ``stage/``
 (the student, the best so far, the aggregate, the rows and the random states,
@@ -70,9 +71,11 @@ class ImitationTrainer:
             raise ValueError(f"loss={s.loss.name!r}: the imitation trainer runs {MODES}")
         self.run_dir = Path(run_dir)
         t = s.transforms
-        self.student = Student(t.observation_size, aids=t.aids.to_dict(), preview=t.preview, lap_clock=t.lap_clock)
+        self.student = Student(t.observation_size, aids=t.aids.to_dict(), preview=t.preview, lap_clock=t.lap_clock,
+                               opponent_encoding=t.opponent_encoding)  # fmt: skip
         races = s.races or (s.env.race,)
         self.courses = [self._course(race, s.env.port + i) for i, race in enumerate(races)]
+        self.traffic = any(race.opponents for race in races)  # stages are then kept by damage first (_better)
         self.rows: list[dict] = []  # one per stage, as in distill.csv
         self.best_row: int | None = None  # the stage whose student is kept
         self.best_state: dict | None = None
@@ -94,7 +97,8 @@ class ImitationTrainer:
             expert = Teacher(params)
         env = make_env(replace(s.env, race=race, port=port), s.transforms, track=model)
         env.transform.eval()  # stored observations carry no noise; the loss perturbs each batch
-        loss = DAggerLoss(self.student, expert, corner_weight=s.loss.corner_weight, steer_noise=s.transforms.steer_noise)
+        loss = DAggerLoss(self.student, expert, corner_weight=s.loss.corner_weight, steer_noise=s.transforms.steer_noise,
+                          traffic_weight=s.loss.traffic_weight)  # fmt: skip
         return Course(race.track, env, loss)
 
     @property
@@ -175,19 +179,20 @@ class ImitationTrainer:
     def record(self, stage: str, data_size: int, val_loss: float) -> None:
         """Drive the stage's closed-loop laps, keep the student if it is the best stage so far (:func:`_better`)
         and write ``distill.csv``: ``lap_time`` (s, the sum of the courses' laps when every course lapped, else
-        empty) and ``distance`` (m, summed), and with several courses ``lap_time/TRACK`` and ``distance/TRACK``
+        empty), ``distance`` (m, summed) and ``damage`` (points, summed), and with several courses ``lap_time/TRACK`` and ``distance/TRACK``
         for each."""
         attempts = self.closed_loop_laps()
         laps = [a.first_lap for a in attempts]
         row = {"stage": stage, "transitions": data_size, "val_loss": val_loss,
                "lap_time": round(sum(laps), 3) if all(laps) else "",
-               "distance": round(sum(a.distance for a in attempts), 1)}  # fmt: skip
+               "distance": round(sum(a.distance for a in attempts), 1),
+               "damage": round(sum(a.damage for a in attempts))}  # fmt: skip
         if len(self.courses) > 1:
             for course, lap, attempt in zip(self.courses, laps, attempts):
                 row[f"lap_time/{course.track}"] = lap if lap else ""
                 row[f"distance/{course.track}"] = round(attempt.distance, 1)
         row["kept"] = 0
-        if self.best_row is None or _better(row, self.rows[self.best_row]):
+        if self.best_row is None or _better(row, self.rows[self.best_row], self.traffic):
             self.best_row = len(self.rows)
             self.best_state = {k: t.clone() for k, t in self.student.state_dict().items()}
         self.rows.append(row)
@@ -269,10 +274,13 @@ class Course:
     loss: DAggerLoss
 
 
-def _better(row: dict, best: dict) -> bool:
+def _better(row: dict, best: dict, traffic: bool = False) -> bool:
     """A faster lap (summed over the courses) wins; laps on every course beat a missing one; without, the
-    longer drive wins."""
+    longer drive wins. In ``traffic`` (opponents on a course) less damage wins among laps on every course, and
+    a faster lap between equal damage."""
     if row["lap_time"] != "" and best["lap_time"] != "":
+        if traffic and row.get("damage", 0) != best.get("damage", 0):
+            return row.get("damage", 0) < best.get("damage", 0)
         return row["lap_time"] < best["lap_time"]
     if row["lap_time"] != "" or best["lap_time"] != "":
         return row["lap_time"] != ""

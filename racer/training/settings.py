@@ -135,6 +135,8 @@ class ImitationConfig:
         epochs, batch_size, lr, val_fraction, patience: the regression (early
             stopping on the validation share).
         corner_weight: k of Eq. 7.
+        traffic_weight: k_t, the extra weight of states near other cars (stage 2; 0 = Eq. 7 alone:
+            :func:`racer.losses.bc.corner_weighted_loss`).
     """
 
     name: str = "bc"
@@ -150,6 +152,7 @@ class ImitationConfig:
     val_fraction: float = 0.2
     patience: int = 10
     corner_weight: float = 4.0
+    traffic_weight: float = 0.0
 
 
 @dataclass
@@ -383,7 +386,8 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         if transforms.preview and list(transforms.preview) != preview:
             raise ValueError(f"transforms.preview={list(transforms.preview)}: the base {base} reads the preview "
                              f"{preview}; leave transforms.preview unset")  # fmt: skip
-        transforms = replace(transforms, preview=preview, lap_clock=student.lap_clock)
+        encoding = student.opponent_encoding if student.stage == 2 else transforms.opponent_encoding
+        transforms = replace(transforms, preview=preview, lap_clock=student.lap_clock, opponent_encoding=encoding)
     races = tuple(replace(cfg.race, track=t) for t in cfg.tracks) or (cfg.race,)
     return RunSettings(
         env=env, transforms=transforms.resolve(aids), model=cfg.model, loss=loss, collector=cfg.collector,

@@ -14,7 +14,12 @@ Stage 1 (32 values, index by index):
     31     previous steering command: the steer the env reports as ``"sent"``
            by the step that led here (0 after a reset)
 
-Stage 2 appends the 36 opponent sectors / 200 (68 values). With
+Stage 2 appends the 36 opponent sectors (68 values): each sector's distance d
+(m, 200 with nobody in range) as Table 1 gives it, d / 200
+(``opponent_encoding="linear"``), or as ``1 - ln(1 + d) / ln(201)``
+(``"log"``, racer's own: 0 with nobody in range, 1 touching), which spreads
+the near field where traffic is decided (5 m and 6 m differ by 0.03 instead
+of 0.005). With
 ``lap_clock=False`` indices 29 and 30 read 0: a student of several tracks then
 cannot tell them apart by where and when it is on the lap, and must read the
 track from its sensors (and the track preview). The vector is a function of
@@ -25,6 +30,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
@@ -35,6 +41,43 @@ from racer.keys import OBSERVATION, SCR, SENT, TRACK_LENGTH
 PREV_STEER_INDEX = 31
 SIZES = {1: 32, 2: 68}
 BEAMS = slice(0, 19)  # the 19 range finders' indices
+OPPONENT_SCALE = 200.0  # m, the opponents sensor's range ("nobody there")
+OPPONENT_ENCODINGS = ("linear", "log")  # how a stage-2 observation carries the sectors' distances
+_LOG_RANGE = math.log1p(OPPONENT_SCALE)
+_SENT_STEER = slice(2, 3)  # steer in the env's "sent" command (accel, brake, steer, clutch, gear)
+
+#: Indices 0-28 of Table 1 in order: (SCR field, divisor, clip after dividing or None).
+SCALED_FIELDS = (
+    ("track", 200.0, (0.0, 1.0)),
+    ("speedX", 300.0, None),
+    ("speedY", 300.0, None),
+    ("angle", math.pi, None),
+    ("trackPos", 1.0, (-1.0, 1.0)),
+    ("rpm", 1e4, (0.0, 1.0)),
+    ("gear", 7.0, None),
+    ("wheelSpinVel", 100.0, None),
+)
+LAP_TIME_SCALE = 120.0  # s, index 30's divisor
+
+
+def check_opponent_encoding(encoding: str) -> str:
+    if encoding not in OPPONENT_ENCODINGS:
+        raise ValueError(f"opponent_encoding={encoding!r}: choose one of {OPPONENT_ENCODINGS}")
+    return encoding
+
+
+def encode_opponents(distance: torch.Tensor, encoding: str = "linear") -> torch.Tensor:
+    """The observation's values of the sectors' distances (m) under ``encoding`` (module docstring)."""
+    if check_opponent_encoding(encoding) == "linear":
+        return distance / OPPONENT_SCALE
+    return (1.0 - torch.log1p(distance.clamp(0.0, OPPONENT_SCALE)) / _LOG_RANGE).clamp(0.0, 1.0)
+
+
+def opponent_distance(values: torch.Tensor, encoding: str = "linear") -> torch.Tensor:
+    """The sectors' distances (m) from their observation values: the inverse of :func:`encode_opponents`."""
+    if check_opponent_encoding(encoding) == "linear":
+        return values * OPPONENT_SCALE
+    return torch.expm1((1.0 - values) * _LOG_RANGE)
 
 
 def observation_names(stage: int = 1, preview=()) -> list[str]:
@@ -47,30 +90,50 @@ def observation_names(stage: int = 1, preview=()) -> list[str]:
     if stage == 2:
         names += [f"opponents[{i}]" for i in range(36)]
     return names + [f"preview[{d:g} m]" for d in preview]
-_SENT_STEER = slice(2, 3)  # steer in the env's "sent" command (accel, brake, steer, clutch, gear)
+
+
+def observation_bounds(stage: int = 1, preview=()) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` of every value of the observation (float32 arrays, the order of
+    :func:`observation_names`), from the SCR fields' ranges (``protocol.SENSORS``) through the same divisors and
+    clips as :func:`observation_vector`; infinite where the field has no bound. Index 29 is in [0, 1] (a place
+    on the lap), the previous steer in [-1, 1], the opponent sectors in [0, 1] under either encoding, a preview's
+    scaled curvatures unbounded."""
+    from racer.envs.torcs.protocol import SENSORS
+
+    low, high = [], []
+    for name, divisor, clip in SCALED_FIELDS:
+        field = SENSORS[name]
+        lo, hi = field.low / divisor, field.high / divisor
+        if clip is not None:
+            lo, hi = min(max(lo, clip[0]), clip[1]), max(min(hi, clip[1]), clip[0])
+        low += [lo] * field.count
+        high += [hi] * field.count
+    curlap = SENSORS["curLapTime"]
+    low += [0.0, curlap.low / LAP_TIME_SCALE, -1.0]
+    high += [1.0, curlap.high / LAP_TIME_SCALE, 1.0]
+    if stage == 2:
+        low += [0.0] * SENSORS["opponents"].count
+        high += [1.0] * SENSORS["opponents"].count
+    low += [-math.inf] * len(preview)
+    high += [math.inf] * len(preview)
+    return np.asarray(low, dtype=np.float32), np.asarray(high, dtype=np.float32)
 
 
 def observation_vector(scr: TensorDictBase, prev_steer: torch.Tensor, track_length, stage: int = 1,
-                       lap_clock: bool = True) -> torch.Tensor:  # fmt: skip
+                       lap_clock: bool = True, opponent_encoding: str = "linear") -> torch.Tensor:  # fmt: skip
     """Table 1's vector, shape ``batch + (32,)`` (stage 1) or ``batch + (68,)`` (stage 2), float32.
 
     ``scr`` holds the raw fields (each ``batch + (n,)``); ``prev_steer`` is ``batch + (1,)``;
-    ``track_length`` (m) a float or a ``batch + (1,)`` tensor; ``lap_clock=False`` zeroes indices 29 and 30.
+    ``track_length`` (m) a float or a ``batch + (1,)`` tensor; ``lap_clock=False`` zeroes indices 29 and 30;
+    ``opponent_encoding`` is how stage 2 carries the sectors (:func:`encode_opponents`).
     """
-    parts = [
-        (scr.get("track") / 200.0).clamp(0.0, 1.0),
-        scr.get("speedX") / 300.0,
-        scr.get("speedY") / 300.0,
-        scr.get("angle") / math.pi,
-        scr.get("trackPos").clamp(-1.0, 1.0),
-        (scr.get("rpm") / 1e4).clamp(0.0, 1.0),
-        scr.get("gear") / 7.0,
-        scr.get("wheelSpinVel") / 100.0,
-        *_lap_clock(scr, track_length, lap_clock),
-        prev_steer.to(torch.float32),
-    ]
+    parts = []
+    for name, divisor, clip in SCALED_FIELDS:
+        value = scr.get(name) / divisor
+        parts.append(value.clamp(*clip) if clip is not None else value)
+    parts += [*_lap_clock(scr, track_length, lap_clock), prev_steer.to(torch.float32)]
     if stage == 2:
-        parts.append(scr.get("opponents") / 200.0)
+        parts.append(encode_opponents(scr.get("opponents"), opponent_encoding))
     return torch.cat(parts, dim=-1).to(torch.float32)
 
 
@@ -79,7 +142,7 @@ def _lap_clock(scr: TensorDictBase, track_length, on: bool) -> tuple[torch.Tenso
     s, t = scr.get("distFromStart"), scr.get("curLapTime")
     if not on:
         return torch.zeros_like(s), torch.zeros_like(t)
-    return s / track_length, t / 120.0
+    return s / track_length, t / LAP_TIME_SCALE
 
 
 class ObservationVector(Transform):
@@ -91,18 +154,20 @@ class ObservationVector(Transform):
     Args:
         stage: 1 (32 values) or 2 (68, with opponents).
         lap_clock: False writes 0 at indices 29 and 30 (where and when on the lap).
+        opponent_encoding: ``"linear"`` (Table 1) or ``"log"``, how stage 2 carries the sectors.
     """
 
-    def __init__(self, stage: int = 1, lap_clock: bool = True) -> None:
+    def __init__(self, stage: int = 1, lap_clock: bool = True, opponent_encoding: str = "linear") -> None:
         if stage not in SIZES:
             raise ValueError(f"stage={stage}: Table 1 defines stage 1 (32 values) and stage 2 (68)")
         super().__init__(in_keys=[SCR, SENT, TRACK_LENGTH], out_keys=[OBSERVATION])
         self.stage, self.lap_clock = stage, lap_clock
+        self.opponent_encoding = check_opponent_encoding(opponent_encoding)
 
     def _write(self, out: TensorDictBase) -> TensorDictBase:
         steer = out.get(SENT)[..., _SENT_STEER]
         return out.set(OBSERVATION, observation_vector(out.get(SCR), steer, out.get(TRACK_LENGTH), self.stage,
-                                                       self.lap_clock))  # fmt: skip
+                                                       self.lap_clock, self.opponent_encoding))  # fmt: skip
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         return self._write(tensordict_reset)

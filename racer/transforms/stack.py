@@ -17,14 +17,14 @@ its stack here from the same :class:`AidsConfig`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from torchrl.envs.transforms import Compose, RewardClipping, RewardScaling, TransformedEnv, VecNormV2
 
 from racer.transforms.aids import AidsConfig, DrivingAids
 from racer.transforms.episode_stats import EpisodeStats
-from racer.transforms.observation import OBSERVATION, SIZES, ObservationVector
+from racer.transforms.observation import OBSERVATION, SIZES, ObservationVector, check_opponent_encoding
 from racer.transforms.preview import TrackPreview, check_preview
 from racer.transforms.steer_noise import PrevSteerNoise
 from racer.transforms.steer_task import ConstantSpeed, StartNoise
@@ -39,6 +39,8 @@ class TransformsConfig:
         stage: observation stage, 1 (32 values) or 2 (68).
         lap_clock: Table 1's indices 29 and 30 (distFromStart / length, curLapTime / 120); False writes 0
             there (a student of several tracks then reads the track from its sensors, not its place on the lap).
+        opponent_encoding: how stage 2 carries the opponent sectors, ``"linear"`` (Table 1: d / 200) or
+            ``"log"`` (1 - ln(1 + d) / ln(201): :func:`racer.transforms.observation.encode_opponents`).
         preview: m ahead of the car at which :class:`racer.transforms.preview.TrackPreview` appends the track
             model's curvature to the observation, one value each; empty (the default): Table 1's values alone.
         steer_noise: sigma of the previous-steer noise in training mode; 0 disables.
@@ -57,6 +59,7 @@ class TransformsConfig:
     aids: AidsConfig = field(default_factory=AidsConfig)
     stage: int = 1
     lap_clock: bool = True
+    opponent_encoding: str = "linear"
     preview: list[float] = field(default_factory=list)
     steer_noise: float = 0.15
     vecnorm: bool = False
@@ -73,6 +76,16 @@ class TransformsConfig:
         if self.reward_scale <= 0:
             raise ValueError(f"reward_scale={self.reward_scale} must be positive")
         self.preview = list(check_preview(self.preview))
+        check_opponent_encoding(self.opponent_encoding)
+
+    def observed_by(self, policy) -> TransformsConfig:
+        """These settings with the observation ``policy`` learnt from: its ``stage``, ``preview``, ``lap_clock`` and
+        ``opponent_encoding`` (a student, a run's policy; attributes it lacks keep their value here)."""
+        return replace(
+            self, stage=getattr(policy, "stage", None) or self.stage, preview=list(getattr(policy, "preview", self.preview)),
+            lap_clock=getattr(policy, "lap_clock", self.lap_clock),
+            opponent_encoding=getattr(policy, "opponent_encoding", self.opponent_encoding),
+        )  # fmt: skip
 
     @property
     def observation_size(self) -> int:
@@ -93,7 +106,7 @@ def build_transforms(cfg: TransformsConfig | None = None, track=None) -> Compose
     parts.append(DrivingAids(cfg.aids))
     if cfg.constant_speed is not None:
         parts.append(ConstantSpeed(cfg.constant_speed))
-    parts.append(ObservationVector(cfg.stage, cfg.lap_clock))
+    parts.append(ObservationVector(cfg.stage, cfg.lap_clock, cfg.opponent_encoding))
     if cfg.preview:
         if track is None:
             raise ValueError(f"transforms.preview={cfg.preview} needs the track's model: build the env with make_env "
