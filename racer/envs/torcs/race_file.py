@@ -82,7 +82,8 @@ class RaceConfig:
     races: int = 200
 
     def __post_init__(self) -> None:
-        self.opponents = tuple(self.opponents)  # a list from a config file, too
+        # a list from a config file, too, and dicts of Opponent's fields (a Gymnasium env's keyword arguments)
+        self.opponents = tuple(Opponent(**o) if isinstance(o, dict) else o for o in self.opponents)
         self.grid = tuple(self.grid)
 
     @property
