@@ -161,7 +161,7 @@ class OffPolicyTrainer:
             bar.close()
             self.logger.close()
             self.env.close()
-        return dict(c)
+        return {**c, "best_eval_lap": self.best_lap}
 
     def record_evaluation(self, lap: float | None) -> None:
         """Log an evaluation; a lap faster than every earlier one saves the actor as ``best_policy.pt``."""
