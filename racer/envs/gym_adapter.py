@@ -28,6 +28,33 @@ from racer.keys import END_REASON, LAP_TIME, SCR, STALE_TICKS
 ENV_ID = "racer/Torcs-v0"
 
 
+class EpisodeInfo:
+    """A Gymnasium env's ``info`` for the steps of one episode: the step's ``end_reason`` (name), ``lap_time`` (s of
+    a lap completed at the step, else 0) and ``stale_ticks``, and the episode's ``laps``, ``best_lap_time`` (s, 0
+    before a lap) and ``episode_stale_ticks`` so far. Reads the env's step output (its ``"next"``)."""
+
+    def __init__(self) -> None:
+        self.laps, self.best_lap, self.stale = 0, 0.0, 0
+
+    def add(self, td) -> None:
+        """Count one step's lap and stale ticks."""
+        lap = float(td[LAP_TIME])
+        if lap > 0:
+            self.laps += 1
+            self.best_lap = lap if self.best_lap == 0 else min(lap, self.best_lap)
+        self.stale += int(td[STALE_TICKS])
+
+    def info(self, td) -> dict:
+        return {
+            END_REASON: EndReason(int(td[END_REASON])).name,
+            LAP_TIME: float(td[LAP_TIME]),
+            STALE_TICKS: int(td[STALE_TICKS]),
+            "laps": self.laps,
+            "best_lap_time": self.best_lap,
+            "episode_stale_ticks": self.stale,
+        }
+
+
 class TorcsGymEnv(gym.Env):
     """Gymnasium environment over real TORCS; keyword arguments as for :class:`TorcsEnv`."""
 
@@ -50,18 +77,14 @@ class TorcsGymEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         td = self.env.reset()
-        self._laps, self._best_lap, self._stale = 0, 0.0, 0
-        return self._obs(td), self._info(td)
+        self.episode = EpisodeInfo()
+        return self._obs(td), self.episode.info(td)
 
     def step(self, action):
         command = {k: torch.as_tensor(np.asarray(v, dtype=np.float32).reshape(1)) for k, v in action.items() if k != "gear"}
         command["gear"] = torch.tensor([int(action.get("gear", 1))])
         td = self.env.step(TensorDict(command=TensorDict(command, batch_size=[]), batch_size=[]))["next"]
-        lap = float(td[LAP_TIME])
-        if lap > 0:
-            self._laps += 1
-            self._best_lap = lap if self._best_lap == 0 else min(lap, self._best_lap)
-        self._stale += int(td[STALE_TICKS])
+        self.episode.add(td)
         return (
             self._obs(td),
             float(td["reward"]),
@@ -77,19 +100,10 @@ class TorcsGymEnv(gym.Env):
     def _obs(td) -> dict[str, np.ndarray]:
         return {name: td[SCR, name].numpy() for name in protocol.SENSOR_FIELDS}
 
-    def _info(self, td) -> dict:
-        return {
-            END_REASON: EndReason(int(td[END_REASON])).name,
-            LAP_TIME: float(td[LAP_TIME]),
-            STALE_TICKS: int(td[STALE_TICKS]),
-            "laps": self._laps,
-            "best_lap_time": self._best_lap,
-            "episode_stale_ticks": self._stale,
-        }
-
     def _final_info(self, td) -> dict:
-        """``_info`` plus, at an episode's end, ``ignored_datagrams``: what the robot ignored from strangers."""
-        info = self._info(td)
+        """The step's :class:`EpisodeInfo` plus, at an episode's end, ``ignored_datagrams``: what the robot ignored
+        from strangers."""
+        info = self.episode.info(td)
         if bool(td["done"]):
             info["ignored_datagrams"] = self.env.ignored_datagrams
         return info

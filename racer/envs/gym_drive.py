@@ -12,9 +12,10 @@ transform stack as every racer path, for Stable-Baselines3, CleanRL and other Gy
   (``(1,)``, the steer alone, under ``constant_speed``);
 - reward, ``terminated`` and ``truncated``: racer's (``reward="time_trial"`` or ``"race"``, the
   :class:`racer.envs.termination.TerminationConfig` predicates);
-- ``info``: ``end_reason`` (the predicate's name, ``"NONE"`` mid-episode), ``stale_ticks`` (ticks TORCS
-  simulated on a stale command at this step), ``lap_time`` (s of a lap completed at this step, else 0),
-  ``laps``, ``best_lap_time`` (s, 0 before a lap) and ``episode_stale_ticks`` of the episode so far.
+- ``info``: :class:`racer.envs.gym_adapter.EpisodeInfo`'s: ``end_reason`` (the predicate's name, ``"NONE"``
+  mid-episode), ``stale_ticks`` (ticks TORCS simulated on a stale command at this step), ``lap_time`` (s of a
+  lap completed at this step, else 0), ``laps``, ``best_lap_time`` (s, 0 before a lap) and
+  ``episode_stale_ticks`` of the episode so far.
 
 Keyword arguments: ``race`` (a :class:`racer.envs.RaceConfig` or a dict of its fields), ``transforms`` (a
 :class:`racer.transforms.TransformsConfig` or a dict, ``aids`` a dict of :class:`AidsConfig` fields),
@@ -34,11 +35,12 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
+from racer.envs.gym_adapter import EpisodeInfo
 from racer.envs.step import advance
-from racer.envs.termination import EndReason, TerminationConfig
+from racer.envs.termination import TerminationConfig
 from racer.envs.torcs.race_file import RaceConfig
 from racer.envs.torcs_lane import TorcsEnvConfig
-from racer.keys import ACTION, END_REASON, LAP_TIME, NEXT, OBSERVATION, STALE_TICKS
+from racer.keys import ACTION, NEXT, OBSERVATION
 
 DRIVE_ID = "racer/TorcsDrive-v0"
 
@@ -83,8 +85,8 @@ class TorcsDriveEnv(gym.Env):
             self.env.set_seed(seed)
             torch.manual_seed(seed)
         self._td = self.env.reset()
-        self._laps, self._best_lap, self._stale = 0, 0.0, 0
-        return self._obs(self._td), self._info(self._td)
+        self.episode = EpisodeInfo()
+        return self._obs(self._td), self.episode.info(self._td)
 
     def step(self, action):
         if self._td is None:
@@ -98,13 +100,9 @@ class TorcsDriveEnv(gym.Env):
                              "inputs and learning rate")  # fmt: skip
         td = self.env.step(self._td.set(ACTION, torch.from_numpy(act.clip(-1.0, 1.0))))
         out = td[NEXT]
-        lap = float(out[LAP_TIME])
-        if lap > 0:
-            self._laps += 1
-            self._best_lap = lap if self._best_lap == 0 else min(lap, self._best_lap)
-        self._stale += int(out[STALE_TICKS])
+        self.episode.add(out)
         terminated, truncated = bool(out["terminated"]), bool(out["truncated"])
-        info = self._info(out)
+        info = self.episode.info(out)
         self._td = None if (terminated or truncated) else advance(td)
         return self._obs(out), float(out["reward"]), terminated, truncated, info
 
@@ -114,16 +112,6 @@ class TorcsDriveEnv(gym.Env):
     @staticmethod
     def _obs(td) -> np.ndarray:
         return td[OBSERVATION].numpy().astype(np.float32, copy=True)
-
-    def _info(self, td) -> dict:
-        return {
-            END_REASON: EndReason(int(td[END_REASON])).name,
-            LAP_TIME: float(td[LAP_TIME]),
-            STALE_TICKS: int(td[STALE_TICKS]),
-            "laps": self._laps,
-            "best_lap_time": self._best_lap,
-            "episode_stale_ticks": self._stale,
-        }
 
 
 def make_drive_vec(num_envs: int, port: int = 3001, **kwargs) -> gym.vector.AsyncVectorEnv:
