@@ -247,3 +247,15 @@ def test_dagger_from_the_planner_on_two_tracks_with_a_track_preview(tmp_path, po
     assert load_train_config(residual / "config.yaml").transforms.preview == []  # taken from the base, not given
     settings = resolve(load_train_config(residual / "config.yaml")).transforms
     assert settings.observation_size == 35 and not settings.lap_clock  # the base's observation
+
+
+def test_the_traffic_distillation_preset_smoke(tmp_path, port):
+    """+exp=dagger_traffic: the planner's labels among five robots reach a stage-2 student with the log-scaled
+    opponent sectors and the preset's preview; distill.csv reports each stage's damage."""
+    run = tmp_path / "traffic"
+    train(run, port, "+exp=dagger_traffic", "practice=1", f"track_cache={tmp_path / 'tracks'}", "loss.demo_steps=600",
+          "loss.epochs=2", "loss.iterations=1", "loss.steps_per_iter=300", "eval_max_ticks=300", timeout=400)  # fmt: skip
+    stages = rows(run / "distill.csv")
+    assert [r["stage"] for r in stages] == ["bc", "dagger 1"] and all(r["damage"] != "" for r in stages)
+    student = Student.load(run / "student.pt")
+    assert student.stage == 2 and student.opponent_encoding == "log" and student.preview == (25, 50, 100, 150, 200)
