@@ -149,3 +149,16 @@ def test_the_planning_teacher_passes_a_slower_robot_without_touching_it(port, tm
     car = CarResult(**summary["cars"][0])
     assert car.finished and car.position == 1 and car.gained == 1, car
     assert car.contacts == 0 and car.damage == 0
+
+
+def test_start_noise_races_repeat_with_their_seed(port, tmp_path):
+    race = RaceConfig(session="race", opponents=(Opponent("inferno", 1),), grid=(2,), laps=1)
+    env = TorcsEnvConfig(race=race, port=port, timeout_us=0, termination=TerminationConfig(max_ticks=400))
+    noisy = TransformsConfig(start_noise=1.0, start_noise_ticks=150)
+    torch.manual_seed(123)  # whatever ran before: each race seeds itself
+    first = run_races([SimplePolicy()], ["simple"], env, noisy, tmp_path / "a", races=2, echo=lambda s: None)
+    torch.randn(1000)
+    again = run_races([SimplePolicy()], ["simple"], env, noisy, tmp_path / "b", races=2, echo=lambda s: None)
+    assert first["cars"] == again["cars"]  # to the centimetre raced
+    assert (tmp_path / "a" / "races.csv").read_text() == (tmp_path / "b" / "races.csv").read_text()
+    assert first["cars"][0]["distance"] != first["cars"][1]["distance"]  # and the noise makes two races of one slot

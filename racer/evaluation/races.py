@@ -25,6 +25,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 
@@ -51,6 +52,7 @@ class CarResult:
         finished: drove all the race's laps. gained: ``start - position``.
         laps: s, each completed lap. best_lap: s (None before a lap). laps_led: laps completed in first place.
         contacts: contacts with other cars (:data:`racer.envs.reward.CONTACT_DISTANCE`). damage: points.
+        distance: m raced (SCR's distRaced) when its race ended.
         end_reason: ``NONE`` when finished, else why its episode ended (``TIME_LIMIT``: the tick limit).
         field_damage: the robots' mean damage when the race ended (None without robots).
     """
@@ -67,6 +69,7 @@ class CarResult:
     laps_led: int = 0
     contacts: int = 0
     damage: float = 0.0
+    distance: float = 0.0
     end_reason: str = "NONE"
     field_damage: float | None = None
 
@@ -96,11 +99,13 @@ def race_once(env, policies: Sequence[Policy], labels: Sequence[str], laps: int,
         lap = nxt.get(LAP_TIME).reshape(n)
         contact = nxt.get(CONTACT).reshape(n).tolist()
         damage = nxt.get((SCR, "damage")).reshape(n).tolist()
+        distance = nxt.get((SCR, "distRaced")).reshape(n).tolist()
         reason = nxt.get(END_REASON).reshape(n).tolist()
         for i, car in enumerate(cars):
             if done[i]:
                 continue
             car.position, car.damage, car.contacts = pos[i], damage[i], car.contacts + contact[i]
+            car.distance = round(distance[i], 2)
             if lap[i] > 0:
                 car.laps.append(decimal_seconds(lap[i]))
                 car.laps_led += pos[i] == 1
@@ -137,7 +142,8 @@ def run_races(
     of the module docstring; returns the summary (``races.json``).
 
     ``env_config.random_grid`` draws racer's grid slots anew for each race (seeded by ``seed``); otherwise
-    ``race.grid`` holds. The tick limit of each race is ``env_config.termination.max_ticks``."""
+    ``race.grid`` holds. torch's generator is seeded per race (:func:`race_seed`), so the stack's random parts
+    (``transforms.start_noise``: distinct races from one slot) repeat with ``seed``. The tick limit of each race is ``env_config.termination.max_ticks``."""
     race = env_config.race
     if len(policies) != race.racers or len(labels) != race.racers:
         raise ValueError(f"{len(policies)} policies for race.racers={race.racers}: give one policy per racer car")
@@ -151,6 +157,7 @@ def run_races(
     rows, traces, standings = [], [], []
     try:
         for number in range(races):
+            torch.manual_seed(race_seed(seed, number))  # the stack's random parts (start noise) repeat per race
             cars, trace = race_once(env, policies, labels, race.laps, number, config.termination.max_ticks)
             env.reset()  # ends this race in TORCS, which logs every car's standing
             table = instance.standings()
@@ -176,6 +183,11 @@ def run_races(
                "totals": summarise(rows), "cars": [asdict(r) for r in rows]}  # fmt: skip
     write_json(out_dir / "races.json", summary)
     return summary
+
+
+def race_seed(seed: int, number: int) -> int:
+    """torch's seed for race ``number`` of a run seeded ``seed``: a race repeats whatever raced before it."""
+    return int(np.random.SeedSequence([seed, number]).generate_state(1)[0])
 
 
 def summarise(rows: Sequence[CarResult]) -> dict[str, dict]:
