@@ -149,8 +149,8 @@ def race_field(cfg: EvaluateConfig, policy, label: str, transforms):
                                  "widened to stage 2 (racer.models.expand)")  # fmt: skip
             policies[i] = StudentPolicy(p.model.to_stage2(encoding))
         elif p.stage == 2 and getattr(p, "opponent_encoding", "linear") != encoding:
-            raise ValueError(f"{labels[i]} reads the opponent sectors {p.opponent_encoding!r}, another car {encoding!r}: "
-                             "the cars of one race share the observation")  # fmt: skip
+            raise ValueError(f"{labels[i]} reads the opponent sectors {p.opponent_encoding!r}, another car "
+                             f"{encoding!r}: the cars of one race share the observation")  # fmt: skip
         if p.aids != policy.aids:
             raise ValueError(f"{labels[i]} drives through other aids than {label}: the cars of one race share the "
                              "driving-aids transform; race policies trained through the same aids")  # fmt: skip

@@ -75,19 +75,17 @@ ConfigStore.instance().store(group="hydra/sweeper", name="optuna", node=OptunaSw
 def distribution(override: Override) -> optuna.distributions.BaseDistribution:
     """The Optuna distribution of one sweep override (module docstring); ValueError for one it cannot search."""
     value = override.value()
-    key = override.get_key_element()
-    if isinstance(value, ChoiceSweep):
-        return optuna.distributions.CategoricalDistribution(list(override.sweep_iterator(transformer=Transformer.encode)))
-    if isinstance(value, RangeSweep):
-        if all(isinstance(v, int) for v in (value.start, value.stop, value.step)):
-            return optuna.distributions.IntDistribution(value.start, value.stop - value.step, step=value.step)
-        return optuna.distributions.CategoricalDistribution(list(override.sweep_iterator(transformer=Transformer.encode)))
+    if isinstance(value, RangeSweep) and all(isinstance(v, int) for v in (value.start, value.stop, value.step)):
+        return optuna.distributions.IntDistribution(value.start, value.stop - value.step, step=value.step)
+    if isinstance(value, (ChoiceSweep, RangeSweep)):  # a float range is its listed values
+        choices = list(override.sweep_iterator(transformer=Transformer.encode))
+        return optuna.distributions.CategoricalDistribution(choices)
     if isinstance(value, IntervalSweep):
         log_scale = "log" in value.tags
         if isinstance(value.start, int) and isinstance(value.end, int):
             return optuna.distributions.IntDistribution(value.start, value.end, log=log_scale)
         return optuna.distributions.FloatDistribution(float(value.start), float(value.end), log=log_scale)
-    raise ValueError(f"{key}: the optuna sweeper searches interval(...), range(...) and choice(...), not "
+    raise ValueError(f"{override.get_key_element()}: the optuna sweeper searches interval(...), range(...) and choice(...), not "
                      f"{override.input_line!r}")  # fmt: skip
 
 
@@ -121,8 +119,9 @@ class RacerOptunaSweeper(Sweeper):
             "random": lambda: optuna.samplers.RandomSampler(seed=self.seed),
             "cmaes": lambda: optuna.samplers.CmaEsSampler(seed=self.seed),
         }[self.sampler]()
-        return optuna.create_study(study_name=self.study_name, storage=storage(prepare_storage(self.storage_url), None, None),
-                                   sampler=sampler, direction=self.direction, load_if_exists=True)  # fmt: skip
+        rdb = storage(prepare_storage(self.storage_url), None, None)
+        return optuna.create_study(study_name=self.study_name, storage=rdb, sampler=sampler, direction=self.direction,
+                                   load_if_exists=True)  # fmt: skip
 
     def sweep(self, arguments: List[str]) -> Any:
         parsed = OverridesParser.create().parse_overrides(arguments)

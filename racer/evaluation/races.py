@@ -143,7 +143,8 @@ def run_races(
 
     ``env_config.random_grid`` draws racer's grid slots anew for each race (seeded by ``seed``); otherwise
     ``race.grid`` holds. torch's generator is seeded per race (:func:`race_seed`), so the stack's random parts
-    (``transforms.start_noise``: distinct races from one slot) repeat with ``seed``. The tick limit of each race is ``env_config.termination.max_ticks``."""
+    (``transforms.start_noise``: distinct races from one slot) repeat with ``seed``. The tick limit of each race
+    is ``env_config.termination.max_ticks``."""
     race = env_config.race
     if len(policies) != race.racers or len(labels) != race.racers:
         raise ValueError(f"{len(policies)} policies for race.racers={race.racers}: give one policy per racer car")

@@ -174,7 +174,6 @@ class DAggerLoss(LossModule):
             mask = critical_states(learner, target, self.critical_alpha, self.criterion)
             out["critical_fraction"] = mask.float().mean()
         noise = self.steer_noise if self.training else 0.0
-        out["loss_dagger"] = corner_weighted_loss(
-            self.student, obs, target, self.corner_weight, noise, mask, self.traffic_weight, student_encoding(self.student)
-        )
+        out["loss_dagger"] = corner_weighted_loss(self.student, obs, target, self.corner_weight, noise, mask,
+                                                  self.traffic_weight, student_encoding(self.student))  # fmt: skip
         return TensorDict(out, batch_size=[])

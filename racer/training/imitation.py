@@ -179,8 +179,8 @@ class ImitationTrainer:
     def record(self, stage: str, data_size: int, val_loss: float) -> None:
         """Drive the stage's closed-loop laps, keep the student if it is the best stage so far (:func:`_better`)
         and write ``distill.csv``: ``lap_time`` (s, the sum of the courses' laps when every course lapped, else
-        empty), ``distance`` (m, summed) and ``damage`` (points, summed), and with several courses ``lap_time/TRACK`` and ``distance/TRACK``
-        for each."""
+        empty), ``distance`` (m, summed) and ``damage`` (points, summed), and with several courses
+        ``lap_time/TRACK`` and ``distance/TRACK`` for each."""
         attempts = self.closed_loop_laps()
         laps = [a.first_lap for a in attempts]
         row = {"stage": stage, "transitions": data_size, "val_loss": val_loss,
@@ -279,8 +279,9 @@ def _better(row: dict, best: dict, traffic: bool = False) -> bool:
     longer drive wins. In ``traffic`` (opponents on a course) less damage wins among laps on every course, and
     a faster lap between equal damage."""
     if row["lap_time"] != "" and best["lap_time"] != "":
-        if traffic and row.get("damage", 0) != best.get("damage", 0):
-            return row.get("damage", 0) < best.get("damage", 0)
+        damage, best_damage = row.get("damage", 0), best.get("damage", 0)  # (rows of older runs have none)
+        if traffic and damage != best_damage:
+            return damage < best_damage
         return row["lap_time"] < best["lap_time"]
     if row["lap_time"] != "" or best["lap_time"] != "":
         return row["lap_time"] != ""

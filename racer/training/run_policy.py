@@ -32,7 +32,8 @@ WEIGHTS = ("last", "best")
 class RunPolicy:
     """``td -> td`` with ``"action"``: the run's actor with its ``weights`` (last or best), deterministic, no gradients.
 
-    ``aids``, ``stage``, ``preview``, ``lap_clock`` and ``opponent_encoding`` are the run's own (the transform stack it trained through).
+    ``aids``, ``stage``, ``preview``, ``lap_clock`` and ``opponent_encoding`` are the run's own (the transform stack
+    it trained through).
     """
 
     def __init__(self, run_dir: Path, weights: str = "last") -> None:
