@@ -48,6 +48,30 @@ def test_a_car_alongside_keeps_its_distance_on_our_side():
     # a car 2 m to our right and level with us (sector 27: bearing +95 degrees)
     line, cap = traffic.update(sectors(s27=2.0), 40.0, 1.0, 6.0)
     other = 1.0 - 2.0 * np.sin(np.radians(95.0))  # sector 27: 90-100 degrees
-    assert line == pytest.approx(other + traffic.rules.clearance) and cap is None
-    # no room on our side (we are at the left edge): no line that leaves the track
-    assert traffic.update(sectors(s27=2.0), 40.0, 4.0, 6.0)[0] is None
+    assert line == pytest.approx(other + traffic.rules.alongside) and cap is None
+    # squeezed against the left edge: as far from it as the track allows, never off the track
+    reach = 6.0 - traffic.rules.edge
+    assert traffic.update(sectors(s27=2.0), 40.0, 4.0, 6.0)[0] == pytest.approx(reach)
+    # a plan that already keeps the distance is left alone
+    assert Traffic().update(sectors(s27=2.0), 40.0, 1.0, 6.0, plan=4.0) == (None, None)
+
+
+def test_a_pass_does_not_steer_into_another_car():
+    # the car ahead (sector 18, 20 m, 1.7 m right) is passed on its left; with a second car 24 m ahead and
+    # 2.1 m left (sector 17) along that way, the pass goes right of the first car instead
+    rules = Traffic().rules
+    other = -20.0 * np.sin(np.radians(5.0))
+    alone = Traffic().update(sectors(s18=20.0), 50.0, 0.0, 7.0)[0]
+    line, cap = Traffic().update(sectors(s18=20.0, s17=24.0), 50.0, 0.0, 7.0)
+    assert alone == pytest.approx(other + rules.clearance)
+    assert line == pytest.approx(other - rules.clearance) and cap is not None
+
+
+def test_a_car_close_ahead_and_just_off_the_path_is_followed():
+    rules = Traffic().rules
+    # 10 m ahead at bearing 15 degrees right: y = 2.6 m, outside `width` but inside `width + near_margin`
+    line, cap = Traffic().update(sectors(s19=10.0), 50.0, 0.0, 6.0, passing=False)
+    assert rules.width < 10.0 * np.sin(np.radians(15.0)) < rules.width + rules.near_margin
+    assert cap is not None and cap < 50.0
+    # the same offset 30 m ahead is not in the way yet
+    assert Traffic().update(sectors(s19=30.0 / np.cos(np.radians(15.0))), 50.0, 0.0, 6.0, passing=False)[1] is None

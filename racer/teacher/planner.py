@@ -224,7 +224,7 @@ class Planner:
         line, cap = None, None
         opponents = scr.get("opponents")
         if opponents is not None and opponents.min() < RANGE:
-            line, cap = self.traffic.update(opponents, v, d, half, self.straight_ahead(s, v))
+            line, cap = self.traffic.update(opponents, v, d, half, self.straight_ahead(s, v), self._at(self.offset, s))
         if line is None:
             line = self._at(self.offset, s)
         delta = (

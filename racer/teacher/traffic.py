@@ -18,15 +18,20 @@ while ``x`` moves less than ``jump`` m a tick).
   ``clearance`` m (at least ``edge`` m from the edge), held until that car is
   ``gap`` m behind (followed from tick to tick by its distance ahead, on any
   side within ``pass_window`` m: the sectors' bearings are too coarse at 20 m
-  to tell 3 m aside from in the path). When that side has no room the other
-  is taken, and when neither has, the planner follows. A pass is given up
-  where the plan bends while the other car is still ahead.
-- **Alongside** (a car within ``gap`` m fore or aft): the line keeps
-  ``clearance`` m from it on our side, before anything else.
-- **Following**: while the car still blocks (``|y| < width``), the speed is
-  capped at its speed plus ``follow_gain`` times the distance beyond the gap
-  (``v_o + k (x - gap - headway v_o)``), so the car brakes to the other's
-  speed before it reaches it, and slower still inside the gap.
+  to tell 3 m aside from in the path). When that side has no room, or its
+  line runs within ``clearance`` m of another car along the way, the other
+  side is taken, and when neither is free, the planner follows. A pass is
+  given up where the plan bends while the other car is still ahead.
+- **Alongside** (a car within ``gap`` m fore or aft): the line (a pass's, or
+  the plan's) is moved away from it until it is ``alongside`` m from its
+  centre on our side, as far as the track allows; a line that far already is
+  left alone.
+- **Following**: while the car still blocks (``|y| < width``, or ``|y| < width
+  + near_margin`` within ``gap + near`` m, where a swerve reaches the path
+  before the sectors show it there), the speed is capped at its speed plus
+  ``follow_gain`` times the distance beyond the gap (``v_o + k (x - gap -
+  headway v_o)``), so the car brakes to the other's speed before it reaches
+  it, and slower still inside the gap.
 
 With no car in the corridor :meth:`Traffic.update` returns ``(None, None)`` and
 the planner drives its own plan: on an empty track every lap is the same to
@@ -58,6 +63,10 @@ class TrafficRules:
         clearance: m beside the other car's centre when passing. edge: m kept from the track's edge.
         jump: m a tick beyond which the nearest car is taken for another.
         pass_window: m either side within which the car being passed is followed until it is behind.
+        near, near_margin: a car less than ``gap + near`` m ahead is followed already at ``|y| < width +
+            near_margin`` (a car that close can swerve into the path before the sectors show it there), unless
+            it is the car a pass under way goes by.
+        alongside: m kept beside the centre of a car within ``gap`` m fore or aft.
     """
 
     look: float = 80.0
@@ -70,6 +79,9 @@ class TrafficRules:
     edge: float = 1.5
     jump: float = 3.0
     pass_window: float = 8.0
+    near: float = 8.0
+    near_margin: float = 1.0
+    alongside: float = 3.5
 
 
 class Traffic:
@@ -86,8 +98,8 @@ class Traffic:
         self._pass: float | None = None  # m, the line of a pass under way (offset from the axis)
         self._pass_x = 0.0  # m, how far ahead the car being passed is
 
-    def update(self, opponents: np.ndarray, v: float, d: float, half_width: float,
-               passing: bool = True) -> tuple[float | None, float | None]:  # fmt: skip
+    def update(self, opponents: np.ndarray, v: float, d: float, half_width: float, passing: bool = True,
+               plan: float | None = None) -> tuple[float | None, float | None]:  # fmt: skip
         """``(line, speed cap)`` for this tick: the offset from the axis to follow (m, + left; None: the plan's
         line) and the highest speed allowed (m/s; None: the plan's).
 
@@ -95,7 +107,7 @@ class Traffic:
             opponents: the 36 sectors, m. v: the car's speed, m/s. d: its offset from the axis, m (+ left).
             half_width: m, half the track's width here. passing: the plan ahead allows leaving the line to pass
                 (False in corners: then the car follows, and a pass under way is given up while the other car is
-                still ahead).
+                still ahead). plan: m, the plan's line here (offset from the axis; None: ours, ``d``).
         """
         r = self.rules
         x, y = opponents * _COS, opponents * _SIN
@@ -110,8 +122,8 @@ class Traffic:
         beside = seen & (np.abs(x) < r.gap)
         if beside.any():  # keep the clearance from a car alongside, on our side of it
             j = int(np.argmin(np.where(beside, np.abs(y), np.inf)))
-            guard = self._beside(d - float(y[j]), 1 if y[j] > 0 else -1, reach)
-            line = guard if guard is not None else line
+            base = line if line is not None else (d if plan is None else plan)
+            line = self._keep_clear(line, base, d - float(y[j]), 1 if y[j] > 0 else -1, reach)
         ahead = seen & (x > 0.0)
         if not ahead.any():
             return line, None
@@ -124,7 +136,9 @@ class Traffic:
             if self._pass is None:
                 self._side = 0
         self._x = xb
-        if abs(yb) >= r.width:
+        passed = self._pass is not None and abs(xb - self._pass_x) < r.jump  # the car a pass under way clears
+        near = not passed and xb < r.gap + r.near and abs(yb) < r.width + r.near_margin  # a swerve would hit
+        if abs(yb) >= r.width and not near:
             return line, None
         # it blocks the path: follow it, and start passing where the plan allows
         other_v = max(v - self._closing, 0.0)
@@ -134,9 +148,10 @@ class Traffic:
             if not self._side:  # already offset from it: stay on that side; else the side with more room
                 room = 1 if reach - other >= other + reach else -1
                 self._side = (1 if yb > 0 else -1) if abs(yb) > r.width / 2 else room
-            line = self._beside(other, self._side, reach)
+            free = around & (np.arange(len(x)) != i) & (x < xb + r.gap)  # the other cars beside the way past
+            line = self._beside(other, self._side, reach, d - y[free])
             if line is None:  # no room on that side: the other, if it has room
-                line = self._beside(other, -self._side, reach)
+                line = self._beside(other, -self._side, reach, d - y[free])
                 self._side = -self._side if line is not None else self._side
             self._pass, self._pass_x = line, xb
         return line, cap
@@ -159,10 +174,22 @@ class Traffic:
             return None
         return self._pass
 
-    def _beside(self, other: float, side: int, reach: float) -> float | None:
-        """The offset ``clearance`` m to ``side`` (+1 left) of a car at offset ``other``; None off the track."""
+    def _beside(self, other: float, side: int, reach: float, others: np.ndarray = np.empty(0)) -> float | None:
+        """The offset ``clearance`` m to ``side`` (+1 left) of a car at offset ``other``; None off the track or
+        within ``clearance`` m of any of ``others`` (the offsets of the other cars along the way)."""
         line = other + side * self.rules.clearance
-        return line if abs(line) <= reach else None
+        if abs(line) > reach or (np.abs(others - line) < self.rules.clearance).any():
+            return None
+        return line
+
+    def _keep_clear(self, line: float | None, base: float, other: float, side: int, reach: float) -> float | None:
+        """``line`` where ``base`` (the line followed: ``line``, or the plan's) is ``alongside`` m or more to
+        ``side`` (+1 left) of a car alongside at offset ``other``; else the offset ``alongside`` m to that side
+        of the car, or the edge of the ``reach`` m either side of the axis where that is nearer."""
+        clear = min(max(other + side * self.rules.alongside, -reach), reach)
+        if side * (base - clear) >= 0:
+            return line
+        return clear
 
 
 __all__ = ["Traffic", "TrafficRules"]
