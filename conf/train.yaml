@@ -1,7 +1,7 @@
 # python -m racer.train +exp=NAME [group=option] [key=value ...]
 # The schema is racer.training.settings.TrainConfig (registered by racer.conf): every key below and on the
 # command line is one of its fields, so a typo is an error naming the key. Groups: loss (sac, residual_sac, ppo,
-# bc, dagger, da_rb), collector (per_step, between_episodes), logger (csv, wandb); presets in exp/.
+# bc, dagger, da_rb), collector (per_step, between_episodes, ray), logger (csv, wandb); presets in exp/.
 defaults:
   - train_schema
   - loss: sac

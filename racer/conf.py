@@ -6,7 +6,7 @@
   (:class:`EvaluateConfig`) and ``tune_schema`` (:class:`TuneConfig`): the first entry of
   ``conf/train.yaml``, ``conf/evaluate.yaml`` and ``conf/tune.yaml``'s defaults;
 - the options of the groups ``loss`` (sac, residual_sac, ppo, bc, dagger, da_rb), ``collector``
-  (per_step, between_episodes) and ``logger`` (csv, wandb).
+  (per_step, between_episodes, ray) and ``logger`` (csv, wandb).
 
 Every node is typed, so an unknown key is an error that names it, and
 ``OmegaConf.to_object`` yields the dataclasses themselves. The race is one node
@@ -164,6 +164,7 @@ def register() -> None:
         cs.store(group="loss", name=name, node=loss)
     cs.store(group="collector", name="per_step", node=CollectorConfig())
     cs.store(group="collector", name="between_episodes", node=CollectorConfig(schedule="between_episodes", update_threads=0))
+    cs.store(group="collector", name="ray", node=CollectorConfig(schedule="ray"))
     cs.store(group="logger", name="csv", node=LoggerConfig())
     cs.store(group="logger", name="wandb", node=LoggerConfig(backend="wandb"))
 

@@ -4,7 +4,11 @@ Schedules (``collector.schedule``):
   per_step           ``utd`` gradient steps after every environment step;
   between_episodes   collect a whole episode while the car drives, then ``utd``
                      gradient steps per collected step while it is parked
-                     (seed 004, section 4.3, item 5).
+                     (seed 004, section 4.3, item 5);
+  ray                ``utd`` gradient steps after every step received from
+                     the TORCS workers of a Ray cluster, which drive on
+                     meanwhile (:mod:`racer.training.distributed`); the env
+                     here drives the evaluation laps only.
 The actor, loss, optimisers and replay buffer come from
 :mod:`racer.training.builders`; they live on ``device`` (the env and the
 buffer's storage on the CPU; the actor acts through
@@ -22,6 +26,7 @@ ones also saves the actor as ``best_policy.pt``
 from __future__ import annotations
 
 import shutil
+from collections.abc import Iterator
 from pathlib import Path
 
 import torch
@@ -32,7 +37,7 @@ from tqdm import tqdm
 
 from racer.envs.step import advance
 from racer.evaluation.laps import drive, env_steps
-from racer.keys import ACTION, DONE, END_REASON, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
+from racer.keys import ACTION, DONE, END_REASON, EPISODE, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
 from racer.losses import soft_update
 from racer.training.device import OnDevice
 from racer.training.checkpoint import load_checkpoint, load_replay, save_best_policy, save_checkpoint
@@ -114,24 +119,38 @@ class OffPolicyTrainer:
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
             return self.policy(td)
 
+    def transitions(self) -> Iterator[TensorDictBase]:
+        """The transitions to learn from, one at a time (each with its ``"next"``): driven here on the run's env,
+        or under ``collector=ray`` received from the Ray workers (:mod:`racer.training.distributed`)."""
+        if self.s.collector.schedule == "ray":
+            from racer.training.distributed import ray_transitions
+
+            steps = self.s.total_steps - self.counters["env_steps"]
+            warmup = self.s.collector.warmup_steps - self.counters["env_steps"] if self.s.loss.name == "sac" else 0
+            yield from ray_transitions(self.s, self.actor, steps, max(warmup, 0))
+            return
+        td = self.env.reset()
+        while True:
+            td = self.env.step(self.act(td))
+            yield td
+            td = self.env.reset() if td[NEXT][DONE].item() else advance(td)
+
     def run(self) -> dict:
         s, c = self.s, self.counters
         bar = tqdm(total=s.total_steps, initial=c["env_steps"], desc=s.loss.name, unit="step", dynamic_ncols=True)
+        transitions = self.transitions()
         try:
             if s.eval_every and c["env_steps"] == 0:  # the curve starts at the untrained policy
                 self.record_evaluation(self.evaluate())
-            td = self.env.reset()
-            episode_return, episode_steps, out, eval_due = 0.0, 0, None, False
+            out, eval_due = None, False
             while c["env_steps"] < s.total_steps:
-                td = self.env.step(self.act(td))
+                td = next(transitions)
                 self.buffer.add(td.select(*KEEP).clone())
                 nxt = td[NEXT]
                 c["env_steps"] += 1
-                episode_steps += 1
-                episode_return += nxt[REWARD].item()
                 bar.update(1)
                 learning = c["env_steps"] >= s.collector.warmup_steps and len(self.buffer) >= s.replay.batch_size
-                if learning and s.collector.schedule == "per_step":
+                if learning and s.collector.schedule != "between_episodes":
                     out = self.update(s.collector.utd)
                 if nxt[LAP_TIME].item() > 0:
                     self.last_lap = nxt[LAP_TIME].item()
@@ -140,17 +159,14 @@ class OffPolicyTrainer:
                 eval_due |= bool(s.eval_every) and c["env_steps"] % s.eval_every == 0
                 if nxt[DONE].item():
                     c["episodes"] += 1
-                    self.logger.episode(c, episode_return, episode_steps, nxt[END_REASON].item())
+                    steps = int(nxt[EPISODE, "ticks"].item())
+                    self.logger.episode(c, nxt[EPISODE, "return"].item(), steps, nxt[END_REASON].item())
                     if learning and s.collector.schedule == "between_episodes":
-                        out = self.update(episode_steps * s.collector.utd)
+                        out = self.update(steps * s.collector.utd)
                     if eval_due:  # at an episode's end, so no training episode is cut short
                         self.record_evaluation(self.evaluate())
                         bar.set_postfix(self._postfix())
                         eval_due = False
-                    episode_return, episode_steps = 0.0, 0
-                    td = self.env.reset()
-                else:
-                    td = advance(td)
                 if out is not None and c["env_steps"] % s.logger.log_every == 0:
                     self.logger.losses(c, out, self.q_mean())
                 if s.checkpoint_every and c["env_steps"] % s.checkpoint_every == 0:
@@ -158,6 +174,7 @@ class OffPolicyTrainer:
             if not (s.checkpoint_every and c["env_steps"] % s.checkpoint_every == 0):
                 self.checkpoint()  # the end, unless the loop's last step just wrote it
         finally:
+            transitions.close()
             bar.close()
             self.logger.close()
             self.env.close()

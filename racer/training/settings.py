@@ -28,7 +28,7 @@ OFF_POLICY = ("sac", "residual_sac")
 ON_POLICY = ("ppo",)
 IMITATION = ("bc", "dagger", "da_rb")
 EXPERTS = ("teacher", "planner")
-SCHEDULES = ("per_step", "between_episodes")
+SCHEDULES = ("per_step", "between_episodes", "ray")
 
 
 def _overrides_of(cls, name: str):
@@ -195,19 +195,28 @@ LOSSES = {
 
 @dataclass
 class CollectorConfig:
-    """``collector``: ``per_step`` (``utd`` gradient steps after every env step) or ``between_episodes``
-    (``utd`` per collected step while the car is parked); ``warmup_steps`` before learning (sac: uniform
-    random actions; residual_sac: its untrained residual). ``update_threads``: torch intra-op threads of the
+    """``collector``: ``per_step`` (``utd`` gradient steps after every env step), ``between_episodes``
+    (``utd`` per collected step while the car is parked) or ``ray`` (sac / residual_sac: ``num_workers`` TORCS
+    workers on a Ray cluster send batches of ``frames_per_batch`` steps, ``utd`` gradient steps follow each step
+    received; :mod:`racer.training.distributed`). ``warmup_steps`` before learning (sac: uniform random
+    actions; residual_sac: its untrained residual). ``update_threads``: torch intra-op threads of the
     gradient steps (None: the run's ``threads``; 0: every CPU this process may use). The between_episodes
     option sets 0: the car is parked while the steps run, so the core TORCS drives on is free.
     ``envs``: ppo: TORCS instances batched in one env (``TorcsEnv(num_envs=N)``, ports ``env.port`` ..
-    ``env.port + N - 1``; evaluation laps run on ``env.port + N``)."""
+    ``env.port + N - 1``; evaluation laps run on ``env.port + N``).
+    ``address``: ray: the cluster to join (``auto``: the one ``ray start`` made on this machine;
+    ``HOST:PORT`` of its head; None: a local cluster started and stopped by the run). Worker k drives on port
+    ``env.port + k`` (k = 1 .. num_workers) of the machine it lands on; evaluation laps run here on
+    ``env.port``."""
 
     schedule: str = "per_step"
     warmup_steps: int = 10_000
     utd: int = 1
     update_threads: Optional[int] = None
     envs: int = 1
+    num_workers: int = 2
+    frames_per_batch: int = 500
+    address: Optional[str] = None
 
     def gradient_threads(self, threads: int) -> int:
         """The intra-op thread count of the gradient steps, for a run of ``threads`` threads."""
@@ -355,6 +364,8 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         )
     if cfg.threads < 1:
         raise ValueError(f"threads={cfg.threads}: give a positive number of torch intra-op threads")
+    if cfg.collector.schedule == "ray":
+        _check_ray(cfg.collector, loss.name)
     if cfg.collector.envs < 1 or (cfg.collector.envs > 1 and loss.name not in ON_POLICY):
         raise ValueError(f"collector.envs={cfg.collector.envs}: ppo collects from 1 or more TORCS instances; "
                          f"{loss.name} drives one (collector.envs=1)")  # fmt: skip
@@ -396,6 +407,16 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         teacher_params=params, base=base, demo=demo, expert=cfg.expert, races=races, track_cache=cfg.track_cache,
         practice=cfg.practice,
     )  # fmt: skip
+
+
+def _check_ray(collector: CollectorConfig, loss: str) -> None:
+    if loss not in OFF_POLICY:
+        raise ValueError(f"collector=ray collects for {OFF_POLICY}; {loss} collects in its own loop (ppo: "
+                         "collector.envs=N TORCS instances; bc/dagger/da_rb: the expert's episodes)")  # fmt: skip
+    if collector.num_workers < 1:
+        raise ValueError(f"collector.num_workers={collector.num_workers}: give at least one Ray worker")
+    if collector.frames_per_batch < 1:
+        raise ValueError(f"collector.frames_per_batch={collector.frames_per_batch}: give a positive number of steps")
 
 
 def _check_ppo(loss: PPOConfig, cfg: TrainConfig) -> None:
@@ -490,7 +511,7 @@ def train_config_from(raw, source) -> TrainConfig:
 #: what may change when a run resumes: its length (``total_steps``; a distillation's ``loss.iterations``), where and
 #: how fast it runs, and its logging
 RESUME_OVERRIDES = ("resume", "total_steps", "loss.iterations", "env.port", "threads", "device", "collector.update_threads",
-                    "logger.")  # fmt: skip
+                    "collector.num_workers", "collector.address", "logger.")  # fmt: skip
 
 
 def resume_config(run_dir: Path, overrides: list[str]):
@@ -512,7 +533,8 @@ def resume_config(run_dir: Path, overrides: list[str]):
         raise ValueError(
             f"resume={run_dir} continues that run with its own settings ({path}); {refused} cannot change on resume. "
             f"Give only resume=RUN and, if needed, total_steps=N (for bc/dagger/da_rb: loss=NAME loss.iterations=N), "
-            "env.port=P, threads=N, device=D, collector.update_threads=N or logger.*=..."
+            "env.port=P, threads=N, device=D, collector.update_threads=N, collector.num_workers=N, "
+            "collector.address=A or logger.*=..."
         )
     allowed = [o.lstrip("+") for o, k in keys.items() if k != "resume" and not k.startswith("hydra.") and o not in same_loss]
     raw = OmegaConf.merge(saved, OmegaConf.from_dotlist(allowed))
