@@ -30,8 +30,11 @@ def test_the_drive_env_passes_gymnasiums_and_sb3s_checkers(port):
         assert all("infinity" in str(w.message) for w in caught), [str(w.message) for w in caught]
         obs, info = env.reset(seed=0)
         assert env.observation_space.contains(obs) and info["end_reason"] == "NONE"
+        prev_steer = []
         for _ in range(100):
             obs, reward, terminated, truncated, info = env.step(np.array([0.0, 1.0], dtype=np.float32))
+            prev_steer.append(obs[31])
+        assert np.std(prev_steer) > 0.05  # training mode: the previous steer carries sigma 0.15 of noise
         assert obs[19] > 0.1 and isinstance(reward, float) and not (terminated or truncated)  # speedX / 300
         assert set(info) == {"end_reason", "lap_time", "stale_ticks", "laps", "best_lap_time", "episode_stale_ticks"}
         with pytest.raises(ValueError, match=r"shape \(3,\).*\(2,\)"):
@@ -43,13 +46,17 @@ def test_the_drive_env_passes_gymnasiums_and_sb3s_checkers(port):
 
 
 def test_stage_2_and_keyword_errors(port):
-    env = gym.make("racer/TorcsDrive-v0", port=port, timeout_us=0, transforms={"stage": 2, "opponent_encoding": "log"},
+    env = gym.make("racer/TorcsDrive-v0", port=port, timeout_us=0,
+                   transforms={"stage": 2, "opponent_encoding": "log", "steer_noise": 0.0},
                    race={"opponents": [{"module": "inferno", "index": 1}], "grid": [2]})  # fmt: skip
     try:
         obs, _ = env.reset()
         assert obs.shape == (68,) and env.observation_space.contains(obs)
+        prev_steer = []
         for _ in range(50):
             obs, *_ = env.step(np.array([0.0, 0.0], dtype=np.float32))
+            prev_steer.append(obs[31])
+        assert np.ptp(prev_steer) < 1e-3  # steer_noise=0: no noise on the previous steer
         assert obs[32:].max() > 0.0  # the robot one slot ahead is in range (0 would be nobody)
     finally:
         env.close()

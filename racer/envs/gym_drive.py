@@ -74,6 +74,7 @@ class TorcsDriveEnv(gym.Env):
             env["termination"] = TerminationConfig(**env["termination"])
         self.config = TorcsEnvConfig(race=race, **env)
         self.env = make_env(self.config, self.transforms, track_cache=track_cache)
+        self.env.transform.train()  # previous-steer noise on, as racer trains
         low, high = observation_bounds(self.transforms.stage, self.transforms.preview)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.transforms.action_size,), dtype=np.float32)
