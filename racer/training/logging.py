@@ -5,7 +5,8 @@
     episodes.csv   every episode: return, length, end reason
     laps.csv       every completed lap: its time
     evals.csv      every evaluation: the deterministic episode's lap time
-Rows are flushed as they are written, so a killed run keeps everything logged so far;
+Every row has ``wall_s``, the run's wall-clock seconds so far (a resumed run goes on from its last kept
+row's). Rows are flushed as they are written, so a killed run keeps everything logged so far;
 a resumed run first cuts every file back to its checkpoint's ``env_steps``
 (:meth:`MetricsLogger.truncate`), so no row is repeated. wandb keeps what it was sent.
 """
@@ -15,6 +16,7 @@ from __future__ import annotations
 import csv
 import io
 import os
+import time
 from pathlib import Path
 
 from racer.atomic import write_text
@@ -33,6 +35,8 @@ class MetricsLogger:
         self.run_dir = Path(run_dir)
         self.log_every = log_every
         self._files: dict[str, tuple] = {}
+        self._start = time.monotonic()
+        self._wall = 0.0  # s the run had run before this logger (a resumed run's last kept row)
         self.wandb = None
         if backend == "wandb":
             import wandb
@@ -41,12 +45,17 @@ class MetricsLogger:
             self.wandb = wandb.init(project=project, dir=str(self.run_dir), mode=mode, resume="allow")
 
     def _write(self, name: str, row: dict) -> None:
+        row = {**row, "wall_s": round(self._wall + time.monotonic() - self._start, 3)}
         if name not in self._files:
             path = self.run_dir / f"{name}.csv"
-            new = not path.exists()
+            header = None
+            if path.is_file():
+                with path.open(newline="") as f:
+                    header = next(csv.reader(f), None)
             f = path.open("a", newline="")
-            writer = csv.DictWriter(f, fieldnames=list(row), extrasaction="ignore")
-            if new:
+            # a file of an earlier run keeps its columns (one without wall_s goes on without it)
+            writer = csv.DictWriter(f, fieldnames=header or list(row), extrasaction="ignore")
+            if not header:
                 writer.writeheader()
             self._files[name] = (f, writer)
         f, writer = self._files[name]
@@ -56,7 +65,8 @@ class MetricsLogger:
             self.wandb.log({f"{name}/{k}": v for k, v in row.items()}, step=row["env_steps"])
 
     def truncate(self, env_steps: int) -> None:
-        """Drop the rows logged after ``env_steps`` from every CSV (each file rewritten atomically)."""
+        """Drop the rows logged after ``env_steps`` from every CSV (each file rewritten atomically); the clock
+        goes on from the latest ``wall_s`` kept."""
         for name in LOGS:
             path = self.run_dir / f"{name}.csv"
             if not path.is_file():
@@ -64,6 +74,7 @@ class MetricsLogger:
             with path.open(newline="") as f:
                 reader = csv.DictReader(f)
                 fields, rows = reader.fieldnames, [r for r in reader if int(r["env_steps"]) <= env_steps]
+            self._wall = max([self._wall] + [float(r["wall_s"]) for r in rows if r.get("wall_s")])
             table = io.StringIO()
             writer = csv.DictWriter(table, fieldnames=fields)
             writer.writeheader()
