@@ -31,7 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @dataclass
 class Job:
-    """One ``python -m MODULE hydra.run.dir=FOLDER overrides...`` run; ``port`` is set when it starts."""
+    """One ``python -m MODULE hydra.run.dir=FOLDER env.port=PORT overrides...`` run (a MODULE ending in
+    ``.py`` is a script of this folder, run by its path with the same arguments)."""
 
     name: str
     module: str
@@ -80,7 +81,8 @@ def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1, stride: i
 
 def _run_one(job: Job, port: int) -> None:
     job.folder.mkdir(parents=True, exist_ok=True)
-    cmd = [sys.executable, "-m", job.module, f"hydra.run.dir={job.folder}", f"env.port={port}", *job.overrides]
+    target = [str(Path(__file__).with_name(job.module))] if job.module.endswith(".py") else ["-m", job.module]
+    cmd = [sys.executable, *target, f"hydra.run.dir={job.folder}", f"env.port={port}", *job.overrides]
     print(f"[{job.name}] started: {' '.join(cmd[1:])}", flush=True)
     t0 = time.monotonic()
     with (job.folder / "stdout.log").open("w") as log:

@@ -48,3 +48,21 @@ def test_gear_schedule_experiment_finds_the_short_shift_cost_and_resumes(tmp_pat
     assert (tmp_path / "gear_schedule.png").stat().st_size > 10_000
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert again.returncode == 0 and "3 of 3 runs already done" in again.stdout
+
+
+@pytest.mark.torcs
+def test_sb3_baseline_runs_both_sides_on_one_task_and_resumes(tmp_path, port):
+    cmd = [sys.executable, str(ROOT / "experiments" / "sb3_baseline.py"), f"--out={tmp_path}", f"--port={port}",
+           "--steps=300", "--seeds", "0"]  # fmt: skip
+    first = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
+    rows = {r["side"]: r for r in csv.DictReader((tmp_path / "sb3_baseline.csv").open())}
+    assert set(rows) == {"SB3", "racer"}
+    for side, row in rows.items():
+        assert row["clean_evals"].endswith("/2") and float(row["steps_per_s"]) > 0, side  # before learning + 1
+        episodes = list(csv.DictReader((tmp_path / f"{side.lower()}-seed0" / "episodes.csv").open()))
+        assert episodes and all(float(e["wall_s"]) > 0 for e in episodes)  # the wall-time curve's x
+    assert int(rows["racer"]["updates"]) == 300 - 256 + 1 and int(rows["SB3"]["updates"]) == 300 - 30
+    assert "racer / SB3 = " in first.stdout and (tmp_path / "sb3_baseline.png").stat().st_size > 10_000
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert again.returncode == 0 and "2 of 2 runs already done" in again.stdout
