@@ -14,8 +14,8 @@ times compare.
 Writes ``sb3_baseline.csv|md`` (per run: best and last evaluation lap, clean evaluation laps, episodes,
 mean return of the last 10 episodes, updates, wall minutes, env steps and updates per second),
 ``sb3_baseline_stats.csv|md`` (that mean return over the seeds: :func:`racer.stats.compare`, SB3 the
-baseline) and ``sb3_baseline.png`` (episode return and evaluation lap against environment steps and
-against wall time). Finished runs are kept and skipped on a rerun; the summary line is
+baseline) and ``sb3_baseline.png`` (episode return, and evaluation laps or, where none lapped, episode
+length, against environment steps and against wall time). Finished runs are kept and skipped on a rerun; the summary line is
 ``racer / SB3 = X`` (env steps per second).
 """
 
@@ -64,27 +64,36 @@ def summarise(j: Job, side: str, seed: int, steps: int) -> dict:
 
 
 def plot(runs: list[tuple[str, Job]], path: Path) -> None:
+    """Episode return (top) and evaluation laps (bottom; episode length where no evaluation lapped) against
+    environment steps (left) and wall time (right)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    lapped = any(number(r["lap_time"]) for _, j in runs for r in read_csv(j.folder / "evals.csv"))
     fig, axes = plt.subplots(2, 2, figsize=(12, 8))
     colours = {"SB3": "tab:blue", "racer": "tab:red"}
     for label, j in runs:
         side = label.split()[0]
         ep = read_csv(j.folder / "episodes.csv")
         ev = [r for r in read_csv(j.folder / "evals.csv") if number(r["lap_time"])]
+        below, key = (ev, "lap_time") if lapped else (ep, "length")
         for col, x in enumerate(("env_steps", "wall_s")):
             scale = 1.0 if x == "env_steps" else 1 / 60
             axes[0, col].plot([float(r[x]) * scale for r in ep], [float(r["return"]) for r in ep], ".-", ms=3,
                               color=colours[side], alpha=0.7, label=label)  # fmt: skip
-            axes[1, col].plot([float(r[x]) * scale for r in ev], [float(r["lap_time"]) for r in ev], "o-",
+            axes[1, col].plot([float(r[x]) * scale for r in below], [float(r[key]) for r in below], ".-", ms=3,
                               color=colours[side], alpha=0.7, label=label)  # fmt: skip
     for col, xlabel in enumerate(("environment steps", "wall time, min")):
         axes[0, col].set(xlabel=xlabel, ylabel="episode return", title="training episodes")
-        axes[1, col].set(xlabel=xlabel, ylabel="evaluation lap, s", title="deterministic standing-start laps")
+        if lapped:
+            axes[1, col].set(xlabel=xlabel, ylabel="evaluation lap, s", title="deterministic standing-start laps")
+        else:
+            axes[1, col].set(xlabel=xlabel, ylabel="episode length, ticks",
+                             title="training episodes (no evaluation lapped)")  # fmt: skip
     axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
     save_plot(fig, path)
 
 
