@@ -15,8 +15,8 @@ Writes ``sb3_baseline.csv|md`` (per run: best and last evaluation lap, clean eva
 mean return of the last 10 episodes, updates, wall minutes, env steps and updates per second),
 ``sb3_baseline_stats.csv|md`` (that mean return over the seeds: :func:`racer.stats.compare`, SB3 the
 baseline) and ``sb3_baseline.png`` (episode return, and evaluation laps or, where none lapped, episode
-length, against environment steps and against wall time). Finished runs are kept and skipped on a rerun; the summary line is
-``racer / SB3 = X`` (env steps per second).
+length, against environment steps and against wall time). Finished runs are kept and skipped on a rerun;
+the summary line is ``racer / SB3 = X`` (env steps per second).
 """
 
 from __future__ import annotations
@@ -113,7 +113,8 @@ def main() -> None:
     print(write_comparison(returns, out, "sb3_baseline_stats", f"Mean return of the last {LAST} episodes", "return"))
     plot([(f"{side} seed {seed}", j) for side, seed, j in runs], out / "sb3_baseline.png")
     speed = {side: sum(r["steps_per_s"] for r in rows if r["side"] == side) / len(args.seeds) for side in SIDES}
-    print(f"racer / SB3 = {speed['racer'] / speed['SB3']:.2f} (env steps per second, mean over {len(args.seeds)} seeds)")
+    ratio = speed["racer"] / speed["SB3"]
+    print(f"racer / SB3 = {ratio:.2f} (env steps per second, mean over {len(args.seeds)} seeds)")
     print(f"table and plot in {out}")
 
 

@@ -85,8 +85,8 @@ def distribution(override: Override) -> optuna.distributions.BaseDistribution:
         if isinstance(value.start, int) and isinstance(value.end, int):
             return optuna.distributions.IntDistribution(value.start, value.end, log=log_scale)
         return optuna.distributions.FloatDistribution(float(value.start), float(value.end), log=log_scale)
-    raise ValueError(f"{override.get_key_element()}: the optuna sweeper searches interval(...), range(...) and choice(...), not "
-                     f"{override.input_line!r}")  # fmt: skip
+    raise ValueError(f"{override.get_key_element()}: the optuna sweeper searches interval(...), range(...) and "
+                     f"choice(...), not {override.input_line!r}")  # fmt: skip
 
 
 class RacerOptunaSweeper(Sweeper):

@@ -13,7 +13,8 @@ alone), ``lap_clock`` whether it reads Table 1's indices 29 and 30
 (``transforms.lap_clock``) and ``opponent_encoding`` how its stage-2 observation
 carries the opponent sectors (``transforms.opponent_encoding``; a checkpoint
 without it reads ``"linear"``, Table 1's): evaluation and residual training
-drive it through the same ones. It is written atomically (fsynced, renamed into place); in a folder written by :func:`racer.atomic.atomic_dir`
+drive it through the same ones. It is written atomically (fsynced, renamed
+into place); in a folder written by :func:`racer.atomic.atomic_dir`
 (a cached base) its manifest entry is checked on loading. A damaged or
 foreign file raises ValueError naming it.
 """

@@ -123,7 +123,8 @@ class Traffic:
         if beside.any():  # keep the clearance from a car alongside, on our side of it
             j = int(np.argmin(np.where(beside, np.abs(y), np.inf)))
             base = line if line is not None else (d if plan is None else plan)
-            line = self._keep_clear(line, base, d - float(y[j]), 1 if y[j] > 0 else -1, reach)
+            clear = self._keep_clear(base, d - float(y[j]), 1 if y[j] > 0 else -1, reach)
+            line = clear if clear is not None else line
         ahead = seen & (x > 0.0)
         if not ahead.any():
             return line, None
@@ -149,9 +150,10 @@ class Traffic:
                 room = 1 if reach - other >= other + reach else -1
                 self._side = (1 if yb > 0 else -1) if abs(yb) > r.width / 2 else room
             free = around & (np.arange(len(x)) != i) & (x < xb + r.gap)  # the other cars beside the way past
-            line = self._beside(other, self._side, reach, d - y[free])
+            others = d - y[free]  # their offsets from the axis
+            line = self._beside(other, self._side, reach, others)
             if line is None:  # no room on that side: the other, if it has room
-                line = self._beside(other, -self._side, reach, d - y[free])
+                line = self._beside(other, -self._side, reach, others)
                 self._side = -self._side if line is not None else self._side
             self._pass, self._pass_x = line, xb
         return line, cap
@@ -182,14 +184,12 @@ class Traffic:
             return None
         return line
 
-    def _keep_clear(self, line: float | None, base: float, other: float, side: int, reach: float) -> float | None:
-        """``line`` where ``base`` (the line followed: ``line``, or the plan's) is ``alongside`` m or more to
-        ``side`` (+1 left) of a car alongside at offset ``other``; else the offset ``alongside`` m to that side
-        of the car, or the edge of the ``reach`` m either side of the axis where that is nearer."""
+    def _keep_clear(self, base: float, other: float, side: int, reach: float) -> float | None:
+        """The line that keeps ``alongside`` m to ``side`` (+1 left) of a car alongside at offset ``other`` (or
+        the edge of the ``reach`` m either side of the axis, where that is nearer); None where ``base``, the
+        line followed, is that far to that side already."""
         clear = min(max(other + side * self.rules.alongside, -reach), reach)
-        if side * (base - clear) >= 0:
-            return line
-        return clear
+        return None if side * (base - clear) >= 0 else clear
 
 
 __all__ = ["Traffic", "TrafficRules"]
