@@ -68,12 +68,13 @@ def main() -> None:
 
     from racer.envs import EndReason
     from racer.training.logging import MetricsLogger
+    from racer.training.settings import TrainConfig
 
     a = parse(sys.argv[1:])
     torch.set_num_threads(1)
     run_dir = Path(a["hydra.run.dir"])
     run_dir.mkdir(parents=True, exist_ok=True)
-    race = {"laps": 2}  # racer.train's race (TrainConfig.race)
+    race = TrainConfig().race  # racer.train's default race
     env = gym.make("racer/TorcsDrive-v0", port=a["env.port"], race=race)
     eval_env = gym.make("racer/TorcsDrive-v0", port=a["env.port"] + 1, race=race, transforms={"steer_noise": 0.0})
     logger = MetricsLogger(run_dir)
