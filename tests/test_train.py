@@ -54,6 +54,29 @@ def test_sac_smoke_run(tmp_path, port):
     assert state["counters"]["env_steps"] == 300 and state["counters"]["updates"] > 0
 
 
+def test_sac_in_traffic_keeps_the_best_evaluation_by_its_selection_races(tmp_path, port):
+    """select_races=2: every evaluation races twice from the last slot on its own TORCS; evals.csv has the
+    totals, best_policy.pt the best evaluation's actor and totals, and the checkpoint remembers them."""
+    run = tmp_path / "sac"
+    train(run, port, "+exp=sac", "+race@race=inferno5", "transforms.stage=2", "total_steps=200", "eval_every=200",
+          "eval_max_ticks=50", "env.termination.max_ticks=100", "select_races=2", "collector=between_episodes",
+          "checkpoint_every=0")  # fmt: skip
+    evals = rows(run / "evals.csv")
+    assert [int(r["env_steps"]) for r in evals] == [0, 200]
+    for r in evals:
+        cars = json.loads((run / "selection" / r["env_steps"] / "races.json").read_text())["cars"]
+        assert [c["start"] for c in cars] == [6, 6] and int(r["races_finished"]) == 0  # 100 ticks: no finish
+        assert float(r["race_damage"]) == round(sum(c["damage"] for c in cars) / 2, 1)
+        assert float(r["race_position"]) == sum(c["position"] for c in cars) / 2
+    best = min(evals, key=lambda r: (float(r["race_damage"]), float(r["race_position"])))  # (first of equals)
+    saved = torch.load(run / "best_policy.pt", weights_only=True)
+    assert saved["env_steps"] == int(best["env_steps"]) and saved["selection"]["race_damage"] == float(best["race_damage"])
+    state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)
+    assert state["best_selection"] == saved["selection"]
+    refused = train(tmp_path / "no", port, "+exp=sac", "select_races=2", check=False)
+    assert refused.returncode != 0 and "select_races=2" in refused.stderr and "opponents" in refused.stderr
+
+
 def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     base = tmp_path / "student.pt"
     Student(aids=AidsConfig(upshift_rpm=17000.0).to_dict()).save(base)
@@ -252,11 +275,24 @@ def test_dagger_from_the_planner_on_two_tracks_with_a_track_preview(tmp_path, po
 
 def test_the_traffic_distillation_preset_smoke(tmp_path, port):
     """+exp=dagger_traffic: the planner's labels among five robots reach a stage-2 student with the log-scaled
-    opponent sectors and the preset's preview; distill.csv reports each stage's damage."""
+    opponent sectors and the preset's preview; distill.csv reports each stage's damage and its selection
+    races (from the last slot), and every stage's student is kept in stages/."""
     run = tmp_path / "traffic"
     train(run, port, "+exp=dagger_traffic", "practice=1", f"track_cache={tmp_path / 'tracks'}", "loss.demo_steps=600",
-          "loss.epochs=2", "loss.iterations=1", "loss.steps_per_iter=300", "eval_max_ticks=300", timeout=400)  # fmt: skip
+          "loss.epochs=2", "loss.iterations=1", "loss.steps_per_iter=300", "eval_max_ticks=300",
+          "select_races=2", "env.termination.max_ticks=400", timeout=400)  # fmt: skip
     stages = rows(run / "distill.csv")
     assert [r["stage"] for r in stages] == ["bc", "dagger 1"] and all(r["damage"] != "" for r in stages)
+    for r in stages:
+        folder = run / "selection" / r["stage"].replace(" ", "_")
+        cars = json.loads((folder / "races.json").read_text())["cars"]
+        assert [c["start"] for c in cars] == [6, 6]  # two races from the last of six slots
+        assert cars[0]["distance"] != cars[1]["distance"]  # the start noise makes them two races
+        assert int(r["races_finished"]) == sum(c["finished"] for c in cars)
+        assert float(r["race_damage"]) == round(sum(c["damage"] for c in cars) / 2, 1)
+    kept = next(r["stage"] for r in stages if r["kept"] == "1").replace(" ", "_")
+    saved, stage = Student.load(run / "student.pt").state_dict(), Student.load(run / "stages" / f"{kept}.pt").state_dict()
+    assert all(torch.equal(saved[k], stage[k]) for k in saved)  # student.pt is the kept stage's student
+    assert sorted(p.name for p in (run / "stages").iterdir()) == ["bc.pt", "dagger_1.pt"]
     student = Student.load(run / "student.pt")
     assert student.stage == 2 and student.opponent_encoding == "log" and student.preview == (25, 50, 100, 150, 200)

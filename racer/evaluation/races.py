@@ -40,6 +40,7 @@ from racer.transforms import TransformsConfig, make_env
 
 Policy = Callable[[TensorDictBase], TensorDictBase]
 SAMPLE_TICKS = 50  # one position sample a second for the plot
+SELECT_SEED = 1  # selection_races' seed, apart from racer.evaluate's default races (seed 0)
 
 
 @dataclass
@@ -186,6 +187,28 @@ def run_races(
     return summary
 
 
+def selection_races(policy: Policy, env_config: TorcsEnvConfig, transforms: TransformsConfig, out_dir: Path,
+                    races: int, noise: float, track=None) -> dict:  # fmt: skip
+    """``races`` races of one racer car from the last grid slot of ``env_config.race``, its steer perturbed by
+    N(0, ``noise``) over each start (``transforms.start_noise``) so the races differ, seeded by
+    :data:`SELECT_SEED`: a trainer's choice among its policies. Writes :func:`run_races`'s files into ``out_dir``;
+    returns ``races_finished``, ``race_damage`` (mean points) and ``race_position`` (mean), the fields of
+    :func:`selection_key`. torch's global random state is left as it was."""
+    race = env_config.race
+    config = replace(env_config, race=replace(race, grid=(race.cars,)), random_grid=False)
+    with torch.random.fork_rng(devices=[]):  # run_races seeds torch per race
+        totals = run_races([policy], ["policy"], config, replace(transforms, start_noise=noise), out_dir,
+                           races=races, seed=SELECT_SEED, echo=lambda line: None, track=track)["totals"]["policy"]  # fmt: skip
+    return {"races_finished": totals["finished"], "race_damage": round(totals["mean_damage"], 1),
+            "race_position": round(totals["mean_position"], 2)}  # fmt: skip
+
+
+def selection_key(row: dict) -> tuple:
+    """The order of :func:`selection_races`' results, best first: most races finished, then least mean damage,
+    then the best mean position."""
+    return -int(row["races_finished"]), float(row["race_damage"]), float(row["race_position"])
+
+
 def race_seed(seed: int, number: int) -> int:
     """torch's seed for race ``number`` of a run seeded ``seed``: a race repeats whatever raced before it."""
     return int(np.random.SeedSequence([seed, number]).generate_state(1)[0])
@@ -257,4 +280,5 @@ def plot_positions(traces: list[list[list[int]]], labels: Sequence[str], cars: i
     return save_figure(fig, path)
 
 
-__all__ = ["CarResult", "plot_positions", "race_once", "results_table", "run_races", "summarise"]
+__all__ = ["CarResult", "plot_positions", "race_once", "results_table", "run_races", "selection_key", "selection_races",
+           "summarise"]

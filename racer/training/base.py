@@ -36,6 +36,7 @@ def base_key(cfg: TrainConfig) -> str:
         "termination": asdict(cfg.env.termination),
         "transforms": asdict(cfg.transforms),
         "eval_max_ticks": cfg.eval_max_ticks,
+        **({"select": [cfg.select_races, cfg.select_noise]} if cfg.select_races else {}),  # (keys without as before)
     }
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
 

@@ -27,8 +27,9 @@ unverified, with a warning.
 ``best_policy.pt`` (:data:`BEST_POLICY`), replaced by :func:`save_best_policy`
 at each evaluation lap faster than the earlier ones: ``"actor"`` (the actor's
 parameters, keys flattened with ``"."``), ``"lap_time"`` (s) and
-``"env_steps"``; a ppo run's also ``"obs_norm"`` (its observation statistics
-then, or None).
+``"env_steps"``; with selection races, at each better selection result,
+with ``"selection"`` (its totals) and ``"lap_time"`` None without a lap; a
+ppo run's also ``"obs_norm"`` (its observation statistics then, or None).
 
 A ppo run's ``state.pt`` has no ``replay/`` beside it and adds ``"transforms"``
 (the transform stack's state dict: VecNorm's running statistics),
@@ -215,7 +216,8 @@ def _verify(folder: Path, only: tuple[str, ...] | None) -> tuple[str | None, boo
 # -- best_policy.pt ---------------------------------------------------------------
 
 
-def save_best_policy(run_dir: Path, loss: nn.Module, lap_time: float, env_steps: int, extra: dict | None = None) -> Path:
+def save_best_policy(run_dir: Path, loss: nn.Module, lap_time: float | None, env_steps: int,
+                     extra: dict | None = None) -> Path:  # fmt: skip
     """Write the actor's parameters of ``loss`` to ``run_dir/best_policy.pt`` atomically (``extra`` entries
     beside them: ppo's observation statistics); returns the path."""
     path = Path(run_dir) / BEST_POLICY

@@ -24,10 +24,18 @@ aggregate), so the loss itself weighs every aggregated state.
 Each stage's student is the best validation loss of its fit; the run keeps the
 stage whose closed-loop laps were fastest (summed over the tracks; without a
 lap on each, the one that drove furthest; with opponents, the least damaged of
-those that lapped every track, then the fastest). Writes ``student.pt`` (the kept stage's student; the base for
-residual_sac), ``distill.csv`` (one row per stage, ``kept`` = 1 on the kept
-one), ``dataset/`` (the aggregate, memmap) and, after every stage, ``stage/``
-(the student, the best so far, the aggregate, the rows and the random states,
+those that lapped every track, then the fastest). With opponents and
+``select_races=N``, each stage also races N races of each course's race from
+the last grid slot (:func:`racer.evaluation.races.selection_races`), and the
+stages are kept by those races instead: most finished, then least mean damage,
+then the best mean position (:func:`_better`).
+
+Writes ``student.pt`` (the kept stage's student; the base for residual_sac),
+``stages/STAGE.pt`` (every stage's student, e.g. ``stages/dagger_3.pt``),
+``distill.csv`` (one row per stage, ``kept`` = 1 on the kept one),
+``selection/STAGE/`` (the selection races' files, with ``select_races``),
+``dataset/`` (the aggregate, memmap) and, after every stage, ``stage/`` (the
+student, the best so far, the aggregate, the rows and the random states,
 atomic): ``resume=RUN`` goes on after the last finished stage.
 """
 
@@ -45,15 +53,17 @@ from torchrl.envs import TransformedEnv
 from tqdm import tqdm
 
 from racer.atomic import atomic_dir, verify_dir, write_text
+from racer.envs import RaceConfig
 from racer.envs.step import advance
 from racer.evaluation.laps import LapResult, drive, env_steps
+from racer.evaluation.races import selection_key, selection_races
 from racer.keys import ACTION, DONE, LEARNER_ACTION, NEXT, OBSERVATION
 from racer.losses import DAggerLoss, critical_states
 from racer.models import Student, StudentPolicy
 from racer.teacher import Teacher
 from racer.teacher.planner import Planner
 from racer.teacher.practice import practise
-from racer.track import track_model
+from racer.track import TrackModel, track_model
 from racer.training.checkpoint import load_file, rng_state, set_rng_state
 from racer.training.settings import expert_params
 from racer.transforms import make_env
@@ -74,8 +84,8 @@ class ImitationTrainer:
         self.student = Student(t.observation_size, aids=t.aids.to_dict(), preview=t.preview, lap_clock=t.lap_clock,
                                opponent_encoding=t.opponent_encoding)  # fmt: skip
         races = s.races or (s.env.race,)
-        self.courses = [self._course(race, s.env.port + i) for i, race in enumerate(races)]
         self.traffic = any(race.opponents for race in races)  # stages are then kept by damage first (_better)
+        self.courses = [self._course(race, s.env.port + i) for i, race in enumerate(races)]
         self.rows: list[dict] = []  # one per stage, as in distill.csv
         self.best_row: int | None = None  # the stage whose student is kept
         self.best_state: dict | None = None
@@ -99,7 +109,7 @@ class ImitationTrainer:
         env.transform.eval()  # stored observations carry no noise; the loss perturbs each batch
         loss = DAggerLoss(self.student, expert, corner_weight=s.loss.corner_weight, steer_noise=s.transforms.steer_noise,
                           traffic_weight=s.loss.traffic_weight)  # fmt: skip
-        return Course(race.track, env, loss)
+        return Course(race, env, loss, model)
 
     @property
     def loss(self) -> DAggerLoss:
@@ -176,11 +186,29 @@ class ImitationTrainer:
         policy = StudentPolicy(self.student)
         return [drive(env_steps(c.env, policy), laps=1, max_ticks=self.s.eval_max_ticks) for c in self.courses]
 
+    def selection_races(self, stage: str) -> dict:
+        """``select_races`` races of each course's race from its last grid slot (:func:`selection_races`);
+        returns the row's ``races_finished`` (of all courses' races), ``race_damage`` and ``race_position``
+        (means over them). They run on their own TORCS, on the port after the courses' (``env.port +
+        len(courses)``), and write ``selection/STAGE/`` (``selection/STAGE/TRACK/`` with several courses)."""
+        s = self.s
+        results = []
+        for c in self.courses:
+            out = self.run_dir / "selection" / _file_name(stage) / (c.race.track if len(self.courses) > 1 else "")
+            config = replace(s.env, race=c.race, port=s.env.port + len(self.courses))
+            results.append(selection_races(StudentPolicy(self.student), config, s.transforms, out, s.select_races,
+                                           s.select_noise, track=c.model))  # fmt: skip
+        n = len(results)
+        return {"races_finished": sum(r["races_finished"] for r in results),
+                "race_damage": round(sum(r["race_damage"] for r in results) / n, 1),
+                "race_position": round(sum(r["race_position"] for r in results) / n, 2)}  # fmt: skip
+
     def record(self, stage: str, data_size: int, val_loss: float) -> None:
-        """Drive the stage's closed-loop laps, keep the student if it is the best stage so far (:func:`_better`)
-        and write ``distill.csv``: ``lap_time`` (s, the sum of the courses' laps when every course lapped, else
-        empty), ``distance`` (m, summed) and ``damage`` (points, summed), and with several courses
-        ``lap_time/TRACK`` and ``distance/TRACK`` for each."""
+        """Drive the stage's closed-loop laps (and its selection races), keep the student if it is the best stage
+        so far (:func:`_better`), save it as ``stages/STAGE.pt`` and write ``distill.csv``: ``lap_time`` (s, the
+        sum of the courses' laps when every course lapped, else empty), ``distance`` (m, summed) and ``damage``
+        (points, summed), with several courses ``lap_time/TRACK`` and ``distance/TRACK`` for each, and with
+        ``select_races`` the columns of :meth:`selection_races`."""
         attempts = self.closed_loop_laps()
         laps = [a.first_lap for a in attempts]
         row = {"stage": stage, "transitions": data_size, "val_loss": val_loss,
@@ -189,8 +217,11 @@ class ImitationTrainer:
                "damage": round(sum(a.damage for a in attempts))}  # fmt: skip
         if len(self.courses) > 1:
             for course, lap, attempt in zip(self.courses, laps, attempts):
-                row[f"lap_time/{course.track}"] = lap if lap else ""
-                row[f"distance/{course.track}"] = round(attempt.distance, 1)
+                row[f"lap_time/{course.race.track}"] = lap if lap else ""
+                row[f"distance/{course.race.track}"] = round(attempt.distance, 1)
+        if self.s.select_races:
+            row.update(self.selection_races(stage))
+        self.student.save(self.run_dir / "stages" / f"{_file_name(stage)}.pt")
         row["kept"] = 0
         if self.best_row is None or _better(row, self.rows[self.best_row], self.traffic):
             self.best_row = len(self.rows)
@@ -199,12 +230,17 @@ class ImitationTrainer:
         for i, r in enumerate(self.rows):
             r["kept"] = int(i == self.best_row)
         shown = ", ".join(
-            (f"{c.track} " if len(self.courses) > 1 else "") + (f"lap {lap:.3f} s" if lap else f"no lap (drove {a.distance:.0f} m)")
+            (f"{c.race.track} " if len(self.courses) > 1 else "")
+            + (f"lap {lap:.3f} s" if lap else f"no lap (drove {a.distance:.0f} m)")
             for c, lap, a in zip(self.courses, laps, attempts)
         )  # fmt: skip
+        if "races_finished" in row:
+            shown += (f"; selection races: {row['races_finished']} finished, mean damage {row['race_damage']}, "
+                      f"mean position {row['race_position']}")  # fmt: skip
         print(f"{stage}: {data_size} transitions, validation loss {val_loss:.5f}, {shown}")
         table = io.StringIO()
-        writer = csv.DictWriter(table, fieldnames=list(row))
+        columns = [k for k in dict.fromkeys(k for r in self.rows for k in r) if k != "kept"] + ["kept"]
+        writer = csv.DictWriter(table, fieldnames=columns)  # every row's columns (a resumed run may add some)
         writer.writeheader()
         writer.writerows(self.rows)
         write_text(self.run_dir / "distill.csv", table.getvalue())  # rewritten whole (and atomically) each stage
@@ -267,17 +303,27 @@ class ImitationTrainer:
 
 @dataclass
 class Course:
-    """One track of a distillation: its env (TorcsEnv under the run's stack) and the loss of its expert."""
+    """One track of a distillation: its race, its env (TorcsEnv under the run's stack), the loss of its
+    expert and the track model (None when neither the planner nor a preview needs one)."""
 
-    track: str
+    race: RaceConfig
     env: TransformedEnv
     loss: DAggerLoss
+    model: TrackModel | None = None
+
+
+def _file_name(stage: str) -> str:
+    """A stage's name as a file name: ``dagger 3`` -> ``dagger_3``."""
+    return stage.replace(" ", "_")
 
 
 def _better(row: dict, best: dict, traffic: bool = False) -> bool:
-    """A faster lap (summed over the courses) wins; laps on every course beat a missing one; without, the
-    longer drive wins. In ``traffic`` (opponents on a course) less damage wins among laps on every course, and
-    a faster lap between equal damage."""
+    """With selection races in both rows, more finished races win, then less mean damage, then the better
+    mean position. Otherwise a faster lap (summed over the courses) wins; laps on every course beat a missing
+    one; without, the longer drive wins. In ``traffic`` (opponents on a course) less damage wins among laps
+    on every course, and a faster lap between equal damage."""
+    if "races_finished" in row and "races_finished" in best:
+        return selection_key(row) < selection_key(best)
     if row["lap_time"] != "" and best["lap_time"] != "":
         damage, best_damage = row.get("damage", 0), best.get("damage", 0)  # (rows of older runs have none)
         if traffic and damage != best_damage:

@@ -98,8 +98,10 @@ class MetricsLogger:
     def lap(self, counters: dict, lap_time: float) -> None:
         self._write("laps", {**counters, "lap_time": lap_time})
 
-    def evaluation(self, counters: dict, lap_time: float | None) -> None:
-        self._write("evals", {**counters, "lap_time": lap_time if lap_time is not None else ""})
+    def evaluation(self, counters: dict, lap_time: float | None, selection: dict | None = None) -> None:
+        """A row of ``evals.csv``: the counters, the evaluation lap (s, empty without one) and the selection
+        races' totals when there were any."""
+        self._write("evals", {**counters, "lap_time": lap_time if lap_time is not None else "", **(selection or {})})
 
     def close(self) -> None:
         for f, _ in self._files.values():

@@ -20,13 +20,18 @@ counters, random states) is written atomically every ``checkpoint_every`` steps
 and at the end; ``resume`` loads the last one, so the buffer holds exactly the
 transitions its counters count. Each evaluation lap faster than the earlier
 ones also saves the actor as ``best_policy.pt``
-(``python -m racer.evaluate policy=run run=DIR run_weights=best``).
+(``python -m racer.evaluate policy=run run=DIR run_weights=best``). With
+``select_races=N`` (in traffic) each evaluation also races N races from the
+last grid slot (:func:`racer.evaluation.races.selection_races`, files in
+``selection/STEPS/``, totals in ``evals.csv``), and ``best_policy.pt`` is the
+best of those instead (most finished, least damage, best position).
 """
 
 from __future__ import annotations
 
 import shutil
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -37,12 +42,14 @@ from tqdm import tqdm
 
 from racer.envs.step import advance
 from racer.evaluation.laps import drive, env_steps
+from racer.evaluation.races import selection_key, selection_races
 from racer.keys import ACTION, DONE, END_REASON, EPISODE, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
 from racer.losses import soft_update
 from racer.training.device import OnDevice
 from racer.training.checkpoint import load_checkpoint, load_replay, save_best_policy, save_checkpoint
 from racer.training.builders import build_actor_and_loss, demo_observations, make_optimisers, make_replay_buffer
 from racer.training.logging import MetricsLogger
+from racer.track import track_model
 from racer.training.update import SACUpdate
 from racer.transforms import make_env
 
@@ -80,6 +87,8 @@ class OffPolicyTrainer:
         self.last_lap: float | None = None  # s, the last training lap
         self.eval_lap: float | None = None  # s, the last evaluation's lap (None: no lap)
         self.best_lap: float | None = None  # s, the best evaluation lap so far (its actor: BEST_POLICY)
+        self.best_selection: dict | None = None  # with select_races: the best evaluation's (its actor: BEST_POLICY)
+        self.track = None  # the track model of the selection races' preview (built at the first)
 
     def _postfix(self) -> dict[str, str]:
         """The progress bar's figures: last training lap and last evaluation lap."""
@@ -141,7 +150,7 @@ class OffPolicyTrainer:
         transitions = self.transitions()
         try:
             if s.eval_every and c["env_steps"] == 0:  # the curve starts at the untrained policy
-                self.record_evaluation(self.evaluate())
+                self.record_evaluation(self.evaluate(), self.selection())
             out, eval_due = None, False
             while c["env_steps"] < s.total_steps:
                 td = next(transitions)
@@ -164,7 +173,7 @@ class OffPolicyTrainer:
                     if learning and s.collector.schedule == "between_episodes":
                         out = self.update(steps * s.collector.utd)
                     if eval_due:  # at an episode's end, so no training episode is cut short
-                        self.record_evaluation(self.evaluate())
+                        self.record_evaluation(self.evaluate(), self.selection())
                         bar.set_postfix(self._postfix())
                         eval_due = False
                 if out is not None and c["env_steps"] % s.logger.log_every == 0:
@@ -180,13 +189,22 @@ class OffPolicyTrainer:
             self.env.close()
         return {**c, "best_eval_lap": self.best_lap}
 
-    def record_evaluation(self, lap: float | None) -> None:
-        """Log an evaluation; a lap faster than every earlier one saves the actor as ``best_policy.pt``."""
+    def record_evaluation(self, lap: float | None, selection: dict | None = None) -> None:
+        """Log an evaluation; a lap faster than every earlier one saves the actor as ``best_policy.pt``, or
+        with ``selection`` (:meth:`selection`) a better selection result than every earlier one."""
         self.eval_lap = lap
-        self.logger.evaluation(self.counters, lap)
-        if lap is not None and (self.best_lap is None or lap < self.best_lap):
+        self.logger.evaluation(self.counters, lap, selection)
+        faster = lap is not None and (self.best_lap is None or lap < self.best_lap)
+        if faster:
             self.best_lap = lap
-            save_best_policy(self.run_dir, self.loss, lap, self.counters["env_steps"])
+        better = faster
+        if selection is not None:
+            better = self.best_selection is None or selection_key(selection) < selection_key(self.best_selection)
+            if better:
+                self.best_selection = selection
+        if better:
+            save_best_policy(self.run_dir, self.loss, lap, self.counters["env_steps"],
+                             extra={"selection": selection} if selection is not None else None)  # fmt: skip
 
     @torch.no_grad()
     def q_mean(self) -> float:
@@ -204,16 +222,33 @@ class OffPolicyTrainer:
         finally:
             self.env.transform.train()
 
+    def selection(self) -> dict | None:
+        """``select_races`` deterministic races from the last grid slot (None when off), on their own TORCS on
+        the port after the run's (``env.port + 1``, after the Ray workers' under ``collector=ray``)."""
+        s = self.s
+        if not s.select_races:
+            return None
+        workers = s.collector.num_workers if s.collector.schedule == "ray" else 0
+        config = replace(s.env, port=s.env.port + 1 + workers)
+        if self.track is None and s.transforms.preview:
+            self.track, _ = track_model(s.env.race, config.port, s.track_cache)
+        out = self.run_dir / "selection" / str(self.counters["env_steps"])
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            return selection_races(self.policy, config, s.transforms, out, s.select_races, s.select_noise,
+                                   track=self.track)  # fmt: skip
+
     # -- checkpoints -----------------------------------------------------------
 
     def checkpoint(self) -> Path:
         """Write ``checkpoint/`` atomically (:func:`racer.training.checkpoint.save_checkpoint`); returns it."""
-        return save_checkpoint(self.run_dir, self.loss, self.optimisers, self.counters, self.buffer, self.best_lap)
+        return save_checkpoint(self.run_dir, self.loss, self.optimisers, self.counters, self.buffer, self.best_lap,
+                               extra={"best_selection": self.best_selection})  # fmt: skip
 
     def restore(self) -> None:
         """Load ``checkpoint/``: networks, optimisers, counters, random states and the buffer."""
         state = load_checkpoint(self.run_dir, self.loss, self.optimisers, self.counters)
         self.best_lap = state.get("best_lap")
+        self.best_selection = state.get("best_selection")
         # the checkpoint's copy of the buffer is authoritative: drop the scratch storage of the killed run
         shutil.rmtree(self.run_dir / "replay", ignore_errors=True)
         self.buffer = load_replay(self.run_dir, self._new_buffer())

@@ -274,6 +274,12 @@ class TrainConfig:
         eval_every: a deterministic evaluation lap at the first episode end after
             every ``eval_every`` steps (0: never).
         eval_max_ticks: tick limit of an evaluation (and distillation) lap.
+        select_races: in traffic (opponents in the race), races from the last grid slot
+            (:func:`racer.evaluation.races.selection_races`) that choose the run's kept policy instead of
+            one lap: bc / dagger / da_rb race them after every stage, sac / residual_sac at every
+            evaluation (``best_policy.pt``); most finished, then least damage, then best position. 0: off.
+        select_noise: sigma of N(0, sigma) on the steer over each selection race's start
+            (``transforms.start_noise``), which makes the races from one slot distinct.
         base: residual_sac's frozen base (a student checkpoint); None = build one.
         expert: bc / dagger / da_rb: who labels the states: ``teacher`` (the analytic teacher) or ``planner``
             (the planning teacher on each track's model).
@@ -303,6 +309,8 @@ class TrainConfig:
     checkpoint_every: int = 5000
     eval_every: int = 0
     eval_max_ticks: int = 6000
+    select_races: int = 0
+    select_noise: float = 0.3
     base: Optional[str] = None
     base_build: BaseBuildConfig = field(default_factory=BaseBuildConfig)
     expert: str = "teacher"
@@ -332,6 +340,8 @@ class RunSettings:
     checkpoint_every: int
     eval_every: int
     eval_max_ticks: int
+    select_races: int = 0
+    select_noise: float = 0.3
     threads: int = 1
     device: str = "cpu"
     teacher_params: Path | None = None
@@ -380,6 +390,7 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         raise ValueError(f"practice={cfg.practice}: give a number of practice laps, >= 0")
     if cfg.tracks and loss.name not in IMITATION:
         raise ValueError(f"tracks={list(cfg.tracks)} is for bc / dagger / da_rb; {loss.name} trains on race.track alone")
+    _check_selection(cfg, loss.name)
     env = env_config(cfg.env, cfg.race)
     aids, base, demo, params = None, None, None, None
     transforms = cfg.transforms
@@ -403,10 +414,27 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
     return RunSettings(
         env=env, transforms=transforms.resolve(aids), model=cfg.model, loss=loss, collector=cfg.collector,
         replay=cfg.replay, logger=cfg.logger, total_steps=cfg.total_steps, checkpoint_every=cfg.checkpoint_every,
-        eval_every=cfg.eval_every, eval_max_ticks=cfg.eval_max_ticks, threads=cfg.threads, device=learner_device(cfg.device),
+        eval_every=cfg.eval_every, eval_max_ticks=cfg.eval_max_ticks, select_races=cfg.select_races,
+        select_noise=cfg.select_noise, threads=cfg.threads, device=learner_device(cfg.device),
         teacher_params=params, base=base, demo=demo, expert=cfg.expert, races=races, track_cache=cfg.track_cache,
         practice=cfg.practice,
     )  # fmt: skip
+
+
+def _check_selection(cfg: TrainConfig, loss: str) -> None:
+    if cfg.select_races < 0 or cfg.select_noise < 0:
+        raise ValueError(f"select_races={cfg.select_races}, select_noise={cfg.select_noise}: give a number of races "
+                         ">= 0 and a steer sigma >= 0")  # fmt: skip
+    if not cfg.select_races:
+        return
+    if not cfg.race.opponents:
+        raise ValueError(f"select_races={cfg.select_races}: selection races are races among opponents; give the race "
+                         "opponents (+race@race=inferno5) or leave select_races=0")  # fmt: skip
+    if cfg.race.racers != 1:
+        raise ValueError(f"select_races={cfg.select_races} races one racer car; race.racers={cfg.race.racers}")
+    if loss in ON_POLICY:
+        raise ValueError(f"select_races={cfg.select_races} is for {IMITATION + OFF_POLICY}; ppo keeps its fastest "
+                         "evaluation lap")  # fmt: skip
 
 
 def _check_ray(collector: CollectorConfig, loss: str) -> None:
