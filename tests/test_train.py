@@ -65,12 +65,14 @@ def test_sac_in_traffic_keeps_the_best_evaluation_by_its_selection_races(tmp_pat
     assert [int(r["env_steps"]) for r in evals] == [0, 200]
     for r in evals:
         cars = json.loads((run / "selection" / r["env_steps"] / "races.json").read_text())["cars"]
-        assert [c["start"] for c in cars] == [6, 6] and int(r["races_finished"]) == 0  # 100 ticks: no finish
+        assert [c["start"] for c in cars] == [6, 6] and int(r["races_finished"]) == 0  # 3 x 50 ticks: no finish
+        assert all(c["end_reason"] == "TIME_LIMIT" for c in cars)
         assert float(r["race_damage"]) == round(sum(c["damage"] for c in cars) / 2, 1)
         assert float(r["race_position"]) == sum(c["position"] for c in cars) / 2
     best = min(evals, key=lambda r: (float(r["race_damage"]), float(r["race_position"])))  # (first of equals)
     saved = torch.load(run / "best_policy.pt", weights_only=True)
-    assert saved["env_steps"] == int(best["env_steps"]) and saved["selection"]["race_damage"] == float(best["race_damage"])
+    assert saved["env_steps"] == int(best["env_steps"])
+    assert saved["selection"]["race_damage"] == float(best["race_damage"])
     state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)
     assert state["best_selection"] == saved["selection"]
     refused = train(tmp_path / "no", port, "+exp=sac", "select_races=2", check=False)
@@ -280,7 +282,7 @@ def test_the_traffic_distillation_preset_smoke(tmp_path, port):
     run = tmp_path / "traffic"
     train(run, port, "+exp=dagger_traffic", "practice=1", f"track_cache={tmp_path / 'tracks'}", "loss.demo_steps=600",
           "loss.epochs=2", "loss.iterations=1", "loss.steps_per_iter=300", "eval_max_ticks=300",
-          "select_races=2", "env.termination.max_ticks=400", timeout=400)  # fmt: skip
+          "select_races=2", timeout=400)  # fmt: skip
     stages = rows(run / "distill.csv")
     assert [r["stage"] for r in stages] == ["bc", "dagger 1"] and all(r["damage"] != "" for r in stages)
     for r in stages:
@@ -291,7 +293,8 @@ def test_the_traffic_distillation_preset_smoke(tmp_path, port):
         assert int(r["races_finished"]) == sum(c["finished"] for c in cars)
         assert float(r["race_damage"]) == round(sum(c["damage"] for c in cars) / 2, 1)
     kept = next(r["stage"] for r in stages if r["kept"] == "1").replace(" ", "_")
-    saved, stage = Student.load(run / "student.pt").state_dict(), Student.load(run / "stages" / f"{kept}.pt").state_dict()
+    saved = Student.load(run / "student.pt").state_dict()
+    stage = Student.load(run / "stages" / f"{kept}.pt").state_dict()
     assert all(torch.equal(saved[k], stage[k]) for k in saved)  # student.pt is the kept stage's student
     assert sorted(p.name for p in (run / "stages").iterdir()) == ["bc.pt", "dagger_1.pt"]
     student = Student.load(run / "student.pt")

@@ -188,17 +188,19 @@ def run_races(
 
 
 def selection_races(policy: Policy, env_config: TorcsEnvConfig, transforms: TransformsConfig, out_dir: Path,
-                    races: int, noise: float, track=None) -> dict:  # fmt: skip
+                    races: int, noise: float, lap_ticks: int, track=None) -> dict:  # fmt: skip
     """``races`` races of one racer car from the last grid slot of ``env_config.race``, its steer perturbed by
     N(0, ``noise``) over each start (``transforms.start_noise``) so the races differ, seeded by
-    :data:`SELECT_SEED`: a trainer's choice among its policies. Writes :func:`run_races`'s files into ``out_dir``;
-    returns ``races_finished``, ``race_damage`` (mean points) and ``race_position`` (mean), the fields of
-    :func:`selection_key`. torch's global random state is left as it was."""
+    :data:`SELECT_SEED`, each within ``lap_ticks`` ticks a lap: a trainer's choice among its policies. Writes
+    :func:`run_races`'s files into ``out_dir``; returns ``races_finished``, ``race_damage`` (mean points) and
+    ``race_position`` (mean), the fields of :func:`selection_key`. torch's global random state is left as it was."""
     race = env_config.race
-    config = replace(env_config, race=replace(race, grid=(race.cars,)), random_grid=False)
+    termination = replace(env_config.termination, max_ticks=lap_ticks * race.laps)
+    config = replace(env_config, race=replace(race, grid=(race.cars,)), random_grid=False, termination=termination)
     with torch.random.fork_rng(devices=[]):  # run_races seeds torch per race
-        totals = run_races([policy], ["policy"], config, replace(transforms, start_noise=noise), out_dir,
-                           races=races, seed=SELECT_SEED, echo=lambda line: None, track=track)["totals"]["policy"]  # fmt: skip
+        summary = run_races([policy], ["policy"], config, replace(transforms, start_noise=noise), out_dir,
+                            races=races, seed=SELECT_SEED, echo=lambda line: None, track=track)  # fmt: skip
+    totals = summary["totals"]["policy"]
     return {"races_finished": totals["finished"], "race_damage": round(totals["mean_damage"], 1),
             "race_position": round(totals["mean_position"], 2)}  # fmt: skip
 

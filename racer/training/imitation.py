@@ -187,7 +187,8 @@ class ImitationTrainer:
         return [drive(env_steps(c.env, policy), laps=1, max_ticks=self.s.eval_max_ticks) for c in self.courses]
 
     def selection_races(self, stage: str) -> dict:
-        """``select_races`` races of each course's race from its last grid slot (:func:`selection_races`);
+        """``select_races`` races of each course's race from its last grid slot (:func:`selection_races`, each
+        lap within ``eval_max_ticks``);
         returns the row's ``races_finished`` (of all courses' races), ``race_damage`` and ``race_position``
         (means over them). They run on their own TORCS, on the port after the courses' (``env.port +
         len(courses)``), and write ``selection/STAGE/`` (``selection/STAGE/TRACK/`` with several courses)."""
@@ -197,7 +198,7 @@ class ImitationTrainer:
             out = self.run_dir / "selection" / _file_name(stage) / (c.race.track if len(self.courses) > 1 else "")
             config = replace(s.env, race=c.race, port=s.env.port + len(self.courses))
             results.append(selection_races(StudentPolicy(self.student), config, s.transforms, out, s.select_races,
-                                           s.select_noise, track=c.model))  # fmt: skip
+                                           s.select_noise, s.eval_max_ticks, track=c.model))  # fmt: skip
         n = len(results)
         return {"races_finished": sum(r["races_finished"] for r in results),
                 "race_damage": round(sum(r["race_damage"] for r in results) / n, 1),

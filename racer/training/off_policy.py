@@ -223,8 +223,9 @@ class OffPolicyTrainer:
             self.env.transform.train()
 
     def selection(self) -> dict | None:
-        """``select_races`` deterministic races from the last grid slot (None when off), on their own TORCS on
-        the port after the run's (``env.port + 1``, after the Ray workers' under ``collector=ray``)."""
+        """``select_races`` deterministic races from the last grid slot (None when off; each lap within
+        ``eval_max_ticks``), on their own TORCS on the port after the run's (``env.port + 1``; after the Ray
+        workers' under ``collector=ray``)."""
         s = self.s
         if not s.select_races:
             return None
@@ -235,7 +236,7 @@ class OffPolicyTrainer:
         out = self.run_dir / "selection" / str(self.counters["env_steps"])
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             return selection_races(self.policy, config, s.transforms, out, s.select_races, s.select_noise,
-                                   track=self.track)  # fmt: skip
+                                   s.eval_max_ticks, track=self.track)  # fmt: skip
 
     # -- checkpoints -----------------------------------------------------------
 
