@@ -3,14 +3,19 @@
 Library code raises ordinary exceptions (``ValueError``, ``FileNotFoundError``,
 ``KeyError``, racer's own ``TorcsCrashed`` / ``PortBusy``); an entry point
 wrapped in :func:`exit_on_error` prints the message, without a traceback, and
-exits with status 2. ``RACER_TRACEBACK=1`` keeps the traceback.
+exits with status 2. ``RACER_TRACEBACK=1`` keeps the traceback. SIGTERM (a
+scheduler's stop, ``timeout``, ``kill``) becomes ``SystemExit(143)`` in the
+main thread, so the run's ``finally`` clauses stop its TORCS processes and
+remove their work folders as on Ctrl-C; what was written atomically stays.
 """
 
 from __future__ import annotations
 
 import functools
 import os
+import signal
 import sys
+import threading
 
 from racer.envs.torcs.instance import PortBusy, TorcsCrashed
 
@@ -23,6 +28,8 @@ def exit_on_error(main):
 
     @functools.wraps(main)
     def wrapped(*args, **kwargs):
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, _stop)
         try:
             return main(*args, **kwargs)
         except USER_ERRORS as e:
@@ -33,3 +40,8 @@ def exit_on_error(main):
             raise SystemExit(2) from None
 
     return wrapped
+
+
+def _stop(signum, frame):
+    print("stopped by SIGTERM: closing TORCS; resume=RUN goes on from the last checkpoint or stage", file=sys.stderr)
+    raise SystemExit(128 + signum)

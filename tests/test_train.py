@@ -5,6 +5,7 @@ import json
 import os
 import signal
 import subprocess
+import tempfile
 import sys
 import time
 from pathlib import Path
@@ -167,6 +168,40 @@ def test_killed_run_resumes_with_its_own_settings_and_no_repeated_rows(tmp_path,
             assert steps == sorted(set(steps)), name
     episodes = [int(r["episodes"]) for r in rows(run / "episodes.csv")]
     assert episodes == list(range(1, len(episodes) + 1))
+
+
+def test_sigterm_stops_a_run_with_its_torcs_and_work_folder(tmp_path, port):
+    """SIGTERM to racer.train alone: it exits 143 after closing its TORCS, whose work folder is removed."""
+    cmd = [sys.executable, "-m", "racer.train", f"hydra.run.dir={tmp_path / 'sac'}", f"env.port={port}", *SMALL,
+           "+exp=sac", "total_steps=100000"]  # fmt: skip
+    pattern = f"racer-torcs-{port}-*"
+    before = set(Path(tempfile.gettempdir()).glob(pattern))  # (folders of runs killed by SIGKILL elsewhere)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (tmp_path / "sac" / "metrics.csv").exists():  # learning: TORCS is up
+            assert time.monotonic() < deadline and proc.poll() is None
+            time.sleep(0.1)
+        folders = list(set(Path(tempfile.gettempdir()).glob(pattern)) - before)
+        assert len(folders) == 1
+        torcs = [p for p in Path("/proc").iterdir() if p.name.isdigit() and str(folders[0]) in _cmdline(p)]
+        assert torcs  # the run's TORCS, started with its work folder
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 143 and "stopped by SIGTERM" in err
+    assert not folders[0].exists()
+    assert not any(str(folders[0]) in _cmdline(p) for p in torcs)
+
+
+def _cmdline(proc_dir: Path) -> str:
+    try:
+        return (proc_dir / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:  # gone meanwhile
+        return ""
 
 
 def test_a_killed_distillation_goes_on_after_its_last_stage(tmp_path, port):
