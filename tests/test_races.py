@@ -70,6 +70,23 @@ def test_random_grid_is_drawn_per_episode_and_seeded(port):
             env.close()
     assert starts[0] == starts[1] and len(set(starts[0])) > 1  # seeded, and not one slot every time
     assert set(starts[0]) <= {1, 2, 3}
+    # a checkpoint's generator state goes on with the draws: two resets, then a fresh env draws the other three
+    env = TorcsEnv(TorcsEnvConfig(race=race, port=port, random_grid=True))
+    env.set_seed(5)
+    try:
+        first = [int(env.reset()[SCR, "racePos"].item()) for _ in range(2)]
+        state = env.grid_rng_state()
+    finally:
+        env.close()
+    env = TorcsEnv(TorcsEnvConfig(race=race, port=port, random_grid=True))
+    env.set_seed(99)
+    env.set_grid_rng_state(state)
+    try:
+        assert first + [int(env.reset()[SCR, "racePos"].item()) for _ in range(3)] == starts[0]
+        with pytest.raises(ValueError, match="2 random-grid states for 1 lanes"):
+            env.set_grid_rng_state(state * 2)
+    finally:
+        env.close()
 
 
 def test_run_races_writes_results_with_the_robots_standings(port, tmp_path):

@@ -16,5 +16,6 @@ transforms:
 env:
   reward: race
   random_grid: true
+  timeout_us: 0            # synchronous: a seeded run repeats whatever the machine's load
   termination:
     max_ticks: 15000       # 3 laps of a race (about 11,500 ticks on corkscrew) within one episode

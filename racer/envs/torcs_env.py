@@ -340,6 +340,19 @@ class TorcsEnv(EnvBase):
         for i, lane in enumerate(self.lanes):
             lane.rng = np.random.default_rng(None if seed is None else seed + i)
 
+    def grid_rng_state(self) -> list[dict]:
+        """Each lane's ``random_grid`` generator state (numpy's bit-generator dicts), for a checkpoint: a run
+        resumed with :meth:`set_grid_rng_state` draws the grids the uninterrupted run would have."""
+        return [lane.rng.bit_generator.state for lane in self.lanes]
+
+    def set_grid_rng_state(self, states: list[dict]) -> None:
+        """Restore what :meth:`grid_rng_state` returned (one state per lane)."""
+        if len(states) != len(self.lanes):
+            raise ValueError(f"{len(states)} random-grid states for {len(self.lanes)} lanes: resume with the run's "
+                             "own collector.envs")  # fmt: skip
+        for lane, state in zip(self.lanes, states):
+            lane.rng.bit_generator.state = state
+
     def close(self, *, raise_if_closed: bool = True) -> None:
         """Stop every TORCS instance (by its own process group) and release the sockets."""
         for lane in self.lanes:

@@ -30,7 +30,7 @@ import torch
 from tensordict import TensorDictBase
 
 from racer.atomic import write_json, write_text
-from racer.envs import TorcsEnvConfig
+from racer.envs import SYNC, TorcsEnvConfig
 from racer.envs.step import advance
 from racer.envs.termination import EndReason
 from racer.evaluation.laps import decimal_seconds, attempt_race
@@ -193,10 +193,13 @@ def selection_races(policy: Policy, env_config: TorcsEnvConfig, transforms: Tran
     N(0, ``noise``) over each start (``transforms.start_noise``) so the races differ, seeded by
     :data:`SELECT_SEED`, each within ``lap_ticks`` ticks a lap: a trainer's choice among its policies. Writes
     :func:`run_races`'s files into ``out_dir``; returns ``races_finished``, ``race_damage`` (mean points) and
-    ``race_position`` (mean), the fields of :func:`selection_key`. torch's global random state is left as it was."""
+    ``race_position`` (mean), the fields of :func:`selection_key`. The server waits for every command
+    (``timeout_us`` :data:`~racer.envs.SYNC`), so the races repeat whatever the machine's load, and torch's global
+    random state is left as it was."""
     race = env_config.race
     termination = replace(env_config.termination, max_ticks=lap_ticks * race.laps)
-    config = replace(env_config, race=replace(race, grid=(race.cars,)), random_grid=False, termination=termination)
+    config = replace(env_config, race=replace(race, grid=(race.cars,)), random_grid=False, termination=termination,
+                     timeout_us=SYNC)  # fmt: skip
     with torch.random.fork_rng(devices=[]):  # run_races seeds torch per race
         summary = run_races([policy], ["policy"], config, replace(transforms, start_noise=noise), out_dir,
                             races=races, seed=SELECT_SEED, echo=lambda line: None, track=track)  # fmt: skip

@@ -33,9 +33,11 @@ RAY_HINT = "collector=ray needs Ray: pip install 'ray>=2.40' (in racer's dev ext
 WORKER_MEMORY = 2 * 1024**3  # bytes a worker reserves on its node (its TORCS and env)
 
 
-def worker_env(env_config, transforms, track_cache, port: int) -> TransformedEnv:
-    """A worker's env: ``env_config`` on ``port`` under the stack of ``transforms``, in training mode."""
+def worker_env(env_config, transforms, track_cache, port: int, seed: int = 0) -> TransformedEnv:
+    """A worker's env: ``env_config`` on ``port`` under the stack of ``transforms``, in training mode, its
+    ``random_grid`` draws seeded by ``seed``."""
     env = make_env(replace(env_config, port=port), transforms, track_cache)
+    env.set_seed(seed)
     env.transform.train()
     return env
 
@@ -69,8 +71,8 @@ def ray_transitions(settings, actor: torch.nn.Module, steps: int, random_steps: 
         local = {"num_cpus": max(os.cpu_count() or 1, c.num_workers), "include_dashboard": False}
         ray.init(address=c.address, **({} if c.address else local), log_to_driver=False)
     weights = ActorWeights(actor)
-    makers = [partial(worker_env, settings.env, settings.transforms, settings.track_cache, settings.env.port + k)
-              for k in range(1, c.num_workers + 1)]  # fmt: skip
+    makers = [partial(worker_env, settings.env, settings.transforms, settings.track_cache, settings.env.port + k,
+                      settings.seed + k) for k in range(1, c.num_workers + 1)]  # fmt: skip
     with warnings.catch_warnings():  # random warm-up frames of async workers: racer's loop does not rely on their order
         warnings.filterwarnings("ignore", message="async distributed data collection with init_random_frames")
         collector = RayCollector(

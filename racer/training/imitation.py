@@ -86,6 +86,8 @@ class ImitationTrainer:
         races = s.races or (s.env.race,)
         self.traffic = any(race.opponents for race in races)  # stages are then kept by damage first (_better)
         self.courses = [self._course(race, s.env.port + i) for i, race in enumerate(races)]
+        for i, course in enumerate(self.courses):
+            course.env.set_seed(s.seed + i)  # random_grid's draws (course i: seed + i)
         self.rows: list[dict] = []  # one per stage, as in distill.csv
         self.best_row: int | None = None  # the stage whose student is kept
         self.best_state: dict | None = None
@@ -253,7 +255,8 @@ class ImitationTrainer:
         with atomic_dir(self.run_dir / STAGE) as tmp:
             torch.save(
                 {"iteration": iteration, "student": self.student.state_dict(), "best_state": self.best_state,
-                 "best_row": self.best_row, "rows": self.rows, "rng": rng_state()},
+                 "best_row": self.best_row, "rows": self.rows, "rng": rng_state(),
+                 "grids": [c.env.base_env.grid_rng_state() for c in self.courses]},
                 tmp / "state.pt",
             )  # fmt: skip
             aggregate.memmap(tmp / "aggregate")  # a copy: the aggregate stays in memory
@@ -268,6 +271,8 @@ class ImitationTrainer:
         self.student.load_state_dict(state["student"])
         self.best_state, self.best_row, self.rows = state["best_state"], state["best_row"], state["rows"]
         set_rng_state(state["rng"])
+        for course, grid in zip(self.courses, state.get("grids", [])):  # (stages of older runs have none)
+            course.env.base_env.set_grid_rng_state(grid)
         print(f"resumed {self.run_dir} after stage {self.rows[-1]['stage']!r}")
         return state["iteration"], TensorDict.load_memmap(folder / "aggregate").clone()
 

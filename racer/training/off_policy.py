@@ -68,6 +68,7 @@ class OffPolicyTrainer:
         s = self.s = settings
         self.run_dir = Path(run_dir)
         self.env = make_env(s.env, s.transforms, s.track_cache)
+        self.env.set_seed(s.seed)  # random_grid's draws
         self.env.transform.train()
         obs_dim = s.transforms.observation_size
         self.device = torch.device(s.device)
@@ -243,13 +244,16 @@ class OffPolicyTrainer:
     def checkpoint(self) -> Path:
         """Write ``checkpoint/`` atomically (:func:`racer.training.checkpoint.save_checkpoint`); returns it."""
         return save_checkpoint(self.run_dir, self.loss, self.optimisers, self.counters, self.buffer, self.best_lap,
-                               extra={"best_selection": self.best_selection})  # fmt: skip
+                               extra={"best_selection": self.best_selection,
+                                      "grids": self.env.base_env.grid_rng_state()})  # fmt: skip
 
     def restore(self) -> None:
         """Load ``checkpoint/``: networks, optimisers, counters, random states and the buffer."""
         state = load_checkpoint(self.run_dir, self.loss, self.optimisers, self.counters)
         self.best_lap = state.get("best_lap")
         self.best_selection = state.get("best_selection")
+        if "grids" in state:  # (checkpoints of older runs have none)
+            self.env.base_env.set_grid_rng_state(state["grids"])
         # the checkpoint's copy of the buffer is authoritative: drop the scratch storage of the killed run
         shutil.rmtree(self.run_dir / "replay", ignore_errors=True)
         self.buffer = load_replay(self.run_dir, self._new_buffer())

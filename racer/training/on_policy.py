@@ -65,6 +65,7 @@ class PPOTrainer:
         self.run_dir = Path(run_dir)
         self.envs = s.collector.envs
         self.env = make_env(s.env, s.transforms, s.track_cache, num_envs=self.envs)
+        self.env.set_seed(s.seed)  # random_grid's draws (env i: seed + i)
         self.env.transform.train()
         self.actor, self.loss = build_ppo(s)
         self.value = self.loss.critic_network
@@ -192,7 +193,7 @@ class PPOTrainer:
     def checkpoint(self):
         """Write ``checkpoint/`` atomically: networks, optimiser, counters, random states, the stack's state."""
         extra = {"transforms": self.env.transform.state_dict(), "obs_norm": observation_norm(self.env),
-                 "first_lap_steps": self.first_lap_steps}  # fmt: skip
+                 "first_lap_steps": self.first_lap_steps, "grids": self.env.base_env.grid_rng_state()}  # fmt: skip
         return save_checkpoint(self.run_dir, self.loss, self.optimisers, self.counters, None, self.best_lap, extra)
 
     def restore(self) -> None:
@@ -201,6 +202,8 @@ class PPOTrainer:
         self.best_lap = state.get("best_lap")
         self.first_lap_steps = state.get("first_lap_steps")
         self.env.transform.load_state_dict(state["transforms"])
+        if "grids" in state:  # (checkpoints of older runs have none)
+            self.env.base_env.set_grid_rng_state(state["grids"])
         self.logger.truncate(self.counters["env_steps"])
 
 

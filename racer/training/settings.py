@@ -343,6 +343,7 @@ class RunSettings:
     eval_max_ticks: int
     select_races: int = 0
     select_noise: float = 0.3
+    seed: int = 0
     threads: int = 1
     device: str = "cpu"
     teacher_params: Path | None = None
@@ -416,7 +417,7 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         env=env, transforms=transforms.resolve(aids), model=cfg.model, loss=loss, collector=cfg.collector,
         replay=cfg.replay, logger=cfg.logger, total_steps=cfg.total_steps, checkpoint_every=cfg.checkpoint_every,
         eval_every=cfg.eval_every, eval_max_ticks=cfg.eval_max_ticks, select_races=cfg.select_races,
-        select_noise=cfg.select_noise, threads=cfg.threads, device=learner_device(cfg.device),
+        select_noise=cfg.select_noise, seed=cfg.seed, threads=cfg.threads, device=learner_device(cfg.device),
         teacher_params=params, base=base, demo=demo, expert=cfg.expert, races=races, track_cache=cfg.track_cache,
         practice=cfg.practice,
     )  # fmt: skip
