@@ -5,11 +5,14 @@
 # Episodes are 2-lap races of at most 6,000 ticks, so a DAgger iteration holds about five starts (the
 # densest traffic); states near other cars weigh up to 5 times as much (loss.traffic_weight), and the
 # opponent sectors reach the network log-scaled (transforms.opponent_encoding), which spreads the near
-# field where traffic is decided. Stages are kept by their closed-loop lap's damage first.
+# field where traffic is decided. Stages are kept by 3 selection races each from the last grid slot
+# (select_races: most finished, then least damage; about 2 minutes a stage): in one run this kept a student
+# that finished 9 of 10 races from last where the one-lap choice finished 5.
 defaults:
   - /race@race: inferno5
   - override /loss: dagger
 expert: planner
+select_races: 3
 race:
   laps: 2
 transforms:

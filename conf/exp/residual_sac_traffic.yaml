@@ -9,6 +9,7 @@ defaults:
 replay:
   size: 500000
 eval_every: 10000
+select_races: 3            # best_policy.pt: the evaluation whose 3 races from last finished most, then least damage
 loss:
   compile: true
 transforms:
