@@ -14,6 +14,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from racer.evaluation.races import selection_key
 from racer.models import Student
 from racer.teacher.planner import PlannerParams
 from racer.training.settings import load_train_config, resolve
@@ -70,7 +71,7 @@ def test_sac_in_traffic_keeps_the_best_evaluation_by_its_selection_races(tmp_pat
         assert all(c["end_reason"] == "TIME_LIMIT" for c in cars)
         assert float(r["race_damage"]) == round(sum(c["damage"] for c in cars) / 2, 1)
         assert float(r["race_position"]) == sum(c["position"] for c in cars) / 2
-    best = min(evals, key=lambda r: (float(r["race_damage"]), float(r["race_position"])))  # (first of equals)
+    best = min(evals, key=selection_key)  # (the first of equals: a later one must be strictly better)
     saved = torch.load(run / "best_policy.pt", weights_only=True)
     assert saved["env_steps"] == int(best["env_steps"])
     assert saved["selection"]["race_damage"] == float(best["race_damage"])

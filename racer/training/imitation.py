@@ -190,10 +190,10 @@ class ImitationTrainer:
 
     def selection_races(self, stage: str) -> dict:
         """``select_races`` races of each course's race from its last grid slot (:func:`selection_races`, each
-        lap within ``eval_max_ticks``);
-        returns the row's ``races_finished`` (of all courses' races), ``race_damage`` and ``race_position``
-        (means over them). They run on their own TORCS, on the port after the courses' (``env.port +
-        len(courses)``), and write ``selection/STAGE/`` (``selection/STAGE/TRACK/`` with several courses)."""
+        lap within ``eval_max_ticks``); returns the row's ``races_finished`` (of all courses' races),
+        ``race_damage`` and ``race_position`` (means over them). They run on their own TORCS, on the port after
+        the courses' (``env.port + len(courses)``), and write ``selection/STAGE/`` (``selection/STAGE/TRACK/``
+        with several courses)."""
         s = self.s
         results = []
         for c in self.courses:
