@@ -7,6 +7,7 @@
 # env.random_grid=true, 'rivals=[student.pt, run_dir]' for racer's other cars (racer.evaluation.races).
 defaults:
   - evaluate_schema
+  - traffic: racing
   - _self_
 
 hydra:

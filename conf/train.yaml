@@ -8,6 +8,7 @@ defaults:
   - collector: per_step
   - logger: csv
   - loss@base_build.loss: dagger   # residual_sac's automatic base: the dagger option with a smaller budget
+  - traffic: racing
   - _self_
 
 base_build:

@@ -23,6 +23,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from racer.envs import LEAGUE_TIMEOUT_US, RaceConfig, TerminationConfig
+from racer.teacher.traffic import TrafficRules
 from racer.training.settings import (
     LOSSES, CollectorConfig, EnvSettings, LoggerConfig, TrainConfig, TransformsSettings,
 )  # fmt: skip
@@ -80,6 +81,8 @@ class EvaluateConfig:
         rivals: student checkpoints (files) or racer.train run folders driving racer's other cars, head to head
             (``race.racers`` becomes 1 + their number); with none and ``race.racers > 1`` the policy races itself.
         seed: the random grid's seed (``env.random_grid=true``).
+        traffic: policy=planner: its rules among other cars (racer.teacher.traffic.TrafficRules; group
+            ``traffic``: racing, the default, or cautious).
     """
 
     policy: str = "teacher"
@@ -99,6 +102,7 @@ class EvaluateConfig:
     races: Optional[int] = None
     rivals: list[str] = field(default_factory=list)
     seed: int = 0
+    traffic: TrafficRules = field(default_factory=TrafficRules)
 
     @property
     def racing(self) -> bool:

@@ -1,9 +1,11 @@
 """The planner's traffic rules on hand-made opponent sectors (no TORCS)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from racer.teacher.traffic import RANGE, Traffic
+from racer.teacher.traffic import RANGE, Traffic, TrafficRules
 
 SECTOR_AHEAD_RIGHT, SECTOR_AHEAD_LEFT = 18, 17  # bearings +5 and -5 degrees
 
@@ -75,3 +77,33 @@ def test_a_car_close_ahead_and_just_off_the_path_is_followed():
     assert cap is not None and cap < 50.0
     # the same offset 30 m ahead is not in the way yet
     assert Traffic().update(sectors(s19=30.0 / np.cos(np.radians(15.0))), 50.0, 0.0, 6.0, passing=False)[1] is None
+
+
+def cautious() -> TrafficRules:
+    """``traffic=cautious`` as racer.train composes it."""
+    from hydra import compose, initialize_config_dir
+
+    from racer.conf import register, to_object
+
+    register()
+    with initialize_config_dir(str(Path(__file__).parents[1] / "conf"), version_base=None):
+        return to_object(compose("train", overrides=["+exp=dagger_traffic", "traffic=cautious"])).traffic
+
+
+def test_the_cautious_rules_turn_the_three_passing_rules_off():
+    rules = cautious()
+    assert rules != TrafficRules() and rules.alongside_pull
+    # a pass goes left of the first car, past the second one
+    other = -20.0 * np.sin(np.radians(5.0))
+    line, _ = Traffic(rules).update(sectors(s18=20.0, s17=24.0), 50.0, 0.0, 7.0)
+    assert line == pytest.approx(other + rules.clearance)
+    # a car close ahead and just off the path is not followed
+    assert Traffic(rules).update(sectors(s19=10.0), 50.0, 0.0, 6.0, passing=False)[1] is None
+    # a car alongside draws the line to `alongside` m beside it, even a plan already farther away
+    line, _ = Traffic(rules).update(sectors(s27=2.0), 40.0, 1.0, 6.0, plan=4.0)
+    assert line == pytest.approx(1.0 - 2.0 * np.sin(np.radians(95.0)) + rules.alongside)
+
+
+def test_a_negative_rule_is_refused_by_name():
+    with pytest.raises(ValueError, match=r"traffic\.gap=-1"):
+        TrafficRules(gap=-1.0)

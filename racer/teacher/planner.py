@@ -47,7 +47,7 @@ from tensordict import TensorDictBase
 from racer.atomic import write_json
 from racer.keys import SCR
 from racer.track.model import TrackModel
-from racer.teacher.traffic import RANGE, Traffic
+from racer.teacher.traffic import RANGE, Traffic, TrafficRules
 from racer.track.plan import G, CarLimits, line_curvature, racing_line, speed_profile
 from racer.transforms.aids import ACTION, AidsConfig, numpy_fields
 
@@ -154,7 +154,8 @@ class Planner:
 
     stage = None  # reads raw fields only
 
-    def __init__(self, model: TrackModel, params: PlannerParams | None = None) -> None:
+    def __init__(self, model: TrackModel, params: PlannerParams | None = None,
+                 traffic: TrafficRules | None = None) -> None:  # fmt: skip
         self.model, self.params = model, params or PlannerParams()
         p = self.params
         self.offset = racing_line(model, margin=p.margin, aggressiveness=p.aggressiveness)
@@ -163,7 +164,7 @@ class Planner:
         self.speed = speed_profile(self.curvature, self.steps, p.car())
         self.slope = (np.roll(self.offset, -1) - np.roll(self.offset, 1)) / (2 * model.step)  # d offset / ds
         self._lock = math.radians(p.steer_lock)
-        self.traffic = Traffic()
+        self.traffic = Traffic(traffic)
         #: the warm-up that built ``model`` for this run (ticks, wall times, file), or None when it was cached
         self.warmup: dict | None = None
         #: what practice laps did to the plan (:meth:`racer.teacher.practice.Practice.summary`), or None

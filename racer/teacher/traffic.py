@@ -19,13 +19,13 @@ while ``x`` moves less than ``jump`` m a tick).
   ``gap`` m behind (followed from tick to tick by its distance ahead, on any
   side within ``pass_window`` m: the sectors' bearings are too coarse at 20 m
   to tell 3 m aside from in the path). When that side has no room, or its
-  line runs within ``clearance`` m of another car along the way, the other
+  line runs within ``pass_others`` m of another car along the way, the other
   side is taken, and when neither is free, the planner follows. A pass is
   given up where the plan bends while the other car is still ahead.
 - **Alongside** (a car within ``gap`` m fore or aft): the line (a pass's, or
   the plan's) is moved away from it until it is ``alongside`` m from its
   centre on our side, as far as the track allows; a line that far already is
-  left alone.
+  left alone (with ``alongside_pull``, it is drawn to that line too).
 - **Following**: while the car still blocks (``|y| < width``, or ``|y| < width
   + near_margin`` within ``gap + near`` m, where a swerve reaches the path
   before the sectors show it there), the speed is capped at its speed plus
@@ -50,9 +50,10 @@ RANGE = 200.0  # m, the opponents sensor's "nobody there"
 TICK = 0.02  # s between two ticks at 50 Hz
 
 
-@dataclass(frozen=True)
+@dataclass
 class TrafficRules:
-    """The distances and gains of :class:`Traffic` (m, s); fixed, not tuned.
+    """The distances and gains of :class:`Traffic` (m, s); set by hand, not tuned. The config node ``traffic``
+    of racer.train and racer.evaluate; ``traffic=cautious`` (``conf/traffic/cautious.yaml``) passes less.
 
     Attributes:
         look: m ahead within which a car counts. corridor: m either side of the car's path that count.
@@ -67,6 +68,8 @@ class TrafficRules:
             near_margin`` (a car that close can swerve into the path before the sectors show it there), unless
             it is the car a pass under way goes by.
         alongside: m kept beside the centre of a car within ``gap`` m fore or aft.
+        alongside_pull: draw the line to ``alongside`` m beside such a car even where it runs farther away.
+        pass_others: m a pass's line keeps from the other cars along the way (0: they are not looked at).
     """
 
     look: float = 80.0
@@ -82,6 +85,13 @@ class TrafficRules:
     near: float = 8.0
     near_margin: float = 1.0
     alongside: float = 3.5
+    alongside_pull: bool = False
+    pass_others: float = 3.0
+
+    def __post_init__(self) -> None:
+        bad = [f"traffic.{k}={v}" for k, v in vars(self).items() if not isinstance(v, bool) and v < 0]
+        if bad:
+            raise ValueError(f"{', '.join(bad)}: give the traffic rules' distances, times and gains >= 0")
 
 
 class Traffic:
@@ -178,18 +188,18 @@ class Traffic:
 
     def _beside(self, other: float, side: int, reach: float, others: np.ndarray = np.empty(0)) -> float | None:
         """The offset ``clearance`` m to ``side`` (+1 left) of a car at offset ``other``; None off the track or
-        within ``clearance`` m of any of ``others`` (the offsets of the other cars along the way)."""
+        within ``pass_others`` m of any of ``others`` (the offsets of the other cars along the way)."""
         line = other + side * self.rules.clearance
-        if abs(line) > reach or (np.abs(others - line) < self.rules.clearance).any():
+        if abs(line) > reach or (np.abs(others - line) < self.rules.pass_others).any():
             return None
         return line
 
     def _keep_clear(self, base: float, other: float, side: int, reach: float) -> float | None:
         """The line that keeps ``alongside`` m to ``side`` (+1 left) of a car alongside at offset ``other`` (or
         the edge of the ``reach`` m either side of the axis, where that is nearer); None where ``base``, the
-        line followed, is that far to that side already."""
+        line followed, is that far to that side already, unless ``alongside_pull``."""
         clear = min(max(other + side * self.rules.alongside, -reach), reach)
-        return None if side * (base - clear) >= 0 else clear
+        return None if side * (base - clear) >= 0 and not self.rules.alongside_pull else clear
 
 
 __all__ = ["Traffic", "TrafficRules"]

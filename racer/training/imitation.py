@@ -100,7 +100,7 @@ class ImitationTrainer:
             model, _ = track_model(race, port, s.track_cache)
         params = expert_params(s.expert, s.teacher_params)
         if s.expert == "planner":
-            expert = Planner(model, params)
+            expert = Planner(model, params, s.traffic)
             done = practise(expert, race, port, s.practice)
             laps = [r.first_lap for r in done.laps if r.first_lap]
             print(f"{race.track}: the planner practised {len(done.laps)} lap(s) in {done.wall_s:.1f} s"

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Optional, get_type_hints
 
 from racer.envs import RaceConfig, TorcsEnvConfig
+from racer.teacher.traffic import TrafficRules
 from racer.transforms import AidsConfig, TransformsConfig
 
 BASE_HINT = (
@@ -286,6 +287,8 @@ class TrainConfig:
             (the planning teacher on each track's model).
         teacher_params: bc / dagger / da_rb: the expert's parameter file (None: the teacher's hand-set
             parameters, the planner's shipped ones).
+        traffic: expert=planner: its rules among other cars (racer.teacher.traffic.TrafficRules; group
+            ``traffic``: racing, the default, or cautious).
         tracks: bc / dagger / da_rb: distil on each of these tracks (``race.category``; empty: ``race.track``
             alone); every stage drives its steps split evenly over them and laps each.
         track_cache: the folder of track models (the planner's and a track preview's; None:
@@ -316,6 +319,7 @@ class TrainConfig:
     base_build: BaseBuildConfig = field(default_factory=BaseBuildConfig)
     expert: str = "teacher"
     teacher_params: Optional[str] = None
+    traffic: TrafficRules = field(default_factory=TrafficRules)
     tracks: list[str] = field(default_factory=list)
     track_cache: Optional[str] = None
     practice: int = 8
@@ -350,6 +354,7 @@ class RunSettings:
     base: Path | None = None
     demo: Path | None = None
     expert: str = "teacher"
+    traffic: TrafficRules = field(default_factory=TrafficRules)
     races: tuple[RaceConfig, ...] = ()
     track_cache: str | None = None
     practice: int = 0
@@ -418,8 +423,8 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         replay=cfg.replay, logger=cfg.logger, total_steps=cfg.total_steps, checkpoint_every=cfg.checkpoint_every,
         eval_every=cfg.eval_every, eval_max_ticks=cfg.eval_max_ticks, select_races=cfg.select_races,
         select_noise=cfg.select_noise, seed=cfg.seed, threads=cfg.threads, device=learner_device(cfg.device),
-        teacher_params=params, base=base, demo=demo, expert=cfg.expert, races=races, track_cache=cfg.track_cache,
-        practice=cfg.practice,
+        teacher_params=params, base=base, demo=demo, expert=cfg.expert, traffic=cfg.traffic, races=races,
+        track_cache=cfg.track_cache, practice=cfg.practice,
     )  # fmt: skip
 
 
