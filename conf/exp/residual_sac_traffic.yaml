@@ -1,22 +1,31 @@
 # @package _global_
 # Stage 2: residual SAC in traffic. A stage-1 base (base=student.pt) is widened to the 68-value observation
-# (its opponent columns start at zero: racer.models.expand), the reward adds the race terms, and the grid
-# slot is drawn anew every episode among the five inferno robots of race/inferno5.
+# (its opponent columns start at zero: racer.models.expand); a stage-2 base (a +exp=dagger_traffic student)
+# is taken as it is. The reward adds the race terms, the grid slot is drawn anew every episode among the
+# five inferno robots of race/inferno5, and each episode's start has the steer noise N(0, 0.3) for 3 s.
+#   python -m racer.train +exp=residual_sac_traffic base=<dagger_traffic run>/student.pt
+# Episodes are 2-lap races of at most 8,000 ticks; 40k steps took 45 minutes here.
 defaults:
   - /race@race: inferno5
   - override /loss: residual_sac
   - override /collector: between_episodes
+total_steps: 40000
 replay:
-  size: 500000
+  size: 40000
+collector:
+  warmup_steps: 3000
 eval_every: 10000
 select_races: 3            # best_policy.pt: the evaluation whose 3 races from last finished most, then least damage
 loss:
   compile: true
+race:
+  laps: 2
 transforms:
   stage: 2
+  start_noise: 0.3
 env:
   reward: race
   random_grid: true
   timeout_us: 0            # synchronous: a seeded run repeats whatever the machine's load
   termination:
-    max_ticks: 15000       # 3 laps of a race (about 11,500 ticks on corkscrew) within one episode
+    max_ticks: 8000

@@ -1,0 +1,46 @@
+"""Every preset of conf/exp composes and resolves into a run's settings (no TORCS)."""
+
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+
+from racer.conf import register, to_object
+from racer.models import Student
+from racer.training.settings import resolve
+
+CONF = Path(__file__).parents[1] / "conf"
+PRESETS = sorted(p.stem for p in (CONF / "exp").glob("*.yaml"))
+
+
+def settings(*overrides):
+    register()
+    with initialize_config_dir(str(CONF), version_base=None):
+        return resolve(to_object(compose("train", overrides=list(overrides))))
+
+
+@pytest.fixture
+def base(tmp_path):
+    """A stage-1 student and a demonstration dataset beside it, as a distillation run leaves them."""
+    path = tmp_path / "student.pt"
+    Student().save(path)
+    TensorDict(observation=torch.rand(8, 32), batch_size=[8]).memmap_(tmp_path / "dataset")
+    return path
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_every_preset_resolves(preset, base):
+    s = settings(f"+exp={preset}", *([f"base={base}"] if preset.startswith("residual_sac") else []))
+    assert preset.startswith(s.loss.name)
+    traffic = preset.endswith("_traffic")
+    assert bool(s.env.race.opponents) == traffic and (s.select_races == 3) == traffic
+    assert s.transforms.stage == (2 if traffic else 1)
+
+
+def test_the_traffic_presets_train_as_the_readme_reports(base):
+    fine_tune = settings("+exp=residual_sac_traffic", f"base={base}")
+    assert (fine_tune.total_steps, fine_tune.env.race.laps, fine_tune.env.termination.max_ticks) == (40000, 2, 8000)
+    assert fine_tune.transforms.start_noise == 0.3 and fine_tune.env.timeout_us == 0
+    assert settings("+exp=dagger_traffic").env.race.laps == 2
