@@ -80,14 +80,14 @@ def test_a_car_close_ahead_and_just_off_the_path_is_followed():
 
 
 def cautious() -> TrafficRules:
-    """``traffic=cautious`` as racer.train composes it."""
+    """``traffic=cautious`` as racer.train composes it (``+exp=dagger_traffic`` takes it)."""
     from hydra import compose, initialize_config_dir
 
     from racer.conf import register, to_object
 
     register()
     with initialize_config_dir(str(Path(__file__).parents[1] / "conf"), version_base=None):
-        return to_object(compose("train", overrides=["+exp=dagger_traffic", "traffic=cautious"])).traffic
+        return to_object(compose("train", overrides=["traffic=cautious"])).traffic
 
 
 def test_the_cautious_rules_turn_the_three_passing_rules_off():

@@ -6,11 +6,13 @@
 # densest traffic); states near other cars weigh up to 5 times as much (loss.traffic_weight), and the
 # opponent sectors reach the network log-scaled (transforms.opponent_encoding), which spreads the near
 # field where traffic is decided. Stages are kept by 3 selection races each from the last grid slot
-# (select_races: most finished, then least damage; about 2 minutes a stage): in one run this kept a student
-# that finished 9 of 10 races from last where the one-lap choice finished 5.
+# (select_races: most finished, then least damage; about 2 minutes a stage). The teacher drives by the
+# cautious traffic rules (conf/traffic/cautious.yaml): with 12 iterations their kept student finished 8 of
+# 10 races from last with damage 49 (the robots' 182), where the default rules' finished 9 with 611 (166).
 defaults:
   - /race@race: inferno5
   - override /loss: dagger
+  - override /traffic: cautious
 expert: planner
 select_races: 3
 race:
