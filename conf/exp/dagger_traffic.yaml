@@ -7,8 +7,10 @@
 # opponent sectors reach the network log-scaled (transforms.opponent_encoding), which spreads the near
 # field where traffic is decided. Stages are kept by 3 selection races each from the last grid slot
 # (select_races: most finished, then least damage; about 2 minutes a stage). The teacher drives by the
-# cautious traffic rules (conf/traffic/cautious.yaml): with 12 iterations their kept student finished 8 of
-# 10 races from last with damage 49 (the robots' 182), where the default rules' finished 9 with 611 (166).
+# cautious traffic rules (conf/traffic/cautious.yaml). In this preset's run (about 40 minutes) the last
+# stage, stages/dagger_12.pt, finished 9 of 10 races from last with damage 1 (the robots' 329); the
+# selection races kept DAgger 6 as student.pt (8 of 10, damage 49 against 182). The default rules' kept
+# student finished 9 with 611 (166).
 defaults:
   - /race@race: inferno5
   - override /loss: dagger
@@ -29,7 +31,7 @@ env:
     max_ticks: 6000
 loss:
   demo_steps: 60000
-  iterations: 6
+  iterations: 12
   steps_per_iter: 30000
   epochs: 30
   traffic_weight: 4.0
