@@ -1,11 +1,10 @@
 """The planner's traffic rules on hand-made opponent sectors (no TORCS)."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from racer.teacher.traffic import RANGE, Traffic, TrafficRules
+from tests.test_presets import settings
 
 SECTOR_AHEAD_RIGHT, SECTOR_AHEAD_LEFT = 18, 17  # bearings +5 and -5 degrees
 
@@ -79,19 +78,8 @@ def test_a_car_close_ahead_and_just_off_the_path_is_followed():
     assert Traffic().update(sectors(s19=30.0 / np.cos(np.radians(15.0))), 50.0, 0.0, 6.0, passing=False)[1] is None
 
 
-def cautious() -> TrafficRules:
-    """``traffic=cautious`` as racer.train composes it (``+exp=dagger_traffic`` takes it)."""
-    from hydra import compose, initialize_config_dir
-
-    from racer.conf import register, to_object
-
-    register()
-    with initialize_config_dir(str(Path(__file__).parents[1] / "conf"), version_base=None):
-        return to_object(compose("train", overrides=["traffic=cautious"])).traffic
-
-
 def test_the_cautious_rules_turn_the_three_passing_rules_off():
-    rules = cautious()
+    rules = settings("traffic=cautious").traffic  # as racer.train composes it (+exp=dagger_traffic takes it)
     assert rules != TrafficRules() and rules.alongside_pull
     # a pass goes left of the first car, past the second one
     other = -20.0 * np.sin(np.radians(5.0))

@@ -4,7 +4,7 @@
 # is taken as it is. The reward adds the race terms, the grid slot is drawn anew every episode among the
 # five inferno robots of race/inferno5, and each episode's start has the steer noise N(0, 0.3) for 3 s.
 #   python -m racer.train +exp=residual_sac_traffic base=<dagger_traffic run>/student.pt
-# Episodes are 2-lap races of at most 8,000 ticks; 40k steps took 45 minutes here.
+# Episodes are 2-lap races of at most 8,000 ticks; 40k steps took 31 to 45 minutes here.
 defaults:
   - /race@race: inferno5
   - override /loss: residual_sac
