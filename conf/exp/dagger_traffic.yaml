@@ -5,12 +5,12 @@
 # Episodes are 2-lap races of at most 6,000 ticks, so a DAgger iteration holds about five starts (the
 # densest traffic); states near other cars weigh up to 5 times as much (loss.traffic_weight), and the
 # opponent sectors reach the network log-scaled (transforms.opponent_encoding), which spreads the near
-# field where traffic is decided. Stages are kept by 3 selection races each from the last grid slot
-# (select_races: most finished, then least damage; about 2 minutes a stage). The teacher drives by the
-# cautious traffic rules (conf/traffic/cautious.yaml). In this preset's run (about 40 minutes) the last
-# stage, stages/dagger_12.pt, finished 9 of 10 races from last with damage 1 (the robots' 329); the
-# selection races kept DAgger 6 as student.pt (8 of 10, damage 49 against 182). The default rules' kept
-# student finished 9 with 611 (166).
+# field where traffic is decided. Every stage races 3 selection races from the last grid slot (select_races;
+# about 2 minutes a stage), but student.pt is the last stage (loss.keep: last): in the 12-iteration run of
+# 2026-12-15 the selection races ranked DAgger 6 first (3 of 3 finished, damage 0) and DAgger 12 below it
+# (3 of 3, damage 244), where 10 races from last gave DAgger 12 9 finishes and damage 1 (the robots' 329)
+# and DAgger 6 8 finishes and damage 49 (182). The teacher drives by the cautious traffic rules
+# (conf/traffic/cautious.yaml). The run takes about 40 minutes.
 defaults:
   - /race@race: inferno5
   - override /loss: dagger
@@ -35,3 +35,4 @@ loss:
   steps_per_iter: 30000
   epochs: 30
   traffic_weight: 4.0
+  keep: last

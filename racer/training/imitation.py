@@ -28,7 +28,8 @@ those that lapped every track, then the fastest). With opponents and
 ``select_races=N``, each stage also races N races of each course's race from
 the last grid slot (:func:`racer.evaluation.races.selection_races`), and the
 stages are kept by those races instead: most finished, then least mean damage,
-then the best mean position (:func:`_better`).
+then the best mean position (:func:`_better`). ``loss.keep=last`` keeps the
+final stage instead.
 
 Writes ``student.pt`` (the kept stage's student; the base for residual_sac),
 ``stages/STAGE.pt`` (every stage's student, e.g. ``stages/dagger_3.pt``),
@@ -226,7 +227,7 @@ class ImitationTrainer:
             row.update(self.selection_races(stage))
         self.student.save(self.run_dir / "stages" / f"{_file_name(stage)}.pt")
         row["kept"] = 0
-        if self.best_row is None or _better(row, self.rows[self.best_row], self.traffic):
+        if self.best_row is None or self.s.loss.keep == "last" or _better(row, self.rows[self.best_row], self.traffic):
             self.best_row = len(self.rows)
             self.best_state = {k: t.clone() for k, t in self.student.state_dict().items()}
         self.rows.append(row)

@@ -138,6 +138,9 @@ class ImitationConfig:
         corner_weight: k of Eq. 7.
         traffic_weight: k_t, the extra weight of states near other cars (stage 2; 0 = Eq. 7 alone:
             :func:`racer.losses.bc.corner_weighted_loss`).
+        keep: which stage's student becomes ``student.pt``: ``best`` (ranked by its closed-loop laps, or by its
+            selection races with ``select_races``) or ``last`` (the final stage, trained on the whole aggregate;
+            every stage is still lapped, raced and saved in ``stages/``).
     """
 
     name: str = "bc"
@@ -154,6 +157,15 @@ class ImitationConfig:
     patience: int = 10
     corner_weight: float = 4.0
     traffic_weight: float = 0.0
+    keep: str = "best"
+
+    def __post_init__(self) -> None:
+        if self.keep not in KEEP:
+            raise ValueError(f"loss.keep={self.keep!r}: choose one of {KEEP} (the ranked best stage or the last)")
+
+
+#: ImitationConfig.keep's choices.
+KEEP = ("best", "last")
 
 
 @dataclass
