@@ -10,7 +10,7 @@
 # 2026-12-15 the selection races ranked DAgger 6 first (3 of 3 finished, damage 0) and DAgger 12 below it
 # (3 of 3, damage 244), where 10 races from last gave DAgger 12 9 finishes and damage 1 (the robots' 329)
 # and DAgger 6 8 finishes and damage 49 (182). The teacher drives by the cautious traffic rules
-# (conf/traffic/cautious.yaml). The run takes about 40 minutes.
+# (conf/traffic/cautious.yaml). The run takes 40 to 53 minutes here.
 defaults:
   - /race@race: inferno5
   - override /loss: dagger
