@@ -122,6 +122,10 @@ class ResidualSACConfig(SACConfig):
     demo: Optional[str] = None
 
 
+#: ImitationConfig.keep's choices.
+KEEP = ("best", "last")
+
+
 @dataclass
 class ImitationConfig:
     """``loss=bc|dagger|da_rb``: distilling the teacher (see ``racer.training.imitation``).
@@ -162,10 +166,6 @@ class ImitationConfig:
     def __post_init__(self) -> None:
         if self.keep not in KEEP:
             raise ValueError(f"loss.keep={self.keep!r}: choose one of {KEEP} (the ranked best stage or the last)")
-
-
-#: ImitationConfig.keep's choices.
-KEEP = ("best", "last")
 
 
 @dataclass
