@@ -5,6 +5,8 @@
 # the aids the policy brings, transforms.stage its observation stage.
 # Races in traffic: +race=inferno5 (or race.opponents=[{module: inferno, index: 1}, ...]), races=N,
 # env.random_grid=true, 'rivals=[student.pt, run_dir]' for racer's other cars (racer.evaluation.races).
+# telemetry.races=true: every tick of every race (telemetry/race_NN.parquet); telemetry.expert=planner|teacher
+# adds that expert's action on each state beside the car's own (not executed; with traffic=... its rules).
 defaults:
   - evaluate_schema
   - traffic: racing

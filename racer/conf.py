@@ -52,12 +52,26 @@ class PlannerNode:
     practice: int = 8
 
 
+#: TelemetryNode.expert's choices: policies racer.evaluate builds from the config alone.
+EXPERTS = ("planner", "teacher")
+
+
 @dataclass
 class TelemetryNode:
-    """``telemetry.format``: parquet or csv; ``telemetry.plots``: write speed.png and line.png."""
+    """``telemetry.format``: parquet or csv; ``telemetry.plots``: write speed.png and line.png;
+    ``telemetry.races``: races write ``telemetry/race_NN.FORMAT`` (one row per racer car and tick);
+    ``telemetry.expert``: planner or teacher, built as for ``policy=`` (its ``planner.*``, ``teacher.*`` and
+    ``traffic``), labels every state of those rows with its own action (``expert_steer``, ``expert_accel_brake``;
+    never executed), and turns ``telemetry.races`` on."""
 
     format: str = "parquet"
     plots: bool = True
+    races: bool = False
+    expert: Optional[str] = None
+
+    def __post_init__(self) -> None:
+        if self.expert is not None and self.expert not in EXPERTS:
+            raise ValueError(f"telemetry.expert={self.expert!r}: choose one of {EXPERTS} (or leave it unset)")
 
 
 @dataclass

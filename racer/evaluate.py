@@ -10,18 +10,22 @@
     python -m racer.evaluate +race=inferno5 policy=checkpoint checkpoint=student.pt     # 10 races, starting last
     python -m racer.evaluate +race=inferno5 env.random_grid=true races=20 policy=planner
     python -m racer.evaluate policy=checkpoint checkpoint=a.pt 'rivals=[b.pt]' races=10  # head to head
+    python -m racer.evaluate +race=inferno5 policy=checkpoint checkpoint=student.pt telemetry.expert=planner \
+        traffic=cautious races=1     # every tick of the race, with the teacher's action beside the student's
 
 A time trial prints each lap's time, top speed, damage and time off track, and
 writes ``summary.json``, ``telemetry.parquet``, ``speed.png``, ``line.png`` and
 ``corners.txt`` into Hydra's run folder (``hydra.run.dir``). Races (a race
 with opponents, several racer cars, or ``races=N``) print the per-race table
 and write ``races.csv``, ``standings.csv``, ``races.json`` and
-``positions.png`` (:mod:`racer.evaluation.races`). See ``conf/evaluate.yaml``
+``positions.png`` (:mod:`racer.evaluation.races`), and with ``telemetry.races=true`` or
+``telemetry.expert=planner|teacher`` a ``telemetry/race_NN.parquet`` per race. See ``conf/evaluate.yaml``
 for every option.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import replace
 from pathlib import Path
 
@@ -160,11 +164,22 @@ def race_field(cfg: EvaluateConfig, policy, label: str, transforms):
     return policies, labels, replace(transforms, stage=stage, opponent_encoding=encoding)
 
 
+def race_experts(cfg: EvaluateConfig, cars: int) -> list | None:
+    """``telemetry.expert``'s policy for each of ``cars`` racer cars (built once, copied: each keeps its own
+    view of the traffic), or None without one."""
+    if cfg.telemetry.expert is None:
+        return None
+    expert = make_policy(replace(cfg, policy=cfg.telemetry.expert))
+    return [expert] + [copy.deepcopy(expert) for _ in range(cars - 1)]
+
+
 def _race(cfg: EvaluateConfig, policy, label: str, transforms, track, out_dir: Path) -> dict:
     policies, labels, transforms = race_field(cfg, policy, label, transforms)
     race = replace(cfg.race, racers=len(policies))
+    telemetry = cfg.telemetry.format if cfg.telemetry.races or cfg.telemetry.expert else None
     summary = run_races(policies, labels, env_config(cfg.env, race), transforms, out_dir, races=cfg.races or 10,
-                        seed=cfg.seed, track=track)  # fmt: skip
+                        seed=cfg.seed, track=track, telemetry=telemetry,
+                        experts=race_experts(cfg, len(policies)))  # fmt: skip
     print(results_table([CarResult(**c) for c in summary["cars"]]))
     for name, t in summary["totals"].items():
         field_damage = "-" if t["field_mean_damage"] is None else f"{t['field_mean_damage']:.0f}"

@@ -24,5 +24,6 @@ NEXT = "next"
 DONE = "done"
 TERMINATED = "terminated"
 LEARNER_ACTION = "learner_action"  # distillation: the student's own action at a visited state
+EXPERT_ACTION = "expert_action"  # race telemetry: an expert's action on the state a policy acted on (not executed)
 DEMO_OBSERVATION = "demo_observation"  # residual SAC: observations sampled from the demonstrations (Eq. 6)
 BASE_ACTION = "base_action"  # residual SAC: the frozen base's action

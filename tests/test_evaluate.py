@@ -61,3 +61,18 @@ def test_one_aids_configuration_serves_every_path(tmp_path, port):
     # with the short-shift schedule the engine stays under 9,000 rpm (SCR field 9,425) below top gear
     assert max(r["rpm"] for r in rows if 2 <= r["gear"] < 6) < 9425
     assert max(r["gear"] for r in rows) >= 3
+
+
+def test_race_telemetry_from_the_command_line_labels_the_cars_states_with_the_expert(tmp_path, port):
+    """``races=1 telemetry.expert=teacher``: the analytic teacher's action beside the scripted driver's, every
+    tick of a 150-tick race with one robot."""
+    out = tmp_path / "race"
+    cmd = [sys.executable, "-m", "racer.evaluate", f"hydra.run.dir={out}", "policy=simple", "races=1",
+           f"env.port={port}", "env.timeout_us=0", "env.termination.max_ticks=150", "telemetry.format=csv",
+           "telemetry.expert=teacher", "race.opponents=[{module: inferno, index: 1}]"]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rows = read_rows(out / "telemetry" / "race_01.csv")
+    assert len(rows) == 150 and {"expert_steer", "expert_accel_brake", "action_steer"} <= set(rows[0])
+    assert any(r["expert_steer"] != r["action_steer"] for r in rows)  # two drivers' actions, not one copied
+    assert all(-1 <= r["expert_steer"] <= 1 for r in rows)

@@ -126,3 +126,11 @@ def test_a_race_field_shares_one_opponent_encoding(tmp_path):
     assert race_transforms.opponent_encoding == "log"
     with pytest.raises(ValueError, match="opponent sectors 'linear', another car 'log'"):
         race_field(EvaluateConfig(rivals=[str(tmp_path / "linear.pt")]), mine, "mine", transforms)
+
+
+def test_telemetry_expert_is_a_policy_built_from_the_config_alone():
+    from racer.conf import TelemetryNode
+
+    assert TelemetryNode(expert="planner").expert == "planner" and TelemetryNode().races is False
+    with pytest.raises(ValueError, match="telemetry.expert='student': choose one of"):
+        TelemetryNode(expert="student")

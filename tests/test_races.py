@@ -179,3 +179,39 @@ def test_start_noise_races_repeat_with_their_seed(port, tmp_path):
     assert first["cars"] == again["cars"]  # to the centimetre raced
     assert (tmp_path / "a" / "races.csv").read_text() == (tmp_path / "b" / "races.csv").read_text()
     assert first["cars"][0]["distance"] != first["cars"][1]["distance"]  # and the noise makes two races of one slot
+
+
+class ConstantExpert:
+    """An expert that would always steer ``steer`` at half throttle."""
+
+    def __init__(self, steer: float) -> None:
+        self.steer, self.calls = steer, 0
+
+    def __call__(self, td):
+        self.calls += 1
+        return td.set(ACTION, torch.tensor([self.steer, 0.5]))
+
+
+def test_race_telemetry_has_every_cars_ticks_and_the_experts_unexecuted_action(port, tmp_path):
+    """Two racer cars and inferno 1, 120 ticks: telemetry/race_01.csv holds a row per car and tick with each
+    car's expert's action beside its own, and the race is the one run without experts or telemetry."""
+    from racer.evaluation.telemetry import read_rows
+
+    race = RaceConfig(session="race", racers=2, opponents=(Opponent("inferno", 1),), grid=(1, 3), laps=1)
+    env = TorcsEnvConfig(race=race, port=port, timeout_us=0, termination=TerminationConfig(max_ticks=120))
+    policies = [SimplePolicy(), SimplePolicy()]
+    experts = [ConstantExpert(0.25), ConstantExpert(-0.75)]
+    plain = run_races(policies, ["a", "b"], env, TransformsConfig(), tmp_path / "plain", races=1, echo=lambda s: None)
+    summary = run_races(policies, ["a", "b"], env, TransformsConfig(), tmp_path / "told", races=1,
+                        echo=lambda s: None, telemetry="csv", experts=experts)  # fmt: skip
+    assert summary["cars"] == plain["cars"]  # the experts drive nothing
+    assert not (tmp_path / "plain" / "telemetry").exists()
+    rows = read_rows(tmp_path / "told" / "telemetry" / "race_01.csv")
+    assert len(rows) == 2 * 120 and [r["car"] for r in rows[:4]] == [0, 1, 0, 1] and rows[-1]["tick"] == 119
+    assert {r["expert_steer"] for r in rows if r["car"] == 0} == {0.25}
+    assert {r["expert_steer"] for r in rows if r["car"] == 1} == {-0.75}
+    assert experts[0].calls == experts[1].calls == 120
+    steer = [r["action_steer"] for r in rows if r["car"] == 0]
+    assert len(set(steer)) > 1 and rows[-2]["distRaced"] > 5  # each car's own action and its raw fields
+    with pytest.raises(ValueError, match="1 experts for race.racers=2"):
+        run_races(policies, ["a", "b"], env, TransformsConfig(), tmp_path / "x", races=1, experts=experts[:1])

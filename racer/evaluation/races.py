@@ -8,6 +8,8 @@ index order) through the transform stack, race after race, and writes into
     standings.csv    every car of every race when it ended (robots included: their damage)
     races.json       the conditions, the rows and the totals per policy (:func:`summarise`)
     positions.png    each racer car's race position over the race, one line per race
+    telemetry/       with ``telemetry``: race_01.parquet, ... one row per car and tick (with ``experts``,
+                     an expert's action beside each car's own)
 
 A car's race ends when it has driven ``race.laps`` laps (its finishing
 position is its ``racePos`` on that tick) or when the episode ends. The race
@@ -35,7 +37,8 @@ from racer.envs.step import advance
 from racer.envs.termination import EndReason
 from racer.evaluation.laps import decimal_seconds, attempt_race
 from racer.evaluation.report import save_figure
-from racer.keys import ACTION, CONTACT, END_REASON, LAP_TIME, NEXT, SCR
+from racer.evaluation.telemetry import tick_row, write_rows
+from racer.keys import ACTION, CONTACT, END_REASON, EXPERT_ACTION, LAP_TIME, NEXT, SCR
 from racer.transforms import TransformsConfig, make_env
 
 Policy = Callable[[TensorDictBase], TensorDictBase]
@@ -83,10 +86,19 @@ def _act(policies: Sequence[Policy], td: TensorDictBase) -> TensorDictBase:
     return td.set(ACTION, torch.stack(actions))
 
 
-def race_once(env, policies: Sequence[Policy], labels: Sequence[str], laps: int, number: int,
-              max_ticks: int) -> tuple[list[CarResult], list[list[int]]]:  # fmt: skip
+def _label(experts: Sequence[Policy], td: TensorDictBase) -> TensorDictBase:
+    """Each expert's action on its row of ``td`` (one expert: the whole td) under ``"expert_action"``."""
+    if len(experts) == 1:
+        return td.set(EXPERT_ACTION, experts[0](td.copy()).get(ACTION))
+    return td.set(EXPERT_ACTION, torch.stack([e(td[i].copy()).get(ACTION) for i, e in enumerate(experts)]))
+
+
+def race_once(env, policies: Sequence[Policy], labels: Sequence[str], laps: int, number: int, max_ticks: int,
+              experts: Sequence[Policy] | None = None,
+              record: Callable[[TensorDictBase], None] | None = None) -> tuple[list[CarResult], list[list[int]]]:  # fmt: skip
     """One race on ``env`` (its batch: the racer cars, or none for one car); returns each car's result and its
-    position every :data:`SAMPLE_TICKS` ticks."""
+    position every :data:`SAMPLE_TICKS` ticks. ``experts`` (one per car) label every state the cars act on
+    (``"expert_action"``, not executed); ``record`` sees every tick's td (after the step, before the next)."""
     n = len(policies)
     td = env.reset()
     start = td.get((SCR, "racePos")).reshape(n).long().tolist()
@@ -94,7 +106,11 @@ def race_once(env, policies: Sequence[Policy], labels: Sequence[str], laps: int,
     trace = [[s] for s in start]
     done = [False] * n
     for tick in range(1, max_ticks + 1):
+        if experts is not None:
+            td = _label(experts, td)
         td = env.step(_act(policies, td))
+        if record is not None:
+            record(td)
         nxt = td.get(NEXT)
         pos = nxt.get((SCR, "racePos")).reshape(n).long().tolist()
         lap = nxt.get(LAP_TIME).reshape(n)
@@ -138,9 +154,16 @@ def run_races(
     seed: int = 0,
     echo: Callable[[str], None] = print,
     track=None,
+    telemetry: str | None = None,
+    experts: Sequence[Policy] | None = None,
 ) -> dict:
     """Drive ``races`` races of ``env_config.race`` (``race.racers`` cars, one policy each) and write the files
     of the module docstring; returns the summary (``races.json``).
+
+    ``telemetry`` (``"parquet"`` or ``"csv"``; None: none) writes ``telemetry/race_NN.EXT`` after each race,
+    one row per car and tick (``car``, ``tick``, then :func:`racer.evaluation.telemetry.tick_row`'s columns);
+    ``experts`` (one policy per car, e.g. the planning teacher) add their action on every state the cars act on
+    (``expert_steer``, ``expert_accel_brake``), which is never executed: the races are those without them.
 
     ``env_config.random_grid`` draws racer's grid slots anew for each race (seeded by ``seed``); otherwise
     ``race.grid`` holds. torch's generator is seeded per race (:func:`race_seed`), so the stack's random parts
@@ -151,6 +174,10 @@ def run_races(
         raise ValueError(f"{len(policies)} policies for race.racers={race.racers}: give one policy per racer car")
     if races < 1:
         raise ValueError(f"races={races}: run at least one race")
+    if experts is not None and len(experts) != race.racers:
+        raise ValueError(f"{len(experts)} experts for race.racers={race.racers}: give one expert per racer car")
+    if telemetry not in (None, "parquet", "csv"):
+        raise ValueError(f"telemetry={telemetry!r}: use 'parquet', 'csv' or None")
     config = replace(env_config, race=attempt_race(race))
     env = make_env(config, transforms, track=track)
     env.transform.eval()
@@ -160,7 +187,12 @@ def run_races(
     try:
         for number in range(races):
             torch.manual_seed(race_seed(seed, number))  # the stack's random parts (start noise) repeat per race
-            cars, trace = race_once(env, policies, labels, race.laps, number, config.termination.max_ticks)
+            ticks: list[dict] = []
+            record = None if telemetry is None else lambda td: _record(ticks, td, race.racers)
+            cars, trace = race_once(env, policies, labels, race.laps, number, config.termination.max_ticks,
+                                    experts, record)  # fmt: skip
+            if ticks:
+                write_rows(Path(out_dir) / "telemetry" / f"race_{number + 1:02d}.{telemetry}", ticks)
             env.reset()  # ends this race in TORCS, which logs every car's standing
             table = instance.standings()
             robots = [s.damage for s in table if s.module != "scr_server"]
@@ -185,6 +217,13 @@ def run_races(
                "totals": summarise(rows), "cars": [asdict(r) for r in rows]}  # fmt: skip
     write_json(out_dir / "races.json", summary)
     return summary
+
+
+def _record(rows: list[dict], td: TensorDictBase, cars: int) -> None:
+    """Append one telemetry row per racer car of a race's tick (``td``: batched by car, or one car's)."""
+    tick = len(rows) // cars
+    for car in range(cars):
+        rows.append({"car": car, "tick": tick, **tick_row(td if cars == 1 else td[car])})
 
 
 def selection_races(policy: Policy, env_config: TorcsEnvConfig, transforms: TransformsConfig, out_dir: Path,

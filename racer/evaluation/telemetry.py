@@ -17,7 +17,7 @@ from racer.envs.reward import TERMS
 from racer.envs.torcs import protocol
 from racer.envs.torcs_env import COMMAND_FIELDS
 from racer.evaluation.laps import Step
-from racer.keys import ACTION, NEXT, REWARD, REWARD_TERMS, SCR, SENT
+from racer.keys import ACTION, EXPERT_ACTION, NEXT, REWARD, REWARD_TERMS, SCR, SENT
 
 TICK_SECONDS = 0.02
 
@@ -43,6 +43,28 @@ class LapSummary:
     end_tick: int
 
 
+def tick_row(td) -> dict[str, float]:
+    """One car's tick as a row: the raw fields after it, the policy's ``"action"`` (clamped to [-1, 1]), the
+    ``"sent"`` command, the reward terms and the reward, and, where the td carries one, the
+    ``"expert_action"`` (``expert_steer``, ``expert_accel_brake``: an expert's action on the same state, not
+    executed). ``td`` is one car's step (no batch dimensions) with its ``"next"``."""
+    nxt = td.get(NEXT)
+    row: dict[str, float] = {}
+    scr = nxt.get(SCR)
+    for name in protocol.SENSOR_FIELDS:
+        row.update(zip(sensor_columns(name), scr.get(name).tolist()))
+    row["action_steer"], row["action_accel_brake"] = td.get(ACTION).clamp(-1, 1).tolist()
+    expert = td.get(EXPERT_ACTION, None)
+    if expert is not None:
+        row["expert_steer"], row["expert_accel_brake"] = expert.tolist()
+    sent = dict(zip(COMMAND_FIELDS, nxt.get(SENT).tolist()))
+    sent["gear"] = int(sent["gear"])
+    row.update({f"cmd_{k}": v for k, v in sent.items()})
+    row.update({f"r_{k}": v for k, v in zip(TERMS, nxt.get(REWARD_TERMS).tolist())})
+    row[REWARD] = nxt.get(REWARD).item()
+    return row
+
+
 class TelemetryRecorder:
     """A per-tick hook of :func:`racer.evaluation.laps.drive` on :func:`~racer.evaluation.laps.env_steps`:
     one row per tick; :meth:`laps` cuts them into laps from the lap times reported at each lap's end.
@@ -57,19 +79,7 @@ class TelemetryRecorder:
         self.lap_ends: list[tuple[int, float]] = []  # (row index, lap time)
 
     def __call__(self, step: Step) -> None:
-        td = step.data
-        nxt = td.get(NEXT)
-        row: dict[str, float] = {"tick": len(self.rows)}
-        scr = nxt.get(SCR)
-        for name in protocol.SENSOR_FIELDS:
-            row.update(zip(sensor_columns(name), scr.get(name).tolist()))
-        row["action_steer"], row["action_accel_brake"] = td.get(ACTION).clamp(-1, 1).tolist()
-        sent = dict(zip(COMMAND_FIELDS, nxt.get(SENT).tolist()))
-        sent["gear"] = int(sent["gear"])
-        row.update({f"cmd_{k}": v for k, v in sent.items()})
-        row.update({f"r_{k}": v for k, v in zip(TERMS, nxt.get(REWARD_TERMS).tolist())})
-        row[REWARD] = nxt.get(REWARD).item()
-        self.rows.append(row)
+        self.rows.append({"tick": len(self.rows), **tick_row(step.data)})
         if step.lap_time > 0:
             self.lap_ends.append((len(self.rows) - 1, step.lap_time))
 
