@@ -314,7 +314,8 @@ def test_dagger_from_the_planner_on_two_tracks_with_a_track_preview(tmp_path, po
 def test_the_traffic_distillation_preset_smoke(tmp_path, port):
     """+exp=dagger_traffic: the planner's labels among five robots reach a stage-2 student with the log-scaled
     opponent sectors and the preset's preview; distill.csv reports each stage's damage and its selection
-    races (from the last slot), every stage's student is kept in stages/, and student.pt is the last one's."""
+    races (from the last slot), every stage's student is kept in stages/, and student.pt is the one those races
+    rank first."""
     run = tmp_path / "traffic"
     train(run, port, "+exp=dagger_traffic", "practice=1", f"track_cache={tmp_path / 'tracks'}", "loss.demo_steps=600",
           "loss.epochs=2", "loss.iterations=1", "loss.steps_per_iter=300", "eval_max_ticks=300",
@@ -329,7 +330,7 @@ def test_the_traffic_distillation_preset_smoke(tmp_path, port):
         assert int(r["races_finished"]) == sum(c["finished"] for c in cars)
         assert float(r["race_damage"]) == round(sum(c["damage"] for c in cars) / 2, 1)
     kept = next(r["stage"] for r in stages if r["kept"] == "1").replace(" ", "_")
-    assert kept == "dagger_1"  # loss.keep: last, whatever the selection races say
+    assert kept == min(stages, key=selection_key)["stage"].replace(" ", "_")  # the first of the best ranked
     saved = Student.load(run / "student.pt").state_dict()
     stage = Student.load(run / "stages" / f"{kept}.pt").state_dict()
     assert all(torch.equal(saved[k], stage[k]) for k in saved)  # student.pt is the kept stage's student

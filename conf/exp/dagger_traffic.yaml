@@ -6,11 +6,11 @@
 # densest traffic); states near other cars weigh up to 5 times as much (loss.traffic_weight), and the
 # opponent sectors reach the network log-scaled (transforms.opponent_encoding), which spreads the near
 # field where traffic is decided. Every stage races 3 selection races from the last grid slot (select_races;
-# about 2 minutes a stage), but student.pt is the last stage (loss.keep: last): in the 12-iteration run of
-# 2026-12-15 the selection races ranked DAgger 6 first (3 of 3 finished, damage 0) and DAgger 12 below it
-# (3 of 3, damage 244), where 10 races from last gave DAgger 12 9 finishes and damage 1 (the robots' 329)
-# and DAgger 6 8 finishes and damage 49 (182). The teacher drives by the cautious traffic rules
-# (conf/traffic/cautious.yaml). The run takes 40 to 53 minutes here.
+# about 2 minutes a stage), and student.pt is the stage they rank first (loss.keep=best, the default). In the
+# 12-iteration run of 2026-12-15 they kept DAgger 6: over 30 races from last (racer.evaluate seeds 0, 1 and
+# 2) it finished 26 and the last stage, DAgger 12, 21; on the random grid 10 of 10 against 3 (README).
+# The teacher drives by the cautious traffic rules (conf/traffic/cautious.yaml). The run takes 40 to 53
+# minutes here.
 defaults:
   - /race@race: inferno5
   - override /loss: dagger
@@ -35,4 +35,3 @@ loss:
   steps_per_iter: 30000
   epochs: 30
   traffic_weight: 4.0
-  keep: last
