@@ -37,7 +37,7 @@ from racer.envs.step import advance
 from racer.envs.termination import EndReason
 from racer.evaluation.laps import decimal_seconds, attempt_race
 from racer.evaluation.report import save_figure
-from racer.evaluation.telemetry import tick_row, write_rows
+from racer.evaluation.telemetry import check_format, tick_row, write_rows
 from racer.keys import ACTION, CONTACT, END_REASON, EXPERT_ACTION, LAP_TIME, NEXT, SCR
 from racer.transforms import TransformsConfig, make_env
 
@@ -78,19 +78,11 @@ class CarResult:
     field_damage: float | None = None
 
 
-def _act(policies: Sequence[Policy], td: TensorDictBase) -> TensorDictBase:
-    """Each policy acts for its row of a batched td (one policy: the whole td)."""
+def _actions(policies: Sequence[Policy], td: TensorDictBase) -> torch.Tensor:
+    """Each policy's action for its row of a batched td (one policy: the whole td), each on its own copy."""
     if len(policies) == 1:
-        return policies[0](td)
-    actions = [p(td[i].clone())[ACTION] for i, p in enumerate(policies)]
-    return td.set(ACTION, torch.stack(actions))
-
-
-def _label(experts: Sequence[Policy], td: TensorDictBase) -> TensorDictBase:
-    """Each expert's action on its row of ``td`` (one expert: the whole td) under ``"expert_action"``."""
-    if len(experts) == 1:
-        return td.set(EXPERT_ACTION, experts[0](td.copy()).get(ACTION))
-    return td.set(EXPERT_ACTION, torch.stack([e(td[i].copy()).get(ACTION) for i, e in enumerate(experts)]))
+        return policies[0](td.copy()).get(ACTION)
+    return torch.stack([p(td[i].clone()).get(ACTION) for i, p in enumerate(policies)])
 
 
 def race_once(env, policies: Sequence[Policy], labels: Sequence[str], laps: int, number: int, max_ticks: int,
@@ -107,8 +99,8 @@ def race_once(env, policies: Sequence[Policy], labels: Sequence[str], laps: int,
     done = [False] * n
     for tick in range(1, max_ticks + 1):
         if experts is not None:
-            td = _label(experts, td)
-        td = env.step(_act(policies, td))
+            td.set(EXPERT_ACTION, _actions(experts, td))
+        td = env.step(td.set(ACTION, _actions(policies, td)))
         if record is not None:
             record(td)
         nxt = td.get(NEXT)
@@ -176,8 +168,8 @@ def run_races(
         raise ValueError(f"races={races}: run at least one race")
     if experts is not None and len(experts) != race.racers:
         raise ValueError(f"{len(experts)} experts for race.racers={race.racers}: give one expert per racer car")
-    if telemetry not in (None, "parquet", "csv"):
-        raise ValueError(f"telemetry={telemetry!r}: use 'parquet', 'csv' or None")
+    if telemetry is not None:
+        check_format(telemetry)
     config = replace(env_config, race=attempt_race(race))
     env = make_env(config, transforms, track=track)
     env.transform.eval()

@@ -27,7 +27,7 @@ from racer.atomic import write_json, write_text
 from racer.envs import TorcsEnvConfig
 from racer.evaluation.laps import LapResult, Step, drive, env_steps
 from racer.evaluation.report import corner_table, find_corners, plot_lap, plot_map
-from racer.evaluation.telemetry import TelemetryRecorder, read_rows, write_rows
+from racer.evaluation.telemetry import TelemetryRecorder, check_format, read_rows, write_rows
 from racer.transforms import TransformsConfig, make_env
 
 Policy = Callable[[TensorDictBase], TensorDictBase]
@@ -53,8 +53,7 @@ def run_laps(
     whose ``max_ticks`` is the tick limit). With ``track`` (a :class:`racer.track.TrackModel`) the lap is also
     drawn on the track map (``map.png``) and a track preview reads it; ``extra`` entries are added to the
     summary."""
-    if telemetry_format not in ("parquet", "csv"):
-        raise ValueError(f"telemetry format {telemetry_format!r}: use 'parquet' or 'csv'")
+    check_format(telemetry_format)
     env = make_env(env_config, transforms, track=track)
     env.transform.eval()  # deterministic: no previous-steer noise
     recorder = TelemetryRecorder()

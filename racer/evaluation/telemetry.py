@@ -20,6 +20,13 @@ from racer.evaluation.laps import Step
 from racer.keys import ACTION, EXPERT_ACTION, NEXT, REWARD, REWARD_TERMS, SCR, SENT
 
 TICK_SECONDS = 0.02
+FORMATS = ("parquet", "csv")  # what write_rows writes
+
+
+def check_format(fmt: str) -> None:
+    """Refuse a telemetry format :func:`write_rows` cannot write, before any driving."""
+    if fmt not in FORMATS:
+        raise ValueError(f"telemetry format {fmt!r}: use 'parquet' or 'csv'")
 
 
 def sensor_columns(name: str) -> list[str]:
