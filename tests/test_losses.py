@@ -150,6 +150,12 @@ def test_traffic_weight_hand_computed_and_refused_without_opponent_sectors():
         DAggerLoss(Student(32), None, traffic_weight=2.0)
     with pytest.raises(ValueError, match=">= 0"):
         BCLoss(Zero(), traffic_weight=-1.0)
+    # a 40 m range: closeness 1 - 5/40 = 0.875 -> (1 + 2 * 0.875) * 0.16 = 0.44, mean with 0.16 = 0.3
+    ranged = DAggerLoss(Zero(), None, steer_noise=0.0, traffic_weight=2.0, traffic_range=40.0)
+    assert ranged(td)["loss_dagger"].item() == pytest.approx(0.3)
+    assert BCLoss(Zero(), steer_noise=0.0, traffic_weight=2.0, traffic_range=40.0)(td)["loss_bc"].item() == pytest.approx(0.3)
+    with pytest.raises(ValueError, match=r"traffic_range=0.0.*\(0, 200\]"):
+        DAggerLoss(Zero(), None, traffic_weight=2.0, traffic_range=0.0)
 
 
 def test_bc_noise_only_in_training_mode():

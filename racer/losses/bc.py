@@ -5,7 +5,7 @@
 with the traffic factor ``1 + k_t c_i`` racer's own addition for stage 2
 (``k_t = 0``, Eq. 7 itself, by default): ``c_i = max(0, 1 - d_i / r)`` with
 ``d_i`` the nearest opponent's distance (m, from the observation's 36 sectors)
-and ``r`` the ``traffic_range`` (20 m), so the rare states close to other cars
+and ``r`` the ``traffic_range`` (:data:`TRAFFIC_RANGE`, 20 m, unless set), so the rare states close to other cars
 weigh up to ``1 + k_t`` times as much as a car alone.
 
 Keys: ``"observation"`` (``batch + (obs_dim,)``) and the teacher's
@@ -45,8 +45,12 @@ def student_encoding(student: nn.Module) -> str:
     return getattr(student, "opponent_encoding", "linear")
 
 
-def check_traffic_weight(student: nn.Module, traffic_weight: float) -> None:
-    """Refuse a traffic weight the student's observation cannot carry (no opponent sectors: stage 1)."""
+def check_traffic_weight(student: nn.Module, traffic_weight: float, traffic_range: float = TRAFFIC_RANGE) -> None:
+    """Refuse a traffic weight the student's observation cannot carry (no opponent sectors: stage 1), and a
+    range that is not a positive distance within the sensors' 200 m."""
+    if not 0 < traffic_range <= 200:
+        raise ValueError(f"traffic_range={traffic_range}: give the distance (m) below which states near other cars "
+                         "weigh more, in (0, 200], e.g. 20")  # fmt: skip
     if traffic_weight < 0:
         raise ValueError(f"traffic_weight={traffic_weight}: the weight of states near other cars is >= 0")
     if traffic_weight > 0 and getattr(student, "stage", 2) != 2:
@@ -63,13 +67,14 @@ def corner_weighted_loss(
     mask: torch.Tensor | None = None,
     traffic_weight: float = 0.0,
     opponent_encoding: str = "linear",
+    traffic_range: float = TRAFFIC_RANGE,
 ) -> torch.Tensor:
     """Eq. 7, the scalar mean_i (1 + k |a_i^steer|) * (1 + k_t c_i) * || f(s_i) - a_i ||^2.
 
     ``observation`` is ``batch + (obs_dim,)``, ``target`` (a) ``batch + (2,)``; ``steer_noise`` > 0
     perturbs the observations' previous steer first (callers pass 0 outside training).
     ``traffic_weight`` (k_t) > 0 reads c_i (:func:`traffic_closeness`) from a stage-2 observation whose sectors
-    are under ``opponent_encoding``. ``mask``
+    are under ``opponent_encoding``, within ``traffic_range`` m. ``mask``
     (boolean, ``batch``) restricts the mean to the states it marks: the others contribute nothing, and
     with none marked the loss is 0 (still part of the graph).
     """
@@ -77,7 +82,7 @@ def corner_weighted_loss(
         observation = perturb_prev_steer(observation, steer_noise)
     weight = 1.0 + corner_weight * target[..., 0].abs()
     if traffic_weight > 0:
-        weight = weight * (1.0 + traffic_weight * traffic_closeness(observation, opponent_encoding))
+        weight = weight * (1.0 + traffic_weight * traffic_closeness(observation, opponent_encoding, traffic_range))
     per_state = weight * (student(observation) - target).pow(2).sum(-1)
     if mask is None:
         return per_state.mean()
@@ -92,21 +97,22 @@ class BCLoss(LossModule):
         corner_weight: k of Eq. 7 (4).
         steer_noise: sigma of the previous-steer noise (0.15; 0 disables).
         traffic_weight: k_t, the extra weight of states near other cars (0; stage-2 students only).
+        traffic_range: m, the nearest car's distance below which a state weighs more (:data:`TRAFFIC_RANGE`).
     """
 
     def __init__(self, student: nn.Module, corner_weight: float = 4.0, steer_noise: float = 0.15,
-                 traffic_weight: float = 0.0) -> None:  # fmt: skip
+                 traffic_weight: float = 0.0, traffic_range: float = TRAFFIC_RANGE) -> None:  # fmt: skip
         super().__init__()
-        check_traffic_weight(student, traffic_weight)
+        check_traffic_weight(student, traffic_weight, traffic_range)
         self.student = student
         self.corner_weight = corner_weight
         self.steer_noise = steer_noise
-        self.traffic_weight = traffic_weight
+        self.traffic_weight, self.traffic_range = traffic_weight, traffic_range
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         noise = self.steer_noise if self.training else 0.0
         loss = corner_weighted_loss(
             self.student, tensordict.get(OBSERVATION), tensordict.get(ACTION), self.corner_weight, noise, None,
-            self.traffic_weight, student_encoding(self.student),
+            self.traffic_weight, student_encoding(self.student), self.traffic_range,
         )
         return TensorDict({"loss_bc": loss}, batch_size=[])

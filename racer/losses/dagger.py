@@ -28,7 +28,7 @@ from torchrl.envs.utils import set_exploration_type
 from torchrl.objectives import LossModule
 
 from racer.keys import ACTION, LEARNER_ACTION, OBSERVATION
-from racer.losses.bc import check_traffic_weight, corner_weighted_loss, student_encoding
+from racer.losses.bc import TRAFFIC_RANGE, check_traffic_weight, corner_weighted_loss, student_encoding
 
 CRITERIA = ("brake", "all")
 
@@ -87,6 +87,7 @@ class DAggerLoss(LossModule):
         criterion: DA-RB's H, ``"brake"`` or ``"all"`` (see :func:`selection_criterion`).
         traffic_weight: k_t, the extra weight of states near other cars (0; stage-2 students only;
             :func:`racer.losses.bc.corner_weighted_loss`).
+        traffic_range: m, the nearest car's distance below which a state weighs more (20).
 
     Keys in (names settable with :meth:`set_keys`):
         ``"observation"`` (``batch + (obs_dim,)``, the policy's normalised vector);
@@ -124,9 +125,10 @@ class DAggerLoss(LossModule):
         critical_alpha: float | None = None,
         criterion: str = "brake",
         traffic_weight: float = 0.0,
+        traffic_range: float = TRAFFIC_RANGE,
     ) -> None:
         super().__init__()
-        check_traffic_weight(student, traffic_weight)
+        check_traffic_weight(student, traffic_weight, traffic_range)
         if critical_alpha is not None:
             _check_alpha(critical_alpha)
             _check_criterion(criterion)
@@ -136,7 +138,7 @@ class DAggerLoss(LossModule):
         self.steer_noise = steer_noise
         self.critical_alpha = critical_alpha
         self.criterion = criterion
-        self.traffic_weight = traffic_weight
+        self.traffic_weight, self.traffic_range = traffic_weight, traffic_range
 
     def relabel(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Write the expert's action for every state of ``tensordict`` under the label key (in place); returns it.
@@ -175,5 +177,6 @@ class DAggerLoss(LossModule):
             out["critical_fraction"] = mask.float().mean()
         noise = self.steer_noise if self.training else 0.0
         out["loss_dagger"] = corner_weighted_loss(self.student, obs, target, self.corner_weight, noise, mask,
-                                                  self.traffic_weight, student_encoding(self.student))  # fmt: skip
+                                                  self.traffic_weight, student_encoding(self.student),
+                                                  self.traffic_range)  # fmt: skip
         return TensorDict(out, batch_size=[])

@@ -111,7 +111,8 @@ class ImitationTrainer:
         env = make_env(replace(s.env, race=race, port=port), s.transforms, track=model)
         env.transform.eval()  # stored observations carry no noise; the loss perturbs each batch
         loss = DAggerLoss(self.student, expert, corner_weight=s.loss.corner_weight, steer_noise=s.transforms.steer_noise,
-                          traffic_weight=s.loss.traffic_weight)  # fmt: skip
+                          traffic_weight=s.loss.traffic_weight,
+                          traffic_range=s.loss.traffic_range)  # fmt: skip
         return Course(race, env, loss, model)
 
     @property

@@ -142,6 +142,7 @@ class ImitationConfig:
         corner_weight: k of Eq. 7.
         traffic_weight: k_t, the extra weight of states near other cars (stage 2; 0 = Eq. 7 alone:
             :func:`racer.losses.bc.corner_weighted_loss`).
+        traffic_range: m, the nearest car's distance below which a state weighs more (with ``traffic_weight``).
         keep: which stage's student becomes ``student.pt``: ``best`` (ranked by its closed-loop laps, or by its
             selection races with ``select_races``) or ``last`` (the final stage, trained on the whole aggregate;
             every stage is still lapped, raced and saved in ``stages/``).
@@ -161,6 +162,7 @@ class ImitationConfig:
     patience: int = 10
     corner_weight: float = 4.0
     traffic_weight: float = 0.0
+    traffic_range: float = 20.0
     keep: str = "best"
 
     def __post_init__(self) -> None:
