@@ -183,7 +183,9 @@ def _race(cfg: EvaluateConfig, policy, label: str, transforms, track, out_dir: P
     print(results_table([CarResult(**c) for c in summary["cars"]]))
     for name, t in summary["totals"].items():
         field_damage = "-" if t["field_mean_damage"] is None else f"{t['field_mean_damage']:.0f}"
-        print(f"{name}: finished {t['finished']} of {t['races']}, mean position {t['mean_position']:.2f}, gained "
+        low, high = t["finish_rate_ci"]
+        print(f"{name}: finished {t['finished']} of {t['races']} (95 % interval of the rate {low:.2f}-{high:.2f}), "
+              f"mean position {t['mean_position']:.2f}, gained "
               f"{t['mean_gained']:+.2f}, positions {t['positions']}, laps led {t['laps_led']}, contacts "
               f"{t['contacts']}, damage {t['mean_damage']:.0f} (robots {field_damage})")  # fmt: skip
     print(f"files in {out_dir}")

@@ -5,6 +5,7 @@
     stats.hedges_g(a, b)                    # effect size of a against b
     stats.holm([p1, p2, p3])                # Holm-Bonferroni adjusted p-values
     stats.bootstrap_ci(a, stats.iqm)        # (low, high) of the interquartile mean, 95 %
+    stats.proportion_ci(9, 10)              # (low, high) of a rate: 9 races finished of 10, 95 %
     print(stats.compare({"beta": a, "normal": b}).markdown())
 
 Every function takes array-likes of per-seed results (one value per seed, or
@@ -29,7 +30,7 @@ from scipy import stats as _st
 
 __all__ = [
     "Comparison", "Test", "bootstrap_ci", "cohens_d", "compare", "hedges_g", "holm", "iqm", "ks", "mann_whitney",
-    "plot_curves", "welch", "wilcoxon",
+    "plot_curves", "proportion_ci", "welch", "wilcoxon",
 ]  # fmt: skip
 
 
@@ -162,6 +163,20 @@ class Comparison:
         lines = ["| " + " | ".join(cols) + " |", "|" + " --- |" * len(cols)]
         lines += ["| " + " | ".join(_cell(r[c]) for c in cols) + " |" for r in self.rows]
         return "\n".join(lines) + "\n"
+
+
+def proportion_ci(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
+    """(low, high) of the Wilson score interval of a rate, ``successes`` of ``trials`` (races finished of races
+    run, say): where the rate of the process that gave them lies, at ``confidence``. 9 of 10 gives (0.60, 0.98),
+    so ten races cannot tell a 90 % finisher from a 70 % one."""
+    if isinstance(successes, bool) or isinstance(trials, bool) or int(successes) != successes or int(trials) != trials:
+        raise ValueError(f"proportion_ci({successes!r}, {trials!r}): give whole counts of successes and trials")
+    if not 0 <= successes <= trials or trials < 1:
+        raise ValueError(f"proportion_ci({successes}, {trials}): give 0 <= successes <= trials and at least one trial")
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence={confidence}: give a level in (0, 1), e.g. 0.95")
+    ci = _st.binomtest(int(successes), int(trials)).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(ci.low), float(ci.high)
 
 
 def _cell(v) -> str:

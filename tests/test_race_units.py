@@ -134,3 +134,11 @@ def test_telemetry_expert_is_a_policy_built_from_the_config_alone():
     assert TelemetryNode(expert="planner").expert == "planner" and TelemetryNode().races is False
     with pytest.raises(ValueError, match="telemetry.expert='student': choose one of"):
         TelemetryNode(expert="student")
+
+
+def test_race_totals_carry_the_finishing_rate_interval():
+    from racer.evaluation.races import CarResult, summarise
+
+    rows = [CarResult(race=i, car=0, policy="student", start=6, position=2, finished=i != 3) for i in range(10)]
+    totals = summarise(rows)["student"]
+    assert totals["finished"] == 9 and totals["finish_rate_ci"] == [0.596, 0.982]

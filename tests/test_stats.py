@@ -113,3 +113,18 @@ def test_plot_curves_draws_a_line_and_band_per_method():
     assert ax.lines[1].get_ydata()[2] == pytest.approx(1.0)  # the seed without a point is left out there
     with pytest.raises(ValueError, match="3 x values"):
         stats.plot_curves({"beta": (x, [[0, 1]])})
+
+
+def test_wilson_interval_of_a_rate_hand_computed_and_refusals():
+    # 9 of 10, z = 1.96: centre (0.9 + z^2/20) / (1 + z^2/10) = 0.789, half-width 0.193
+    assert stats.proportion_ci(9, 10) == pytest.approx((0.5958, 0.9821), abs=1e-4)
+    low, high = stats.proportion_ci(26, 30)
+    assert 0.70 < low < 26 / 30 < high < 0.95
+    assert stats.proportion_ci(0, 3)[0] == 0.0 and stats.proportion_ci(10, 10)[1] == 1.0
+    assert stats.proportion_ci(9, 10, confidence=0.5)[0] > stats.proportion_ci(9, 10)[0]  # a narrower interval
+    with pytest.raises(ValueError, match="0 <= successes <= trials"):
+        stats.proportion_ci(11, 10)
+    with pytest.raises(ValueError, match="whole counts"):
+        stats.proportion_ci(2.5, 10)
+    with pytest.raises(ValueError, match="confidence=1.5"):
+        stats.proportion_ci(1, 2, confidence=1.5)

@@ -251,8 +251,11 @@ def race_seed(seed: int, number: int) -> int:
 
 
 def summarise(rows: Sequence[CarResult]) -> dict[str, dict]:
-    """Per policy label: races, finishes, mean position, mean positions gained, the position distribution
+    """Per policy label: races, finishes with the 95 % Wilson interval of the finishing rate
+    (:func:`racer.stats.proportion_ci`), mean position, mean positions gained, the position distribution
     (position -> races), laps led, contacts and mean damage, beside the robots' mean damage."""
+    from racer.stats import proportion_ci  # SciPy, imported when a summary is made
+
     out = {}
     for label in dict.fromkeys(r.policy for r in rows):
         mine = [r for r in rows if r.policy == label]
@@ -260,9 +263,11 @@ def summarise(rows: Sequence[CarResult]) -> dict[str, dict]:
         distribution: dict[int, int] = {}
         for r in mine:
             distribution[r.position] = distribution.get(r.position, 0) + 1
+        finished = sum(r.finished for r in mine)
         out[label] = {
             "races": len(mine),
-            "finished": sum(r.finished for r in mine),
+            "finished": finished,
+            "finish_rate_ci": [round(x, 3) for x in proportion_ci(finished, len(mine))],
             "mean_position": sum(r.position for r in mine) / len(mine),
             "mean_gained": sum(r.gained for r in mine) / len(mine),
             "positions": dict(sorted(distribution.items())),
