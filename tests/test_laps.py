@@ -45,7 +45,8 @@ def test_lane_and_env_paths_drive_the_same_lap(port):
     """The tuning trial's fast path and the TorchRL path: one result type, the same lap to the millisecond."""
     params, cond = TeacherParams.load(TUNED), TrialConditions(race=RaceConfig(laps=1), score="first")
     lane = run_trial(params, port, cond)
-    assert isinstance(lane, LapResult) and lane.outcome == "complete" and lane.laps == [84.768]
+    # the tuned teacher's corkscrew lap: 84.768 s or 84.772 s on the machines seen so far; equal across the paths
+    assert isinstance(lane, LapResult) and lane.outcome == "complete" and lane.laps[0] == pytest.approx(84.77, abs=0.05)
     assert lane.distance > 3608 and 240 < lane.top_speed < 260 and lane.stale_ticks == 0
     env = TransformedEnv(TorcsEnv(cond.env_config(port + 1)), DrivingAids(params.aids()))
     hooked = []

@@ -12,7 +12,7 @@ from racer.envs.torcs import protocol
 from racer.envs.torcs_lane import TorcsLane
 from racer.evaluation.laps import drive, lane_steps
 from racer.teacher import Teacher, TeacherParams
-from racer.tuning.objective import TrialConditions, teacher_commands
+from racer.tuning.objective import TrialConditions, run_trial, teacher_commands
 
 pytestmark = pytest.mark.torcs
 
@@ -38,12 +38,13 @@ def test_a_strangers_datagrams_change_nothing(port):
             stranger.sendto(attacks[ticks[0]], ("127.0.0.1", port))
             sent.append(ticks[0])
 
+    undisturbed = run_trial(params, port + 1, cond)  # this machine's lap (it differs by ms between machines)
     lane = TorcsLane(cond.env_config(port), port)
     try:
         act = teacher_commands(Teacher(params), params.aids(), lane)
         result = drive(lane_steps(lane, act), laps=1, on_tick=attack)
         assert len(sent) == len(attacks)
-        assert result.laps == [84.768] and result.stale_ticks == 0 and result.end_reason.name == "NONE"
+        assert result.laps == undisturbed.laps and result.stale_ticks == 0 and result.end_reason.name == "NONE"
         time.sleep(1.1)  # the robot logs its count at most a second late: one more makes it log now
         stranger.sendto(b"(accel 1)", ("127.0.0.1", port))
         deadline = time.monotonic() + 5
