@@ -156,6 +156,12 @@ def test_traffic_weight_hand_computed_and_refused_without_opponent_sectors():
     assert BCLoss(Zero(), steer_noise=0.0, traffic_weight=2.0, traffic_range=40.0)(td)["loss_bc"].item() == pytest.approx(0.3)
     with pytest.raises(ValueError, match=r"traffic_range=0.0.*\(0, 200\]"):
         DAggerLoss(Zero(), None, traffic_weight=2.0, traffic_range=0.0)
+    from racer.training.settings import ImitationConfig
+
+    with pytest.raises(ValueError, match=r"traffic_range=250.0.*\(0, 200\]"):  # the config, before any car drives
+        ImitationConfig(name="dagger", traffic_range=250.0)
+    with pytest.raises(ValueError, match=">= 0"):
+        ImitationConfig(name="dagger", traffic_weight=-1.0)
 
 
 def test_bc_noise_only_in_training_mode():

@@ -45,14 +45,20 @@ def student_encoding(student: nn.Module) -> str:
     return getattr(student, "opponent_encoding", "linear")
 
 
-def check_traffic_weight(student: nn.Module, traffic_weight: float, traffic_range: float = TRAFFIC_RANGE) -> None:
-    """Refuse a traffic weight the student's observation cannot carry (no opponent sectors: stage 1), and a
-    range that is not a positive distance within the sensors' 200 m."""
+def check_traffic_values(traffic_weight: float, traffic_range: float = TRAFFIC_RANGE) -> None:
+    """Refuse a negative traffic weight and a range that is not a positive distance within the sensors' 200 m
+    (the checks that need no student: a config's, before any car drives)."""
     if not 0 < traffic_range <= 200:
         raise ValueError(f"traffic_range={traffic_range}: give the distance (m) below which states near other cars "
                          "weigh more, in (0, 200], e.g. 20")  # fmt: skip
     if traffic_weight < 0:
         raise ValueError(f"traffic_weight={traffic_weight}: the weight of states near other cars is >= 0")
+
+
+def check_traffic_weight(student: nn.Module, traffic_weight: float, traffic_range: float = TRAFFIC_RANGE) -> None:
+    """:func:`check_traffic_values`, and refuse a traffic weight the student's observation cannot carry (no
+    opponent sectors: stage 1)."""
+    check_traffic_values(traffic_weight, traffic_range)
     if traffic_weight > 0 and getattr(student, "stage", 2) != 2:
         raise ValueError(f"traffic_weight={traffic_weight}: the student reads stage {student.stage}, which has no "
                          "opponent sectors; set transforms.stage=2 or traffic_weight=0")  # fmt: skip

@@ -166,8 +166,11 @@ class ImitationConfig:
     keep: str = "best"
 
     def __post_init__(self) -> None:
+        from racer.losses.bc import check_traffic_values  # torch's objectives, imported when a config is made
+
         if self.keep not in KEEP:
             raise ValueError(f"loss.keep={self.keep!r}: choose one of {KEEP} (the ranked best stage or the last)")
+        check_traffic_values(self.traffic_weight, self.traffic_range)  # before the warm-up and practice laps
 
 
 @dataclass
