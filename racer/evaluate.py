@@ -146,22 +146,27 @@ def race_field(cfg: EvaluateConfig, policy, label: str, transforms):
     stage = max(p.stage or 1 for p in policies)
     readers = [p for p in policies if p.stage == 2]  # their encoding of the opponent sectors is the race's
     encoding = getattr(readers[0], "opponent_encoding", "linear") if readers else transforms.opponent_encoding
+    motion = bool(getattr(readers[0], "opponent_motion", False)) if readers else False
     for i, p in enumerate(policies):
         if p.stage == 1 and stage == 2:
-            if not isinstance(p, StudentPolicy):
+            if not isinstance(p, StudentPolicy) or motion:
                 raise ValueError(f"{labels[i]} reads stage 1 and another car stage 2; only a student checkpoint is "
-                                 "widened to stage 2 (racer.models.expand)")  # fmt: skip
+                                 "widened to stage 2 (racer.models.expand), and not to one with the opponents' motion "
+                                 "(transforms.opponent_motion)")  # fmt: skip
             policies[i] = StudentPolicy(p.model.to_stage2(encoding))
         elif p.stage == 2 and getattr(p, "opponent_encoding", "linear") != encoding:
             raise ValueError(f"{labels[i]} reads the opponent sectors {p.opponent_encoding!r}, another car "
                              f"{encoding!r}: the cars of one race share the observation")  # fmt: skip
+        elif p.stage == 2 and bool(getattr(p, "opponent_motion", False)) != motion:
+            raise ValueError(f"{labels[i]} reads opponent_motion={not motion}, another car {motion}: the cars of one "
+                             "race share the observation; race policies trained with the same transforms.opponent_motion")  # fmt: skip
         if p.aids != policy.aids:
             raise ValueError(f"{labels[i]} drives through other aids than {label}: the cars of one race share the "
                              "driving-aids transform; race policies trained through the same aids")  # fmt: skip
         if list(getattr(p, "preview", [])) != list(transforms.preview):
             raise ValueError(f"{labels[i]} reads the preview {getattr(p, 'preview', [])}, {label} {transforms.preview}: "
                              "the cars of one race share the observation")  # fmt: skip
-    return policies, labels, replace(transforms, stage=stage, opponent_encoding=encoding)
+    return policies, labels, replace(transforms, stage=stage, opponent_encoding=encoding, opponent_motion=motion)
 
 
 def race_experts(cfg: EvaluateConfig, cars: int) -> list | None:

@@ -47,17 +47,20 @@ def test_the_drive_env_passes_gymnasiums_and_sb3s_checkers(port):
 
 def test_stage_2_and_keyword_errors(port):
     env = gym.make("racer/TorcsDrive-v0", port=port, timeout_us=0,
-                   transforms={"stage": 2, "opponent_encoding": "log", "steer_noise": 0.0},
+                   transforms={"stage": 2, "opponent_encoding": "log", "opponent_motion": True, "steer_noise": 0.0},
                    race={"opponents": [{"module": "inferno", "index": 1}], "grid": [2]})  # fmt: skip
     try:
         obs, _ = env.reset()
-        assert obs.shape == (68,) and env.observation_space.contains(obs)
-        prev_steer = []
-        for _ in range(50):
+        assert obs.shape == (104,) and env.observation_space.contains(obs) and not obs[68:].any()
+        prev_steer, closing = [], []
+        for _ in range(250):
             obs, *_ = env.step(np.array([0.0, 0.0], dtype=np.float32))
+            assert env.observation_space.contains(obs)
             prev_steer.append(obs[31])
-        assert np.ptp(prev_steer) < 1e-3  # steer_noise=0: no noise on the previous steer
-        assert obs[32:].max() > 0.0  # the robot one slot ahead is in range (0 would be nobody)
+            closing.append(obs[68:][obs[32:68].argmax()])  # the nearest car's sector
+        assert np.ptp(prev_steer[:50]) < 1e-3  # steer_noise=0: no noise on the previous steer
+        assert obs[32:68].max() > 0.0  # the robot one slot ahead is in range (0 would be nobody)
+        assert min(closing) < -0.05  # it drives away from the car standing on the grid
     finally:
         env.close()
     with pytest.raises(TypeError, match=r"unknown keyword\(s\) \['prot'\]"):

@@ -142,3 +142,30 @@ def test_race_totals_carry_the_finishing_rate_interval():
     rows = [CarResult(race=i, car=0, policy="student", start=6, position=2, finished=i != 3) for i in range(10)]
     totals = summarise(rows)["student"]
     assert totals["finished"] == 9 and totals["finish_rate_ci"] == [0.596, 0.982]
+
+
+def test_a_student_of_the_opponents_motion_keeps_it(tmp_path):
+    from racer.conf import EvaluateConfig
+    from racer.evaluate import race_field
+    from racer.models import StudentPolicy
+    from racer.transforms import TransformsConfig
+
+    Student(104, opponent_encoding="log", opponent_motion=True).save(tmp_path / "motion.pt")
+    student = Student.load(tmp_path / "motion.pt")
+    assert student.opponent_motion and student.stage == 2 and student.obs_dim == 104
+    assert Student(68).opponent_motion is False and Student(68 + 36 + 5, preview=(1, 2, 3, 4, 5), opponent_motion=True).stage == 2
+    with pytest.raises(ValueError, match="104 inputs with a 0-value preview reads no stage"):
+        Student(104)  # without the motion, 104 inputs are no observation
+    with pytest.raises(ValueError, match="68 inputs .* and the opponents. motion"):
+        Student(68, opponent_motion=True)
+    mine = StudentPolicy(student)
+    transforms = TransformsConfig().observed_by(mine)
+    assert transforms.opponent_motion and transforms.observation_size == 104
+    Student(68, opponent_encoding="log").save(tmp_path / "still.pt")
+    Student(32).save(tmp_path / "stage1.pt")
+    with pytest.raises(ValueError, match="reads opponent_motion=False, another car True"):
+        race_field(EvaluateConfig(rivals=[str(tmp_path / "still.pt")]), mine, "mine", transforms)
+    with pytest.raises(ValueError, match="not to one with the opponents' motion"):
+        race_field(EvaluateConfig(rivals=[str(tmp_path / "stage1.pt")]), mine, "mine", transforms)
+    policies, _, race_transforms = race_field(EvaluateConfig(rivals=[str(tmp_path / "motion.pt")]), mine, "mine", transforms)
+    assert race_transforms.opponent_motion and all(p.opponent_motion for p in policies)

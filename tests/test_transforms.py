@@ -136,3 +136,33 @@ def test_aids_overrides_name_unknown_settings():
     assert AidsConfig().with_overrides(upshift_rpm=17000.0).upshift_rpm == 17000.0
     with pytest.raises(ValueError, match="upshift.*known"):
         AidsConfig().with_overrides(upshift=17000.0)
+
+
+def test_opponent_motion_hand_computed():
+    from racer.transforms import OpponentMotion, TransformsConfig
+    from racer.transforms.opponent_motion import MOTION_SCALE, STEP, sector_closing
+    from racer.transforms.observation import observation_bounds, observation_names, observation_size
+
+    far = [200.0] * 36
+    before, now = list(far), list(far)
+    before[18], now[18] = 20.0, 19.8  # straight ahead, 0.2 m nearer in a step: closing at 10 m/s
+    before[5], now[6] = 10.0, 10.1  # behind, moved one sector over and 0.1 m away: -5 m/s
+    before[30], now[30] = 40.0, 30.0  # 10 m in a step: another car, reads 0
+    now[33] = 15.0  # first sight: 0
+    closing = sector_closing(torch.tensor(before, dtype=torch.float64), torch.tensor(now, dtype=torch.float64))
+    expected = torch.zeros(36)
+    expected[18], expected[6] = 0.2 / STEP, -0.1 / STEP
+    torch.testing.assert_close(closing, expected, atol=1e-4, rtol=0)
+    t = OpponentMotion()
+    td = TensorDict({"scr": raw(opponents=before), "observation": torch.zeros(68)}, batch_size=())
+    reset = t._reset(td, td.clone())
+    assert reset["observation"].shape == (104,) and reset["observation"][68:].eq(0).all()  # a reset starts over
+    step = t._step(td, TensorDict({"scr": raw(opponents=now), "observation": torch.zeros(68)}, batch_size=()))
+    torch.testing.assert_close(step["observation"][68:], (expected / MOTION_SCALE).clamp(-1, 1), atol=1e-5, rtol=0)
+    assert step["observation"][68 + 18] == pytest.approx(0.5, abs=1e-4)
+    cfg = TransformsConfig(stage=2, opponent_motion=True)
+    assert cfg.observation_size == observation_size(2, (), True) == 104 == len(observation_names(2, (), True))
+    low, high = observation_bounds(2, (), True)
+    assert low[68:].min() == -1.0 and high[68:].max() == 1.0 and observation_names(2, (), True)[68] == "closing[0]"
+    with pytest.raises(ValueError, match="opponent_motion=true at stage 1.*transforms.stage=2"):
+        TransformsConfig(opponent_motion=True)

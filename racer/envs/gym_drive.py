@@ -6,8 +6,8 @@ transform stack as every racer path, for Stable-Baselines3, CleanRL and other Gy
     env = gym.make("racer/TorcsDrive-v0", race={"track": "e-track-3"}, transforms={"stage": 2})
     envs = racer.envs.make_drive_vec(4, port=3001)                              # 4 TORCS, ports 3001..3004
 
-- observation: ``Box(obs_size,)`` float32, Table 1's vector (32 values, 68 with ``stage=2``, plus any
-  preview), bounded per value by :func:`racer.transforms.observation.observation_bounds`;
+- observation: ``Box(obs_size,)`` float32, Table 1's vector (32 values, 68 with ``stage=2``, plus the
+  opponents' motion and any preview), bounded per value by :func:`racer.transforms.observation.observation_bounds`;
 - action: ``Box(-1, 1, (2,))`` float32, (steer, accel-brake) through the one :class:`racer.transforms.AidsConfig`
   (``(1,)``, the steer alone, under ``constant_speed``);
 - reward, ``terminated`` and ``truncated``: racer's (``reward="time_trial"`` or ``"race"``, the
@@ -75,7 +75,7 @@ class TorcsDriveEnv(gym.Env):
         self.config = TorcsEnvConfig(race=race, **env)
         self.env = make_env(self.config, self.transforms, track_cache=track_cache)
         self.env.transform.train()  # previous-steer noise on, as racer trains
-        low, high = observation_bounds(self.transforms.stage, self.transforms.preview)
+        low, high = observation_bounds(self.transforms.stage, self.transforms.preview, self.transforms.opponent_motion)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.transforms.action_size,), dtype=np.float32)
         self._td = None

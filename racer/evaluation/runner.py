@@ -123,7 +123,7 @@ def _write(recorder, result: LapResult, out_dir, env_config, transforms, track_l
         "timeout_us": env_config.timeout_us,
         "aids": transforms.aids.to_dict(),
         "observation": {"stage": transforms.stage, "preview": list(transforms.preview), "lap_clock": transforms.lap_clock,
-                        "opponent_encoding": transforms.opponent_encoding},
+                        "opponent_encoding": transforms.opponent_encoding, "opponent_motion": transforms.opponent_motion},
         "telemetry": str(telemetry.name),
         "plots": [p.name for p in pictures],
         "corners": [asdict(c) for c in corners],

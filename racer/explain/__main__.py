@@ -131,7 +131,7 @@ def main(dcfg: DictConfig) -> dict:
         raise ValueError(f"component={cfg.component}: the policy's network acts {width} value(s); give 0 .. {width - 1}")
     print(f"recorded {len(obs)} ticks ({result.outcome}); attributing action {cfg.component} by {cfg.method}")
     attr = attribute(f, obs, cfg.component, cfg.method, n_steps=cfg.n_steps).numpy()
-    names = observation_names(policy.stage, policy.preview)
+    names = observation_names(policy.stage, policy.preview, getattr(policy, "opponent_motion", False))
     action = f(obs).detach()[:, cfg.component].numpy()
     write_text(out / "attributions.csv", _csv(["tick", "distFromStart", "action", *names],
                ([i, s[i], action[i], *attr[i]] for i in range(len(attr)))))  # fmt: skip

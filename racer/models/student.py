@@ -5,14 +5,16 @@
 
 A checkpoint is a ``torch.save`` of ``{"format": "racer.student/1", "obs_dim": int,
 "hidden": [int, ...], "state_dict": {...}, "aids": {...} | None, "preview": [m, ...], "lap_clock": bool,
-"opponent_encoding": str}``,
+"opponent_encoding": str, "opponent_motion": bool}``,
 loaded with ``weights_only=True``. ``aids`` holds the driving aids' settings the student
 was trained through (an ``AidsConfig`` as a dict), ``preview`` the track
 preview's distances of its observation (``transforms.preview``; empty: Table 1
 alone), ``lap_clock`` whether it reads Table 1's indices 29 and 30
 (``transforms.lap_clock``) and ``opponent_encoding`` how its stage-2 observation
 carries the opponent sectors (``transforms.opponent_encoding``; a checkpoint
-without it reads ``"linear"``, Table 1's): evaluation and residual training
+without it reads ``"linear"``, Table 1's) and ``opponent_motion`` whether it
+also reads their closing speeds (``transforms.opponent_motion``; without it,
+False): evaluation and residual training
 drive it through the same ones. It is written atomically (fsynced, renamed
 into place); in a folder written by :func:`racer.atomic.atomic_dir`
 (a cached base) its manifest entry is checked on loading. A damaged or
@@ -33,7 +35,7 @@ from racer.atomic import atomic_path, read_manifest, verify_dir
 from racer.keys import ACTION, OBSERVATION
 from racer.models.expand import OPPONENT_COLUMNS, WidenedLinear, widen_inputs
 from racer.transforms.aids import AidsConfig
-from racer.transforms.observation import SIZES, check_opponent_encoding
+from racer.transforms.observation import MOTION_COLUMNS, SIZES, check_opponent_encoding
 
 FORMAT = "racer.student/1"
 HIDDEN = (256, 256, 128)
@@ -54,16 +56,19 @@ class Student(nn.Module):
 
     def __init__(self, obs_dim: int = 32, hidden: tuple[int, ...] = HIDDEN, aids: dict | None = None,
                  preview: tuple[float, ...] = (), lap_clock: bool = True,
-                 opponent_encoding: str = "linear") -> None:  # fmt: skip
+                 opponent_encoding: str = "linear", opponent_motion: bool = False) -> None:  # fmt: skip
         super().__init__()
         self.obs_dim, self.hidden = obs_dim, tuple(hidden)
         self.aids = aids  # the AidsConfig (as a dict) of the data it learnt from
         self.preview = tuple(float(d) for d in preview)  # m, the track preview's distances in its observation
         self.lap_clock = bool(lap_clock)  # whether its observation's indices 29 and 30 are live
         self.opponent_encoding = check_opponent_encoding(opponent_encoding)  # how stage 2 carries the sectors
-        if obs_dim - len(self.preview) not in SIZES.values():
-            raise ValueError(f"a student of {obs_dim} inputs with a {len(self.preview)}-value preview reads no stage "
-                             f"of Table 1 ({SIZES})")  # fmt: skip
+        self.opponent_motion = bool(opponent_motion)  # whether it reads the sectors' closing speeds too
+        table = obs_dim - len(self.preview) - MOTION_COLUMNS * self.opponent_motion
+        if table not in SIZES.values() or (self.opponent_motion and table != SIZES[2]):
+            motion = " and the opponents' motion" if self.opponent_motion else ""
+            raise ValueError(f"a student of {obs_dim} inputs with a {len(self.preview)}-value preview{motion} reads no "
+                             f"stage of Table 1 ({SIZES})")  # fmt: skip
         self.net = mlp(obs_dim, 2, self.hidden)
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
@@ -71,8 +76,9 @@ class Student(nn.Module):
 
     @property
     def stage(self) -> int:
-        """The stage of Table 1 its observation is (1: 32 values, 2: 68), before any preview."""
-        return next(stage for stage, size in SIZES.items() if size == self.obs_dim - len(self.preview))
+        """The stage of Table 1 its observation is (1: 32 values, 2: 68), before any opponents' motion and preview."""
+        table = self.obs_dim - len(self.preview) - MOTION_COLUMNS * self.opponent_motion
+        return next(stage for stage, size in SIZES.items() if size == table)
 
     def to_stage2(self, opponent_encoding: str = "linear") -> Student:
         """A copy that reads stage 2's observation (the opponent sectors inserted at index 32 under
@@ -100,7 +106,7 @@ class Student(nn.Module):
         payload = {
             "format": FORMAT, "obs_dim": self.obs_dim, "hidden": list(self.hidden), "state_dict": self._plain_state_dict(),
             "aids": self.aids, "preview": list(self.preview), "lap_clock": self.lap_clock,
-            "opponent_encoding": self.opponent_encoding,
+            "opponent_encoding": self.opponent_encoding, "opponent_motion": self.opponent_motion,
         }  # fmt: skip
         with atomic_path(Path(path)) as tmp:
             torch.save(payload, tmp)
@@ -138,7 +144,8 @@ class Student(nn.Module):
             raise ValueError(f"{path} is not a racer student checkpoint (expected format {FORMAT!r})")
         try:
             model = cls(payload["obs_dim"], tuple(payload["hidden"]), payload.get("aids"), tuple(payload.get("preview", ())),
-                        payload.get("lap_clock", True), payload.get("opponent_encoding", "linear"))  # fmt: skip
+                        payload.get("lap_clock", True), payload.get("opponent_encoding", "linear"),
+                        payload.get("opponent_motion", False))  # fmt: skip
             model.load_state_dict(payload["state_dict"])
         except (KeyError, TypeError, ValueError, RuntimeError) as e:
             raise ValueError(f"{damaged} (its contents do not fit the format {FORMAT!r}: {type(e).__name__})") from e
@@ -149,7 +156,8 @@ class StudentPolicy:
     """A :class:`Student` as a policy: reads ``"observation"``, writes ``"action"``, no gradients.
 
     ``aids`` are the driving aids it was trained through; ``stage``, ``preview`` (m; empty: none),
-    ``lap_clock`` and ``opponent_encoding`` its observation's settings (:class:`racer.transforms.TransformsConfig`).
+    ``lap_clock``, ``opponent_encoding`` and ``opponent_motion`` its observation's settings
+    (:class:`racer.transforms.TransformsConfig`).
     """
 
     def __init__(self, model: Student) -> None:
@@ -158,6 +166,7 @@ class StudentPolicy:
         self.preview = list(model.preview)
         self.lap_clock = model.lap_clock
         self.opponent_encoding = model.opponent_encoding
+        self.opponent_motion = model.opponent_motion
         self.stage = model.stage
 
     @torch.no_grad()

@@ -32,8 +32,8 @@ WEIGHTS = ("last", "best")
 class RunPolicy:
     """``td -> td`` with ``"action"``: the run's actor with its ``weights`` (last or best), deterministic, no gradients.
 
-    ``aids``, ``stage``, ``preview``, ``lap_clock`` and ``opponent_encoding`` are the run's own (the transform stack
-    it trained through).
+    ``aids``, ``stage``, ``preview``, ``lap_clock``, ``opponent_encoding`` and ``opponent_motion`` are the run's own
+    (the transform stack it trained through).
     """
 
     def __init__(self, run_dir: Path, weights: str = "last") -> None:
@@ -66,6 +66,7 @@ class RunPolicy:
         self.preview = self.settings.transforms.preview
         self.lap_clock = self.settings.transforms.lap_clock
         self.opponent_encoding = self.settings.transforms.opponent_encoding
+        self.opponent_motion = self.settings.transforms.opponent_motion
 
     @torch.no_grad()
     def __call__(self, td: TensorDictBase) -> TensorDictBase:

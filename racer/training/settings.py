@@ -432,8 +432,12 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         if transforms.preview and list(transforms.preview) != preview:
             raise ValueError(f"transforms.preview={list(transforms.preview)}: the base {base} reads the preview "
                              f"{preview}; leave transforms.preview unset")  # fmt: skip
+        if transforms.opponent_motion and not student.opponent_motion:
+            raise ValueError(f"transforms.opponent_motion=true: the base {base} does not read the opponents' motion; "
+                             "leave transforms.opponent_motion unset")  # fmt: skip
         encoding = student.opponent_encoding if student.stage == 2 else transforms.opponent_encoding
-        transforms = replace(transforms, preview=preview, lap_clock=student.lap_clock, opponent_encoding=encoding)
+        transforms = replace(transforms, preview=preview, lap_clock=student.lap_clock, opponent_encoding=encoding,
+                             opponent_motion=student.opponent_motion)  # fmt: skip
     races = tuple(replace(cfg.race, track=t) for t in cfg.tracks) or (cfg.race,)
     return RunSettings(
         env=env, transforms=transforms.resolve(aids), model=cfg.model, loss=loss, collector=cfg.collector,

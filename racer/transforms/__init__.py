@@ -2,6 +2,7 @@
 
 - :class:`DrivingAids` with :class:`AidsConfig`: the policy's 2-dim action to the SCR command.
 - :class:`ObservationVector`: seed 004's 32/68-dim observation from raw fields.
+- :class:`OpponentMotion`: the opponent sectors' closing speeds, appended to a stage-2 observation (optional).
 - :class:`TrackPreview`: the track model's curvature ahead, appended to the observation (optional).
 - :class:`PrevSteerNoise`: anti-copycat noise on index 31, training mode only.
 - :class:`EpisodeStats`: laps, best lap, stale ticks, return per episode.
@@ -11,11 +12,12 @@
 from racer.transforms.aids import AidsConfig, DrivingAids, apply_aids
 from racer.transforms.episode_stats import EpisodeStats
 from racer.transforms.observation import ObservationVector, observation_vector
+from racer.transforms.opponent_motion import OpponentMotion
 from racer.transforms.preview import TrackPreview
 from racer.transforms.stack import TransformsConfig, build_transforms, make_env
 from racer.transforms.steer_noise import PrevSteerNoise, perturb_prev_steer
 
 __all__ = [
-    "AidsConfig", "DrivingAids", "EpisodeStats", "ObservationVector", "PrevSteerNoise", "TrackPreview",
+    "AidsConfig", "DrivingAids", "EpisodeStats", "ObservationVector", "OpponentMotion", "PrevSteerNoise", "TrackPreview",
     "TransformsConfig", "apply_aids", "build_transforms", "make_env", "observation_vector", "perturb_prev_steer",
 ]  # fmt: skip

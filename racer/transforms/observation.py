@@ -23,7 +23,9 @@ of 0.005). With
 ``lap_clock=False`` indices 29 and 30 read 0: a student of several tracks then
 cannot tell them apart by where and when it is on the lap, and must read the
 track from its sensors (and the track preview). The vector is a function of
-one env output alone: the transform keeps no state.
+one env output alone: the transform keeps no state. After it (stage 2,
+``opponent_motion=True``) :class:`racer.transforms.opponent_motion.OpponentMotion`
+may append the sectors' closing speeds, and then a track preview its values.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from racer.keys import OBSERVATION, SCR, SENT, TRACK_LENGTH
 
 PREV_STEER_INDEX = 31
 SIZES = {1: 32, 2: 68}
+MOTION_COLUMNS = 36  # the opponent sectors' closing speeds (racer.transforms.opponent_motion), one per sector
 BEAMS = slice(0, 19)  # the 19 range finders' indices
 OPPONENT_SCALE = 200.0  # m, the opponents sensor's range ("nobody there")
 OPPONENT_ENCODINGS = ("linear", "log")  # how a stage-2 observation carries the sectors' distances
@@ -80,8 +83,21 @@ def opponent_distance(values: torch.Tensor, encoding: str = "linear") -> torch.T
     return torch.expm1((1.0 - values) * _LOG_RANGE)
 
 
-def observation_names(stage: int = 1, preview=()) -> list[str]:
-    """One name per value of the observation (the table above; a preview's values after Table 1's)."""
+def check_opponent_motion(stage: int, opponent_motion: bool) -> bool:
+    if opponent_motion and stage != 2:
+        raise ValueError(f"opponent_motion=true at stage {stage}: the opponent sectors' motion needs their "
+                         "distances, set transforms.stage=2 (or opponent_motion=false)")  # fmt: skip
+    return bool(opponent_motion)
+
+
+def observation_size(stage: int = 1, preview=(), opponent_motion: bool = False) -> int:
+    """Values of the observation: Table 1's stage, the opponents' motion (36, stage 2) and one per preview distance."""
+    return SIZES[stage] + MOTION_COLUMNS * check_opponent_motion(stage, opponent_motion) + len(preview)
+
+
+def observation_names(stage: int = 1, preview=(), opponent_motion: bool = False) -> list[str]:
+    """One name per value of the observation (the table above; the opponents' motion and a preview's values after
+    Table 1's)."""
     from racer.envs.torcs.protocol import DEFAULT_ANGLES
 
     names = [f"track[{a:+d}]" for a in DEFAULT_ANGLES]
@@ -89,15 +105,17 @@ def observation_names(stage: int = 1, preview=()) -> list[str]:
               "distFromStart", "curLapTime", "prev_steer"]  # fmt: skip
     if stage == 2:
         names += [f"opponents[{i}]" for i in range(36)]
+    if check_opponent_motion(stage, opponent_motion):
+        names += [f"closing[{i}]" for i in range(MOTION_COLUMNS)]
     return names + [f"preview[{d:g} m]" for d in preview]
 
 
-def observation_bounds(stage: int = 1, preview=()) -> tuple[np.ndarray, np.ndarray]:
+def observation_bounds(stage: int = 1, preview=(), opponent_motion: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """``(low, high)`` of every value of the observation (float32 arrays, the order of
     :func:`observation_names`), from the SCR fields' ranges (``protocol.SENSORS``) through the same divisors and
     clips as :func:`observation_vector`; infinite where the field has no bound. Index 29 is in [0, 1] (a place
-    on the lap), the previous steer in [-1, 1], the opponent sectors in [0, 1] under either encoding, a preview's
-    scaled curvatures unbounded."""
+    on the lap), the previous steer in [-1, 1], the opponent sectors in [0, 1] under either encoding, their motion in
+    [-1, 1], a preview's scaled curvatures unbounded."""
     from racer.envs.torcs.protocol import SENSORS
 
     low, high = [], []
@@ -114,6 +132,9 @@ def observation_bounds(stage: int = 1, preview=()) -> tuple[np.ndarray, np.ndarr
     if stage == 2:
         low += [0.0] * SENSORS["opponents"].count
         high += [1.0] * SENSORS["opponents"].count
+    if check_opponent_motion(stage, opponent_motion):
+        low += [-1.0] * MOTION_COLUMNS
+        high += [1.0] * MOTION_COLUMNS
     low += [-math.inf] * len(preview)
     high += [math.inf] * len(preview)
     return np.asarray(low, dtype=np.float32), np.asarray(high, dtype=np.float32)

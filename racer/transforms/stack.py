@@ -7,7 +7,8 @@
 Order: the optional StartNoise (on the command), DrivingAids (action -> command,
 applied on the way in), the optional ConstantSpeed (seed 003's steering task: a
 1-dim action, the pedals hold a speed), then on the way
-out ObservationVector, the optional TrackPreview (the track model's curvature
+out ObservationVector, the optional OpponentMotion (stage 2: the opponent
+sectors' closing speeds), the optional TrackPreview (the track model's curvature
 ahead), PrevSteerNoise (training mode only), optional VecNorm on the
 observation, optional reward scaling and clipping, and EpisodeStats (with the
 race's totals under stage 2). Every
@@ -24,7 +25,10 @@ from torchrl.envs.transforms import Compose, RewardClipping, RewardScaling, Tran
 
 from racer.transforms.aids import AidsConfig, DrivingAids
 from racer.transforms.episode_stats import EpisodeStats
-from racer.transforms.observation import OBSERVATION, SIZES, ObservationVector, check_opponent_encoding
+from racer.transforms.observation import (
+    OBSERVATION, ObservationVector, check_opponent_encoding, check_opponent_motion, observation_size,
+)  # fmt: skip
+from racer.transforms.opponent_motion import OpponentMotion
 from racer.transforms.preview import TrackPreview, check_preview
 from racer.transforms.steer_noise import PrevSteerNoise
 from racer.transforms.steer_task import ConstantSpeed, StartNoise
@@ -41,6 +45,8 @@ class TransformsConfig:
             there (a student of several tracks then reads the track from its sensors, not its place on the lap).
         opponent_encoding: how stage 2 carries the opponent sectors, ``"linear"`` (Table 1: d / 200) or
             ``"log"`` (1 - ln(1 + d) / ln(201): :func:`racer.transforms.observation.encode_opponents`).
+        opponent_motion: stage 2 only; append each opponent sector's closing speed (36 values,
+            :class:`racer.transforms.opponent_motion.OpponentMotion`) after Table 1's 68.
         preview: m ahead of the car at which :class:`racer.transforms.preview.TrackPreview` appends the track
             model's curvature to the observation, one value each; empty (the default): Table 1's values alone.
         steer_noise: sigma of the previous-steer noise in training mode; 0 disables.
@@ -60,6 +66,7 @@ class TransformsConfig:
     stage: int = 1
     lap_clock: bool = True
     opponent_encoding: str = "linear"
+    opponent_motion: bool = False
     preview: list[float] = field(default_factory=list)
     steer_noise: float = 0.15
     vecnorm: bool = False
@@ -77,20 +84,23 @@ class TransformsConfig:
             raise ValueError(f"reward_scale={self.reward_scale} must be positive")
         self.preview = list(check_preview(self.preview))
         check_opponent_encoding(self.opponent_encoding)
+        check_opponent_motion(self.stage, self.opponent_motion)
 
     def observed_by(self, policy) -> TransformsConfig:
-        """These settings with the observation ``policy`` learnt from: its ``stage``, ``preview``, ``lap_clock`` and
-        ``opponent_encoding`` (a student, a run's policy; attributes it lacks keep their value here)."""
+        """These settings with the observation ``policy`` learnt from: its ``stage``, ``preview``, ``lap_clock``,
+        ``opponent_encoding`` and ``opponent_motion`` (a student, a run's policy; attributes it lacks keep their value
+        here)."""
         return replace(
             self, stage=getattr(policy, "stage", None) or self.stage, preview=list(getattr(policy, "preview", self.preview)),
             lap_clock=getattr(policy, "lap_clock", self.lap_clock),
             opponent_encoding=getattr(policy, "opponent_encoding", self.opponent_encoding),
+            opponent_motion=getattr(policy, "opponent_motion", self.opponent_motion),
         )  # fmt: skip
 
     @property
     def observation_size(self) -> int:
-        """Values in ``"observation"``: Table 1's stage plus one per preview distance."""
-        return SIZES[self.stage] + len(self.preview)
+        """Values in ``"observation"``: Table 1's stage, the opponents' motion (36) and one per preview distance."""
+        return observation_size(self.stage, self.preview, self.opponent_motion)
 
     @property
     def action_size(self) -> int:
@@ -107,6 +117,8 @@ def build_transforms(cfg: TransformsConfig | None = None, track=None) -> Compose
     if cfg.constant_speed is not None:
         parts.append(ConstantSpeed(cfg.constant_speed))
     parts.append(ObservationVector(cfg.stage, cfg.lap_clock, cfg.opponent_encoding))
+    if cfg.opponent_motion:
+        parts.append(OpponentMotion())
     if cfg.preview:
         if track is None:
             raise ValueError(f"transforms.preview={cfg.preview} needs the track's model: build the env with make_env "
