@@ -51,3 +51,13 @@ def test_the_traffic_presets_train_as_the_readme_reports(base):
 def test_an_unknown_kept_stage_is_refused_by_name():
     with pytest.raises(Exception, match="loss.keep='worst': choose one of"):
         settings("+exp=dagger", "loss.keep=worst")
+
+
+def test_the_fine_tune_reads_its_bases_opponent_motion(base, tmp_path):
+    moving = tmp_path / "moving.pt"
+    Student(104, opponent_encoding="log", opponent_motion=True).save(moving)
+    s = settings("+exp=residual_sac_traffic", f"base={moving}", "loss.demo=null")
+    assert s.transforms.opponent_motion and s.transforms.opponent_encoding == "log" and s.transforms.observation_size == 104
+    assert settings("+exp=dagger_traffic", "transforms.opponent_motion=true").transforms.observation_size == 104 + 5
+    with pytest.raises(Exception, match="the base .* does not read the opponents' motion"):
+        settings("+exp=residual_sac_traffic", f"base={base}", "transforms.opponent_motion=true")

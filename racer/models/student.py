@@ -35,7 +35,7 @@ from racer.atomic import atomic_path, read_manifest, verify_dir
 from racer.keys import ACTION, OBSERVATION
 from racer.models.expand import OPPONENT_COLUMNS, WidenedLinear, widen_inputs
 from racer.transforms.aids import AidsConfig
-from racer.transforms.observation import MOTION_COLUMNS, SIZES, check_opponent_encoding
+from racer.transforms.observation import SIZES, check_opponent_encoding, observation_size
 
 FORMAT = "racer.student/1"
 HIDDEN = (256, 256, 128)
@@ -64,8 +64,7 @@ class Student(nn.Module):
         self.lap_clock = bool(lap_clock)  # whether its observation's indices 29 and 30 are live
         self.opponent_encoding = check_opponent_encoding(opponent_encoding)  # how stage 2 carries the sectors
         self.opponent_motion = bool(opponent_motion)  # whether it reads the sectors' closing speeds too
-        table = obs_dim - len(self.preview) - MOTION_COLUMNS * self.opponent_motion
-        if table not in SIZES.values() or (self.opponent_motion and table != SIZES[2]):
+        if self._fitting_stage() is None:
             motion = " and the opponents' motion" if self.opponent_motion else ""
             raise ValueError(f"a student of {obs_dim} inputs with a {len(self.preview)}-value preview{motion} reads no "
                              f"stage of Table 1 ({SIZES})")  # fmt: skip
@@ -77,8 +76,13 @@ class Student(nn.Module):
     @property
     def stage(self) -> int:
         """The stage of Table 1 its observation is (1: 32 values, 2: 68), before any opponents' motion and preview."""
-        table = self.obs_dim - len(self.preview) - MOTION_COLUMNS * self.opponent_motion
-        return next(stage for stage, size in SIZES.items() if size == table)
+        return self._fitting_stage()
+
+    def _fitting_stage(self) -> int | None:
+        """The stage whose observation, with this student's motion and preview, has ``obs_dim`` values (None: none)."""
+        fits = [stage for stage in SIZES if (stage == 2 or not self.opponent_motion)
+                and observation_size(stage, self.preview, self.opponent_motion) == self.obs_dim]  # fmt: skip
+        return fits[0] if fits else None
 
     def to_stage2(self, opponent_encoding: str = "linear") -> Student:
         """A copy that reads stage 2's observation (the opponent sectors inserted at index 32 under
