@@ -302,7 +302,7 @@ def test_dagger_from_the_planner_on_two_tracks_with_a_track_preview(tmp_path, po
     summary = evaluate(tmp_path / "eval", port, "policy=checkpoint", f"checkpoint={run / 'student.pt'}",
                        "race.track=street-1", f"planner.cache={cache}")  # fmt: skip
     assert summary["ticks"] == 100 and summary["observation"] == {"stage": 1, "preview": [20.0, 50.0, 100.0], "lap_clock": False,
-                                                                   "opponent_encoding": "linear"}
+                                                                   "opponent_encoding": "linear", "opponent_motion": False}
     residual = tmp_path / "residual"
     train(residual, port, "+exp=residual_sac", f"base={run / 'student.pt'}", f"loss.demo={run / 'dataset'}",
           f"track_cache={cache}", "total_steps=200", "collector.warmup_steps=100", "checkpoint_every=0")  # fmt: skip
