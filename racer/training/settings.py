@@ -437,7 +437,7 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
                              "leave transforms.opponent_motion unset")  # fmt: skip
         encoding = student.opponent_encoding if student.stage == 2 else transforms.opponent_encoding
         transforms = replace(transforms, preview=preview, lap_clock=student.lap_clock, opponent_encoding=encoding,
-                             opponent_motion=student.opponent_motion)  # fmt: skip
+                             opponent_motion=student.opponent_motion and transforms.stage == 2)  # fmt: skip
     races = tuple(replace(cfg.race, track=t) for t in cfg.tracks) or (cfg.race,)
     return RunSettings(
         env=env, transforms=transforms.resolve(aids), model=cfg.model, loss=loss, collector=cfg.collector,
