@@ -140,7 +140,8 @@ def test_aids_overrides_name_unknown_settings():
 
 def test_opponent_motion_hand_computed():
     from racer.transforms import OpponentMotion, TransformsConfig
-    from racer.transforms.opponent_motion import MOTION_SCALE, STEP, sector_closing
+    from racer.envs.torcs.protocol import TICK_SECONDS as STEP
+    from racer.transforms.opponent_motion import MOTION_SCALE, sector_closing
     from racer.transforms.observation import observation_bounds, observation_names, observation_size
 
     far = [200.0] * 36

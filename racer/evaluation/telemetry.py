@@ -19,7 +19,6 @@ from racer.envs.torcs_env import COMMAND_FIELDS
 from racer.evaluation.laps import Step
 from racer.keys import ACTION, EXPERT_ACTION, NEXT, REWARD, REWARD_TERMS, SCR, SENT
 
-TICK_SECONDS = 0.02
 FORMATS = ("parquet", "csv")  # what write_rows writes
 
 
@@ -100,7 +99,7 @@ class TelemetryRecorder:
                     time=time,
                     top_speed=max(r["speedX"] for r in rows),
                     damage=rows[-1]["damage"],
-                    off_track_time=sum(abs(r["trackPos"]) > 1.0 for r in rows) * TICK_SECONDS,
+                    off_track_time=sum(abs(r["trackPos"]) > 1.0 for r in rows) * protocol.TICK_SECONDS,
                     start_tick=start,
                     end_tick=end,
                 )

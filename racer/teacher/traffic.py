@@ -44,10 +44,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from racer.envs.torcs.protocol import TICK_SECONDS
+
 _BEARING = np.radians(np.arange(36) * 10.0 + 5.0 - 180.0)  # each sector's middle, + to the right of ahead
 _COS, _SIN = np.cos(_BEARING), np.sin(_BEARING)
 RANGE = 200.0  # m, the opponents sensor's "nobody there"
-TICK = 0.02  # s between two ticks at 50 Hz
 
 
 @dataclass
@@ -141,7 +142,7 @@ class Traffic:
         i = int(np.argmin(np.where(ahead, x, np.inf)))
         xb, yb = float(x[i]), float(y[i])
         if self._x is not None and abs(self._x - xb) < r.jump:
-            self._closing = 0.7 * self._closing + 0.3 * (self._x - xb) / TICK
+            self._closing = 0.7 * self._closing + 0.3 * (self._x - xb) / TICK_SECONDS
         else:
             self._closing = 0.0  # another car (or the first sight of one)
             if self._pass is None:

@@ -3,8 +3,8 @@
 With ``transforms.opponent_motion=true`` (stage 2 only) the observation grows
 by 36 values, one per opponent sector (the order of Table 1's sectors), after
 Table 1's 68 and before any track preview: the rate at which that sector's
-distance shrinks from one env step to the next (m/s, + closing in, at
-:data:`STEP` s a step), divided by :data:`MOTION_SCALE` and clipped to
+distance shrinks from one env step to the next (m/s, + closing in, one SCR
+tick of ``protocol.TICK_SECONDS`` a step), divided by :data:`MOTION_SCALE` and clipped to
 [-1, 1]. A car that moved into a neighbouring sector is matched there (the
 previous step's distance in the sector or its two neighbours nearest to this
 one); a sector with nobody in range, or whose nearest match differs by
@@ -24,13 +24,13 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
+from racer.envs.torcs.protocol import TICK_SECONDS
 from racer.keys import OBSERVATION, SCR
 from racer.transforms.observation import MOTION_COLUMNS, OPPONENT_SCALE
 
-__all__ = ["JUMP", "MOTION_COLUMNS", "MOTION_SCALE", "STEP", "OpponentMotion", "sector_closing"]
+__all__ = ["JUMP", "MOTION_COLUMNS", "MOTION_SCALE", "OpponentMotion", "sector_closing"]
 
 MOTION_SCALE = 20.0  # m/s of closing speed that reads 1
-STEP = 0.02  # s between two env steps (one SCR tick at 50 Hz)
 JUMP = 3.0  # m a step beyond which a sector's car is taken for another (150 m/s)
 
 
@@ -46,7 +46,7 @@ def sector_closing(previous: torch.Tensor, now: torch.Tensor) -> torch.Tensor:
     best = change.abs().argmin(dim=-1, keepdim=True)
     change = change.gather(-1, best).squeeze(-1)
     seen = (now < OPPONENT_SCALE) & (change.abs() < JUMP)
-    return torch.where(seen, change / STEP, torch.zeros_like(change)).to(torch.float32)
+    return torch.where(seen, change / TICK_SECONDS, torch.zeros_like(change)).to(torch.float32)
 
 
 class OpponentMotion(Transform):

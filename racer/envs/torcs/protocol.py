@@ -21,6 +21,9 @@ import numpy as np
 #: divide the field by this to get rpm.
 SCR_RPM_PER_RPM = 2.0 * math.pi / 60.0 * 10.0
 
+#: s of game time between two SCR messages: the server talks to its client every simulation step of 20 ms (50 Hz).
+TICK_SECONDS = 0.02
+
 _INF = math.inf
 
 
