@@ -62,14 +62,15 @@ class OpponentMotion(Transform):
         super().__init__(in_keys=[SCR, OBSERVATION], out_keys=[OBSERVATION])
         self._previous: torch.Tensor | None = None
 
-    def _write(self, out: TensorDictBase, previous: torch.Tensor) -> TensorDictBase:
+    def _write(self, out: TensorDictBase, previous: torch.Tensor | None) -> TensorDictBase:
+        """Append the motion since ``previous`` (None: none, a reset) and keep this step's sectors."""
         now = out.get((SCR, "opponents")).to(torch.float64)
-        motion = (sector_closing(previous, now) / MOTION_SCALE).clamp(-1.0, 1.0)
+        motion = (sector_closing(now if previous is None else previous, now) / MOTION_SCALE).clamp(-1.0, 1.0)
         self._previous = now
         return out.set(OBSERVATION, torch.cat([out.get(OBSERVATION), motion], dim=-1))
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return self._write(tensordict_reset, tensordict_reset.get((SCR, "opponents")).to(torch.float64))
+        return self._write(tensordict_reset, None)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         if self._previous is None:
