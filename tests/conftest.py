@@ -1,6 +1,5 @@
 """Shared fixtures: free UDP ports for real TORCS instances, constant commands, a real PostgreSQL server."""
 
-import itertools
 import os
 import shutil
 import socket
@@ -15,16 +14,27 @@ from tensordict import TensorDict
 from racer.envs.torcs.instance import port_is_free
 
 ROOT = Path(__file__).resolve().parents[1]
-_ports = itertools.count(3101)
+
+
+def _share(low: int, high: int) -> range:
+    """This process's share of the ports ``low`` to ``high - 1``: all of them, or one slice per pytest-xdist
+    worker (``gwK`` of ``PYTEST_XDIST_WORKER_COUNT``), so that workers never probe the same port at once."""
+    worker, count = os.environ.get("PYTEST_XDIST_WORKER", "gw0"), int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    width = (high - low) // count
+    start = low + int(worker.removeprefix("gw")) * width
+    return range(start, start + width)
+
+
+_ports = iter(_share(3101, 4000))
 
 
 @pytest.fixture
 def port():
-    """A UDP port on loopback that nothing holds right now (distinct per test)."""
+    """A UDP port on loopback that nothing holds right now (distinct per test; a test may also use the next few)."""
     for p in _ports:
-        if port_is_free(p) and p < 4000:
+        if port_is_free(p):
             return p
-    raise RuntimeError("no free UDP port in 3101-3999")
+    raise RuntimeError("no free UDP port left in this worker's share of 3101-3999")
 
 
 def command(accel=0.0, brake=0.0, steer=0.0, gear=1, clutch=0.0, batch=()):
@@ -46,7 +56,7 @@ def postgres_url():
         return
     script = str(ROOT / "scripts" / "postgres.sh")
     folder = tempfile.mkdtemp(prefix="racer-pg-")  # under /tmp, reachable by the postgres user when run as root
-    pg_port = next(p for p in range(5490, 5600) if _tcp_free(p))
+    pg_port = next(p for p in _share(5490, 5600) if _tcp_free(p))
     out = subprocess.run(["bash", script, "start", folder, str(pg_port)], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, f"could not start PostgreSQL: {out.stderr}"
     try:
