@@ -43,13 +43,15 @@ class PlannerNode:
     (the planner's, and a student's track preview's) comes from ``planner.cache`` (None: ~/.cache/racer/tracks)
     or a warm-up lap at ``planner.warmup_speed`` km/h, run again with ``planner.rebuild=true``; then
     ``planner.practice`` practice laps (synchronous, fresh races: racer.teacher.practice) slow its plan where it
-    ran wide, before the scored lap."""
+    ran wide (and, with ``planner.practice_slide`` > 0, where it slid more than that many degrees), before the
+    scored lap."""
 
     params: Optional[str] = None
     cache: Optional[str] = None
     warmup_speed: float = 120.0
     rebuild: bool = False
     practice: int = 8
+    practice_slide: float = 0.0
 
 
 #: TelemetryNode.expert's choices: policies racer.evaluate builds from the config alone.

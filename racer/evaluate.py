@@ -82,7 +82,7 @@ def make_policy(cfg: EvaluateConfig, echo=print):
                                                       "fit_s": warmup.fit_s, "model": str(warmup.path)}  # fmt: skip
         echo(f"planned lap (flying, on the model): {planner.planned_lap_time():.2f} s")
         if cfg.planner.practice:
-            done = practise(planner, cfg.race, cfg.env.port, cfg.planner.practice)
+            done = practise(planner, cfg.race, cfg.env.port, cfg.planner.practice, max_slide=cfg.planner.practice_slide)
             planner.practice = done.summary()
             laps = ", ".join(f"{r.first_lap:.3f} s" if r.first_lap else r.outcome for r in done.laps)
             echo(f"practice: {len(done.laps)} lap(s) in {done.wall_s:.1f} s ({laps}); spots {[len(x) for x in done.spots]}")

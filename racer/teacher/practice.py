@@ -9,7 +9,8 @@ scored trial's limits (:data:`MAX_TICKS`) except that the car may run off
 the track for up to :data:`OFF_TRACK_TICKS` ticks and go on, so one lap shows
 every spot rather than only the first. A *spot* is where the car strayed more than ``max_error`` m
 from the planned line (once it has raced :data:`LAUNCH` m from its grid slot), came within ``1 - edge`` of the half-width of an edge
-(``|trackPos| > edge``), took damage, or the race ended short of the lap (off
+(``|trackPos| > edge``), slid (with ``max_slide`` > 0 deg: a slip angle
+``|atan2(speedY, speedX)|`` beyond it, after :data:`LAUNCH` m too), took damage, or the race ended short of the lap (off
 the track); runs of troubled ticks count once, at their first tick. After a lap with spots, :meth:`racer.teacher.planner.Planner.slow_down`
 lowers the cornering limit around each and the speeds are planned again;
 practice stops at the first lap without spots or after ``laps`` laps, and the
@@ -21,6 +22,7 @@ scored race then drives that lap again.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -34,7 +36,8 @@ from racer.teacher.planner import FIELDS, Planner
 
 __all__ = ["Practice", "practise", "trouble_spots"]
 
-_S, _POS, _RACED = (protocol.SENSOR_SLICES[name].start for name in ("distFromStart", "trackPos", "distRaced"))
+_S, _POS, _RACED, _VX, _VY = (protocol.SENSOR_SLICES[name].start
+                              for name in ("distFromStart", "trackPos", "distRaced", "speedX", "speedY"))
 LAUNCH = 100.0  # m raced before the line error counts: the grid slot is off the line
 OFF_TRACK_TICKS = 150  # ticks (3 s) a practice lap may spend off the track before it ends
 MAX_TICKS = 20_000  # ticks a practice lap may last (racer.tune's trial limit)
@@ -58,15 +61,18 @@ class Practice:
 
 
 def trouble_spots(dist_from_start: np.ndarray, track_pos: np.ndarray, error: np.ndarray, damage: np.ndarray,
-                  complete: bool, edge: float = 0.9, max_error: float = 1.5) -> tuple[list[float], list[float]]:  # fmt: skip
+                  complete: bool, edge: float = 0.9, max_error: float = 1.5, slide: np.ndarray | None = None,
+                  max_slide: float = 0.0) -> tuple[list[float], list[float]]:  # fmt: skip
     """m along the lap where trouble began (see the module docstring), from one lap's ticks (``error``: m
-    from the planned line): (the spots where the car left the track, took damage or stopped short; the spots
-    where it only strayed)."""
+    from the planned line; ``slide``: deg of slip angle, counted beyond ``max_slide`` when that is > 0): (the
+    spots where the car left the track, took damage or stopped short; the spots where it only strayed or slid)."""
     hard = np.abs(track_pos) > 1.0
     hard[1:] |= np.diff(damage) > 0
     if not complete and len(hard):
         hard[-1] = True
     soft = (np.abs(track_pos) > edge) | (np.abs(error) > max_error)
+    if max_slide > 0 and slide is not None:
+        soft |= np.abs(slide) > max_slide
     return _starts(dist_from_start, hard), _starts(dist_from_start, soft & ~hard)
 
 
@@ -77,32 +83,37 @@ def _starts(dist_from_start: np.ndarray, hit: np.ndarray) -> list[float]:
 
 
 def practise(planner: Planner, race: RaceConfig, port: int, laps: int, edge: float = 0.9,
-             max_error: float = 1.5, factor: float = 0.9, hard_factor: float = 0.8) -> Practice:  # fmt: skip
+             max_error: float = 1.5, factor: float = 0.9, hard_factor: float = 0.8, max_slide: float = 0.0) -> Practice:  # fmt: skip
     """Up to ``laps`` practice laps of ``planner``, each a fresh race of ``race`` on ``port`` (its car alone on
     the track: :meth:`racer.envs.RaceConfig.alone`), slowing the
     planner down around each lap's spots (:meth:`Planner.slow_down`: ``hard_factor`` on v^2 where the car left
-    the track, took damage or stopped, ``factor`` where it strayed)."""
+    the track, took damage or stopped, ``factor`` where it strayed or, with ``max_slide`` > 0, slid more than
+    that many degrees)."""
+    if max_slide < 0:
+        raise ValueError(f"practice_slide={max_slide}: give the slip angle in degrees that counts as trouble (0: off)")
     lenient = TerminationConfig(off_track_pos=1.0, off_track_ticks=OFF_TRACK_TICKS, max_ticks=MAX_TICKS)
     config = TorcsEnvConfig(race=attempt_race(replace(race.alone(), laps=1)), port=port, termination=lenient)
     out = Practice()
     t0 = time.perf_counter()
     best: tuple | None = None  # (rank, scale, index) of the best lap so far
     for _ in range(laps):
-        ticks: list[tuple[float, float, float, float]] = []
+        ticks: list[tuple[float, float, float, float, float]] = []
 
         def record(step: Step) -> None:
             flat = step.data.obs
             s, pos = float(flat[_S]), float(flat[_POS])
-            error = planner.line_error(s, pos) if flat[_RACED] > LAUNCH else 0.0
-            ticks.append((s, pos, error, step.damage))
+            launched = flat[_RACED] > LAUNCH
+            error = planner.line_error(s, pos) if launched else 0.0
+            slide = math.degrees(math.atan2(float(flat[_VY]), max(float(flat[_VX]), 1e-3))) if launched else 0.0
+            ticks.append((s, pos, error, step.damage, slide))
 
         lane = TorcsLane(config, port, rewards=False)
         try:
             result = drive(lane_steps(lane, lane_commands(planner.act, planner.aids, FIELDS)), laps=1, on_tick=record)
         finally:
             lane.close()
-        s, pos, error, damage = (np.asarray(c) for c in zip(*ticks)) if ticks else (np.empty(0),) * 4
-        hard, soft = trouble_spots(s, pos, error, damage, result.complete, edge, max_error)
+        s, pos, error, damage, slide = (np.asarray(c) for c in zip(*ticks)) if ticks else (np.empty(0),) * 5
+        hard, soft = trouble_spots(s, pos, error, damage, result.complete, edge, max_error, slide, max_slide)
         out.laps.append(result)
         out.spots.append(sorted(hard + soft))
         off = bool(len(pos)) and float(np.abs(pos).max()) > 1.0

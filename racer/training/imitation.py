@@ -102,7 +102,7 @@ class ImitationTrainer:
         params = expert_params(s.expert, s.teacher_params)
         if s.expert == "planner":
             expert = Planner(model, params, s.traffic)
-            done = practise(expert, race, port, s.practice)
+            done = practise(expert, race, port, s.practice, max_slide=s.practice_slide)
             laps = [r.first_lap for r in done.laps if r.first_lap]
             print(f"{race.track}: the planner practised {len(done.laps)} lap(s) in {done.wall_s:.1f} s"
                   + (f", fastest {min(laps):.3f} s" if laps else ", none complete"))  # fmt: skip

@@ -312,6 +312,8 @@ class TrainConfig:
             ~/.cache/racer/tracks); a missing one is built by a warm-up lap.
         practice: expert=planner: its practice laps on each track before the distillation drives
             (racer.teacher.practice).
+        practice_slide: expert=planner: deg of slip angle beyond which a practice lap's tick counts as trouble and
+            its plan is slowed there (0, the default: slides are not looked at).
     """
 
     race: RaceConfig = field(default_factory=lambda: RaceConfig(laps=2))
@@ -340,6 +342,7 @@ class TrainConfig:
     tracks: list[str] = field(default_factory=list)
     track_cache: Optional[str] = None
     practice: int = 8
+    practice_slide: float = 0.0
 
 
 @dataclass
@@ -375,6 +378,7 @@ class RunSettings:
     races: tuple[RaceConfig, ...] = ()
     track_cache: str | None = None
     practice: int = 0
+    practice_slide: float = 0.0
 
 
 def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = None) -> RunSettings:
@@ -412,6 +416,9 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         raise ValueError(f"expert={cfg.expert!r}: choose one of {EXPERTS}")
     if cfg.practice < 0:
         raise ValueError(f"practice={cfg.practice}: give a number of practice laps, >= 0")
+    if cfg.practice_slide < 0:
+        raise ValueError(f"practice_slide={cfg.practice_slide}: give the slip angle (deg) beyond which practice "
+                         "slows the plan, or 0 to leave slides alone")  # fmt: skip
     if cfg.tracks and loss.name not in IMITATION:
         raise ValueError(f"tracks={list(cfg.tracks)} is for bc / dagger / da_rb; {loss.name} trains on race.track alone")
     _check_selection(cfg, loss.name)
@@ -445,7 +452,7 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         eval_every=cfg.eval_every, eval_max_ticks=cfg.eval_max_ticks, select_races=cfg.select_races,
         select_noise=cfg.select_noise, seed=cfg.seed, threads=cfg.threads, device=learner_device(cfg.device),
         teacher_params=params, base=base, demo=demo, expert=cfg.expert, traffic=cfg.traffic, races=races,
-        track_cache=cfg.track_cache, practice=cfg.practice,
+        track_cache=cfg.track_cache, practice=cfg.practice, practice_slide=cfg.practice_slide,
     )  # fmt: skip
 
 
