@@ -53,6 +53,12 @@ def test_an_unknown_kept_stage_is_refused_by_name():
         settings("+exp=dagger", "loss.keep=worst")
 
 
+def test_a_negative_practice_slide_is_refused_before_any_driving():
+    with pytest.raises(ValueError, match="practice_slide=-5.0: give the slip angle"):
+        settings("+exp=dagger", "expert=planner", "practice_slide=-5")
+    assert settings("+exp=dagger", "expert=planner", "practice_slide=20").practice_slide == 20.0
+
+
 def test_the_fine_tune_reads_its_bases_opponent_motion(base, tmp_path):
     from racer.training.builders import load_base
 

@@ -16,7 +16,7 @@ from racer.envs.torcs_lane import TorcsLane
 from racer.evaluation.laps import attempt_race, drive, lane_commands, lane_steps
 from racer.teacher.planner import FIELDS, PLANNER_SPACE, Planner, PlannerParams
 from racer.evaluation.report import model_corners
-from racer.teacher.practice import trouble_spots
+from racer.teacher.practice import practise, trouble_spots
 from racer.track import CarLimits, TrackModel, racing_line, speed_profile, track_model
 from racer.track.plan import G, line_curvature
 from track_truth import curvature_profile
@@ -162,6 +162,9 @@ def test_trouble_spots_split_hard_from_soft_and_slow_down_lowers_only_around_the
     hard, soft = trouble_spots(s, pos, error, damage, complete=True)
     assert hard == [50.0, 90.0] and soft == [10.0, 70.0]  # off the track and damage; near the edge and off the line
     assert trouble_spots(s, np.zeros(10), np.zeros(10), np.zeros(10), complete=False)[0] == [90.0]  # stopped short
+    slide = np.array([0, 0, 0, 0, -25.0, 0, 0, 0, 19.0, 0])  # deg of slip angle
+    assert trouble_spots(s, pos, error, damage, True, slide=slide)[1] == [10.0, 70.0]  # slides not looked at
+    assert trouble_spots(s, pos, error, damage, True, slide=slide, max_slide=20.0) == ([50.0, 90.0], [10.0, 40.0, 70.0])
     model = TrackModel(name="road/oval", length=400.0, step=2.0, curvature=np.full(200, 2 * math.pi / 400.0),
                        width=np.full(200, 12.0))  # fmt: skip
     planner = Planner(model, PlannerParams({"margin": 5.0}))
@@ -171,6 +174,8 @@ def test_trouble_spots_split_hard_from_soft_and_slow_down_lowers_only_around_the
     assert np.allclose(planner.speed[window], before[window] * 0.9)  # a circle: the grip limit everywhere
     assert np.allclose(planner.scale[window], 0.81) and (planner.scale[~window] == 1.0).all()
     assert (planner.speed <= before + 1e-9).all()
+    with pytest.raises(ValueError, match="practice_slide=-1"):
+        practise(planner, None, 0, 1, max_slide=-1)
 
 
 def test_model_corners_are_the_stretches_tighter_than_the_radius():
