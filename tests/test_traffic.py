@@ -3,14 +3,15 @@
 import numpy as np
 import pytest
 
-from racer.teacher.traffic import RANGE, Traffic, TrafficRules
+from racer.envs.torcs.protocol import OPPONENT_RANGE
+from racer.teacher.traffic import Traffic, TrafficRules
 from tests.test_presets import settings
 
 SECTOR_AHEAD_RIGHT, SECTOR_AHEAD_LEFT = 18, 17  # bearings +5 and -5 degrees
 
 
 def sectors(**cars) -> np.ndarray:
-    out = np.full(36, RANGE)
+    out = np.full(36, OPPONENT_RANGE)
     for name, distance in cars.items():
         out[int(name[1:])] = distance
     return out

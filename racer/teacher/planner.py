@@ -47,7 +47,8 @@ from tensordict import TensorDictBase
 from racer.atomic import write_json
 from racer.keys import SCR
 from racer.track.model import TrackModel
-from racer.teacher.traffic import RANGE, Traffic, TrafficRules
+from racer.envs.torcs.protocol import OPPONENT_RANGE
+from racer.teacher.traffic import Traffic, TrafficRules
 from racer.track.plan import G, CarLimits, line_curvature, racing_line, speed_profile
 from racer.transforms.aids import ACTION, AidsConfig, numpy_fields
 
@@ -224,7 +225,7 @@ class Planner:
         d = pos * half
         line, cap = None, None
         opponents = scr.get("opponents")
-        if opponents is not None and opponents.min() < RANGE:
+        if opponents is not None and opponents.min() < OPPONENT_RANGE:
             line, cap = self.traffic.update(opponents, v, d, half, self.straight_ahead(s, v), self._at(self.offset, s))
         if line is None:
             line = self._at(self.offset, s)

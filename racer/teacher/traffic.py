@@ -44,11 +44,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from racer.envs.torcs.protocol import TICK_SECONDS
+from racer.envs.torcs.protocol import OPPONENT_RANGE, TICK_SECONDS
 
 _BEARING = np.radians(np.arange(36) * 10.0 + 5.0 - 180.0)  # each sector's middle, + to the right of ahead
 _COS, _SIN = np.cos(_BEARING), np.sin(_BEARING)
-RANGE = 200.0  # m, the opponents sensor's "nobody there"
 
 
 @dataclass
@@ -122,7 +121,7 @@ class Traffic:
         """
         r = self.rules
         x, y = opponents * _COS, opponents * _SIN
-        around = (opponents < RANGE) & (x > -r.gap) & (x < r.look)
+        around = (opponents < OPPONENT_RANGE) & (x > -r.gap) & (x < r.look)
         seen = around & (np.abs(y) < r.corridor)
         reach = half_width - r.edge
         line = self._passing(x, y, around, passing, reach)

@@ -38,15 +38,15 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
+from racer.envs.torcs.protocol import OPPONENT_RANGE
 from racer.keys import OBSERVATION, SCR, SENT, TRACK_LENGTH
 
 PREV_STEER_INDEX = 31
 SIZES = {1: 32, 2: 68}
 MOTION_COLUMNS = 36  # the opponent sectors' closing speeds (racer.transforms.opponent_motion), one per sector
 BEAMS = slice(0, 19)  # the 19 range finders' indices
-OPPONENT_SCALE = 200.0  # m, the opponents sensor's range ("nobody there")
 OPPONENT_ENCODINGS = ("linear", "log")  # how a stage-2 observation carries the sectors' distances
-_LOG_RANGE = math.log1p(OPPONENT_SCALE)
+_LOG_RANGE = math.log1p(OPPONENT_RANGE)
 _SENT_STEER = slice(2, 3)  # steer in the env's "sent" command (accel, brake, steer, clutch, gear)
 
 #: Indices 0-28 of Table 1 in order: (SCR field, divisor, clip after dividing or None).
@@ -72,14 +72,14 @@ def check_opponent_encoding(encoding: str) -> str:
 def encode_opponents(distance: torch.Tensor, encoding: str = "linear") -> torch.Tensor:
     """The observation's values of the sectors' distances (m) under ``encoding`` (module docstring)."""
     if check_opponent_encoding(encoding) == "linear":
-        return distance / OPPONENT_SCALE
-    return (1.0 - torch.log1p(distance.clamp(0.0, OPPONENT_SCALE)) / _LOG_RANGE).clamp(0.0, 1.0)
+        return distance / OPPONENT_RANGE
+    return (1.0 - torch.log1p(distance.clamp(0.0, OPPONENT_RANGE)) / _LOG_RANGE).clamp(0.0, 1.0)
 
 
 def opponent_distance(values: torch.Tensor, encoding: str = "linear") -> torch.Tensor:
     """The sectors' distances (m) from their observation values: the inverse of :func:`encode_opponents`."""
     if check_opponent_encoding(encoding) == "linear":
-        return values * OPPONENT_SCALE
+        return values * OPPONENT_RANGE
     return torch.expm1((1.0 - values) * _LOG_RANGE)
 
 

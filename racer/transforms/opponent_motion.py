@@ -26,7 +26,8 @@ from torchrl.envs.transforms import Transform
 
 from racer.envs.torcs.protocol import TICK_SECONDS
 from racer.keys import OBSERVATION, SCR
-from racer.transforms.observation import MOTION_COLUMNS, OPPONENT_SCALE
+from racer.envs.torcs.protocol import OPPONENT_RANGE
+from racer.transforms.observation import MOTION_COLUMNS
 
 __all__ = ["JUMP", "MOTION_COLUMNS", "MOTION_SCALE", "OpponentMotion", "sector_closing"]
 
@@ -45,7 +46,7 @@ def sector_closing(previous: torch.Tensor, now: torch.Tensor) -> torch.Tensor:
     change = candidates - now.unsqueeze(-1)
     best = change.abs().argmin(dim=-1, keepdim=True)
     change = change.gather(-1, best).squeeze(-1)
-    seen = (now < OPPONENT_SCALE) & (change.abs() < JUMP)
+    seen = (now < OPPONENT_RANGE) & (change.abs() < JUMP)
     return torch.where(seen, change / TICK_SECONDS, torch.zeros_like(change)).to(torch.float32)
 
 

@@ -67,6 +67,9 @@ SENSORS: dict[str, SensorField] = {
     "focus": SensorField(5, "m", -1.0, 200.0, "5 beams one degree apart around the requested focus; -1 unless read"),
 }
 
+#: m, what the ``opponents`` sectors read with nobody in range (the sensor's reach).
+OPPONENT_RANGE: float = SENSORS["opponents"].high
+
 #: Value count of each sensor field, in message order.
 SENSOR_FIELDS: dict[str, int] = {name: f.count for name, f in SENSORS.items()}
 
