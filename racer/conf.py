@@ -138,12 +138,14 @@ class HeartbeatNode:
 class TrialNode:
     """``trial.score``: best lap or the first (standing-start) lap; ``trial.max_ticks``: bail-out for a car
     that is slow but never stuck; ``trial.damage_penalty``: s added to a lap per point of damage (0: damage
-    is free); ``trial.practice``: the planner's practice laps on each track before its scored one."""
+    is free); ``trial.practice``: the planner's practice laps on each track before its scored one;
+    ``trial.practice_slide``: deg of slip angle beyond which practice slows the plan (0: slides are not looked at)."""
 
     score: str = "best"
     max_ticks: int = 20_000
     damage_penalty: float = 0.1
     practice: int = 8
+    practice_slide: float = 0.0
 
 
 @dataclass

@@ -43,7 +43,7 @@ def main(dcfg: DictConfig) -> dict:
         raise ValueError(f"controller={cfg.controller!r}: choose one of {sorted(searches())}")
     cond = TrialConditions(race=cfg.race, score=cfg.trial.score, max_ticks=cfg.trial.max_ticks, tracks=tuple(cfg.tracks),
                             track_cache=cfg.track_cache, damage_penalty=cfg.trial.damage_penalty,
-                            practice=cfg.trial.practice)  # fmt: skip
+                            practice=cfg.trial.practice, practice_slide=cfg.trial.practice_slide)  # fmt: skip
     for race in cond.races():
         race.validate(torcs_paths())  # a misspelt track fails here, not in every worker
     workers = cfg.workers or os.cpu_count() or 1

@@ -41,6 +41,8 @@ def test_damage_costs_its_penalty_and_tracks_weigh_by_length():
     assert trial_score([clean, short], "first") == pytest.approx(20.0)  # s/km: both tracks alike
     with pytest.raises(ValueError, match="damage_penalty=-1"):
         TrialConditions(damage_penalty=-1.0)
+    with pytest.raises(ValueError, match="trial.practice_slide=-1"):
+        TrialConditions(practice_slide=-1.0)
     with pytest.raises(ValueError, match="sampler='grid'"):
         Sampling("grid")
     with pytest.raises(ValueError, match="sigma0=0"):

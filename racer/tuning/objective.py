@@ -47,6 +47,7 @@ class TrialConditions:
             so that a study prefers clean laps to slightly faster ones that touch a wall.
         practice: the planner's practice laps on each track before its scored race
             (:func:`racer.teacher.practice.practise`; the teacher has none).
+        practice_slide: deg of slip angle beyond which a practice tick is trouble (0: slides are not looked at).
     """
 
     race: RaceConfig = field(default_factory=lambda: RaceConfig(laps=3))
@@ -56,12 +57,16 @@ class TrialConditions:
     track_cache: str | None = None
     damage_penalty: float = 0.0
     practice: int = 0
+    practice_slide: float = 0.0
 
     def __post_init__(self) -> None:
         if self.score not in SCORES:
             raise ValueError(f"trial.score={self.score!r}: choose one of {SCORES}")
         if self.practice < 0:
             raise ValueError(f"trial.practice={self.practice}: give a number of practice laps, >= 0")
+        if self.practice_slide < 0:
+            raise ValueError(f"trial.practice_slide={self.practice_slide}: give the slip angle (deg) beyond which "
+                             "practice slows the plan, or 0 to leave slides alone")  # fmt: skip
         if not self.damage_penalty >= 0:
             raise ValueError(f"trial.damage_penalty={self.damage_penalty}: give seconds per damage point, >= 0")
 
@@ -150,7 +155,7 @@ def planner_trial(params, port: int, cond: TrialConditions) -> list[LapResult]:
         model, _ = track_model(race, port, cond.track_cache)
         planner = Planner(model, params)
         one = replace(cond, race=race, tracks=())
-        practise(planner, race, port, cond.practice)
+        practise(planner, race, port, cond.practice, max_slide=cond.practice_slide)
         lane = TorcsLane(one.env_config(port), port, rewards=False)
         result = _race(lane, lane_commands(planner.act, planner.aids, FIELDS), one.scored_laps)
         result.track_length = model.length  # measured on the warm-up: a standard server reports none
