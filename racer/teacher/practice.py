@@ -34,7 +34,7 @@ from racer.envs.torcs_lane import TorcsLane
 from racer.evaluation.laps import LapResult, Step, attempt_race, drive, lane_commands, lane_steps
 from racer.teacher.planner import FIELDS, Planner
 
-__all__ = ["Practice", "practise", "trouble_spots"]
+__all__ = ["Practice", "check_practice_slide", "practise", "trouble_spots"]
 
 _S, _POS, _RACED, _VX, _VY = (protocol.SENSOR_SLICES[name].start
                               for name in ("distFromStart", "trackPos", "distRaced", "speedX", "speedY"))
@@ -58,6 +58,14 @@ class Practice:
         return {"laps": len(self.laps), "outcomes": [r.outcome for r in self.laps], "lap_times": [r.first_lap for r in self.laps],
                 "spots": [[round(s, 1) for s in spots] for spots in self.spots], "kept": self.kept,
                 "wall_s": round(self.wall_s, 2)}  # fmt: skip
+
+
+def check_practice_slide(value: float, name: str = "practice_slide") -> float:
+    """``value`` (deg of slip angle that counts as trouble; 0: off), refused by ``name`` when negative."""
+    if value < 0:
+        raise ValueError(f"{name}={value}: give the slip angle (deg) beyond which practice slows the plan, or 0 to "
+                         "leave slides alone")  # fmt: skip
+    return value
 
 
 def trouble_spots(dist_from_start: np.ndarray, track_pos: np.ndarray, error: np.ndarray, damage: np.ndarray,
@@ -89,8 +97,7 @@ def practise(planner: Planner, race: RaceConfig, port: int, laps: int, edge: flo
     planner down around each lap's spots (:meth:`Planner.slow_down`: ``hard_factor`` on v^2 where the car left
     the track, took damage or stopped, ``factor`` where it strayed or, with ``max_slide`` > 0, slid more than
     that many degrees)."""
-    if max_slide < 0:
-        raise ValueError(f"practice_slide={max_slide}: give the slip angle in degrees that counts as trouble (0: off)")
+    check_practice_slide(max_slide)
     lenient = TerminationConfig(off_track_pos=1.0, off_track_ticks=OFF_TRACK_TICKS, max_ticks=MAX_TICKS)
     config = TorcsEnvConfig(race=attempt_race(replace(race.alone(), laps=1)), port=port, termination=lenient)
     out = Practice()
@@ -104,7 +111,9 @@ def practise(planner: Planner, race: RaceConfig, port: int, laps: int, edge: flo
             s, pos = float(flat[_S]), float(flat[_POS])
             launched = flat[_RACED] > LAUNCH
             error = planner.line_error(s, pos) if launched else 0.0
-            slide = math.degrees(math.atan2(float(flat[_VY]), max(float(flat[_VX]), 1e-3))) if launched else 0.0
+            slide = 0.0
+            if launched and max_slide:  # only read when slides count
+                slide = math.degrees(math.atan2(float(flat[_VY]), max(float(flat[_VX]), 1e-3)))
             ticks.append((s, pos, error, step.damage, slide))
 
         lane = TorcsLane(config, port, rewards=False)

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Optional, get_type_hints
 
 from racer.envs import RaceConfig, TorcsEnvConfig
+from racer.teacher.practice import check_practice_slide
 from racer.teacher.traffic import TrafficRules
 from racer.transforms import AidsConfig, TransformsConfig
 
@@ -416,9 +417,7 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         raise ValueError(f"expert={cfg.expert!r}: choose one of {EXPERTS}")
     if cfg.practice < 0:
         raise ValueError(f"practice={cfg.practice}: give a number of practice laps, >= 0")
-    if cfg.practice_slide < 0:
-        raise ValueError(f"practice_slide={cfg.practice_slide}: give the slip angle (deg) beyond which practice "
-                         "slows the plan, or 0 to leave slides alone")  # fmt: skip
+    check_practice_slide(cfg.practice_slide)  # before the warm-up
     if cfg.tracks and loss.name not in IMITATION:
         raise ValueError(f"tracks={list(cfg.tracks)} is for bc / dagger / da_rb; {loss.name} trains on race.track alone")
     _check_selection(cfg, loss.name)

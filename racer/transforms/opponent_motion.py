@@ -24,9 +24,8 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
-from racer.envs.torcs.protocol import TICK_SECONDS
+from racer.envs.torcs.protocol import OPPONENT_RANGE, TICK_SECONDS
 from racer.keys import OBSERVATION, SCR
-from racer.envs.torcs.protocol import OPPONENT_RANGE
 from racer.transforms.observation import MOTION_COLUMNS
 
 __all__ = ["JUMP", "MOTION_COLUMNS", "MOTION_SCALE", "OpponentMotion", "sector_closing"]

@@ -25,6 +25,7 @@ from racer.envs.torcs_lane import TorcsLane
 from racer.evaluation.laps import LapResult, attempt_race, drive, lane_commands, lane_steps
 from racer.teacher import Teacher, TeacherParams
 from racer.teacher.controller import FIELDS as TEACHER_FIELDS
+from racer.teacher.practice import check_practice_slide
 from racer.transforms.aids import AidsConfig
 
 FAILURE = 1000.0
@@ -64,9 +65,7 @@ class TrialConditions:
             raise ValueError(f"trial.score={self.score!r}: choose one of {SCORES}")
         if self.practice < 0:
             raise ValueError(f"trial.practice={self.practice}: give a number of practice laps, >= 0")
-        if self.practice_slide < 0:
-            raise ValueError(f"trial.practice_slide={self.practice_slide}: give the slip angle (deg) beyond which "
-                             "practice slows the plan, or 0 to leave slides alone")  # fmt: skip
+        check_practice_slide(self.practice_slide, "trial.practice_slide")
         if not self.damage_penalty >= 0:
             raise ValueError(f"trial.damage_penalty={self.damage_penalty}: give seconds per damage point, >= 0")
 
