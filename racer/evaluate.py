@@ -51,7 +51,7 @@ class SimplePolicy:
     through the default aids."""
 
     aids = AidsConfig()
-    stage = None
+    observation = None  # reads raw fields only
 
     def __init__(self) -> None:
         from racer.envs.simple_driver import SimpleDriver
@@ -132,9 +132,9 @@ def rival_policy(spec: str, run_weights: str = "last"):
 
 
 def race_field(cfg: EvaluateConfig, policy, label: str, transforms):
-    """The policies (one per racer car), their labels and the transforms of a race: one observation stage for
-    all (a stage-1 student widened to stage 2 when another reads stage 2: racer.models.expand) and one set of
-    aids (ValueError when the cars' differ)."""
+    """The policies (one per racer car), their labels and the transforms of a race: one observation for all (the
+    first stage-2 reader's, else the first network's; a stage-1 student is widened to stage 2 when another reads
+    stage 2: racer.models.expand) and one set of aids (ValueError when the cars' differ)."""
     from racer.models import StudentPolicy
 
     if cfg.rivals:
@@ -143,30 +143,24 @@ def race_field(cfg: EvaluateConfig, policy, label: str, transforms):
     else:
         policies = [policy] * cfg.race.racers
         labels = [label] + [f"{label} (car {i + 1})" for i in range(1, cfg.race.racers)]
-    stage = max(p.stage or 1 for p in policies)
-    readers = [p for p in policies if p.stage == 2]  # their encoding of the opponent sectors is the race's
-    encoding = getattr(readers[0], "opponent_encoding", "linear") if readers else transforms.opponent_encoding
-    motion = bool(getattr(readers[0], "opponent_motion", False)) if readers else False
+    own = [p.observation for p in policies if p.observation is not None]
+    layout = max(own, key=lambda o: o.stage) if own else transforms.observation  # the first of the highest stage
     for i, p in enumerate(policies):
-        if p.stage == 1 and stage == 2:
-            if not isinstance(p, StudentPolicy) or motion:
+        if p.observation is not None and p.observation.stage < layout.stage:
+            if not isinstance(p, StudentPolicy) or layout.opponent_motion:
                 raise ValueError(f"{labels[i]} reads stage 1 and another car stage 2; only a student checkpoint is "
                                  "widened to stage 2 (racer.models.expand), and not to one with the opponents' motion "
                                  "(transforms.opponent_motion)")  # fmt: skip
-            policies[i] = StudentPolicy(p.model.to_stage2(encoding))
-        elif p.stage == 2 and getattr(p, "opponent_encoding", "linear") != encoding:
-            raise ValueError(f"{labels[i]} reads the opponent sectors {p.opponent_encoding!r}, another car "
-                             f"{encoding!r}: the cars of one race share the observation")  # fmt: skip
-        elif p.stage == 2 and bool(getattr(p, "opponent_motion", False)) != motion:
-            raise ValueError(f"{labels[i]} reads opponent_motion={not motion}, another car {motion}: the cars of one "
-                             "race share the observation; race policies trained with the same transforms.opponent_motion")  # fmt: skip
+            policies[i] = p = StudentPolicy(p.model.to_stage2(layout.opponent_encoding))
+        if p.observation is not None and p.observation != layout:
+            raise ValueError(f"{labels[i]} reads the observation {p.observation.to_dict()}, another car "
+                             f"{layout.to_dict()}: the cars of one race share the observation; race policies trained "
+                             "with the same transforms.stage, preview, lap_clock, opponent_encoding and "
+                             "opponent_motion")  # fmt: skip
         if p.aids != policy.aids:
             raise ValueError(f"{labels[i]} drives through other aids than {label}: the cars of one race share the "
                              "driving-aids transform; race policies trained through the same aids")  # fmt: skip
-        if list(getattr(p, "preview", [])) != list(transforms.preview):
-            raise ValueError(f"{labels[i]} reads the preview {getattr(p, 'preview', [])}, {label} {transforms.preview}: "
-                             "the cars of one race share the observation")  # fmt: skip
-    return policies, labels, replace(transforms, stage=stage, opponent_encoding=encoding, opponent_motion=motion)
+    return policies, labels, transforms.with_observation(layout)
 
 
 def race_experts(cfg: EvaluateConfig, cars: int) -> list | None:
@@ -207,8 +201,8 @@ def main(dcfg: DictConfig) -> dict:
     # one AidsConfig: the policy's own (the teacher's tuned knobs, the aids a student or run was
     # trained through, or the defaults), then the command line's transforms.aids.* on top
     transforms = cfg.transforms.resolve(policy.aids)
-    if policy.stage is not None:
-        transforms = transforms.observed_by(policy)  # the observation it learnt from
+    if policy.observation is not None:
+        transforms = transforms.with_observation(policy.observation)  # the observation it learnt from
     from racer.track import TrackModel, track_model
 
     track = policy.model if isinstance(getattr(policy, "model", None), TrackModel) else None  # the planner's

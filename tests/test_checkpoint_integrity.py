@@ -204,7 +204,7 @@ def test_a_random_bytes_student_checkpoint_is_refused_by_name(tmp_path):
 
 def test_a_truncated_student_checkpoint_is_refused_and_a_good_one_loads(tmp_path):
     path = tmp_path / "student.pt"
-    Student(obs_dim=32, hidden=(8,)).save(path)
+    Student(hidden=(8,)).save(path)
     assert Student.load(path).hidden == (8,)
     os.truncate(path, path.stat().st_size - 5)
     with pytest.raises(ValueError, match="is damaged or not a racer student checkpoint"):
@@ -214,7 +214,7 @@ def test_a_truncated_student_checkpoint_is_refused_and_a_good_one_loads(tmp_path
 def test_a_cached_base_students_manifest_entry_is_checked(tmp_path):
     folder = tmp_path / "bases" / "abc"
     with atomic_dir(folder) as tmp:
-        Student(obs_dim=32, hidden=(8,)).save(tmp / "student.pt")
+        Student(hidden=(8,)).save(tmp / "student.pt")
     data = bytearray((folder / "student.pt").read_bytes())
     data[-30] ^= 0x01  # still a readable zip, perhaps: the hash tells
     (folder / "student.pt").write_bytes(bytes(data))

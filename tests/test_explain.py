@@ -15,7 +15,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from racer.explain import action_function, attribute, beam_weights, reference_angles, weighted_deviance
 from racer.models import Student, StudentPolicy
 from racer.models.ppo import make_ppo_actor
-from racer.transforms.observation import observation_names
+from racer.transforms.observation import ObservationLayout
 
 
 def _linear(seed=0):
@@ -76,7 +76,7 @@ def test_beam_weights_reference_and_deviance_by_hand():
     assert ref[0] == 20.0 and ref[1] == 0.0 and ref[2] == 0.0  # a tie: the beam nearest straight ahead
     dev = weighted_deviance(w, ref)
     assert dev[0] == pytest.approx(25.0) and dev[1] == pytest.approx(0.25 * 0 + 0.75 * 10) and np.isnan(dev[2])
-    assert observation_names()[8] == "track[-5]" and observation_names()[31] == "prev_steer"
+    assert ObservationLayout().names()[8] == "track[-5]" and ObservationLayout().names()[31] == "prev_steer"
 
 
 @pytest.mark.torcs
@@ -92,10 +92,10 @@ def test_explain_writes_attributions_deviance_and_plots(tmp_path, port):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ticks"] == 150 and summary["method"] == "integrated_gradients" and summary["deviance"]["frames"] > 0
     rows = list(csv.DictReader((out / "attributions.csv").open()))
-    assert len(rows) == 150 and set(observation_names()) <= set(rows[0])
+    assert len(rows) == 150 and set(ObservationLayout().names()) <= set(rows[0])
     # integrated gradients from the zero baseline: each row's attributions add up to its action minus f(0)
     f0 = Student.load(ckpt)(torch.zeros(1, 32))[0, 0].item()
-    total = sum(float(rows[50][n]) for n in observation_names())
+    total = sum(float(rows[50][n]) for n in ObservationLayout().names())
     assert total == pytest.approx(float(rows[50]["action"]) - f0, abs=0.05)
     assert len(list(csv.DictReader((out / "deviance.csv").open()))) == 150
     for name in ("beams.png", "frame.png", "deviance.png"):

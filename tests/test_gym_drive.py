@@ -9,7 +9,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import racer.envs  # noqa: F401  (registers the envs)
-from racer.transforms.observation import observation_bounds
+from racer.transforms.observation import ObservationLayout
 
 pytestmark = pytest.mark.torcs
 
@@ -20,7 +20,7 @@ def test_the_drive_env_passes_gymnasiums_and_sb3s_checkers(port):
     env = gym.make("racer/TorcsDrive-v0", port=port, timeout_us=0)
     try:
         assert env.observation_space.shape == (32,) and env.action_space.shape == (2,)
-        low, high = observation_bounds(1)
+        low, high = ObservationLayout().bounds()
         assert np.array_equal(env.observation_space.low, low) and env.observation_space.high[0] == 1.0
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")

@@ -147,7 +147,7 @@ def test_traffic_weight_hand_computed_and_refused_without_opponent_sectors():
     assert DAggerLoss(Zero(), None, steer_noise=0.0, traffic_weight=2.0)(td)["loss_dagger"].item() == pytest.approx(0.28)
     assert BCLoss(Zero(), steer_noise=0.0)(td)["loss_bc"].item() == pytest.approx(0.16)
     with pytest.raises(ValueError, match="stage 1.*transforms.stage=2"):
-        DAggerLoss(Student(32), None, traffic_weight=2.0)
+        DAggerLoss(Student(), None, traffic_weight=2.0)
     with pytest.raises(ValueError, match=">= 0"):
         BCLoss(Zero(), traffic_weight=-1.0)
     # a 40 m range: closeness 1 - 5/40 = 0.875 -> (1 + 2 * 0.875) * 0.16 = 0.44, mean with 0.16 = 0.3

@@ -9,6 +9,7 @@ from tensordict import TensorDict
 
 from racer.conf import register, to_object
 from racer.models import Student
+from racer.transforms.observation import ObservationLayout
 from racer.training.settings import resolve
 
 CONF = Path(__file__).parents[1] / "conf"
@@ -63,12 +64,12 @@ def test_the_fine_tune_reads_its_bases_opponent_motion(base, tmp_path):
     from racer.training.builders import load_base
 
     moving = tmp_path / "moving.pt"
-    Student(104, opponent_encoding="log", opponent_motion=True).save(moving)
+    Student(ObservationLayout(stage=2, opponent_encoding="log", opponent_motion=True)).save(moving)
     s = settings("+exp=residual_sac_traffic", f"base={moving}", "loss.demo=null")
-    assert s.transforms.opponent_motion and s.transforms.opponent_encoding == "log" and s.transforms.observation_size == 104
-    assert settings("+exp=dagger_traffic", "transforms.opponent_motion=true").transforms.observation_size == 104 + 5
-    stage1 = settings("+exp=residual_sac", f"base={moving}", "loss.demo=null")  # resolves; the base is refused by stage
+    assert s.transforms.opponent_motion and s.transforms.opponent_encoding == "log" and s.transforms.observation.size == 104
+    assert settings("+exp=dagger_traffic", "transforms.opponent_motion=true").transforms.observation.size == 104 + 5
     with pytest.raises(ValueError, match="base=.*moving.pt reads stage 2, the run's transforms.stage=1"):
-        load_base(moving, stage1.transforms.stage)
+        settings("+exp=residual_sac", f"base={moving}", "loss.demo=null")  # refused before any driving
+    assert load_base(base, 2, "log").observation == ObservationLayout(stage=2, opponent_encoding="log")  # widened
     with pytest.raises(Exception, match="the base .* does not read the opponents' motion"):
         settings("+exp=residual_sac_traffic", f"base={base}", "transforms.opponent_motion=true")

@@ -7,6 +7,7 @@ from tensordict import TensorDict
 
 from racer.keys import OBSERVATION, SCR
 from racer.models import Student, StudentPolicy
+from racer.transforms.observation import ObservationLayout
 from racer.track import TrackModel
 from racer.transforms import TrackPreview, TransformsConfig, build_transforms
 from racer.transforms.preview import PREVIEW_SCALE
@@ -30,8 +31,8 @@ def test_preview_reads_the_curvature_ahead_wrapping_round_the_lap():
 
 
 def test_preview_config_checks_and_sizes():
-    assert TransformsConfig().observation_size == 32 and TransformsConfig(preview=[20, 50]).observation_size == 34
-    assert TransformsConfig(stage=2, preview=[20]).observation_size == 69
+    assert TransformsConfig().observation.size == 32 and TransformsConfig(preview=[20, 50]).observation.size == 34
+    assert TransformsConfig(stage=2, preview=[20]).observation.size == 69
     with pytest.raises(ValueError, match=r"transforms.preview has -5.0"):
         TransformsConfig(preview=[20, -5])
     with pytest.raises(ValueError, match="needs the track's model"):
@@ -41,10 +42,10 @@ def test_preview_config_checks_and_sizes():
 
 
 def test_a_student_keeps_its_preview_in_its_checkpoint(tmp_path):
-    Student(35, preview=(20.0, 50.0, 100.0)).save(tmp_path / "s.pt")
+    Student(ObservationLayout(preview=(20.0, 50.0, 100.0))).save(tmp_path / "s.pt")
     loaded = Student.load(tmp_path / "s.pt")
-    assert loaded.preview == (20.0, 50.0, 100.0) and loaded.obs_dim == 35
+    assert loaded.observation.preview == (20.0, 50.0, 100.0) and loaded.obs_dim == 35
     policy = StudentPolicy(loaded)
-    assert policy.stage == 1 and policy.preview == [20.0, 50.0, 100.0]
-    with pytest.raises(ValueError, match="reads no stage"):
-        Student(35)
+    assert policy.observation == ObservationLayout(stage=1, preview=(20.0, 50.0, 100.0))
+    with pytest.raises(ValueError, match="35 inputs with a 0-value preview read no stage"):
+        ObservationLayout.of_size(35)

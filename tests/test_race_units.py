@@ -13,6 +13,7 @@ from racer.envs.torcs_lane import draw_grid
 from racer.models import Student
 from racer.models.actor_critic import make_actor, make_critic
 from racer.models.expand import WidenedLinear, empty_track_columns, widen_inputs
+from racer.transforms.observation import ObservationLayout
 
 FIELD = tuple(Opponent("inferno", i) for i in (1, 2, 3))
 
@@ -74,7 +75,7 @@ def test_widened_networks_act_bit_for_bit_as_before_on_an_empty_track():
     wide = empty_track_columns(obs)
     assert wide.shape == (512, 71) and torch.equal(wide[:, 32:68], torch.ones(512, 36))
     assert torch.equal(wide[:, :32], obs[:, :32]) and torch.equal(wide[:, 68:], obs[:, 32:])
-    student = Student(35, preview=(20.0, 50.0, 100.0))
+    student = Student(ObservationLayout(preview=(20.0, 50.0, 100.0)))
     assert torch.equal(student.to_stage2()(wide), student(obs))
     actor = make_actor(35)
     before = actor(TensorDict(observation=obs, batch_size=[512]))["loc"]
@@ -88,8 +89,8 @@ def test_widened_networks_act_bit_for_bit_as_before_on_an_empty_track():
 
 
 def test_the_opponent_columns_learn_and_merge_into_a_plain_layer(tmp_path):
-    student = Student(32).to_stage2()
-    assert isinstance(student.net[0], WidenedLinear) and student.obs_dim == 68 and student.stage == 2
+    student = Student().to_stage2()
+    assert isinstance(student.net[0], WidenedLinear) and student.obs_dim == 68 and student.observation.stage == 2
     x = torch.rand(64, 68)
     loss = (student(x) - 0.5).pow(2).mean()
     loss.backward()
@@ -102,9 +103,10 @@ def test_the_opponent_columns_learn_and_merge_into_a_plain_layer(tmp_path):
     assert torch.allclose(plain(x), student(x), atol=1e-6)
     with pytest.raises(ValueError, match="stage 2 already"):
         student.to_stage2()
-    logged = Student(32).to_stage2("log")
+    logged = Student().to_stage2("log")
     logged.save(tmp_path / "log.pt")
-    assert Student.load(tmp_path / "log.pt").opponent_encoding == "log" and plain.opponent_encoding == "linear"
+    assert Student.load(tmp_path / "log.pt").observation == ObservationLayout(stage=2, opponent_encoding="log")
+    assert plain.observation.opponent_encoding == "linear"
     with pytest.raises(ValueError, match="widened already"):
         widen_inputs(student.net)
 
@@ -115,16 +117,16 @@ def test_a_race_field_shares_one_opponent_encoding(tmp_path):
     from racer.models import StudentPolicy
     from racer.transforms import TransformsConfig
 
-    Student(32).save(tmp_path / "stage1.pt")
-    Student(68, opponent_encoding="linear").save(tmp_path / "linear.pt")
-    mine = StudentPolicy(Student(68, opponent_encoding="log"))
-    transforms = TransformsConfig().observed_by(mine)
+    Student().save(tmp_path / "stage1.pt")
+    Student(ObservationLayout(stage=2, opponent_encoding="linear")).save(tmp_path / "linear.pt")
+    mine = StudentPolicy(Student(ObservationLayout(stage=2, opponent_encoding="log")))
+    transforms = TransformsConfig().with_observation(mine.observation)
     assert transforms.stage == 2 and transforms.opponent_encoding == "log"
     cfg = EvaluateConfig(rivals=[str(tmp_path / "stage1.pt")])
     policies, _, race_transforms = race_field(cfg, mine, "mine", transforms)
-    assert policies[1].stage == 2 and policies[1].opponent_encoding == "log"  # widened to the race's encoding
+    assert policies[1].observation == mine.observation  # widened to the race's encoding
     assert race_transforms.opponent_encoding == "log"
-    with pytest.raises(ValueError, match="opponent sectors 'linear', another car 'log'"):
+    with pytest.raises(ValueError, match="'opponent_encoding': 'linear'.*another car .*'opponent_encoding': 'log'"):
         race_field(EvaluateConfig(rivals=[str(tmp_path / "linear.pt")]), mine, "mine", transforms)
 
 
@@ -150,22 +152,25 @@ def test_a_student_of_the_opponents_motion_keeps_it(tmp_path):
     from racer.models import StudentPolicy
     from racer.transforms import TransformsConfig
 
-    Student(104, opponent_encoding="log", opponent_motion=True).save(tmp_path / "motion.pt")
+    moving = ObservationLayout(stage=2, opponent_encoding="log", opponent_motion=True)
+    Student(moving).save(tmp_path / "motion.pt")
     student = Student.load(tmp_path / "motion.pt")
-    assert student.opponent_motion and student.stage == 2 and student.obs_dim == 104
-    assert Student(68).opponent_motion is False and Student(68 + 36 + 5, preview=(1, 2, 3, 4, 5), opponent_motion=True).stage == 2
-    with pytest.raises(ValueError, match="104 inputs with a 0-value preview reads no stage"):
-        Student(104)  # without the motion, 104 inputs are no observation
+    assert student.observation == moving and student.obs_dim == 104
+    assert ObservationLayout.of_size(68 + 36 + 5, preview=(1, 2, 3, 4, 5), opponent_motion=True).stage == 2
+    with pytest.raises(ValueError, match="104 inputs with a 0-value preview read no stage"):
+        ObservationLayout.of_size(104)  # without the motion, 104 inputs are no observation (a checkpoint's obs_dim)
     with pytest.raises(ValueError, match="68 inputs .* and the opponents. motion"):
-        Student(68, opponent_motion=True)
+        ObservationLayout.of_size(68, opponent_motion=True)
+    with pytest.raises(ValueError, match="opponent_motion=true at stage 1"):
+        ObservationLayout(opponent_motion=True)
     mine = StudentPolicy(student)
-    transforms = TransformsConfig().observed_by(mine)
-    assert transforms.opponent_motion and transforms.observation_size == 104
-    Student(68, opponent_encoding="log").save(tmp_path / "still.pt")
-    Student(32).save(tmp_path / "stage1.pt")
-    with pytest.raises(ValueError, match="reads opponent_motion=False, another car True"):
+    transforms = TransformsConfig().with_observation(mine.observation)
+    assert transforms.opponent_motion and transforms.observation.size == 104
+    Student(ObservationLayout(stage=2, opponent_encoding="log")).save(tmp_path / "still.pt")
+    Student().save(tmp_path / "stage1.pt")
+    with pytest.raises(ValueError, match="'opponent_motion': False}, another car .*'opponent_motion': True}"):
         race_field(EvaluateConfig(rivals=[str(tmp_path / "still.pt")]), mine, "mine", transforms)
     with pytest.raises(ValueError, match="not to one with the opponents' motion"):
         race_field(EvaluateConfig(rivals=[str(tmp_path / "stage1.pt")]), mine, "mine", transforms)
     policies, _, race_transforms = race_field(EvaluateConfig(rivals=[str(tmp_path / "motion.pt")]), mine, "mine", transforms)
-    assert race_transforms.opponent_motion and all(p.opponent_motion for p in policies)
+    assert race_transforms.opponent_motion and all(p.observation.opponent_motion for p in policies)

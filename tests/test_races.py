@@ -107,7 +107,7 @@ def test_a_widened_student_drives_exactly_as_before_on_an_empty_track(port):
     """A stage-1 student and its stage-2 widening (racer.models.expand) on real TORCS: every action equal to the
     last bit, and so every tick."""
     torch.manual_seed(3)
-    student = Student(32)
+    student = Student()
     runs = []
     for stage, model in ((1, student), (2, student.to_stage2())):
         env = make_env(TorcsEnvConfig(port=port), TransformsConfig(stage=stage))

@@ -16,6 +16,7 @@ from tensordict import TensorDict
 
 from racer.evaluation.races import selection_key
 from racer.models import Student
+from racer.transforms.observation import ObservationLayout
 from racer.teacher.planner import PlannerParams
 from racer.training.settings import load_train_config, resolve
 from racer.training.off_policy import OffPolicyTrainer
@@ -294,7 +295,7 @@ def test_dagger_from_the_planner_on_two_tracks_with_a_track_preview(tmp_path, po
         each = [float(r[f"distance/{t}"]) for t in ("corkscrew", "street-1")]
         assert min(each) > 0 and float(r["distance"]) == pytest.approx(sum(each), abs=0.2)
     student = Student.load(run / "student.pt")
-    assert student.obs_dim == 35 and student.preview == (20.0, 50.0, 100.0) and not student.lap_clock
+    assert student.observation == ObservationLayout(preview=(20.0, 50.0, 100.0), lap_clock=False)
     assert student.aids["tcs_sigma0"] == PlannerParams.named(None).tcs_sigma0  # the planner's aids
     data = TensorDict.load_memmap(run / "dataset")
     assert data["observation"].shape == (900, 35) and data["observation"][:, 32:].abs().max() > 0.1
@@ -308,7 +309,7 @@ def test_dagger_from_the_planner_on_two_tracks_with_a_track_preview(tmp_path, po
           f"track_cache={cache}", "total_steps=200", "collector.warmup_steps=100", "checkpoint_every=0")  # fmt: skip
     assert load_train_config(residual / "config.yaml").transforms.preview == []  # taken from the base, not given
     settings = resolve(load_train_config(residual / "config.yaml")).transforms
-    assert settings.observation_size == 35 and not settings.lap_clock  # the base's observation
+    assert settings.observation == student.observation  # the base's observation
 
 
 def test_the_traffic_distillation_preset_smoke(tmp_path, port):
@@ -336,4 +337,4 @@ def test_the_traffic_distillation_preset_smoke(tmp_path, port):
     assert all(torch.equal(saved[k], stage[k]) for k in saved)  # student.pt is the kept stage's student
     assert sorted(p.name for p in (run / "stages").iterdir()) == ["bc.pt", "dagger_1.pt"]
     student = Student.load(run / "student.pt")
-    assert student.stage == 2 and student.opponent_encoding == "log" and student.preview == (25, 50, 100, 150, 200)
+    assert student.observation == ObservationLayout(2, (25, 50, 100, 150, 200), opponent_encoding="log")

@@ -142,7 +142,6 @@ def test_opponent_motion_hand_computed():
     from racer.transforms import OpponentMotion, TransformsConfig
     from racer.envs.torcs.protocol import TICK_SECONDS as STEP
     from racer.transforms.opponent_motion import MOTION_SCALE, sector_closing
-    from racer.transforms.observation import observation_bounds, observation_names, observation_size
 
     far = [200.0] * 36
     before, now = list(far), list(far)
@@ -162,8 +161,9 @@ def test_opponent_motion_hand_computed():
     torch.testing.assert_close(step["observation"][68:], (expected / MOTION_SCALE).clamp(-1, 1), atol=1e-5, rtol=0)
     assert step["observation"][68 + 18] == pytest.approx(0.5, abs=1e-4)
     cfg = TransformsConfig(stage=2, opponent_motion=True)
-    assert cfg.observation_size == observation_size(2, (), True) == 104 == len(observation_names(2, (), True))
-    low, high = observation_bounds(2, (), True)
-    assert low[68:].min() == -1.0 and high[68:].max() == 1.0 and observation_names(2, (), True)[68] == "closing[0]"
+    layout = cfg.observation
+    assert layout.size == 104 == len(layout.names())
+    low, high = layout.bounds()
+    assert low[68:].min() == -1.0 and high[68:].max() == 1.0 and layout.names()[68] == "closing[0]"
     with pytest.raises(ValueError, match="opponent_motion=true at stage 1.*transforms.stage=2"):
         TransformsConfig(opponent_motion=True)

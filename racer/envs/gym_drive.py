@@ -7,7 +7,7 @@ transform stack as every racer path, for Stable-Baselines3, CleanRL and other Gy
     envs = racer.envs.make_drive_vec(4, port=3001)                              # 4 TORCS, ports 3001..3004
 
 - observation: ``Box(obs_size,)`` float32, Table 1's vector (32 values, 68 with ``stage=2``, plus the
-  opponents' motion and any preview), bounded per value by :func:`racer.transforms.observation.observation_bounds`;
+  opponents' motion and any preview), bounded per value by :meth:`racer.transforms.observation.ObservationLayout.bounds`;
 - action: ``Box(-1, 1, (2,))`` float32, (steer, accel-brake) through the one :class:`racer.transforms.AidsConfig`
   (``(1,)``, the steer alone, under ``constant_speed``);
 - reward, ``terminated`` and ``truncated``: racer's (``reward="time_trial"`` or ``"race"``, the
@@ -53,7 +53,6 @@ class TorcsDriveEnv(gym.Env):
     def __init__(self, race: RaceConfig | dict | None = None, transforms=None, track_cache: str | None = None,
                  **env) -> None:  # fmt: skip
         from racer.transforms import AidsConfig, TransformsConfig, make_env
-        from racer.transforms.observation import observation_bounds
 
         race = RaceConfig(**race) if isinstance(race, dict) else (race or RaceConfig())
         if race.racers != 1:
@@ -75,7 +74,7 @@ class TorcsDriveEnv(gym.Env):
         self.config = TorcsEnvConfig(race=race, **env)
         self.env = make_env(self.config, self.transforms, track_cache=track_cache)
         self.env.transform.train()  # previous-steer noise on, as racer trains
-        low, high = observation_bounds(self.transforms.stage, self.transforms.preview, self.transforms.opponent_motion)
+        low, high = self.transforms.observation.bounds()
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.transforms.action_size,), dtype=np.float32)
         self._td = None

@@ -79,7 +79,7 @@ def record_lap(policy, cfg: ExplainConfig):
     from racer.transforms import make_env
 
     transforms = cfg.transforms.resolve(policy.aids)
-    transforms = replace(transforms.observed_by(policy), steer_noise=0.0)
+    transforms = replace(transforms.with_observation(policy.observation), steer_noise=0.0)
     model, _ = track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed, cfg.planner.rebuild)
     env = make_env(env_config(replace(cfg.env, timeout_us=0), attempt_race(replace(cfg.race, laps=1))), transforms,
                    track=model)  # fmt: skip
@@ -113,7 +113,6 @@ def main(dcfg: DictConfig) -> dict:
     from racer.evaluate import make_policy
     from racer.explain import METHODS, action_function, attribute, beam_weights, reference_angles, weighted_deviance
     from racer.explain.plots import beam_map, deviance_plot, frame_bars
-    from racer.transforms.observation import observation_names
 
     cfg: ExplainConfig = to_object(dcfg)
     out = Path(HydraConfig.get().runtime.output_dir)
@@ -131,7 +130,7 @@ def main(dcfg: DictConfig) -> dict:
         raise ValueError(f"component={cfg.component}: the policy's network acts {width} value(s); give 0 .. {width - 1}")
     print(f"recorded {len(obs)} ticks ({result.outcome}); attributing action {cfg.component} by {cfg.method}")
     attr = attribute(f, obs, cfg.component, cfg.method, n_steps=cfg.n_steps).numpy()
-    names = observation_names(policy.stage, policy.preview, getattr(policy, "opponent_motion", False))
+    names = policy.observation.names()
     action = f(obs).detach()[:, cfg.component].numpy()
     write_text(out / "attributions.csv", _csv(["tick", "distFromStart", "action", *names],
                ([i, s[i], action[i], *attr[i]] for i in range(len(attr)))))  # fmt: skip

@@ -41,8 +41,10 @@ def traffic_closeness(observation: torch.Tensor, encoding: str = "linear",
 
 
 def student_encoding(student: nn.Module) -> str:
-    """How the student's observation carries the opponent sectors (Table 1's ``"linear"`` unless it says)."""
-    return getattr(student, "opponent_encoding", "linear")
+    """How the student's observation carries the opponent sectors (its ``observation`` layout's; a network
+    without one: Table 1's ``"linear"``)."""
+    layout = getattr(student, "observation", None)
+    return layout.opponent_encoding if layout is not None else "linear"
 
 
 def check_traffic_values(traffic_weight: float, traffic_range: float = TRAFFIC_RANGE) -> None:
@@ -59,8 +61,9 @@ def check_traffic_weight(student: nn.Module, traffic_weight: float, traffic_rang
     """:func:`check_traffic_values`, and refuse a traffic weight the student's observation cannot carry (no
     opponent sectors: stage 1)."""
     check_traffic_values(traffic_weight, traffic_range)
-    if traffic_weight > 0 and getattr(student, "stage", 2) != 2:
-        raise ValueError(f"traffic_weight={traffic_weight}: the student reads stage {student.stage}, which has no "
+    stage = getattr(getattr(student, "observation", None), "stage", 2)
+    if traffic_weight > 0 and stage != 2:
+        raise ValueError(f"traffic_weight={traffic_weight}: the student reads stage {stage}, which has no "
                          "opponent sectors; set transforms.stage=2 or traffic_weight=0")  # fmt: skip
 
 

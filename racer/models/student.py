@@ -7,14 +7,11 @@ A checkpoint is a ``torch.save`` of ``{"format": "racer.student/1", "obs_dim": i
 "hidden": [int, ...], "state_dict": {...}, "aids": {...} | None, "preview": [m, ...], "lap_clock": bool,
 "opponent_encoding": str, "opponent_motion": bool}``,
 loaded with ``weights_only=True``. ``aids`` holds the driving aids' settings the student
-was trained through (an ``AidsConfig`` as a dict), ``preview`` the track
-preview's distances of its observation (``transforms.preview``; empty: Table 1
-alone), ``lap_clock`` whether it reads Table 1's indices 29 and 30
-(``transforms.lap_clock``) and ``opponent_encoding`` how its stage-2 observation
-carries the opponent sectors (``transforms.opponent_encoding``; a checkpoint
-without it reads ``"linear"``, Table 1's) and ``opponent_motion`` whether it
-also reads their closing speeds (``transforms.opponent_motion``; without it,
-False): evaluation and residual training
+was trained through (an ``AidsConfig`` as a dict); ``preview``, ``lap_clock``,
+``opponent_encoding`` and ``opponent_motion`` are its observation's layout
+(:class:`racer.transforms.observation.ObservationLayout`, the run's
+``transforms.*``; its stage is the one ``obs_dim`` fits; a checkpoint without
+them reads no preview, the lap clock, ``"linear"`` and no motion): evaluation and residual training
 drive it through the same ones. It is written atomically (fsynced, renamed
 into place); in a folder written by :func:`racer.atomic.atomic_dir`
 (a cached base) its manifest entry is checked on loading. A damaged or
@@ -33,9 +30,9 @@ from torch import nn
 
 from racer.atomic import atomic_path, read_manifest, verify_dir
 from racer.keys import ACTION, OBSERVATION
-from racer.models.expand import OPPONENT_COLUMNS, WidenedLinear, widen_inputs
+from racer.models.expand import WidenedLinear, widen_inputs
 from racer.transforms.aids import AidsConfig
-from racer.transforms.observation import SIZES, check_opponent_encoding, observation_size
+from racer.transforms.observation import ObservationLayout
 
 FORMAT = "racer.student/1"
 HIDDEN = (256, 256, 128)
@@ -52,48 +49,38 @@ def mlp(in_dim: int, out_dim: int, hidden: tuple[int, ...] = HIDDEN) -> nn.Seque
 
 
 class Student(nn.Module):
-    """Observation (``batch + (obs_dim,)``) to action (``batch + (2,)``, in [-1, 1] through tanh)."""
+    """Observation (``batch + (observation.size,)``) to action (``batch + (2,)``, in [-1, 1] through tanh).
 
-    def __init__(self, obs_dim: int = 32, hidden: tuple[int, ...] = HIDDEN, aids: dict | None = None,
-                 preview: tuple[float, ...] = (), lap_clock: bool = True,
-                 opponent_encoding: str = "linear", opponent_motion: bool = False) -> None:  # fmt: skip
+    ``observation`` is the layout of what it reads (:class:`racer.transforms.observation.ObservationLayout`;
+    default Table 1's stage 1), ``aids`` the driving aids (an ``AidsConfig`` as a dict) of the data it learnt from.
+    """
+
+    def __init__(self, observation: ObservationLayout | None = None, hidden: tuple[int, ...] = HIDDEN,
+                 aids: dict | None = None) -> None:  # fmt: skip
         super().__init__()
-        self.obs_dim, self.hidden = obs_dim, tuple(hidden)
-        self.aids = aids  # the AidsConfig (as a dict) of the data it learnt from
-        self.preview = tuple(float(d) for d in preview)  # m, the track preview's distances in its observation
-        self.lap_clock = bool(lap_clock)  # whether its observation's indices 29 and 30 are live
-        self.opponent_encoding = check_opponent_encoding(opponent_encoding)  # how stage 2 carries the sectors
-        self.opponent_motion = bool(opponent_motion)  # whether it reads the sectors' closing speeds too
-        if self._fitting_stage() is None:
-            motion = " and the opponents' motion" if self.opponent_motion else ""
-            raise ValueError(f"a student of {obs_dim} inputs with a {len(self.preview)}-value preview{motion} reads no "
-                             f"stage of Table 1 ({SIZES})")  # fmt: skip
-        self.net = mlp(obs_dim, 2, self.hidden)
+        self.observation = observation or ObservationLayout()
+        self.hidden = tuple(hidden)
+        self.aids = aids
+        self.net = mlp(self.observation.size, 2, self.hidden)
+
+    @property
+    def obs_dim(self) -> int:
+        """Its input size: the values of its observation."""
+        return self.observation.size
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         return torch.tanh(self.net(observation))
-
-    @property
-    def stage(self) -> int:
-        """The stage of Table 1 its observation is (1: 32 values, 2: 68), before any opponents' motion and preview."""
-        return self._fitting_stage()
-
-    def _fitting_stage(self) -> int | None:
-        """The stage whose observation, with this student's motion and preview, has ``obs_dim`` values (None: none)."""
-        fits = [stage for stage in SIZES if (stage == 2 or not self.opponent_motion)
-                and observation_size(stage, self.preview, self.opponent_motion) == self.obs_dim]  # fmt: skip
-        return fits[0] if fits else None
 
     def to_stage2(self, opponent_encoding: str = "linear") -> Student:
         """A copy that reads stage 2's observation (the opponent sectors inserted at index 32 under
         ``opponent_encoding``, zero weights: :mod:`racer.models.expand`); on an empty track it acts exactly as this
         stage-1 student does."""
-        if self.stage != 1:
-            raise ValueError(f"this student reads stage {self.stage} already; only a stage-1 student is widened")
+        if self.observation.stage != 1:
+            raise ValueError(f"this student reads stage {self.observation.stage} already; only a stage-1 student is "
+                             "widened")  # fmt: skip
         out = copy.deepcopy(self)
         widen_inputs(out.net)
-        out.obs_dim += OPPONENT_COLUMNS
-        out.opponent_encoding = check_opponent_encoding(opponent_encoding)
+        out.observation = self.observation.widened(opponent_encoding)
         return out
 
     def _plain_state_dict(self) -> dict:
@@ -109,8 +96,7 @@ class Student(nn.Module):
         (:meth:`to_stage2`) is saved as a plain one of its input size (the same function up to float rounding)."""
         payload = {
             "format": FORMAT, "obs_dim": self.obs_dim, "hidden": list(self.hidden), "state_dict": self._plain_state_dict(),
-            "aids": self.aids, "preview": list(self.preview), "lap_clock": self.lap_clock,
-            "opponent_encoding": self.opponent_encoding, "opponent_motion": self.opponent_motion,
+            "aids": self.aids, **{k: v for k, v in self.observation.to_dict().items() if k != "stage"},
         }  # fmt: skip
         with atomic_path(Path(path)) as tmp:
             torch.save(payload, tmp)
@@ -147,9 +133,10 @@ class Student(nn.Module):
         if not isinstance(payload, dict) or payload.get("format") != FORMAT:
             raise ValueError(f"{path} is not a racer student checkpoint (expected format {FORMAT!r})")
         try:
-            model = cls(payload["obs_dim"], tuple(payload["hidden"]), payload.get("aids"), tuple(payload.get("preview", ())),
-                        payload.get("lap_clock", True), payload.get("opponent_encoding", "linear"),
-                        payload.get("opponent_motion", False))  # fmt: skip
+            layout = ObservationLayout.of_size(payload["obs_dim"], tuple(payload.get("preview", ())),
+                                               payload.get("lap_clock", True), payload.get("opponent_encoding", "linear"),
+                                               payload.get("opponent_motion", False))  # fmt: skip
+            model = cls(layout, tuple(payload["hidden"]), payload.get("aids"))
             model.load_state_dict(payload["state_dict"])
         except (KeyError, TypeError, ValueError, RuntimeError) as e:
             raise ValueError(f"{damaged} (its contents do not fit the format {FORMAT!r}: {type(e).__name__})") from e
@@ -159,19 +146,13 @@ class Student(nn.Module):
 class StudentPolicy:
     """A :class:`Student` as a policy: reads ``"observation"``, writes ``"action"``, no gradients.
 
-    ``aids`` are the driving aids it was trained through; ``stage``, ``preview`` (m; empty: none),
-    ``lap_clock``, ``opponent_encoding`` and ``opponent_motion`` its observation's settings
-    (:class:`racer.transforms.TransformsConfig`).
+    ``aids`` are the driving aids it was trained through, ``observation`` the layout of what it reads.
     """
 
     def __init__(self, model: Student) -> None:
         self.model = model.eval()
         self.aids = AidsConfig.from_dict(model.aids)
-        self.preview = list(model.preview)
-        self.lap_clock = model.lap_clock
-        self.opponent_encoding = model.opponent_encoding
-        self.opponent_motion = model.opponent_motion
-        self.stage = model.stage
+        self.observation = model.observation
 
     @torch.no_grad()
     def __call__(self, td: TensorDictBase) -> TensorDictBase:

@@ -98,8 +98,8 @@ class Teacher:
         """The aids it drives through: the parameters' own aids knobs."""
         return self.params.aids()
 
-    #: Observation stage: None, the teacher reads raw fields only.
-    stage = None
+    #: The layout of its observation: None, the teacher reads raw fields only.
+    observation = None
 
     def act(self, scr: Mapping[str, np.ndarray], track_length) -> np.ndarray:
         """The action for raw fields given as NumPy arrays (the fast path of one car)."""

@@ -153,7 +153,7 @@ class Planner:
             where none did).
     """
 
-    stage = None  # reads raw fields only
+    observation = None  # reads raw fields only
 
     def __init__(self, model: TrackModel, params: PlannerParams | None = None,
                  traffic: TrafficRules | None = None) -> None:  # fmt: skip

@@ -39,10 +39,10 @@ from racer.models.residual import make_residual_actor, student_base
 
 def build_actor_and_loss(s) -> tuple[ProbabilisticActor, SACLoss]:
     """The actor (SAC, or residual on the frozen base ``s.base``) and its loss, from a run's settings."""
-    obs_dim = s.transforms.observation_size
+    obs_dim = s.transforms.observation.size
     critic = make_critic(obs_dim, s.model.hidden)
     if s.loss.name == "residual_sac":
-        actor = make_residual_actor(student_base(load_base(s.base, s.transforms.stage)), obs_dim, s.loss.delta, s.model.hidden)
+        actor = make_residual_actor(student_base(load_base(s.base, s.transforms.stage, s.transforms.opponent_encoding)), obs_dim, s.loss.delta, s.model.hidden)
         loss = ResidualSACLoss(
             actor, critic, alpha_n=s.loss.alpha_n, beta=LinearDecay(s.loss.beta_start, 0.0, s.loss.beta_steps), gamma=s.loss.gamma,
             alpha_init=s.loss.alpha_init, fixed_alpha=s.loss.fixed_alpha,
@@ -52,23 +52,24 @@ def build_actor_and_loss(s) -> tuple[ProbabilisticActor, SACLoss]:
     return actor, SACLoss(actor, critic, gamma=s.loss.gamma, alpha_init=s.loss.alpha_init, fixed_alpha=s.loss.fixed_alpha)
 
 
-def load_base(path, stage: int) -> Student:
+def load_base(path, stage: int, opponent_encoding: str = "linear") -> Student:
     """The residual's frozen base, a student checkpoint, read for an observation of ``stage``: a stage-1 student
-    under stage 2 is widened (:meth:`racer.models.Student.to_stage2`: in traffic it starts from the driving it
-    learnt on an empty track)."""
+    under stage 2 is widened with the sectors under ``opponent_encoding`` (:meth:`racer.models.Student.to_stage2`:
+    in traffic it starts from the driving it learnt on an empty track)."""
     base = Student.load(path)
-    if base.stage == stage:
+    own = base.observation.stage
+    if own == stage:
         return base
-    if (base.stage, stage) == (1, 2):
-        return base.to_stage2()
-    raise ValueError(f"base={path} reads stage {base.stage}, the run's transforms.stage={stage}: give a base of "
+    if (own, stage) == (1, 2):
+        return base.to_stage2(opponent_encoding)
+    raise ValueError(f"base={path} reads stage {own}, the run's transforms.stage={stage}: give a base of "
                      "stage 1 or of the run's stage")  # fmt: skip
 
 
 def build_ppo(s) -> tuple[ProbabilisticActor, ClipPPOLoss]:
     """PPO's actor (:func:`racer.models.ppo.make_ppo_actor`) and its ClipPPOLoss with the value network
     (squared-error value loss; the entropy is computed, and weighted by ``loss.entropy_coeff``)."""
-    obs_dim, p = s.transforms.observation_size, s.loss
+    obs_dim, p = s.transforms.observation.size, s.loss
     actor = make_ppo_actor(obs_dim, s.transforms.action_size, s.model.distribution, s.model.hidden)
     loss = ClipPPOLoss(
         actor, make_value(obs_dim, s.model.hidden), clip_epsilon=p.clip_epsilon, entropy_bonus=True,

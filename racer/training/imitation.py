@@ -82,8 +82,7 @@ class ImitationTrainer:
             raise ValueError(f"loss={s.loss.name!r}: the imitation trainer runs {MODES}")
         self.run_dir = Path(run_dir)
         t = s.transforms
-        self.student = Student(t.observation_size, aids=t.aids.to_dict(), preview=t.preview, lap_clock=t.lap_clock,
-                               opponent_encoding=t.opponent_encoding, opponent_motion=t.opponent_motion)  # fmt: skip
+        self.student = Student(t.observation, aids=t.aids.to_dict())
         races = s.races or (s.env.race,)
         self.traffic = any(race.opponents for race in races)  # stages are then kept by damage first (_better)
         self.courses = [self._course(race, s.env.port + i) for i, race in enumerate(races)]

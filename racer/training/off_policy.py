@@ -70,7 +70,7 @@ class OffPolicyTrainer:
         self.env = make_env(s.env, s.transforms, s.track_cache)
         self.env.set_seed(s.seed)  # random_grid's draws
         self.env.transform.train()
-        obs_dim = s.transforms.observation_size
+        obs_dim = s.transforms.observation.size
         self.device = torch.device(s.device)
         self.actor, self.loss = build_actor_and_loss(s)
         self.loss.to(self.device)  # the actor's parameters too: the loss shares them

@@ -32,8 +32,8 @@ WEIGHTS = ("last", "best")
 class RunPolicy:
     """``td -> td`` with ``"action"``: the run's actor with its ``weights`` (last or best), deterministic, no gradients.
 
-    ``aids``, ``stage``, ``preview``, ``lap_clock``, ``opponent_encoding`` and ``opponent_motion`` are the run's own
-    (the transform stack it trained through).
+    ``aids`` and ``observation`` (the layout of what it reads) are the run's own (the transform stack it trained
+    through).
     """
 
     def __init__(self, run_dir: Path, weights: str = "last") -> None:
@@ -62,11 +62,7 @@ class RunPolicy:
             speed = self.settings.transforms.constant_speed
             self.policy = PPOPolicy(self.actor, saved.get("obs_norm"), ConstantSpeed(speed) if speed is not None else None)
         self.aids = self.settings.transforms.aids
-        self.stage = self.settings.transforms.stage
-        self.preview = self.settings.transforms.preview
-        self.lap_clock = self.settings.transforms.lap_clock
-        self.opponent_encoding = self.settings.transforms.opponent_encoding
-        self.opponent_motion = self.settings.transforms.opponent_motion
+        self.observation = self.settings.transforms.observation
 
     @torch.no_grad()
     def __call__(self, td: TensorDictBase) -> TensorDictBase:

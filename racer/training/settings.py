@@ -422,7 +422,7 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         raise ValueError(f"tracks={list(cfg.tracks)} is for bc / dagger / da_rb; {loss.name} trains on race.track alone")
     _check_selection(cfg, loss.name)
     env = env_config(cfg.env, cfg.race)
-    aids, base, demo, params = None, None, None, None
+    aids, base, demo, params, observation = None, None, None, None, None
     transforms = cfg.transforms
     if loss.name in IMITATION:
         params = Path(teacher_params) if teacher_params else None
@@ -430,23 +430,23 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         aids = expert_params(cfg.expert, params).aids()
     elif loss.name == "residual_sac":
         base, demo = _base_files(cfg.base, loss.demo)
-        from racer.models import Student
+        from racer.training.builders import load_base
 
-        student = Student.load(base)
+        student = load_base(base, transforms.stage, transforms.opponent_encoding)  # at the run's stage
         aids = AidsConfig.from_dict(student.aids)  # drive the base through its own aids
-        preview = list(student.preview)  # and give it the observation it learnt from
-        if transforms.preview and list(transforms.preview) != preview:
+        observation = student.observation  # and give it the observation it learnt from
+        if transforms.preview and list(transforms.preview) != list(observation.preview):
             raise ValueError(f"transforms.preview={list(transforms.preview)}: the base {base} reads the preview "
-                             f"{preview}; leave transforms.preview unset")  # fmt: skip
-        if transforms.opponent_motion and not student.opponent_motion:
+                             f"{list(observation.preview)}; leave transforms.preview unset")  # fmt: skip
+        if transforms.opponent_motion and not observation.opponent_motion:
             raise ValueError(f"transforms.opponent_motion=true: the base {base} does not read the opponents' motion; "
                              "leave transforms.opponent_motion unset")  # fmt: skip
-        encoding = student.opponent_encoding if student.stage == 2 else transforms.opponent_encoding
-        transforms = replace(transforms, preview=preview, lap_clock=student.lap_clock, opponent_encoding=encoding,
-                             opponent_motion=student.opponent_motion and transforms.stage == 2)  # fmt: skip
+    transforms = transforms.resolve(aids)
+    if observation is not None:
+        transforms = transforms.with_observation(observation)
     races = tuple(replace(cfg.race, track=t) for t in cfg.tracks) or (cfg.race,)
     return RunSettings(
-        env=env, transforms=transforms.resolve(aids), model=cfg.model, loss=loss, collector=cfg.collector,
+        env=env, transforms=transforms, model=cfg.model, loss=loss, collector=cfg.collector,
         replay=cfg.replay, logger=cfg.logger, total_steps=cfg.total_steps, checkpoint_every=cfg.checkpoint_every,
         eval_every=cfg.eval_every, eval_max_ticks=cfg.eval_max_ticks, select_races=cfg.select_races,
         select_noise=cfg.select_noise, seed=cfg.seed, threads=cfg.threads, device=learner_device(cfg.device),

@@ -31,6 +31,7 @@ may append the sectors' closing speeds, and then a track preview its values.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -40,6 +41,7 @@ from torchrl.envs.transforms import Transform
 
 from racer.envs.torcs.protocol import OPPONENT_RANGE
 from racer.keys import OBSERVATION, SCR, SENT, TRACK_LENGTH
+from racer.transforms.preview import check_preview
 
 PREV_STEER_INDEX = 31
 SIZES = {1: 32, 2: 68}
@@ -90,54 +92,100 @@ def check_opponent_motion(stage: int, opponent_motion: bool) -> bool:
     return bool(opponent_motion)
 
 
-def observation_size(stage: int = 1, preview=(), opponent_motion: bool = False) -> int:
-    """Values of the observation: Table 1's stage, the opponents' motion (36, stage 2) and one per preview distance."""
-    return SIZES[stage] + MOTION_COLUMNS * check_opponent_motion(stage, opponent_motion) + len(preview)
+@dataclass(frozen=True)
+class ObservationLayout:
+    """What a policy's ``"observation"`` holds, value by value: the one description a network, its checkpoint, a
+    run's configuration and an evaluation share.
 
+    In order: Table 1's ``stage`` (1: 32 values, 2: 68 with the opponent sectors), the sectors' closing speeds
+    (36, stage 2 with ``opponent_motion``: :class:`racer.transforms.opponent_motion.OpponentMotion`) and one
+    curvature per ``preview`` distance (m ahead: :class:`racer.transforms.preview.TrackPreview`). ``lap_clock``
+    False writes 0 at indices 29 and 30; ``opponent_encoding`` is how stage 2 carries the sectors' distances
+    (:func:`encode_opponents`). A bad value raises ValueError naming it.
+    """
 
-def observation_names(stage: int = 1, preview=(), opponent_motion: bool = False) -> list[str]:
-    """One name per value of the observation (the table above; the opponents' motion and a preview's values after
-    Table 1's)."""
-    from racer.envs.torcs.protocol import DEFAULT_ANGLES
+    stage: int = 1
+    preview: tuple[float, ...] = ()
+    lap_clock: bool = True
+    opponent_encoding: str = "linear"
+    opponent_motion: bool = False
 
-    names = [f"track[{a:+d}]" for a in DEFAULT_ANGLES]
-    names += ["speedX", "speedY", "angle", "trackPos", "rpm", "gear", *(f"wheelSpinVel[{i}]" for i in range(4)),
-              "distFromStart", "curLapTime", "prev_steer"]  # fmt: skip
-    if stage == 2:
-        names += [f"opponents[{i}]" for i in range(36)]
-    if check_opponent_motion(stage, opponent_motion):
-        names += [f"closing[{i}]" for i in range(MOTION_COLUMNS)]
-    return names + [f"preview[{d:g} m]" for d in preview]
+    def __post_init__(self) -> None:
+        if self.stage not in SIZES:
+            raise ValueError(f"stage={self.stage}: Table 1 defines stage 1 (32 values) and stage 2 (68)")
+        object.__setattr__(self, "preview", check_preview(self.preview))
+        object.__setattr__(self, "lap_clock", bool(self.lap_clock))
+        check_opponent_encoding(self.opponent_encoding)
+        object.__setattr__(self, "opponent_motion", check_opponent_motion(self.stage, self.opponent_motion))
 
+    @classmethod
+    def of_size(cls, size: int, preview=(), lap_clock: bool = True, opponent_encoding: str = "linear",
+                opponent_motion: bool = False) -> ObservationLayout:  # fmt: skip
+        """The layout of ``size`` values with these settings (its stage found from the size, as a checkpoint
+        stores it); ValueError when no stage fits."""
+        for stage in SIZES:
+            if stage == 2 or not opponent_motion:
+                layout = cls(stage, preview, lap_clock, opponent_encoding, opponent_motion)
+                if layout.size == size:
+                    return layout
+        motion = " and the opponents' motion" if opponent_motion else ""
+        raise ValueError(f"{size} inputs with a {len(tuple(preview))}-value preview{motion} read no stage of Table 1 "
+                         f"({SIZES})")  # fmt: skip
 
-def observation_bounds(stage: int = 1, preview=(), opponent_motion: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """``(low, high)`` of every value of the observation (float32 arrays, the order of
-    :func:`observation_names`), from the SCR fields' ranges (``protocol.SENSORS``) through the same divisors and
-    clips as :func:`observation_vector`; infinite where the field has no bound. Index 29 is in [0, 1] (a place
-    on the lap), the previous steer in [-1, 1], the opponent sectors in [0, 1] under either encoding, their motion in
-    [-1, 1], a preview's scaled curvatures unbounded."""
-    from racer.envs.torcs.protocol import SENSORS
+    @property
+    def size(self) -> int:
+        """Values of the observation."""
+        return SIZES[self.stage] + MOTION_COLUMNS * self.opponent_motion + len(self.preview)
 
-    low, high = [], []
-    for name, divisor, clip in SCALED_FIELDS:
-        field = SENSORS[name]
-        lo, hi = field.low / divisor, field.high / divisor
-        if clip is not None:
-            lo, hi = min(max(lo, clip[0]), clip[1]), max(min(hi, clip[1]), clip[0])
-        low += [lo] * field.count
-        high += [hi] * field.count
-    curlap = SENSORS["curLapTime"]
-    low += [0.0, curlap.low / LAP_TIME_SCALE, -1.0]
-    high += [1.0, curlap.high / LAP_TIME_SCALE, 1.0]
-    if stage == 2:
-        low += [0.0] * SENSORS["opponents"].count
-        high += [1.0] * SENSORS["opponents"].count
-    if check_opponent_motion(stage, opponent_motion):
-        low += [-1.0] * MOTION_COLUMNS
-        high += [1.0] * MOTION_COLUMNS
-    low += [-math.inf] * len(preview)
-    high += [math.inf] * len(preview)
-    return np.asarray(low, dtype=np.float32), np.asarray(high, dtype=np.float32)
+    def to_dict(self) -> dict:
+        """The settings as plain values (``preview`` a list), as checkpoints and summaries store them."""
+        return {"stage": self.stage, "preview": list(self.preview), "lap_clock": self.lap_clock,
+                "opponent_encoding": self.opponent_encoding, "opponent_motion": self.opponent_motion}  # fmt: skip
+
+    def widened(self, opponent_encoding: str = "linear") -> ObservationLayout:
+        """This stage-1 layout at stage 2 (the opponent sectors under ``opponent_encoding``)."""
+        return replace(self, stage=2, opponent_encoding=opponent_encoding)
+
+    def names(self) -> list[str]:
+        """One name per value (the table above; the opponents' motion and a preview's values after Table 1's)."""
+        from racer.envs.torcs.protocol import DEFAULT_ANGLES
+
+        names = [f"track[{a:+d}]" for a in DEFAULT_ANGLES]
+        names += ["speedX", "speedY", "angle", "trackPos", "rpm", "gear", *(f"wheelSpinVel[{i}]" for i in range(4)),
+                  "distFromStart", "curLapTime", "prev_steer"]  # fmt: skip
+        if self.stage == 2:
+            names += [f"opponents[{i}]" for i in range(36)]
+        if self.opponent_motion:
+            names += [f"closing[{i}]" for i in range(MOTION_COLUMNS)]
+        return names + [f"preview[{d:g} m]" for d in self.preview]
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)`` of every value (float32 arrays, the order of :meth:`names`), from the SCR fields' ranges
+        (``protocol.SENSORS``) through the same divisors and clips as :func:`observation_vector`; infinite where the
+        field has no bound. Index 29 is in [0, 1] (a place on the lap), the previous steer in [-1, 1], the opponent
+        sectors in [0, 1] under either encoding, their motion in [-1, 1], a preview's scaled curvatures unbounded."""
+        from racer.envs.torcs.protocol import SENSORS
+
+        low, high = [], []
+        for name, divisor, clip in SCALED_FIELDS:
+            field = SENSORS[name]
+            lo, hi = field.low / divisor, field.high / divisor
+            if clip is not None:
+                lo, hi = min(max(lo, clip[0]), clip[1]), max(min(hi, clip[1]), clip[0])
+            low += [lo] * field.count
+            high += [hi] * field.count
+        curlap = SENSORS["curLapTime"]
+        low += [0.0, curlap.low / LAP_TIME_SCALE, -1.0]
+        high += [1.0, curlap.high / LAP_TIME_SCALE, 1.0]
+        if self.stage == 2:
+            low += [0.0] * SENSORS["opponents"].count
+            high += [1.0] * SENSORS["opponents"].count
+        if self.opponent_motion:
+            low += [-1.0] * MOTION_COLUMNS
+            high += [1.0] * MOTION_COLUMNS
+        low += [-math.inf] * len(self.preview)
+        high += [math.inf] * len(self.preview)
+        return np.asarray(low, dtype=np.float32), np.asarray(high, dtype=np.float32)
 
 
 def observation_vector(scr: TensorDictBase, prev_steer: torch.Tensor, track_length, stage: int = 1,

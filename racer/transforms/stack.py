@@ -25,11 +25,9 @@ from torchrl.envs.transforms import Compose, RewardClipping, RewardScaling, Tran
 
 from racer.transforms.aids import AidsConfig, DrivingAids
 from racer.transforms.episode_stats import EpisodeStats
-from racer.transforms.observation import (
-    OBSERVATION, ObservationVector, check_opponent_encoding, check_opponent_motion, observation_size,
-)  # fmt: skip
+from racer.transforms.observation import OBSERVATION, ObservationLayout, ObservationVector
 from racer.transforms.opponent_motion import OpponentMotion
-from racer.transforms.preview import TrackPreview, check_preview
+from racer.transforms.preview import TrackPreview
 from racer.transforms.steer_noise import PrevSteerNoise
 from racer.transforms.steer_task import ConstantSpeed, StartNoise
 
@@ -82,25 +80,19 @@ class TransformsConfig:
             raise ValueError(f"reward_clip={self.reward_clip}: give a positive bound or None to switch clipping off")
         if self.reward_scale <= 0:
             raise ValueError(f"reward_scale={self.reward_scale} must be positive")
-        self.preview = list(check_preview(self.preview))
-        check_opponent_encoding(self.opponent_encoding)
-        check_opponent_motion(self.stage, self.opponent_motion)
-
-    def observed_by(self, policy) -> TransformsConfig:
-        """These settings with the observation ``policy`` learnt from: its ``stage``, ``preview``, ``lap_clock``,
-        ``opponent_encoding`` and ``opponent_motion`` (a student, a run's policy; attributes it lacks keep their value
-        here)."""
-        return replace(
-            self, stage=getattr(policy, "stage", None) or self.stage, preview=list(getattr(policy, "preview", self.preview)),
-            lap_clock=getattr(policy, "lap_clock", self.lap_clock),
-            opponent_encoding=getattr(policy, "opponent_encoding", self.opponent_encoding),
-            opponent_motion=getattr(policy, "opponent_motion", self.opponent_motion),
-        )  # fmt: skip
+        self.preview = list(self.observation.preview)  # checked, as floats
 
     @property
-    def observation_size(self) -> int:
-        """Values in ``"observation"``: Table 1's stage, the opponents' motion (36) and one per preview distance."""
-        return observation_size(self.stage, self.preview, self.opponent_motion)
+    def observation(self) -> ObservationLayout:
+        """The layout of ``"observation"`` under these settings (stage, preview, lap clock, opponents' encoding and
+        motion); ValueError naming a bad one."""
+        return ObservationLayout(self.stage, tuple(self.preview), self.lap_clock, self.opponent_encoding,
+                                 self.opponent_motion)  # fmt: skip
+
+    def with_observation(self, layout: ObservationLayout) -> TransformsConfig:
+        """These settings with ``layout``'s observation (the one a student or a run's policy learnt from)."""
+        return replace(self, stage=layout.stage, preview=list(layout.preview), lap_clock=layout.lap_clock,
+                       opponent_encoding=layout.opponent_encoding, opponent_motion=layout.opponent_motion)  # fmt: skip
 
     @property
     def action_size(self) -> int:
