@@ -130,6 +130,22 @@ def test_a_race_field_shares_one_opponent_encoding(tmp_path):
         race_field(EvaluateConfig(rivals=[str(tmp_path / "linear.pt")]), mine, "mine", transforms)
 
 
+def test_a_race_field_refuses_cars_that_read_the_lap_clock_differently(tmp_path):
+    from racer.conf import EvaluateConfig
+    from racer.evaluate import race_field
+    from racer.models import StudentPolicy
+    from racer.transforms import TransformsConfig
+
+    Student(ObservationLayout(lap_clock=False)).save(tmp_path / "blind.pt")
+    mine = StudentPolicy(Student())
+    transforms = TransformsConfig().with_observation(mine.observation)
+    with pytest.raises(ValueError, match="'lap_clock': False.*another car .*'lap_clock': True"):
+        race_field(EvaluateConfig(rivals=[str(tmp_path / "blind.pt")]), mine, "mine", transforms)
+    Student().save(tmp_path / "same.pt")
+    _, _, race_transforms = race_field(EvaluateConfig(rivals=[str(tmp_path / "same.pt")]), mine, "mine", transforms)
+    assert race_transforms.observation == ObservationLayout()
+
+
 def test_telemetry_expert_is_a_policy_built_from_the_config_alone():
     from racer.conf import TelemetryNode
 
