@@ -187,6 +187,10 @@ def _race(cfg: EvaluateConfig, policy, label: str, transforms, track, out_dir: P
               f"mean position {t['mean_position']:.2f}, gained "
               f"{t['mean_gained']:+.2f}, positions {t['positions']}, laps led {t['laps_led']}, contacts "
               f"{t['contacts']}, damage {t['mean_damage']:.0f} (robots {field_damage})")  # fmt: skip
+    for name, bands in summary.get("expert_gap", {}).items():
+        cells = ", ".join(f"{band} {b['steer']:.3f} / {b['accel_brake']:.3f} ({b['ticks']} ticks)"
+                          for band, b in bands.items() if b["ticks"])  # fmt: skip
+        print(f"{name}: |action - {cfg.telemetry.expert}'s|, steer / accel-brake, by the nearest car's distance: {cells}")
     print(f"files in {out_dir}")
     return summary
 

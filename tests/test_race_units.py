@@ -146,6 +146,25 @@ def test_a_race_field_refuses_cars_that_read_the_lap_clock_differently(tmp_path)
     assert race_transforms.observation == ObservationLayout()
 
 
+def test_the_expert_gap_is_averaged_by_the_nearest_cars_distance():
+    from racer.evaluation.races import expert_gap, gap_samples
+
+    def row(nearest, steer, pedal):
+        sectors = {f"opponents_{k}": 200.0 for k in range(36)}
+        sectors["opponents_20"] = nearest
+        return {**sectors, "action_steer": steer, "expert_steer": 0.0, "action_accel_brake": pedal,
+                "expert_accel_brake": 1.0}  # fmt: skip
+
+    rows = [row(3.0, 0.5, 0.0), row(4.9, -0.3, 1.0), row(12.0, 0.1, 0.5), row(200.0, 0.2, 1.0), row(60.0, 0.0, 1.0)]
+    samples = gap_samples(rows)
+    assert samples[0].tolist() == [3.0, 0.5, 1.0] and samples[1].tolist() == [4.9, 0.3, 0.0]
+    gap = expert_gap(samples)
+    assert list(gap) == ["0-5 m", "5-10 m", "10-20 m", "20-50 m", "50-200 m"]
+    assert gap["0-5 m"] == {"ticks": 2, "steer": 0.4, "accel_brake": 0.5}
+    assert gap["5-10 m"] == {"ticks": 0, "steer": None, "accel_brake": None}
+    assert gap["10-20 m"]["ticks"] == 1 and gap["50-200 m"] == {"ticks": 2, "steer": 0.1, "accel_brake": 0.0}
+
+
 def test_telemetry_expert_is_a_policy_built_from_the_config_alone():
     from racer.conf import TelemetryNode
 

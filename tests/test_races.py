@@ -213,5 +213,10 @@ def test_race_telemetry_has_every_cars_ticks_and_the_experts_unexecuted_action(p
     assert experts[0].calls == experts[1].calls == 120
     steer = [r["action_steer"] for r in rows if r["car"] == 0]
     assert len(set(steer)) > 1 and rows[-2]["distRaced"] > 5  # each car's own action and its raw fields
+    gap = summary["expert_gap"]["b"]  # the mean |action - expert's| of car 1 over its 120 ticks, by band
+    assert sum(b["ticks"] for b in gap.values()) == 120 and "expert_gap" not in plain
+    mine = [r for r in rows if r["car"] == 1]
+    mean = sum(abs(r["action_steer"] + 0.75) for r in mine) / 120
+    assert sum(b["ticks"] * b["steer"] for b in gap.values() if b["ticks"]) / 120 == pytest.approx(mean, abs=1e-3)
     with pytest.raises(ValueError, match="1 experts for race.racers=2"):
         run_races(policies, ["a", "b"], env, TransformsConfig(), tmp_path / "x", races=1, experts=experts[:1])

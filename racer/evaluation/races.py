@@ -11,6 +11,9 @@ index order) through the transform stack, race after race, and writes into
     telemetry/       with ``telemetry``: race_01.parquet, ... one row per car and tick (with ``experts``,
                      an expert's action beside each car's own)
 
+With ``experts``, races.json also holds ``expert_gap`` per policy (:func:`expert_gap`): how far its actions
+were from the expert's, by how near the nearest other car was.
+
 A car's race ends when it has driven ``race.laps`` laps (its finishing
 position is its ``racePos`` on that tick) or when the episode ends. The race
 runs in TORCS with one lap more (:func:`racer.evaluation.attempt_race`), so
@@ -33,6 +36,7 @@ from tensordict import TensorDictBase
 
 from racer.atomic import write_json, write_text
 from racer.envs import SYNC, TorcsEnvConfig
+from racer.envs.torcs.protocol import OPPONENT_RANGE
 from racer.envs.step import advance
 from racer.envs.termination import EndReason
 from racer.evaluation.laps import decimal_seconds, attempt_race
@@ -176,15 +180,19 @@ def run_races(
     env.set_seed(seed)
     instance = env.base_env.lanes[0].instance
     rows, traces, standings = [], [], []
+    gaps: dict[str, list[np.ndarray]] = {label: [] for label in labels}
     try:
         for number in range(races):
             torch.manual_seed(race_seed(seed, number))  # the stack's random parts (start noise) repeat per race
             ticks: list[dict] = []
-            record = None if telemetry is None else lambda td: _record(ticks, td, race.racers)
+            record = None if telemetry is None and experts is None else lambda td: _record(ticks, td, race.racers)
             cars, trace = race_once(env, policies, labels, race.laps, number, config.termination.max_ticks,
                                     experts, record)  # fmt: skip
-            if ticks:
+            if telemetry is not None:
                 write_rows(Path(out_dir) / "telemetry" / f"race_{number + 1:02d}.{telemetry}", ticks)
+            if experts is not None:
+                for car, label in enumerate(labels):
+                    gaps[label].append(gap_samples([r for r in ticks if r["car"] == car]))
             env.reset()  # ends this race in TORCS, which logs every car's standing
             table = instance.standings()
             robots = [s.damage for s in table if s.module != "scr_server"]
@@ -207,8 +215,40 @@ def run_races(
     plot_positions(traces, labels, race.cars, out_dir / "positions.png")
     summary = {"race": asdict(race), "random_grid": env_config.random_grid, "seed": seed,
                "totals": summarise(rows), "cars": [asdict(r) for r in rows]}  # fmt: skip
+    if experts is not None:
+        summary["expert_gap"] = {label: expert_gap(np.concatenate(g)) for label, g in gaps.items()}
     write_json(out_dir / "races.json", summary)
     return summary
+
+
+#: m, the upper edges of the bands of the nearest other car's distance that :func:`expert_gap` reports; the last
+#: holds the ticks with nobody in range too
+GAP_BANDS = (5.0, 10.0, 20.0, 50.0, OPPONENT_RANGE)
+
+
+def gap_samples(rows: Sequence[dict]) -> np.ndarray:
+    """``(n, 3)`` float64 of telemetry rows with an expert's action (:func:`racer.evaluation.telemetry.tick_row`):
+    the nearest other car's distance (m, the least of ``opponents_0`` .. ``opponents_35``), then ``|steer -
+    expert's|`` and ``|accel-brake - expert's|``."""
+    out = np.empty((len(rows), 3))
+    for i, r in enumerate(rows):
+        nearest = min(r[f"opponents_{k}"] for k in range(36))
+        steer, pedal = r["action_steer"] - r["expert_steer"], r["action_accel_brake"] - r["expert_accel_brake"]
+        out[i] = nearest, abs(steer), abs(pedal)
+    return out
+
+
+def expert_gap(samples: np.ndarray) -> dict[str, dict]:
+    """Per band of :data:`GAP_BANDS` (``"0-5 m"``, ``"5-10 m"``, ..., ``"50-200 m"``) of :func:`gap_samples`'
+    rows: ``ticks`` and the mean ``steer`` and ``accel_brake`` gaps (None for a band without ticks). A student
+    that imitates its teacher well far from other cars and badly near them shows it here."""
+    out, low = {}, 0.0
+    for high in GAP_BANDS:
+        rows = samples[(samples[:, 0] >= low) & ((samples[:, 0] < high) | (high == GAP_BANDS[-1]))]
+        mean = rows[:, 1:].mean(0).round(4).tolist() if len(rows) else [None, None]
+        out[f"{low:g}-{high:g} m"] = {"ticks": len(rows), "steer": mean[0], "accel_brake": mean[1]}
+        low = high
+    return out
 
 
 def _record(rows: list[dict], td: TensorDictBase, cars: int) -> None:
@@ -321,5 +361,5 @@ def plot_positions(traces: list[list[list[int]]], labels: Sequence[str], cars: i
     return save_figure(fig, path)
 
 
-__all__ = ["CarResult", "plot_positions", "race_once", "results_table", "run_races", "selection_key", "selection_races",
-           "summarise"]
+__all__ = ["CarResult", "GAP_BANDS", "expert_gap", "gap_samples", "plot_positions", "race_once", "results_table",
+           "run_races", "selection_key", "selection_races", "summarise"]
