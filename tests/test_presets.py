@@ -47,6 +47,7 @@ def test_the_traffic_presets_train_as_the_readme_reports(base):
     distil = settings("+exp=dagger_traffic")
     assert (distil.env.race.laps, distil.loss.iterations, distil.loss.keep) == (2, 12, "best")
     assert distil.traffic.alongside_pull  # the cautious traffic rules
+    assert distil.practice_slide == 20.0 and distil.loss.traffic_weight == 10.0  # the run of 2026-12-20
 
 
 def test_an_unknown_kept_stage_is_refused_by_name():
