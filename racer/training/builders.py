@@ -42,7 +42,8 @@ def build_actor_and_loss(s) -> tuple[ProbabilisticActor, SACLoss]:
     obs_dim = s.transforms.observation.size
     critic = make_critic(obs_dim, s.model.hidden)
     if s.loss.name == "residual_sac":
-        actor = make_residual_actor(student_base(load_base(s.base, s.transforms.stage, s.transforms.opponent_encoding)), obs_dim, s.loss.delta, s.model.hidden)
+        base = load_base(s.base, s.transforms.stage, s.transforms.opponent_encoding)
+        actor = make_residual_actor(student_base(base), obs_dim, s.loss.delta, s.model.hidden)
         loss = ResidualSACLoss(
             actor, critic, alpha_n=s.loss.alpha_n, beta=LinearDecay(s.loss.beta_start, 0.0, s.loss.beta_steps), gamma=s.loss.gamma,
             alpha_init=s.loss.alpha_init, fixed_alpha=s.loss.fixed_alpha,

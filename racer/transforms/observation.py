@@ -227,11 +227,9 @@ class ObservationVector(Transform):
     """
 
     def __init__(self, stage: int = 1, lap_clock: bool = True, opponent_encoding: str = "linear") -> None:
-        if stage not in SIZES:
-            raise ValueError(f"stage={stage}: Table 1 defines stage 1 (32 values) and stage 2 (68)")
+        layout = ObservationLayout(stage, lap_clock=lap_clock, opponent_encoding=opponent_encoding)  # checks them
         super().__init__(in_keys=[SCR, SENT, TRACK_LENGTH], out_keys=[OBSERVATION])
-        self.stage, self.lap_clock = stage, lap_clock
-        self.opponent_encoding = check_opponent_encoding(opponent_encoding)
+        self.stage, self.lap_clock, self.opponent_encoding = layout.stage, layout.lap_clock, layout.opponent_encoding
 
     def _write(self, out: TensorDictBase) -> TensorDictBase:
         steer = out.get(SENT)[..., _SENT_STEER]
