@@ -9,7 +9,8 @@ from tensordict import TensorDict
 
 from racer.transforms import AidsConfig, PrevSteerNoise, apply_aids, observation_vector, perturb_prev_steer
 from racer.transforms.aids import SCR_RPM_PER_RPM, gear_box, traction_factor
-from racer.transforms.observation import encode_opponents, opponent_distance
+from racer.transforms.mirror import mirror_action, mirror_observation
+from racer.transforms.observation import ObservationLayout, encode_opponents, opponent_distance
 
 
 def raw(batch=(), **values):
@@ -167,3 +168,32 @@ def test_opponent_motion_hand_computed():
     assert low[68:].min() == -1.0 and high[68:].max() == 1.0 and layout.names()[68] == "closing[0]"
     with pytest.raises(ValueError, match="opponent_motion=true at stage 1.*transforms.stage=2"):
         TransformsConfig(opponent_motion=True)
+
+
+def test_the_mirrored_observation_is_the_observation_of_the_mirrored_state():
+    """A hand-made state and its reflection by hand: beams and sectors reversed, wheels swapped left for right,
+    the signs of speedY, angle, trackPos, the previous steer and the preview's curvature flipped."""
+    beams = [10.0 + 5.0 * i for i in range(19)]
+    sectors = [200.0] * 36
+    sectors[3], sectors[20] = 40.0, 12.0  # a car behind on the left, one ahead to the right
+    state = raw(track=beams, speedY=[-20.0], angle=[0.3], trackPos=[0.4], wheelSpinVel=[40.0, 45.0, 50.0, 55.0],
+                opponents=sectors)  # fmt: skip
+    reflected = raw(track=beams[::-1], speedY=[20.0], angle=[-0.3], trackPos=[-0.4],
+                    wheelSpinVel=[45.0, 40.0, 55.0, 50.0], opponents=sectors[::-1])  # fmt: skip
+    closing, preview = torch.linspace(-0.5, 0.5, 36), torch.tensor([0.2, -0.5, 1.0])
+    layout = ObservationLayout(2, preview=(25, 50, 100), opponent_motion=True)
+
+    def observation(scr, steer, closing, preview):
+        return torch.cat([observation_vector(scr, torch.tensor([steer]), 3608.45, stage=2), closing, preview])
+
+    original = observation(state, 0.3, closing, preview)
+    torch.testing.assert_close(mirror_observation(original, layout), observation(reflected, -0.3, closing.flip(0), -preview))
+    torch.testing.assert_close(mirror_observation(mirror_observation(original, layout), layout), original)
+    stage1 = ObservationLayout(1, lap_clock=False)
+    batch = torch.stack([observation_vector(s, torch.tensor([0.3]), 3608.45, lap_clock=False) for s in (state, reflected)])
+    mirrored = mirror_observation(batch, stage1)  # batched: each row its reflection (both steered 0.3 before)
+    torch.testing.assert_close(mirrored[:, :31], batch.flip(0)[:, :31])
+    assert mirrored.shape == (2, 32) and mirrored[0, 31] == -batch[0, 31]
+    torch.testing.assert_close(mirror_action(torch.tensor([[0.4, -0.7]])), torch.tensor([[-0.4, -0.7]]))
+    with pytest.raises(ValueError, match="an observation of 32 values is not one of the layout"):
+        mirror_observation(batch, layout)
