@@ -68,6 +68,7 @@ from racer.track import TrackModel, track_model
 from racer.training.checkpoint import load_file, rng_state, set_rng_state
 from racer.training.settings import expert_params
 from racer.transforms import make_env
+from racer.transforms.mirror import mirror_labels
 
 MODES = ("bc", "dagger", "da_rb")
 STAGE = "stage"  # the last finished stage of a run: what resume= goes on from
@@ -127,10 +128,13 @@ class ImitationTrainer:
         label is also what the expert would execute).
 
         The executed action is the expert's (``learner=False``, or with probability
-        ``teacher_prob``) or the student's. Returns ``observation`` (``(steps, obs)``),
-        ``action`` (expert labels) and ``learner_action``.
+        ``teacher_prob``; its steer with N(0, ``loss.expert_noise``) added, each draw held for
+        ``loss.expert_noise_ticks`` ticks) or the student's. Returns
+        ``observation`` (``(steps, obs)``), ``action`` (expert labels) and ``learner_action``.
         """
         policy = StudentPolicy(self.student)
+        sigma, hold = self.s.loss.expert_noise, self.s.loss.expert_noise_ticks
+        noise, tick = 0.0, 0
         obs, labels, mine = [], [], []
         shares = [steps // len(self.courses) + (i < steps % len(self.courses)) for i in range(len(self.courses))]
         bar = tqdm(total=steps, desc=desc, unit="step", leave=False)
@@ -141,6 +145,11 @@ class ImitationTrainer:
                 label = course.loss.relabel(td).get(ACTION)
                 own = policy(td.clone())[ACTION] if learner else label
                 executed = label if (not learner or random.random() < teacher_prob) else own
+                if sigma and executed is label:
+                    noise = random.gauss(0.0, sigma) if tick % hold == 0 else noise
+                    executed = label.clone()
+                    executed[..., 0] = (executed[..., 0] + noise).clamp(-1.0, 1.0)
+                tick += 1
                 obs.append(td[OBSERVATION])
                 labels.append(label)
                 mine.append(own)
@@ -162,6 +171,9 @@ class ImitationTrainer:
         order = torch.randperm(n)
         n_val = max(1, int(n * s.loss.val_fraction))
         val, train = data[order[:n_val]], data[order[n_val:]]
+        if s.loss.mirror:  # each state's mirror image on the same side of the split
+            layout = s.transforms.observation
+            val, train = (torch.cat([part, mirror_labels(part, layout)]) for part in (val, train))
         loss = self.loss  # every state of data carries its label: the expert is not called again
         opt = torch.optim.Adam(self.student.parameters(), lr=s.loss.lr)
         best, best_state, bad = float("inf"), None, 0
