@@ -8,7 +8,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from racer.losses import BCLoss, DAggerLoss, LinearDecay, ResidualSACLoss, SACLoss, critical_states
 from racer.models import Student
 from racer.models.actor_critic import make_actor, make_critic
-from racer.models.residual import make_residual_actor, student_base
+from racer.models.residual import make_residual_actor, residual_student, student_base
+from racer.transforms import ObservationLayout
 
 B = 32
 
@@ -443,3 +444,27 @@ def test_compiled_update_without_a_cxx_compiler_goes_on_eagerly(tmp_path):
         learner(buffer)
     assert not learner.compiled and torch.isfinite(out["loss_qvalue"])
     torch._dynamo.reset()
+
+
+def test_a_residual_run_s_policy_is_one_student_checkpoint(tmp_path):
+    """residual_student: base + delta * tanh(mu(s)) of a residual actor as one Student, saved and loaded as
+    racer.student/2, acting as the actor's deterministic action (clamped to [-1, 1] as the aids clamp it)."""
+    torch.manual_seed(0)
+    base = Student(ObservationLayout(preview=(25.0, 50.0)), aids={"tcs_sigma0": 9.0})
+    actor = make_residual_actor(student_base(base), obs_dim=base.obs_dim, delta=(0.15, 0.5))
+    for p in actor.parameters():
+        if p.requires_grad:  # the residual's own weights (the base is frozen)
+            p.data.normal_(0.0, 0.3)
+    obs = torch.randn(64, base.obs_dim) * 3
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        expected = actor(TensorDict(observation=obs, batch_size=[64]))["action"].clamp(-1.0, 1.0)
+    student = residual_student(actor, (0.15, 0.5))
+    student.save(tmp_path / "driver.pt")
+    assert torch.load(tmp_path / "driver.pt", weights_only=True)["format"] == "racer.student/2"
+    loaded = Student.load(tmp_path / "driver.pt")
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(obs), expected)
+        assert (loaded(obs) - base(obs)).abs().max() > 0.05  # the residual moves the base's action
+    assert loaded.observation == base.observation and loaded.aids == {"tcs_sigma0": 9.0}
+    with pytest.raises(ValueError, match="residual head, which is not widened"):
+        loaded.to_stage2()

@@ -19,7 +19,7 @@ from torchrl.data import Bounded
 from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
 
 from racer.keys import ACTION, OBSERVATION
-from racer.models.student import HIDDEN, mlp
+from racer.models.student import HIDDEN, mlp, trunk
 
 ACTION_DIM = 2
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -30,9 +30,8 @@ class GaussianHeads(nn.Module):
 
     def __init__(self, obs_dim: int, act_dim: int = ACTION_DIM, hidden: tuple[int, ...] = HIDDEN) -> None:
         super().__init__()
-        self.trunk = mlp(obs_dim, hidden[-1], hidden[:-1])
-        self.trunk.append(nn.LayerNorm(hidden[-1]))
-        self.trunk.append(nn.ReLU())
+        self.hidden = tuple(hidden)
+        self.trunk = trunk(obs_dim, hidden)
         self.loc = nn.Linear(hidden[-1], act_dim)
         self.log_std = nn.Linear(hidden[-1], act_dim)
 

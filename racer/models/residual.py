@@ -16,7 +16,7 @@ from torchrl.modules import ProbabilisticActor, TanhNormal
 
 from racer.keys import BASE_ACTION, OBSERVATION
 from racer.models.actor_critic import ACTION_DIM, GaussianHeads, action_spec, frozen
-from racer.models.student import HIDDEN
+from racer.models.student import HIDDEN, ResidualHead, Student
 
 DELTA = (0.15, 0.50)  # steer, accel-brake
 INITIAL_LOG_STD = -1.0  # pre-tanh std 0.37 of the untrained residual: +-0.05 steer, +-0.17 accel-brake typical
@@ -74,3 +74,19 @@ def make_residual_actor(
 def student_base(model: torch.nn.Module) -> TensorDictModule:
     """Wrap a student network (``racer.models.Student``) as the frozen base module."""
     return TensorDictModule(model, in_keys=[OBSERVATION], out_keys=[BASE_ACTION])
+
+
+def residual_student(actor: ProbabilisticActor, delta) -> Student:
+    """The deterministic policy of a residual ``actor`` (:func:`make_residual_actor` on a :func:`student_base`, with
+    the weights it acts with) as one :class:`racer.models.Student`: a copy of its base carrying the residual's mean,
+    base(s) + delta * tanh(mu(s)), which ``Student.save`` writes and ``racer.evaluate policy=checkpoint`` drives."""
+    base, heads = actor.module[0][0].module, actor.module[0][1].module
+    if not isinstance(base, Student):
+        raise ValueError(f"the residual's base is a {type(base).__name__}, not a Student: only a student's residual "
+                         "is one network")  # fmt: skip
+    head = ResidualHead(base.obs_dim, heads.hidden, delta)
+    head.trunk.load_state_dict(heads.trunk.state_dict())
+    head.loc.load_state_dict(heads.loc.state_dict())
+    student = Student(base.observation, base.hidden, base.aids, head)
+    student.net.load_state_dict(base._plain_state_dict())
+    return student.eval()

@@ -3,9 +3,14 @@
     32 -> 256 -> 256 -> 128 -> 2, LayerNorm and ReLU after every hidden layer, tanh output
     (108,674 parameters for a 32-dim input).
 
+A student may carry a fixed residual (``residual``, :class:`ResidualHead`): the mean correction of a residual
+SAC run on it, so the whole deterministic policy, base + delta * tanh(mu(s)), is one network
+(:func:`racer.models.residual.residual_student` makes it from a run's actor).
+
 A checkpoint is a ``torch.save`` of ``{"format": "racer.student/1", "obs_dim": int,
 "hidden": [int, ...], "state_dict": {...}, "aids": {...} | None, "preview": [m, ...], "lap_clock": bool,
-"opponent_encoding": str, "opponent_motion": bool}``,
+"opponent_encoding": str, "opponent_motion": bool}``, with a residual ``"format": "racer.student/2"`` and
+``"residual": {"hidden": [int, ...], "delta": [steer, accel-brake], "state_dict": {...}}``;
 loaded with ``weights_only=True``. ``aids`` holds the driving aids' settings the student
 was trained through (an ``AidsConfig`` as a dict); ``preview``, ``lap_clock``,
 ``opponent_encoding`` and ``opponent_motion`` are its observation's layout
@@ -35,6 +40,7 @@ from racer.transforms.aids import AidsConfig
 from racer.transforms.observation import ObservationLayout
 
 FORMAT = "racer.student/1"
+RESIDUAL_FORMAT = "racer.student/2"  # a student with a residual head
 HIDDEN = (256, 256, 128)
 
 
@@ -48,20 +54,48 @@ def mlp(in_dim: int, out_dim: int, hidden: tuple[int, ...] = HIDDEN) -> nn.Seque
     return nn.Sequential(*layers)
 
 
+def trunk(in_dim: int, hidden: tuple[int, ...] = HIDDEN) -> nn.Sequential:
+    """:func:`mlp` to ``hidden[-1]`` features with LayerNorm and ReLU on its output too: the SAC actor's trunk."""
+    net = mlp(in_dim, hidden[-1], hidden[:-1])
+    net.append(nn.LayerNorm(hidden[-1]))
+    net.append(nn.ReLU())
+    return net
+
+
+class ResidualHead(nn.Module):
+    """A residual SAC actor's mean as a fixed correction: ``delta * tanh(loc(trunk(observation)))``, ``batch + (2,)``.
+
+    ``delta`` is the residual's bound per action (steer, accel-brake); the trunk and ``loc`` have the layout of
+    :class:`racer.models.actor_critic.GaussianHeads`, whose weights they take.
+    """
+
+    def __init__(self, obs_dim: int, hidden: tuple[int, ...] = HIDDEN, delta=(0.15, 0.5)) -> None:
+        super().__init__()
+        self.hidden = tuple(hidden)
+        self.trunk = trunk(obs_dim, self.hidden)
+        self.loc = nn.Linear(self.hidden[-1], 2)
+        self.register_buffer("delta", torch.as_tensor(delta, dtype=torch.float32))
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        return self.delta * torch.tanh(self.loc(self.trunk(observation)))
+
+
 class Student(nn.Module):
     """Observation (``batch + (observation.size,)``) to action (``batch + (2,)``, in [-1, 1] through tanh).
 
     ``observation`` is the layout of what it reads (:class:`racer.transforms.observation.ObservationLayout`;
-    default Table 1's stage 1), ``aids`` the driving aids (an ``AidsConfig`` as a dict) of the data it learnt from.
+    default Table 1's stage 1), ``aids`` the driving aids (an ``AidsConfig`` as a dict) of the data it learnt from;
+    ``residual`` a :class:`ResidualHead` added to its action (the sum clamped to [-1, 1], as the aids clamp it).
     """
 
     def __init__(self, observation: ObservationLayout | None = None, hidden: tuple[int, ...] = HIDDEN,
-                 aids: dict | None = None) -> None:  # fmt: skip
+                 aids: dict | None = None, residual: ResidualHead | None = None) -> None:  # fmt: skip
         super().__init__()
         self.observation = observation or ObservationLayout()
         self.hidden = tuple(hidden)
         self.aids = aids
         self.net = mlp(self.observation.size, 2, self.hidden)
+        self.residual = residual
 
     @property
     def obs_dim(self) -> int:
@@ -69,7 +103,10 @@ class Student(nn.Module):
         return self.observation.size
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.net(observation))
+        action = torch.tanh(self.net(observation))
+        if self.residual is None:
+            return action
+        return (action + self.residual(observation)).clamp(-1.0, 1.0)
 
     def to_stage2(self, opponent_encoding: str = "linear") -> Student:
         """A copy that reads stage 2's observation (the opponent sectors inserted at index 32 under
@@ -78,6 +115,9 @@ class Student(nn.Module):
         if self.observation.stage != 1:
             raise ValueError(f"this student reads stage {self.observation.stage} already; only a stage-1 student is "
                              "widened")  # fmt: skip
+        if self.residual is not None:
+            raise ValueError("this student carries a residual head, which is not widened: widen its base, or train "
+                             "the residual at stage 2")  # fmt: skip
         out = copy.deepcopy(self)
         widen_inputs(out.net)
         out.observation = self.observation.widened(opponent_encoding)
@@ -86,18 +126,24 @@ class Student(nn.Module):
     def _plain_state_dict(self) -> dict:
         """The state dict of a plain :func:`mlp` (a widened first layer merged into one Linear)."""
         if not isinstance(self.net[0], WidenedLinear):
-            return self.state_dict()
+            return self.net.state_dict()
         net = copy.deepcopy(self.net)
         net[0] = net[0].merged()
-        return {f"net.{k}": v for k, v in net.state_dict().items()}
+        return net.state_dict()
 
     def save(self, path: str | Path) -> None:
         """Write the checkpoint atomically (a temporary file, fsynced, renamed into place). A widened student
         (:meth:`to_stage2`) is saved as a plain one of its input size (the same function up to float rounding)."""
+        state = {f"net.{k}": v for k, v in self._plain_state_dict().items()}
         payload = {
-            "format": FORMAT, "obs_dim": self.obs_dim, "hidden": list(self.hidden), "state_dict": self._plain_state_dict(),
+            "format": FORMAT, "obs_dim": self.obs_dim, "hidden": list(self.hidden), "state_dict": state,
             "aids": self.aids, **{k: v for k, v in self.observation.to_dict().items() if k != "stage"},
         }  # fmt: skip
+        if self.residual is not None:
+            head = self.residual
+            weights = {k: v for k, v in head.state_dict().items() if k != "delta"}
+            payload |= {"format": RESIDUAL_FORMAT, "residual": {"hidden": list(head.hidden),
+                                                                "delta": head.delta.tolist(), "state_dict": weights}}  # fmt: skip
         with atomic_path(Path(path)) as tmp:
             torch.save(payload, tmp)
 
@@ -130,14 +176,21 @@ class Student(nn.Module):
                 raise ValueError(f"{damaged} (torch.load(weights_only=True) failed: {type(e).__name__})") from None
         for w in caught:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-        if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-            raise ValueError(f"{path} is not a racer student checkpoint (expected format {FORMAT!r})")
+        if not isinstance(payload, dict) or payload.get("format") not in (FORMAT, RESIDUAL_FORMAT):
+            raise ValueError(f"{path} is not a racer student checkpoint (expected format {FORMAT!r} or "
+                             f"{RESIDUAL_FORMAT!r})")  # fmt: skip
         try:
             layout = ObservationLayout.of_size(payload["obs_dim"], tuple(payload.get("preview", ())),
                                                payload.get("lap_clock", True), payload.get("opponent_encoding", "linear"),
                                                payload.get("opponent_motion", False))  # fmt: skip
+            residual = None
+            if payload["format"] == RESIDUAL_FORMAT:
+                spec = payload["residual"]
+                residual = ResidualHead(layout.size, tuple(spec["hidden"]), tuple(spec["delta"]))
+                residual.load_state_dict({**spec["state_dict"], "delta": residual.delta})
             model = cls(layout, tuple(payload["hidden"]), payload.get("aids"))
-            model.load_state_dict(payload["state_dict"])
+            model.net.load_state_dict({k.removeprefix("net."): v for k, v in payload["state_dict"].items()})
+            model.residual = residual
         except (KeyError, TypeError, ValueError, RuntimeError) as e:
             raise ValueError(f"{damaged} (its contents do not fit the format {FORMAT!r}: {type(e).__name__})") from e
         return model.eval()
