@@ -2,9 +2,9 @@
 
     metrics.csv    every ``log_every`` steps: counters, every loss term, alpha, entropy, Q mean,
                    lambda and beta_bc (residual SAC); ppo: once per batch, its loss terms
-    episodes.csv   every episode: return, length, end reason
+    episodes.csv   every episode: return, length, end reason, track
     laps.csv       every completed lap: its time
-    evals.csv      every evaluation: the deterministic episode's lap time
+    evals.csv      every evaluation: the deterministic episode's lap time (several tracks: each, and their mean)
 Every row has ``wall_s``, the run's wall-clock seconds so far (a resumed run goes on from its last kept
 row's). Rows are flushed as they are written, so a killed run keeps everything logged so far;
 a resumed run first cuts every file back to its checkpoint's ``env_steps``
@@ -92,16 +92,21 @@ class MetricsLogger:
         """A ``metrics.csv`` row of ``values`` (name -> number, or "" for none) beside the counters."""
         self._write("metrics", {**counters, **values})
 
-    def episode(self, counters: dict, ret: float, length: int, reason: int) -> None:
-        self._write("episodes", {**counters, "return": ret, "length": length, "end_reason": EndReason(reason).name})
+    def episode(self, counters: dict, ret: float, length: int, reason: int, track: str = "") -> None:
+        self._write("episodes", {**counters, "return": ret, "length": length, "end_reason": EndReason(reason).name,
+                                 "track": track})  # fmt: skip
 
     def lap(self, counters: dict, lap_time: float) -> None:
         self._write("laps", {**counters, "lap_time": lap_time})
 
-    def evaluation(self, counters: dict, lap_time: float | None, selection: dict | None = None) -> None:
-        """A row of ``evals.csv``: the counters, the evaluation lap (s, empty without one) and the selection
-        races' totals when there were any."""
-        self._write("evals", {**counters, "lap_time": lap_time if lap_time is not None else "", **(selection or {})})
+    def evaluation(self, counters: dict, lap_time: float | None, selection: dict | None = None,
+                   tracks: dict[str, float | None] | None = None) -> None:  # fmt: skip
+        """A row of ``evals.csv``: the counters, the evaluation lap (s, empty without one; over several tracks their
+        mean), each track's lap as ``lap_time/TRACK`` (``tracks``) and the selection races' totals when there
+        were any."""
+        per_track = {f"lap_time/{t}": lap if lap is not None else "" for t, lap in (tracks or {}).items()}
+        self._write("evals", {**counters, "lap_time": lap_time if lap_time is not None else "", **per_track,
+                              **(selection or {})})  # fmt: skip
 
     def close(self) -> None:
         for f, _ in self._files.values():

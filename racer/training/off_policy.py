@@ -13,7 +13,11 @@ The actor, loss, optimisers and replay buffer come from
 :mod:`racer.training.builders`; they live on ``device`` (the env and the
 buffer's storage on the CPU; the actor acts through
 :class:`racer.training.device.OnDevice`), and the gradient steps run on
-``collector.update_threads`` torch threads. Transitions go to the buffer, on memmap
+``collector.update_threads`` torch threads. With ``tracks=[...]`` the run drives one
+TORCS per track (ports ``env.port + i``): episodes rotate over the tracks (episode k on track k mod n, so a
+resumed run goes on with the next one), every evaluation laps each track (``evals.csv``: ``lap_time/TRACK``
+per track, ``lap_time`` their mean when every track lapped) and ``best_policy.pt`` is the best mean.
+Transitions go to the buffer, on memmap
 storage in the run folder's ``replay/``; it keeps ``KEEP`` of each step. A
 checkpoint (:mod:`racer.training.checkpoint`: networks, optimisers, buffer,
 counters, random states) is written atomically every ``checkpoint_every`` steps
@@ -67,9 +71,12 @@ class OffPolicyTrainer:
     def __init__(self, settings, run_dir: Path) -> None:
         s = self.s = settings
         self.run_dir = Path(run_dir)
-        self.env = make_env(s.env, s.transforms, s.track_cache)
-        self.env.set_seed(s.seed)  # random_grid's draws
-        self.env.transform.train()
+        self.races = s.races or (s.env.race,)
+        self.envs = [make_env(replace(s.env, race=race, port=s.env.port + i), s.transforms, s.track_cache)
+                     for i, race in enumerate(self.races)]  # fmt: skip
+        for i, env in enumerate(self.envs):
+            env.set_seed(s.seed + i)  # random_grid's draws (track i: seed + i)
+            env.transform.train()
         obs_dim = s.transforms.observation.size
         self.device = torch.device(s.device)
         self.actor, self.loss = build_actor_and_loss(s)
@@ -86,10 +93,15 @@ class OffPolicyTrainer:
         self.counters = {"env_steps": 0, "updates": 0, "episodes": 0}
         self.logger = MetricsLogger(self.run_dir, s.logger.backend, s.logger.project, s.logger.log_every)
         self.last_lap: float | None = None  # s, the last training lap
-        self.eval_lap: float | None = None  # s, the last evaluation's lap (None: no lap)
+        self.eval_lap: float | None = None  # s, the last evaluation's lap, the mean over the tracks (None: no lap)
         self.best_lap: float | None = None  # s, the best evaluation lap so far (its actor: BEST_POLICY)
         self.best_selection: dict | None = None  # with select_races: the best evaluation's (its actor: BEST_POLICY)
         self.track = None  # the track model of the selection races' preview (built at the first)
+
+    @property
+    def env(self):
+        """The first track's env (the only one without ``tracks``)."""
+        return self.envs[0]
 
     def _postfix(self) -> dict[str, str]:
         """The progress bar's figures: last training lap and last evaluation lap."""
@@ -139,11 +151,15 @@ class OffPolicyTrainer:
             warmup = self.s.collector.warmup_steps - self.counters["env_steps"] if self.s.loss.name == "sac" else 0
             yield from ray_transitions(self.s, self.actor, steps, max(warmup, 0))
             return
-        td = self.env.reset()
-        while True:
-            td = self.env.step(self.act(td))
-            yield td
-            td = self.env.reset() if td[NEXT][DONE].item() else advance(td)
+        while True:  # one episode after another, the tracks in turn
+            env = self.envs[self.counters["episodes"] % len(self.envs)]
+            td = env.reset()
+            while True:
+                td = env.step(self.act(td))
+                yield td
+                if td[NEXT][DONE].item():
+                    break
+                td = advance(td)
 
     def run(self) -> dict:
         s, c = self.s, self.counters
@@ -170,7 +186,8 @@ class OffPolicyTrainer:
                 if nxt[DONE].item():
                     c["episodes"] += 1
                     steps = int(nxt[EPISODE, "ticks"].item())
-                    self.logger.episode(c, nxt[EPISODE, "return"].item(), steps, nxt[END_REASON].item())
+                    track = self.races[(c["episodes"] - 1) % len(self.races)].track  # the track it drove
+                    self.logger.episode(c, nxt[EPISODE, "return"].item(), steps, nxt[END_REASON].item(), track)
                     if learning and s.collector.schedule == "between_episodes":
                         out = self.update(steps * s.collector.utd)
                     if eval_due:  # at an episode's end, so no training episode is cut short
@@ -187,14 +204,18 @@ class OffPolicyTrainer:
             transitions.close()
             bar.close()
             self.logger.close()
-            self.env.close()
+            for env in self.envs:
+                env.close()
         return {**c, "best_eval_lap": self.best_lap}
 
-    def record_evaluation(self, lap: float | None, selection: dict | None = None) -> None:
-        """Log an evaluation; a lap faster than every earlier one saves the actor as ``best_policy.pt``, or
-        with ``selection`` (:meth:`selection`) a better selection result than every earlier one."""
+    def record_evaluation(self, laps: dict[str, float | None], selection: dict | None = None) -> None:
+        """Log an evaluation (:meth:`evaluate`'s lap per track); a mean lap over the tracks faster than every
+        earlier one saves the actor as ``best_policy.pt``, or with ``selection`` (:meth:`selection`) a better
+        selection result than every earlier one. Without a lap on every track there is no mean."""
+        times = list(laps.values())
+        lap = round(sum(times) / len(times), 3) if times and None not in times else None
         self.eval_lap = lap
-        self.logger.evaluation(self.counters, lap, selection)
+        self.logger.evaluation(self.counters, lap, selection, laps if len(laps) > 1 else None)
         faster = lap is not None and (self.best_lap is None or lap < self.best_lap)
         if faster:
             self.best_lap = lap
@@ -214,14 +235,18 @@ class OffPolicyTrainer:
         with self.loss.qvalue_network_params[0].to_module(self.loss.qvalue_network):
             return self.loss.qvalue_network(batch)["state_action_value"].mean().item()
 
-    def evaluate(self) -> float | None:
-        """One deterministic attempt at a lap (mean action, no steer noise); its lap time or None."""
-        self.env.transform.eval()
-        try:
-            with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-                return drive(env_steps(self.env, self.policy), laps=1, max_ticks=self.s.eval_max_ticks).first_lap
-        finally:
-            self.env.transform.train()
+    def evaluate(self) -> dict[str, float | None]:
+        """One deterministic attempt at a lap on each track (mean action, no steer noise); track -> its lap
+        time, or None without one."""
+        laps = {}
+        for race, env in zip(self.races, self.envs):
+            env.transform.eval()
+            try:
+                with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+                    laps[race.track] = drive(env_steps(env, self.policy), laps=1, max_ticks=self.s.eval_max_ticks).first_lap
+            finally:
+                env.transform.train()
+        return laps
 
     def selection(self) -> dict | None:
         """``select_races`` deterministic races from the last grid slot (None when off; each lap within
@@ -245,15 +270,16 @@ class OffPolicyTrainer:
         """Write ``checkpoint/`` atomically (:func:`racer.training.checkpoint.save_checkpoint`); returns it."""
         return save_checkpoint(self.run_dir, self.loss, self.optimisers, self.counters, self.buffer, self.best_lap,
                                extra={"best_selection": self.best_selection,
-                                      "grids": self.env.base_env.grid_rng_state()})  # fmt: skip
+                                      "grids": [env.base_env.grid_rng_state() for env in self.envs]})  # fmt: skip
 
     def restore(self) -> None:
         """Load ``checkpoint/``: networks, optimisers, counters, random states and the buffer."""
         state = load_checkpoint(self.run_dir, self.loss, self.optimisers, self.counters)
         self.best_lap = state.get("best_lap")
         self.best_selection = state.get("best_selection")
-        if "grids" in state:  # (checkpoints of older runs have none)
-            self.env.base_env.set_grid_rng_state(state["grids"])
+        grids = state.get("grids", [])  # each track's lanes' (checkpoints of older runs: none, or one track's lanes)
+        for env, lanes in zip(self.envs, [grids] if grids and isinstance(grids[0], dict) else grids):
+            env.base_env.set_grid_rng_state(lanes)
         # the checkpoint's copy of the buffer is authoritative: drop the scratch storage of the killed run
         shutil.rmtree(self.run_dir / "replay", ignore_errors=True)
         self.buffer = load_replay(self.run_dir, self._new_buffer())
