@@ -11,12 +11,14 @@ defaults:
   - traffic: racing
   - _self_
 
-base_build:
+base_build:                       # (racer.training.settings.BaseBuildConfig: the planner, the preview, the budget)
   loss:
-    demo_steps: 20000
+    demo_steps: 40000
     epochs: 30
     iterations: 2
-    steps_per_iter: 5000
+    steps_per_iter: 10000
+    expert_noise: 0.05             # DART: N(0, 0.05) on the planner's executed steer, each draw held 10 ticks
+    expert_noise_ticks: 10
 
 hydra:
   run:

@@ -1,5 +1,6 @@
 """Every preset of conf/exp composes and resolves into a run's settings (no TORCS)."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -10,7 +11,9 @@ from tensordict import TensorDict
 from racer.conf import register, to_object
 from racer.models import Student
 from racer.transforms.observation import ObservationLayout
-from racer.training.settings import resolve
+from racer.teacher.planner import PlannerParams
+from racer.training.base import base_key, build_config
+from racer.training.settings import BASE_PREVIEW, resolve
 
 CONF = Path(__file__).parents[1] / "conf"
 PRESETS = sorted(p.stem for p in (CONF / "exp").glob("*.yaml"))
@@ -48,6 +51,24 @@ def test_the_traffic_presets_train_as_the_readme_reports(base):
     assert (distil.env.race.laps, distil.loss.iterations, distil.loss.keep) == (2, 12, "best")
     assert distil.traffic.alongside_pull  # the cautious traffic rules
     assert distil.practice_slide == 20.0 and distil.loss.traffic_weight == 10.0  # the run of 2026-12-20
+
+
+def test_the_main_job_builds_its_base_from_the_shipped_planner_with_a_preview():
+    """+exp=residual_sac without base=: the distillation of conf/planner/tuned.json, warm-up and practice included,
+    into a student reading the track preview; a run preview that differs is refused by name."""
+    register()
+    with initialize_config_dir(str(CONF), version_base=None):
+        cfg = to_object(compose("train", overrides=["+exp=residual_sac"]))
+        other = to_object(compose("train", overrides=["+exp=residual_sac", "transforms.preview=[20,40]"]))
+    build = resolve(build_config(cfg))
+    assert build.loss.name == "dagger" and build.expert == "planner" and build.practice == 8
+    assert build.teacher_params == Path("conf/planner/tuned.json")
+    assert build.transforms.aids == PlannerParams.named(None).aids()  # the planner's aids
+    assert list(build.transforms.observation.preview) == BASE_PREVIEW and build.transforms.lap_clock
+    assert build.env.race.track == "corkscrew"
+    assert base_key(cfg) != base_key(replace(cfg, practice=4))  # the expert's practice shapes the base
+    with pytest.raises(ValueError, match=r"transforms.preview=\[20.0, 40.0\]: the automatic base reads base_build"):
+        build_config(other)
 
 
 def test_an_unknown_kept_stage_is_refused_by_name():

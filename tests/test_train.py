@@ -106,12 +106,12 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     # a faster evaluation lap keeps its actor in best_policy.pt; a slower one or none does not replace it
     trainer = OffPolicyTrainer(resolve(load_train_config(run / "config.yaml")), run)
     try:
-        trainer.record_evaluation(90.0)
+        trainer.record_evaluation({"corkscrew": 90.0})
         kept = {k: v.clone() for k, v in trainer.loss.actor_network_params.flatten_keys(".").items()}
         for p in trainer.loss.actor_network_params.values(True, True):
             p.data.add_(1.0)
-        trainer.record_evaluation(95.0)
-        trainer.record_evaluation(None)
+        trainer.record_evaluation({"corkscrew": 95.0})
+        trainer.record_evaluation({"corkscrew": None})
     finally:
         trainer.logger.close()
     best = torch.load(run / "best_policy.pt", weights_only=True)
@@ -122,9 +122,14 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
 def test_residual_sac_without_base_builds_and_then_reuses_one(tmp_path, port):
     build = ("+exp=residual_sac_smoke", f"base_build.cache={tmp_path / 'bases'}")  # the README's smoke run
     first = train(tmp_path / "r1", port, *build)
-    assert "building one by distilling" in first.stdout
+    assert "building one by distilling the planner (conf/planner/tuned.json)" in first.stdout
     built = list((tmp_path / "bases").glob("*/student.pt"))
-    assert len(built) == 1 and Student.load(built[0]).aids["upshift_rpm"] != 17800.0  # the shipped teacher's aids
+    assert len(built) == 1
+    student = Student.load(built[0])
+    assert student.aids["tcs_sigma0"] == PlannerParams.named(None).tcs_sigma0  # the shipped planner's aids
+    assert list(student.observation.preview) == [10.0, 25.0, 50.0, 75.0, 100.0, 150.0, 200.0]  # its preview
+    config = load_train_config(tmp_path / "r1" / "config.yaml")
+    assert resolve(config).transforms.observation == student.observation  # the residual reads what the base read
     second = train(tmp_path / "r2", port, *build)
     assert "reusing the cached base" in second.stdout
 
@@ -285,8 +290,8 @@ def test_dagger_from_the_planner_on_two_tracks_with_a_track_preview(tmp_path, po
     run, cache = tmp_path / "multi", tmp_path / "tracks"
     preview = "transforms.preview=[20,50,100]"
     train(run, port, "+exp=dagger", "expert=planner", "tracks=[corkscrew,street-1]", preview, f"track_cache={cache}",
-          "transforms.lap_clock=false", "practice=2",
-          "loss.demo_steps=600", "loss.epochs=2", "loss.iterations=1", "loss.steps_per_iter=300",
+          "transforms.lap_clock=false", "practice=2", "loss.expert_noise=0.2", "loss.expert_noise_ticks=10",
+          "loss.mirror=true", "loss.demo_steps=600", "loss.epochs=2", "loss.iterations=1", "loss.steps_per_iter=300",
           "eval_max_ticks=300", timeout=400)  # fmt: skip
     assert sorted(p.name for p in cache.iterdir()) == ["road-corkscrew.json", "road-street-1.json"]
     stages = rows(run / "distill.csv")
@@ -300,16 +305,37 @@ def test_dagger_from_the_planner_on_two_tracks_with_a_track_preview(tmp_path, po
     data = TensorDict.load_memmap(run / "dataset")
     assert data["observation"].shape == (900, 35) and data["observation"][:, 32:].abs().max() > 0.1
     assert (data["observation"][:, 29:31] == 0).all()  # no lap clock: where and when on the lap read 0
+    # DART: the demonstrations executed the expert's steer plus noise held 10 ticks (index 31 of the next state is
+    # the steer sent), while the labels are the expert's own (past the launch assist's first 3 s)
+    noise = data["observation"][151:300, 31] - data["action"][150:299, 0]
+    assert noise.abs().mean() > 0.05 and ((noise[1:] - noise[:-1]).abs() < 1e-5).float().mean() >= 0.8
     summary = evaluate(tmp_path / "eval", port, "policy=checkpoint", f"checkpoint={run / 'student.pt'}",
                        "race.track=street-1", f"planner.cache={cache}")  # fmt: skip
     assert summary["ticks"] == 100 and summary["observation"] == {"stage": 1, "preview": [20.0, 50.0, 100.0], "lap_clock": False,
                                                                    "opponent_encoding": "linear", "opponent_motion": False}
-    residual = tmp_path / "residual"
+    residual = tmp_path / "residual"  # over both tracks: episodes take them in turn, evaluations lap each
     train(residual, port, "+exp=residual_sac", f"base={run / 'student.pt'}", f"loss.demo={run / 'dataset'}",
-          f"track_cache={cache}", "total_steps=200", "collector.warmup_steps=100", "checkpoint_every=0")  # fmt: skip
+          f"track_cache={cache}", "tracks=[corkscrew,street-1]", "total_steps=300", "collector.warmup_steps=100",
+          "env.termination.max_ticks=100", "eval_every=150", "eval_max_ticks=50", "checkpoint_every=0")  # fmt: skip
     assert load_train_config(residual / "config.yaml").transforms.preview == []  # taken from the base, not given
-    settings = resolve(load_train_config(residual / "config.yaml")).transforms
-    assert settings.observation == student.observation  # the base's observation
+    settings = resolve(load_train_config(residual / "config.yaml"))
+    assert settings.transforms.observation == student.observation  # the base's observation
+    assert [r["track"] for r in rows(residual / "episodes.csv")] == ["corkscrew", "street-1", "corkscrew"]
+    evals = rows(residual / "evals.csv")
+    assert [r["env_steps"] for r in evals] == ["0", "200", "300"]  # at episode ends
+    assert {"lap_time/corkscrew", "lap_time/street-1"} <= set(evals[0])  # every track reported (50 ticks: no lap)
+    trainer = OffPolicyTrainer(settings, residual)
+    try:  # best_policy.pt is the best mean over the tracks, and a missing lap has no mean
+        trainer.record_evaluation({"corkscrew": 70.0, "street-1": 80.0})
+        trainer.record_evaluation({"corkscrew": 60.0, "street-1": 95.0})
+        trainer.record_evaluation({"corkscrew": 50.0, "street-1": None})
+    finally:
+        trainer.logger.close()
+        for env in trainer.envs:
+            env.close()
+    assert torch.load(residual / "best_policy.pt", weights_only=True)["lap_time"] == 75.0
+    last = rows(residual / "evals.csv")[-3:]
+    assert [r["lap_time"] for r in last] == ["75.0", "77.5", ""] and last[2]["lap_time/corkscrew"] == "50.0"
 
 
 def test_the_traffic_distillation_preset_smoke(tmp_path, port):

@@ -144,6 +144,14 @@ class ImitationConfig:
         traffic_weight: k_t, the extra weight of states near other cars (stage 2; 0 = Eq. 7 alone:
             :func:`racer.losses.bc.corner_weighted_loss`).
         traffic_range: m, the nearest car's distance below which a state weighs more (with ``traffic_weight``).
+        expert_noise: sigma of N(0, sigma) added to the steer whenever the expert's action is executed (DART:
+            the car leaves the expert's line a little and the label stays the expert's clean action, so the
+            student sees how the expert recovers); 0: the expert drives its own line.
+        expert_noise_ticks: ticks each draw of that noise is held (1: a new draw every tick; 25: half a second,
+            which moves the car off the line further than white noise of the same sigma).
+        mirror: also train on every labelled state's mirror image (:mod:`racer.transforms.mirror`: the track
+            reflected left to right, the steer label negated), which doubles each fit's data; needs
+            ``transforms.lap_clock=false``.
         keep: which stage's student becomes ``student.pt``: ``best`` (ranked by its closed-loop laps, or by its
             selection races with ``select_races``) or ``last`` (the final stage, trained on the whole aggregate;
             every stage is still lapped, raced and saved in ``stages/``).
@@ -164,6 +172,9 @@ class ImitationConfig:
     corner_weight: float = 4.0
     traffic_weight: float = 0.0
     traffic_range: float = 20.0
+    expert_noise: float = 0.0
+    expert_noise_ticks: int = 1
+    mirror: bool = False
     keep: str = "best"
 
     def __post_init__(self) -> None:
@@ -172,6 +183,12 @@ class ImitationConfig:
         if self.keep not in KEEP:
             raise ValueError(f"loss.keep={self.keep!r}: choose one of {KEEP} (the ranked best stage or the last)")
         check_traffic_values(self.traffic_weight, self.traffic_range)  # before the warm-up and practice laps
+        if not 0.0 <= self.expert_noise <= 1.0:
+            raise ValueError(f"loss.expert_noise={self.expert_noise}: give the sigma of the steer noise on the expert's "
+                             "executed actions, 0 (off) to 1")  # fmt: skip
+        if self.expert_noise_ticks < 1:
+            raise ValueError(f"loss.expert_noise_ticks={self.expert_noise_ticks}: give the ticks a noise draw is held, "
+                             ">= 1")  # fmt: skip
 
 
 @dataclass
@@ -262,12 +279,32 @@ class LoggerConfig:
     log_every: int = 1000
 
 
+#: The track preview of the main job's automatic base (m ahead of the car).
+BASE_PREVIEW = [10.0, 25.0, 50.0, 75.0, 100.0, 150.0, 200.0]
+
+
 @dataclass
 class BaseBuildConfig:
     """How ``+exp=residual_sac`` without ``base=`` builds its base: ``loss`` (the dagger option with a
-    smaller budget) distils ``teacher_params``; cached in ``cache`` (None = ~/.cache/racer/bases)."""
+    smaller budget) distils ``expert`` with ``teacher_params`` into a student that reads the track model's
+    curvature at ``preview`` (m ahead; empty: Table 1's values alone), on the run's race; cached in ``cache``
+    (None = ~/.cache/racer/bases).
 
-    teacher_params: str = "conf/teacher/hillclimb.json"
+    Attributes:
+        expert: ``planner`` (the default: the planning teacher on the track's model, after the run's
+            ``practice`` laps) or ``teacher`` (the analytic teacher; e.g. ``base_build.expert=teacher
+            base_build.teacher_params=conf/teacher/hillclimb.json 'base_build.preview=[]'``).
+        teacher_params: the expert's parameter file (the planner's shipped ``conf/planner/tuned.json``).
+        preview: the base's track preview (:class:`racer.transforms.TrackPreview`); the residual run reads the
+            same observation.
+        lap_clock: whether the base reads Table 1's indices 29 and 30 (where and when on the lap); None: on one
+            track, off over several ``tracks`` (where they would tell the tracks apart).
+    """
+
+    expert: str = "planner"
+    teacher_params: str = "conf/planner/tuned.json"
+    preview: list[float] = field(default_factory=lambda: list(BASE_PREVIEW))
+    lap_clock: Optional[bool] = None
     cache: Optional[str] = None
     loss: ImitationConfig = field(default_factory=ImitationConfig)
 
@@ -307,8 +344,10 @@ class TrainConfig:
             parameters, the planner's shipped ones).
         traffic: expert=planner: its rules among other cars (racer.teacher.traffic.TrafficRules; group
             ``traffic``: racing, the default, or cautious).
-        tracks: bc / dagger / da_rb: distil on each of these tracks (``race.category``; empty: ``race.track``
-            alone); every stage drives its steps split evenly over them and laps each.
+        tracks: the run's tracks (``race.category``; empty: ``race.track`` alone), one TORCS each on ports
+            ``env.port + i``. bc / dagger / da_rb: every stage drives its steps split evenly over them and laps
+            each. sac / residual_sac: episodes take the tracks in turn, every evaluation laps each and
+            ``best_policy.pt`` is the best mean lap (residual_sac's automatic base is distilled on all of them).
         track_cache: the folder of track models (the planner's and a track preview's; None:
             ~/.cache/racer/tracks); a missing one is built by a warm-up lap.
         practice: expert=planner: its practice laps on each track before the distillation drives
@@ -418,13 +457,20 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
     if cfg.practice < 0:
         raise ValueError(f"practice={cfg.practice}: give a number of practice laps, >= 0")
     check_practice_slide(cfg.practice_slide)  # before the warm-up
-    if cfg.tracks and loss.name not in IMITATION:
-        raise ValueError(f"tracks={list(cfg.tracks)} is for bc / dagger / da_rb; {loss.name} trains on race.track alone")
+    if cfg.tracks and loss.name not in IMITATION + OFF_POLICY:
+        raise ValueError(f"tracks={list(cfg.tracks)} is for {IMITATION + OFF_POLICY}; {loss.name} trains on race.track "
+                         "alone")  # fmt: skip
+    if len(cfg.tracks) > 1 and loss.name in OFF_POLICY and (cfg.collector.schedule == "ray" or cfg.select_races):
+        raise ValueError(f"tracks={list(cfg.tracks)}: {loss.name} over several tracks drives them here in turn; "
+                         "use collector=per_step or between_episodes and select_races=0")  # fmt: skip
     _check_selection(cfg, loss.name)
     env = env_config(cfg.env, cfg.race)
     aids, base, demo, params, observation = None, None, None, None, None
     transforms = cfg.transforms
     if loss.name in IMITATION:
+        if loss.mirror and transforms.lap_clock:
+            raise ValueError("loss.mirror=true with transforms.lap_clock=true: a mirror image keeps its place and time "
+                             "on the lap, which names the unmirrored track; set transforms.lap_clock=false")  # fmt: skip
         params = Path(teacher_params) if teacher_params else None
         # the expert's aids (the teacher's tuned shift, traction, ABS and launch knobs) are the run's aids
         aids = expert_params(cfg.expert, params).aids()
