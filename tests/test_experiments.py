@@ -66,3 +66,21 @@ def test_sb3_baseline_runs_both_sides_on_one_task_and_resumes(tmp_path, port):
     assert "racer / SB3 = " in first.stdout and (tmp_path / "sb3_baseline.png").stat().st_size > 10_000
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert again.returncode == 0 and "2 of 2 runs already done" in again.stdout
+
+
+@pytest.mark.torcs
+def test_track_laps_tables_each_policy_on_each_track(tmp_path, port):
+    """experiments/track_laps.py: one racer.evaluate per policy and track, a row per track and the clean-lap count."""
+    from racer.models import Student
+
+    Student().save(tmp_path / "untrained.pt")
+    cmd = [sys.executable, str(ROOT / "experiments" / "track_laps.py"), f"a={tmp_path / 'untrained.pt'}",
+           f"b={tmp_path / 'untrained.pt'}", "--tracks=corkscrew", "--max-ticks=60", f"--out={tmp_path / 'out'}",
+           f"--port={port}", "--parallel=1"]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    rows = list(csv.DictReader((tmp_path / "out" / "track_laps.csv").open()))
+    assert [r["track"] for r in rows] == ["corkscrew", "clean laps"]
+    assert rows[0]["a lap"] == "" and rows[1]["a lap"] == "0 clean of 1" and rows[1]["b lap"] == "0 clean of 1"
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)  # every lap done: skipped
+    assert again.returncode == 0 and "2 of 2 runs already done" in again.stdout

@@ -117,6 +117,17 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     best = torch.load(run / "best_policy.pt", weights_only=True)
     assert best["lap_time"] == 90.0 and all(torch.equal(best["actor"][k], v) for k, v in kept.items())
     assert evaluate(tmp_path / "eval-best", port, "policy=run", f"run={run}", "run_weights=best")["ticks"] > 0
+    # racer.export: the run's policy as one student checkpoint, which racer.evaluate drives as it drives the run
+    exported = tmp_path / "driver.pt"
+    proc = subprocess.run([sys.executable, "-m", "racer.export", str(run), str(exported)], capture_output=True,
+                          text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    alone = evaluate(tmp_path / "eval-export", port, "policy=checkpoint", f"checkpoint={exported}")
+    assert alone["aids"]["upshift_rpm"] == 17000.0 and alone["ticks"] == summary["ticks"]
+    assert alone["distance"] == pytest.approx(summary["distance"], abs=0.01)  # the same 100 ticks of driving
+    refused = subprocess.run([sys.executable, "-m", "racer.export", str(tmp_path / "nowhere"), str(exported)],
+                             capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert refused.returncode == 2 and "config.yaml is missing" in refused.stderr
 
 
 def test_residual_sac_without_base_builds_and_then_reuses_one(tmp_path, port):

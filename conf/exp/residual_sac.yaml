@@ -9,9 +9,11 @@
 defaults:
   - override /loss: residual_sac
   - override /collector: between_episodes
-total_steps: 60000
+total_steps: 30000
 replay:
   size: 500000
-eval_every: 10000          # a deterministic evaluation lap at the first episode end after every 10k steps (evals.csv)
+eval_every: 5000           # a deterministic evaluation lap at the first episode end after every 5k steps (evals.csv)
+collector:
+  warmup_steps: 5000       # the untrained residual's steps before the first update
 loss:
   compile: true            # the gradient step through torch.compile (racer.training.update); compiles in the first update

@@ -1,6 +1,7 @@
 # @package _global_
 # A minute-long smoke run of the main job: +exp=residual_sac_smoke
-# (a tiny BC base of 400 teacher steps, cached apart from the real one, then 300 residual steps).
+# (a tiny BC base of 400 steps of the planner, after its warm-up and practice, cached apart from the real one,
+# then 300 residual steps).
 defaults:
   - residual_sac
 total_steps: 300

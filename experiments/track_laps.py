@@ -1,0 +1,80 @@
+"""Standing-start laps of several policies on several tracks: the results table of lap time and damage.
+
+    python experiments/track_laps.py planner pretrained/corkscrew.pt --tracks corkscrew
+    python experiments/track_laps.py planner student=outputs/train/X/student.pt residual=outputs/train/Y --tracks dev
+    python experiments/track_laps.py planner pretrained/generalist.pt --tracks unseen --out outputs/experiments/unseen
+
+A policy is ``planner`` (the shipped planner, practised), a student checkpoint (a ``.pt`` file: ``policy=checkpoint``)
+or a racer.train run folder (``policy=run``, its last weights; ``NAME=best:DIR`` for its ``best_policy.pt``), each
+optionally named ``NAME=SPEC``. ``--tracks`` takes ``dev`` (the six road development tracks), ``unseen`` (the
+fourteen road circuits held out for validation), or names separated by commas. Every lap is one
+``python -m racer.evaluate ... race.track=T env.timeout_us=0`` (synchronous: the same lap to the millisecond
+on a rerun), each in its own folder, skipped when done; a track without a cached model gets a warm-up lap
+first.
+
+Writes ``track_laps.csv|md``: per track, each policy's lap (s; empty without one), damage and, beside the
+first policy's, the difference in percent; and the number of clean laps (no damage, never off the track) per
+policy.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from common import Job, arguments, run_jobs, write_table
+
+DEV = ("corkscrew", "alpine-1", "e-track-2", "wheel-1", "ruudskogen", "street-1")
+UNSEEN = ("e-track-1", "e-track-3", "e-track-4", "e-track-6", "forza", "g-track-1", "g-track-2", "g-track-3",
+          "alpine-2", "brondehach", "eroad", "aalborg", "ole-road-1", "wheel-2")  # fmt: skip
+
+
+def policy_overrides(spec: str) -> tuple[str, ...]:
+    """racer.evaluate's overrides of a policy spec (module docstring)."""
+    if spec == "planner":
+        return ("policy=planner",)
+    weights = "best" if spec.startswith("best:") else "last"
+    path = Path(spec.removeprefix("best:"))
+    if path.is_dir():
+        return ("policy=run", f"run={path.resolve()}", f"run_weights={weights}")
+    if path.is_file():
+        return ("policy=checkpoint", f"checkpoint={path.resolve()}")
+    raise SystemExit(f"policy {spec!r}: give planner, a student checkpoint file or a racer.train run folder")
+
+
+def main() -> None:
+    parser = arguments(__doc__, "track_laps", 3601)
+    parser.add_argument("policies", nargs="+", help="planner, FILE.pt, RUN_DIR or best:RUN_DIR, each as NAME=SPEC")
+    parser.add_argument("--tracks", default="dev", help="dev, unseen, or track names separated by commas")
+    parser.add_argument("--max-ticks", type=int, default=None, help="tick limit of each attempt (default: the env's)")
+    args = parser.parse_args()
+    limit = (f"env.termination.max_ticks={args.max_ticks}",) if args.max_ticks else ()
+    tracks = {"dev": DEV, "unseen": UNSEEN}.get(args.tracks) or tuple(args.tracks.split(","))
+    named = [p.split("=", 1) if "=" in p else [Path(p).stem if p != "planner" else p, p] for p in args.policies]
+    jobs = [Job(f"{name}/{track}", "racer.evaluate",
+                (*policy_overrides(spec), f"race.track={track}", "env.timeout_us=0", "telemetry.plots=false", *limit))
+            for name, spec in named for track in tracks]  # fmt: skip
+    run_jobs(jobs, args.out, args.port, args.parallel)
+    rows, clean = [], {name: 0 for name, _ in named}
+    for track in tracks:
+        row, first = {"track": track}, None
+        for name, _ in named:
+            summary = json.loads((args.out / name / track / "summary.json").read_text())
+            first_lap = summary["laps"][0] if summary["laps"] else {}
+            lap, damage = first_lap.get("time"), first_lap.get("damage")
+            row[f"{name} lap"], row[f"{name} damage"] = lap, damage
+            if first is None:
+                first = lap
+            elif lap is not None and first is not None:
+                row[f"{name} vs {named[0][0]} %"] = round(100 * (lap / first - 1), 2)
+            clean[name] += lap is not None and damage == 0 and first_lap.get("off_track_time") == 0
+        rows.append(row)
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    rows = [{c: r.get(c) for c in columns} for r in rows]
+    rows.append({c: (f"{clean[c.removesuffix(' lap')]} clean of {len(tracks)}" if c.endswith(" lap") else None)
+                 for c in columns} | {"track": "clean laps"})  # fmt: skip
+    print(write_table(rows, args.out, "track_laps", f"Standing-start laps on {args.tracks}"))
+
+
+if __name__ == "__main__":
+    main()
