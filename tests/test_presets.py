@@ -67,6 +67,9 @@ def test_the_main_job_builds_its_base_from_the_shipped_planner_with_a_preview():
     assert list(build.transforms.observation.preview) == BASE_PREVIEW and build.transforms.lap_clock
     assert build.env.race.track == "corkscrew"
     assert base_key(cfg) != base_key(replace(cfg, practice=4))  # the expert's practice shapes the base
+    blind = replace(cfg, transforms=replace(cfg.transforms, lap_clock=False))
+    assert not build_config(blind).transforms.lap_clock  # the run's own lap_clock=false holds on one track
+    assert not build_config(replace(cfg, tracks=["corkscrew", "wheel-1"])).transforms.lap_clock  # off over several
     with pytest.raises(ValueError, match=r"transforms.preview=\[20.0, 40.0\]: the automatic base reads base_build"):
         build_config(other)
 

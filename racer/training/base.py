@@ -37,7 +37,7 @@ def build_config(cfg: TrainConfig) -> TrainConfig:
     if cfg.transforms.preview and [float(m) for m in cfg.transforms.preview] != preview:
         raise ValueError(f"transforms.preview={list(cfg.transforms.preview)}: the automatic base reads "
                          f"base_build.preview={preview}; set base_build.preview instead, or give base=PATH")  # fmt: skip
-    lap_clock = len(cfg.tracks) < 2 if b.lap_clock is None else b.lap_clock
+    lap_clock = (cfg.transforms.lap_clock and len(cfg.tracks) < 2) if b.lap_clock is None else b.lap_clock
     transforms = replace(cfg.transforms, preview=preview, lap_clock=lap_clock)
     return replace(cfg, expert=b.expert, teacher_params=b.teacher_params, loss=b.loss, transforms=transforms)
 

@@ -297,8 +297,9 @@ class BaseBuildConfig:
         teacher_params: the expert's parameter file (the planner's shipped ``conf/planner/tuned.json``).
         preview: the base's track preview (:class:`racer.transforms.TrackPreview`); the residual run reads the
             same observation.
-        lap_clock: whether the base reads Table 1's indices 29 and 30 (where and when on the lap); None: on one
-            track, off over several ``tracks`` (where they would tell the tracks apart).
+        lap_clock: whether the base reads Table 1's indices 29 and 30 (where and when on the lap); None: the run's
+            ``transforms.lap_clock`` on one track, off over several ``tracks`` (where they would tell the tracks
+            apart).
     """
 
     expert: str = "planner"
