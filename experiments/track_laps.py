@@ -3,16 +3,18 @@
     python experiments/track_laps.py planner pretrained/corkscrew.pt --tracks corkscrew
     python experiments/track_laps.py planner student=outputs/train/X/student.pt residual=outputs/train/Y --tracks dev
     python experiments/track_laps.py planner pretrained/generalist.pt --tracks unseen --out outputs/experiments/unseen
+    python experiments/track_laps.py planner --tracks corkscrew,a-speedway,dirt-1 --cars car1-ow1,p406
 
 A policy is ``planner`` (the shipped planner, practised), a student checkpoint (a ``.pt`` file: ``policy=checkpoint``)
 or a racer.train run folder (``policy=run``, its last weights; ``NAME=best:DIR`` for its ``best_policy.pt``), each
 optionally named ``NAME=SPEC``. ``--tracks`` takes ``dev`` (the six road development tracks), ``unseen`` (the
-fourteen road circuits held out for validation), or names separated by commas. Every lap is one
-``python -m racer.evaluate ... race.track=T env.timeout_us=0`` (synchronous: the same lap to the millisecond
-on a rerun), each in its own folder, skipped when done; a track without a cached model gets a warm-up lap
-first.
+fourteen road circuits held out for validation), or names separated by commas (of any category: road, oval,
+dirt); ``--cars`` cars separated by commas (default: car1-ow1), every track with every car. Every lap is one
+``python -m racer.evaluate ... race.track=T race.category=C race.car=CAR env.timeout_us=0`` (synchronous: the
+same lap to the millisecond on a rerun), each in its own folder, skipped when done; a track and car without a
+cached model gets a warm-up lap first.
 
-Writes ``track_laps.csv|md``: per track, each policy's lap (s; empty without one), damage and, beside the
+Writes ``track_laps.csv|md``: per track (and car), each policy's lap (s; empty without one), damage and, beside the
 first policy's, the difference in percent; and the number of clean laps (no damage, never off the track) per
 policy.
 """
@@ -23,6 +25,8 @@ import json
 from pathlib import Path
 
 from common import Job, arguments, run_jobs, write_table
+
+from racer.envs.torcs.paths import torcs_paths
 
 DEV = ("corkscrew", "alpine-1", "e-track-2", "wheel-1", "ruudskogen", "street-1")
 UNSEEN = ("e-track-1", "e-track-3", "e-track-4", "e-track-6", "forza", "g-track-1", "g-track-2", "g-track-3",
@@ -42,24 +46,40 @@ def policy_overrides(spec: str) -> tuple[str, ...]:
     raise SystemExit(f"policy {spec!r}: give planner, a student checkpoint file or a racer.train run folder")
 
 
+def category(track: str) -> str:
+    """The install's category folder of ``track`` (road, oval, dirt, ...)."""
+    found = sorted(p.parent.name for p in (torcs_paths().datadir / "tracks").glob(f"*/{track}") if p.is_dir())
+    if not found:
+        raise SystemExit(f"track {track!r} is not installed (no tracks/*/{track} in the TORCS data)")
+    return found[0]
+
+
 def main() -> None:
     parser = arguments(__doc__, "track_laps", 3601)
     parser.add_argument("policies", nargs="+", help="planner, FILE.pt, RUN_DIR or best:RUN_DIR, each as NAME=SPEC")
     parser.add_argument("--tracks", default="dev", help="dev, unseen, or track names separated by commas")
+    parser.add_argument("--cars", default="car1-ow1", help="cars separated by commas; every track with every car")
     parser.add_argument("--max-ticks", type=int, default=None, help="tick limit of each attempt (default: the env's)")
     args = parser.parse_args()
     limit = (f"env.termination.max_ticks={args.max_ticks}",) if args.max_ticks else ()
     tracks = {"dev": DEV, "unseen": UNSEEN}.get(args.tracks) or tuple(args.tracks.split(","))
     named = [p.split("=", 1) if "=" in p else [Path(p).stem if p != "planner" else p, p] for p in args.policies]
-    jobs = [Job(f"{name}/{track}", "racer.evaluate",
-                (*policy_overrides(spec), f"race.track={track}", "env.timeout_us=0", "telemetry.plots=false", *limit))
-            for name, spec in named for track in tracks]  # fmt: skip
+    cars = tuple(args.cars.split(","))
+    courses = [(car, track) for track in tracks for car in cars]
+
+    def folder(car: str, track: str) -> str:  # one car keeps the folders of before --cars
+        return track if cars == ("car1-ow1",) else f"{car}/{track}"
+
+    jobs = [Job(f"{name}/{folder(car, track)}", "racer.evaluate",
+                (*policy_overrides(spec), f"race.track={track}", f"race.category={category(track)}", f"race.car={car}",
+                 "env.timeout_us=0", "telemetry.plots=false", *limit))
+            for name, spec in named for car, track in courses]  # fmt: skip
     run_jobs(jobs, args.out, args.port, args.parallel)
     rows, clean = [], {name: 0 for name, _ in named}
-    for track in tracks:
-        row, first = {"track": track}, None
+    for car, track in courses:
+        row, first = ({"track": track} if cars == ("car1-ow1",) else {"car": car, "track": track}), None
         for name, _ in named:
-            summary = json.loads((args.out / name / track / "summary.json").read_text())
+            summary = json.loads((args.out / name / folder(car, track) / "summary.json").read_text())
             first_lap = summary["laps"][0] if summary["laps"] else {}
             lap, damage = first_lap.get("time"), first_lap.get("damage")
             row[f"{name} lap"], row[f"{name} damage"] = lap, damage
@@ -71,7 +91,7 @@ def main() -> None:
         rows.append(row)
     columns = list(dict.fromkeys(k for r in rows for k in r))
     rows = [{c: r.get(c) for c in columns} for r in rows]
-    rows.append({c: (f"{clean[c.removesuffix(' lap')]} clean of {len(tracks)}" if c.endswith(" lap") else None)
+    rows.append({c: (f"{clean[c.removesuffix(' lap')]} clean of {len(courses)}" if c.endswith(" lap") else None)
                  for c in columns} | {"track": "clean laps"})  # fmt: skip
     print(write_table(rows, args.out, "track_laps", f"Standing-start laps on {args.tracks}"))
 

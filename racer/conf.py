@@ -153,7 +153,8 @@ class TuneConfig:
     """``python -m racer.tune``: the Optuna search of a controller's parameters (see ``racer.tune``).
 
     ``controller``: teacher | planner; ``study``: the study's name (None: ``racer-CONTROLLER``);
-    ``tracks``: race ``race`` on each (empty: on ``race.track``); ``track_cache``: the planner's track
+    ``tracks``: race ``race`` on each (empty: on ``race.track``); ``cars``: and with each of these cars (empty:
+    ``race.car``), every track with every car; ``track_cache``: the planner's track
     models (None: ~/.cache/racer/tracks, built by a warm-up lap when missing); ``export``: the best point's file
     (None: ``outputs/tune/best_CONTROLLER.json``); ``sampler``: ``tpe``, or ``cmaes`` for a local search from
     ``start`` whose first step is ``sigma0`` of each parameter's range."""
@@ -170,6 +171,7 @@ class TuneConfig:
     export: Optional[str] = None
     race: RaceConfig = field(default_factory=lambda: RaceConfig(laps=3))
     tracks: list[str] = field(default_factory=list)
+    cars: list[str] = field(default_factory=list)
     track_cache: Optional[str] = None
     trial: TrialNode = field(default_factory=TrialNode)
     sampler: str = "tpe"

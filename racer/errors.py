@@ -1,7 +1,7 @@
 """From library exceptions to exit messages, for the ``python -m`` entry points only.
 
 Library code raises ordinary exceptions (``ValueError``, ``FileNotFoundError``,
-``KeyError``, racer's own ``TorcsCrashed`` / ``PortBusy``); an entry point
+``KeyError``, racer's own ``TorcsCrashed`` / ``PortBusy`` / ``WarmupFailed``); an entry point
 wrapped in :func:`exit_on_error` prints the message, without a traceback, and
 exits with status 2. ``RACER_TRACEBACK=1`` keeps the traceback. SIGTERM (a
 scheduler's stop, ``timeout``, ``kill``) becomes ``SystemExit(143)`` in the
@@ -18,9 +18,10 @@ import sys
 import threading
 
 from racer.envs.torcs.instance import PortBusy, TorcsCrashed
+from racer.track.warmup import WarmupFailed
 
 #: What a user can fix from the message alone.
-USER_ERRORS = (ValueError, FileNotFoundError, KeyError, PortBusy, TorcsCrashed)
+USER_ERRORS = (ValueError, FileNotFoundError, KeyError, PortBusy, TorcsCrashed, WarmupFailed)
 
 
 def exit_on_error(main):

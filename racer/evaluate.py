@@ -68,16 +68,18 @@ def make_policy(cfg: EvaluateConfig, echo=print):
     if cfg.policy == "planner":
         from racer.teacher.planner import Planner, PlannerParams
         from racer.teacher.practice import practise
-        from racer.track import track_model
+        from racer.track import track_and_car
 
         params = PlannerParams.named(cfg.planner.params)
-        model, warmup = track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed, cfg.planner.rebuild)
+        model, car, warmup = track_and_car(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed,
+                                           cfg.planner.rebuild)  # fmt: skip
         if warmup is None:
             echo(f"track model: {model.name} ({model.length:.1f} m), cached")
         else:
             echo(f"track model: {model.name} ({model.length:.1f} m) from a warm-up lap of {warmup.ticks} ticks: "
                  f"{warmup.drive_s:.1f} s driving, {warmup.fit_s:.2f} s fitting; saved to {warmup.path}")  # fmt: skip
-        planner = Planner(model, params, cfg.traffic)
+        echo(f"car model: {car.car}, {car.top_gear} gears, rev limit {car.rev_limit:.0f} rpm, {car.driven} wheels driven")
+        planner = Planner(model, car, params, cfg.traffic)
         planner.warmup = None if warmup is None else {"ticks": warmup.ticks, "drive_s": warmup.drive_s,
                                                       "fit_s": warmup.fit_s, "model": str(warmup.path)}  # fmt: skip
         echo(f"planned lap (flying, on the model): {planner.planned_lap_time():.2f} s")

@@ -2,6 +2,7 @@
 
     python -m racer.tune n_trials=200
     python -m racer.tune controller=planner 'tracks=[corkscrew,alpine-1,street-1]' race.laps=1 trial.score=first
+    python -m racer.tune controller=planner 'tracks=[corkscrew,street-1]' 'cars=[car1-ow1,p406]' race.laps=1
     python -m racer.tune storage=postgresql://racer@db/racer workers=10
     python -m racer.tune trial.score=first race.laps=1
     python -m racer.tune start=conf/teacher/hillclimb.json      # a new study's first trial
@@ -10,7 +11,7 @@
 
 Each worker races the controller on its own TORCS instance and port; failed laps
 score as failures, and a lap's damage costs ``trial.damage_penalty`` s a point; the study lives in ``storage`` and resumes. A trial over
-several ``tracks`` scores the mean seconds per kilometre of their laps. At the
+several ``tracks`` (and ``cars``: every track with every car) scores the mean seconds per kilometre of their laps. At the
 end the best parameters are written to ``export`` (``python -m racer.evaluate
 teacher.params=FILE`` / ``planner.params=FILE`` and ``python -m racer.train
 +exp=dagger teacher_params=FILE`` read it) and the trials per hour are printed.
@@ -42,7 +43,7 @@ def main(dcfg: DictConfig) -> dict:
     if search is None:
         raise ValueError(f"controller={cfg.controller!r}: choose one of {sorted(searches())}")
     cond = TrialConditions(race=cfg.race, score=cfg.trial.score, max_ticks=cfg.trial.max_ticks, tracks=tuple(cfg.tracks),
-                            track_cache=cfg.track_cache, damage_penalty=cfg.trial.damage_penalty,
+                            cars=tuple(cfg.cars), track_cache=cfg.track_cache, damage_penalty=cfg.trial.damage_penalty,
                             practice=cfg.trial.practice, practice_slide=cfg.trial.practice_slide)  # fmt: skip
     for race in cond.races():
         race.validate(torcs_paths())  # a misspelt track fails here, not in every worker

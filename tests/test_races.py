@@ -154,11 +154,11 @@ def test_the_planning_teacher_passes_a_slower_robot_without_touching_it(port, tm
     then takes the lead without contact or damage."""
     from racer.teacher.planner import Planner, PlannerParams
     from racer.teacher.practice import practise
-    from racer.track import track_model
+    from racer.track import track_and_car
 
     race = RaceConfig(session="race", opponents=(Opponent("inferno", 3),), grid=(2,), laps=1)
-    model, _ = track_model(race, port, cache=tmp_path)
-    planner = Planner(model, PlannerParams.named(None))
+    model, car, _ = track_and_car(race, port, cache=tmp_path)
+    planner = Planner(model, car, PlannerParams.named(None))
     practise(planner, race, port, 8)
     env = TorcsEnvConfig(race=race, port=port, termination=TerminationConfig(max_ticks=6000))
     summary = run_races([planner], ["planner"], env, TransformsConfig(aids=planner.aids), tmp_path, races=1,

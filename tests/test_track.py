@@ -17,7 +17,7 @@ from racer.evaluation.laps import attempt_race, drive, lane_commands, lane_steps
 from racer.teacher.planner import FIELDS, PLANNER_SPACE, Planner, PlannerParams
 from racer.evaluation.report import model_corners
 from racer.teacher.practice import practise, trouble_spots
-from racer.track import CarLimits, TrackModel, racing_line, speed_profile, track_model
+from racer.track import CarLimits, CarModel, TrackModel, racing_line, speed_profile, track_and_car, track_model
 from racer.track.plan import G, line_curvature
 from track_truth import curvature_profile
 
@@ -87,24 +87,35 @@ def test_model_file_round_trip_and_damage(tmp_path):
         TrackModel.load(path)
 
 
+#: a hand-made car model (a single-seater's numbers) for the planner's unit tests
+CAR = CarModel(car="test", rev_limit=18000.0, ratios=(17.5, 13.0, 10.3, 8.4, 7.6, 6.9), wheel_radius=0.3,
+               driven="rear", grip=2.0, downforce=0.004, accel=15.0)  # fmt: skip
+
+
 def test_planner_parameters_are_checked(tmp_path):
     with pytest.raises(ValueError, match="outside its bounds"):
-        PlannerParams({"grip": 9.0})
+        PlannerParams({"grip_scale": 9.0})
     with pytest.raises(ValueError, match="unknown planner parameters"):
         PlannerParams({"gripp": 1.0})
+    with pytest.raises(ValueError, match=r"\['grip'\] are now shares of the car model's measured limits"):
+        PlannerParams({"grip": 2.0})  # a parameter file of before the car model
     path = tmp_path / "p.json"
-    PlannerParams({"grip": 1.2}).save(path)
-    assert PlannerParams.load(path).grip == 1.2 and set(PLANNER_SPACE) >= set(json.loads(path.read_text()))
+    PlannerParams({"grip_scale": 1.2}).save(path)
+    assert PlannerParams.load(path).grip_scale == 1.2 and set(PLANNER_SPACE) >= set(json.loads(path.read_text()))
+    limits = PlannerParams({"grip_scale": 1.2, "top_speed_scale": 0.9}).limits(CAR)
+    assert limits.grip == pytest.approx(2.4) and limits.top_speed == pytest.approx(0.9 * CAR.top_speed / 3.6)
 
 
 @pytest.mark.torcs
 def test_warmup_lap_models_the_track_and_the_planner_laps_it_cleanly(tmp_path, port):
     """corkscrew: the model's length is TORCS's, its curvature follows the XML's segments (correlation >= 0.9,
     one full turn), and the planner with its default parameters laps the track with no damage and no time off
-    it (82.11 s here; the hand-set teacher 96.83 s)."""
+    it (85.80 s here; the hand-set teacher 96.83 s)."""
     race = RaceConfig(track="corkscrew")
     model, warmup = track_model(race, port, cache=tmp_path)
     assert warmup is not None and warmup.path.is_file()
+    _, car, none = track_and_car(race, port, cache=tmp_path)  # the same warm-up built the car's model
+    assert none is None and car.car == "car1-ow1" and car.top_gear == 7
     again, none = track_model(race, port, cache=tmp_path)
     assert none is None and np.array_equal(again.curvature, model.curvature)  # cached
     _, kappa, length = curvature_profile(torcs_paths().datadir / "tracks/road/corkscrew/corkscrew.xml", step=model.step)
@@ -115,7 +126,7 @@ def test_warmup_lap_models_the_track_and_the_planner_laps_it_cleanly(tmp_path, p
     assert abs(model.curvature.sum() * model.step) == pytest.approx(2 * math.pi, rel=1e-6)
     assert np.median(model.width) == pytest.approx(12.0, abs=0.5)  # corkscrew's main track is 12 m wide
 
-    planner = Planner(model)
+    planner = Planner(model, car)
     env = TorcsEnvConfig(race=attempt_race(RaceConfig(track="corkscrew")), port=port,
                          termination=TerminationConfig.clean_laps(max_ticks=8000))  # fmt: skip
     lane = TorcsLane(env, port)
@@ -167,7 +178,7 @@ def test_trouble_spots_split_hard_from_soft_and_slow_down_lowers_only_around_the
     assert trouble_spots(s, pos, error, damage, True, slide=slide, max_slide=20.0) == ([50.0, 90.0], [10.0, 40.0, 70.0])
     model = TrackModel(name="road/oval", length=400.0, step=2.0, curvature=np.full(200, 2 * math.pi / 400.0),
                        width=np.full(200, 12.0))  # fmt: skip
-    planner = Planner(model, PlannerParams({"margin": 5.0}))
+    planner = Planner(model, CAR, PlannerParams({"margin": 5.0}))
     before = planner.speed.copy()
     planner.slow_down([100.0], factor=0.81, before=20.0, after=10.0)
     window = (model.s >= 80.0) & (model.s <= 110.0)
@@ -193,9 +204,9 @@ def test_max_slip_bounds_the_steering_at_the_grips_tightest_turn():
     scr = {"speedX": np.array([200.0]), "angle": np.array([0.5]), "trackPos": np.array([0.0]),
            "distFromStart": np.array([10.0])}  # fmt: skip
     params = PlannerParams({"max_slip": 0.02, "steer_lock": 21.0})
-    steer = float(Planner(model, params).act(scr)[0])
+    steer = float(Planner(model, CAR, params).act(scr)[0])
     v = 200.0 / 3.6
-    bound = math.atan(params.wheelbase * params.grip * (9.81 + params.downforce * v * v) / (v * v)) + 0.02
+    bound = math.atan(params.wheelbase * CAR.grip * (9.81 + CAR.downforce * v * v) / (v * v)) + 0.02
     assert 0 < steer * math.radians(21.0) <= bound + 1e-6
-    free = float(Planner(model, PlannerParams({"steer_lock": 21.0})).act(scr)[0])  # max_slip 1.5: no bound here
+    free = float(Planner(model, CAR, PlannerParams({"steer_lock": 21.0})).act(scr)[0])  # max_slip 1.5: no bound here
     assert free * math.radians(21.0) > bound + 0.1

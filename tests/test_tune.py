@@ -49,6 +49,14 @@ def test_damage_costs_its_penalty_and_tracks_weigh_by_length():
         Sampling("cmaes", 0.0)
 
 
+def test_a_trial_over_cars_races_every_track_with_every_car():
+    cond = TrialConditions(tracks=("corkscrew", "street-1"), cars=("car1-ow1", "p406"))
+    assert [(r.track, r.car) for r in cond.races()] == [
+        ("corkscrew", "car1-ow1"), ("corkscrew", "p406"), ("street-1", "car1-ow1"), ("street-1", "p406")
+    ]  # fmt: skip
+    assert [(r.track, r.car) for r in TrialConditions(cars=("p406",)).races()] == [("corkscrew", "p406")]
+
+
 def _params(trial):
     return tuple(sorted(trial.params.items()))
 
@@ -211,7 +219,9 @@ def test_planner_study_over_two_tracks_scores_seconds_per_km_and_exports(tmp_pat
             "n_trials=3", "sampler=cmaes", "sigma0=0.05", "trial.practice=1", f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
     run = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
-    assert sorted(p.name for p in cache.iterdir()) == ["road-corkscrew.json", "road-street-1.json"]
+    assert sorted(p.name for p in cache.iterdir()) == [
+        "road-corkscrew.car1-ow1.car.json", "road-corkscrew.json", "road-street-1.car1-ow1.car.json", "road-street-1.json"
+    ]  # each track's model and, beside it, the car's
     trials = optuna.load_study(study_name="racer-planner", storage=f"sqlite:///{db}").trials
     assert len(_finished(trials)) == len(trials) == 3
     # one worker: trials 1 and 2 start once the start has finished, drawn by CMA-ES from it (the defaults)

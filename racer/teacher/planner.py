@@ -2,12 +2,14 @@
 controller through the same driving aids as every policy.
 
     model = TrackModel.load(path)                 # or fit_track_model(drive_warmup(lane), name)
-    planner = Planner(model, PlannerParams())
+    planner = Planner(model, car, PlannerParams())  # car: racer.track.car.CarModel, from the same warm-up
     action = planner.act(scr)                     # (steer, accel-brake) from raw SCR fields
 
 Plan (:mod:`racer.track.plan`): the minimum-curvature line within the width
 less ``margin`` (scaled by ``aggressiveness``), its curvature, and the speed
-profile of :class:`racer.track.plan.CarLimits` built from the parameters;
+profile of :class:`racer.track.plan.CarLimits`: the car model's grip,
+downforce, acceleration and top speed (:mod:`racer.track.car`, measured on the
+warm-up lap), each times a scale of the parameters;
 practice laps (:mod:`racer.teacher.practice`) may lower its cornering limit
 where the car ran wide (:meth:`Planner.slow_down`).
 
@@ -18,7 +20,7 @@ Tracking, at the car's ``distFromStart`` s and speed v (m/s):
   is the car's offset from the axis (``trackPos * width / 2``), ``line`` the planned one (the
   clip keeps a large error, as on the grid, from turning the car across the track); |delta| is
   bounded by ``atan(wheelbase * a_max / v^2) + max_slip``, the tightest turn the grip allows
-  (a_max = grip (g + downforce v^2)) plus a slip angle, since wheels turned beyond that scrub
+  (a_max = grip (g + downforce v^2), the limits') plus a slip angle, since wheels turned beyond that scrub
   speed without turning the car more;
 - speed: the profile at ``s + v * lookahead``; throttle in proportion to the
   shortfall, less ``corner_throttle_cut * |steer|`` (grip that steering uses),
@@ -27,9 +29,12 @@ Tracking, at the car's ``distFromStart`` s and speed v (m/s):
   to follow moves beside it on the side with room and the speed is capped to
   follow it; with none in range the plan alone drives.
 
-Parameters are physical and few (:data:`PLANNER_SPACE`: default, low, high), in
-the flat JSON format of the teacher's parameter files; ``tcs_sigma0`` is the
-driving aids' traction-control threshold (Eq. 2), the one aid the planner sets.
+Parameters are few (:data:`PLANNER_SPACE`: default, low, high), in the flat
+JSON format of the teacher's parameter files: the car's limits as shares of
+what its model measured (dimensionless, the same for every car), the line's
+margins and the controller's gains; ``tcs_sigma0`` is the driving aids'
+traction-control threshold (Eq. 2), the one aid the planner sets. The gearbox
+is the car model's (:meth:`racer.track.car.CarModel.aids`).
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ from tensordict import TensorDictBase
 
 from racer.atomic import write_json
 from racer.keys import SCR
+from racer.track.car import CarModel
 from racer.track.model import TrackModel
 from racer.envs.torcs.protocol import OPPONENT_RANGE
 from racer.teacher.traffic import Traffic, TrafficRules
@@ -59,10 +65,10 @@ SHIPPED = Path(__file__).resolve().parents[2] / "conf" / "planner" / "tuned.json
 
 #: every knob -> (default, low, high)
 PLANNER_SPACE: dict[str, tuple[float, float, float]] = {
-    "grip": (1.6, 0.8, 3.0),             # tyre friction coefficient
-    "downforce": (0.004, 0.0, 0.02),     # 1/m: extra normal acceleration per (m/s)^2
-    "accel": (12.0, 3.0, 30.0),          # m/s^2 of the engine at low speed
-    "top_speed": (300.0, 150.0, 340.0),  # km/h
+    "grip_scale": (0.7, 0.6, 1.6),        # of the car model's grip (its braking at low speed over g)
+    "downforce_scale": (1.0, 0.0, 3.0),  # of the car model's downforce (how its braking grows with speed)
+    "accel_scale": (0.8, 0.3, 3.0),      # of the car model's full-throttle acceleration at low speed
+    "top_speed_scale": (0.92, 0.6, 1.1),  # of the car model's top speed (top gear at the rev limit)
     "brake": (0.9, 0.3, 1.2),            # share of the grip used for braking
     "margin": (1.5, 0.5, 5.0),           # m kept from each edge by the line
     "aggressiveness": (1.0, 0.0, 1.0),   # 0: centre line, 1: minimum curvature
@@ -94,7 +100,10 @@ class PlannerParams:
     def __post_init__(self) -> None:
         unknown = sorted(set(self.values) - set(PLANNER_SPACE))
         if unknown:
-            raise ValueError(f"unknown planner parameters {unknown}; known: {sorted(PLANNER_SPACE)}")
+            absolute = sorted(set(unknown) & {"grip", "downforce", "accel", "top_speed"})
+            hint = (f"; {absolute} are now shares of the car model's measured limits ({[n + '_scale' for n in absolute]}"
+                    ": divide each by the car model's value, in ~/.cache/racer/tracks/*.car.json)") if absolute else ""
+            raise ValueError(f"unknown planner parameters {unknown}; known: {sorted(PLANNER_SPACE)}{hint}")
         for name, value in self.values.items():
             _, low, high = PLANNER_SPACE[name]
             if not low <= value <= high:
@@ -111,9 +120,12 @@ class PlannerParams:
     def aids(self) -> AidsConfig:
         return AidsConfig(tcs_sigma0=self.tcs_sigma0)
 
-    def car(self) -> CarLimits:
-        return CarLimits(grip=self.grip, downforce=self.downforce, accel=self.accel, top_speed=self.top_speed / 3.6,
-                         brake=self.brake)  # fmt: skip
+    def limits(self, car: CarModel) -> CarLimits:
+        """The speed profile's limits: the car model's, each times its scale."""
+        return CarLimits(
+            grip=self.grip_scale * car.grip, downforce=self.downforce_scale * car.downforce,
+            accel=self.accel_scale * car.accel, top_speed=self.top_speed_scale * car.top_speed / 3.6, brake=self.brake,
+        )  # fmt: skip
 
     @classmethod
     def named(cls, name: str | None) -> "PlannerParams":
@@ -155,14 +167,15 @@ class Planner:
 
     observation = None  # reads raw fields only
 
-    def __init__(self, model: TrackModel, params: PlannerParams | None = None,
+    def __init__(self, model: TrackModel, car: CarModel, params: PlannerParams | None = None,
                  traffic: TrafficRules | None = None) -> None:  # fmt: skip
-        self.model, self.params = model, params or PlannerParams()
+        self.model, self.car, self.params = model, car, params or PlannerParams()
         p = self.params
+        self.limits = p.limits(car)
         self.offset = racing_line(model, margin=p.margin, aggressiveness=p.aggressiveness)
         self.curvature, self.steps = line_curvature(model, self.offset)
         self.scale = np.ones(len(self.offset))
-        self.speed = speed_profile(self.curvature, self.steps, p.car())
+        self.speed = speed_profile(self.curvature, self.steps, self.limits)
         self.slope = (np.roll(self.offset, -1) - np.roll(self.offset, 1)) / (2 * model.step)  # d offset / ds
         self._lock = math.radians(p.steer_lock)
         self.traffic = Traffic(traffic)
@@ -173,7 +186,8 @@ class Planner:
 
     @property
     def aids(self) -> AidsConfig:
-        return self.params.aids()
+        """The parameters' aids with the car model's gearbox."""
+        return self.car.aids(self.params.aids())
 
     def slow_down(self, spots, factor: float = 0.9, before: float = 60.0, after: float = 20.0) -> None:
         """Lower the cornering limit (v^2 times ``factor``) from ``before`` m ahead of each of ``spots`` (m along
@@ -188,7 +202,7 @@ class Planner:
     def set_scale(self, scale: np.ndarray) -> None:
         """Plan the speeds with ``scale`` on each sample's cornering limit (v^2; 1: the grip's own)."""
         self.scale = np.asarray(scale, dtype=np.float64).copy()
-        self.speed = speed_profile(self.curvature, self.steps, self.params.car(), self.scale)
+        self.speed = speed_profile(self.curvature, self.steps, self.limits, self.scale)
 
     def line_error(self, s: float, track_pos: float) -> float:
         """m the car at ``distFromStart`` s and ``trackPos`` is left of the planned line."""
@@ -235,7 +249,8 @@ class Planner:
             + max(min(math.atan(p.k_lat * (line - d) / max(v, 5.0)), p.max_correction), -p.max_correction)
             + math.atan(p.wheelbase * self._at(self.curvature, ahead))
         )
-        bound = math.atan(p.wheelbase * p.grip * (G + p.downforce * v * v) / max(v * v, 1.0)) + p.max_slip
+        car = self.limits
+        bound = math.atan(p.wheelbase * car.grip * (G + car.downforce * v * v) / max(v * v, 1.0)) + p.max_slip
         steer = min(max(max(min(delta, bound), -bound) / self._lock, -1.0), 1.0)
         target = self._at(self.speed, ahead)
         gap = (target if cap is None else min(target, cap)) - v

@@ -1,12 +1,16 @@
-"""Track models kept per track: loaded when present and sound, built by a warm-up lap otherwise.
+"""Track and car models kept per track and car: loaded when present and sound, built by a warm-up lap otherwise.
 
     model, warmup = track_model(race, port=3001)   # warmup: None when the cached model served
+    model, car, warmup = track_and_car(race, port=3001)   # and the car's (race.car as it drives race.track)
 
-Models live in ``~/.cache/racer/tracks/CATEGORY-NAME.json`` (or ``cache=``).
-A cached model is used when it loads cleanly; a damaged one, or
-``rebuild=True``, runs the warm-up lap again and replaces it. When the server
+Models live in ``~/.cache/racer/tracks/`` (or ``cache=``): the track's in
+``CATEGORY-NAME.json``, the car's beside it in ``CATEGORY-NAME.CAR.car.json``
+(what a car holds can depend on the surface). One warm-up lap builds both. A
+cached model is used when it loads cleanly; a damaged one, or
+``rebuild=True``, runs the warm-up lap again and replaces both. When the server
 reports the track's length (racer's robot does), a new model's measured
-length must agree with it within a metre.
+length must agree with it within a metre. A warm-up lap that does not complete
+is driven again slower (:func:`racer.track.warmup.warmup_with_retries`).
 """
 
 from __future__ import annotations
@@ -18,10 +22,11 @@ from pathlib import Path
 from racer.envs import RaceConfig, TerminationConfig, TorcsEnvConfig
 from racer.envs.torcs_lane import TorcsLane
 from racer.evaluation.laps import attempt_race
+from racer.track.car import CarModel, fit_car_model
 from racer.track.model import TrackModel, fit_track_model
-from racer.track.warmup import drive_warmup
+from racer.track.warmup import WarmupFailed, drive_warmup, warmup_with_retries
 
-__all__ = ["Warmup", "model_path", "track_model"]
+__all__ = ["Warmup", "car_path", "model_path", "track_and_car", "track_model"]
 
 
 @dataclass
@@ -39,19 +44,49 @@ def model_path(race: RaceConfig, cache: str | Path | None = None) -> Path:
     return folder / f"{race.category}-{race.track}.json"
 
 
+def car_path(race: RaceConfig, cache: str | Path | None = None) -> Path:
+    track = model_path(race, cache)
+    return track.with_name(f"{track.stem}.{race.car}.car.json")
+
+
 def track_model(
     race: RaceConfig, port: int, cache: str | Path | None = None, speed_cap: float = 120.0, rebuild: bool = False
 ) -> tuple[TrackModel, Warmup | None]:
     """The model of ``race``'s track and, when one had to be built, its :class:`Warmup` (else None).
 
     The warm-up lap races a fresh one-lap race of the same track and car on ``port`` (synchronous), before and
-    apart from any scored race."""
-    path = model_path(race, cache)
-    if path.is_file() and not rebuild:
-        try:
-            return TrackModel.load(path), None
-        except ValueError as e:
-            print(f"warning: {e}; building the model again")
+    apart from any scored race; it builds the car's model too."""
+    cached = None if rebuild else _load(TrackModel, model_path(race, cache))
+    if cached is not None:
+        return cached, None
+    model, _, warmup = _warm_up(race, port, cache, speed_cap)
+    return model, warmup
+
+
+def track_and_car(
+    race: RaceConfig, port: int, cache: str | Path | None = None, speed_cap: float = 120.0, rebuild: bool = False
+) -> tuple[TrackModel, CarModel, Warmup | None]:
+    """The models of ``race``'s track and of ``race.car`` as it drives there and, when they had to be built, the
+    :class:`Warmup` (else None): a warm-up lap builds both when either is missing."""
+    track = None if rebuild else _load(TrackModel, model_path(race, cache))
+    car = None if rebuild else _load(CarModel, car_path(race, cache))
+    if track is not None and car is not None:
+        return track, car, None
+    return _warm_up(race, port, cache, speed_cap)
+
+
+def _load(kind, path: Path):
+    if not path.is_file():
+        return None
+    try:
+        return kind.load(path)
+    except ValueError as e:
+        print(f"warning: {e}; building the model again")
+        return None
+
+
+def _warm_up(race: RaceConfig, port: int, cache: str | Path | None, speed_cap: float) -> tuple[TrackModel, CarModel, Warmup]:
+    """Drive the warm-up lap (slower after a failed one) and save the track's and the car's model."""
     env = TorcsEnvConfig(
         race=attempt_race(RaceConfig(track=race.track, category=race.category, car=race.car, laps=1)), port=port,
         termination=TerminationConfig(max_ticks=0),
@@ -59,17 +94,25 @@ def track_model(
     lane = TorcsLane(env, port)
     t0 = time.perf_counter()
     try:
-        log = drive_warmup(lane, speed_cap=speed_cap)
+        track_log, car_log = warmup_with_retries(lambda cap: drive_warmup(lane, speed_cap=cap), race.track, speed_cap)
         reported = lane.track_length
     finally:
         lane.close()
     t1 = time.perf_counter()
-    model = fit_track_model(log, name=f"{race.category}/{race.track}")
+    model = fit_track_model(track_log, name=f"{race.category}/{race.track}")
     if reported is not None and abs(model.length - reported) > 1.0:
         raise RuntimeError(
             f"the warm-up lap measured {model.length:.1f} m but the server reports a {reported:.1f} m track; "
             "the lap was not driven through (distFromStart jumped?)"
         )
+    try:
+        car = fit_car_model(car_log, race.car)
+    except ValueError as e:
+        raise WarmupFailed(
+            f"{race.track}: {e}. Drive the warm-up again at another speed cap (planner.warmup_speed, km/h)"
+        ) from None
+    path = model_path(race, cache)
     path.parent.mkdir(parents=True, exist_ok=True)
     model.save(path)
-    return model, Warmup(ticks=len(log.angle), drive_s=t1 - t0, fit_s=time.perf_counter() - t1, path=path)
+    car.save(car_path(race, cache))
+    return model, car, Warmup(ticks=len(track_log.angle), drive_s=t1 - t0, fit_s=time.perf_counter() - t1, path=path)

@@ -64,7 +64,7 @@ from racer.models import Student, StudentPolicy
 from racer.teacher import Teacher
 from racer.teacher.planner import Planner
 from racer.teacher.practice import practise
-from racer.track import TrackModel, track_model
+from racer.track import TrackModel, track_and_car, track_model
 from racer.training.checkpoint import load_file, rng_state, set_rng_state
 from racer.training.settings import expert_params
 from racer.transforms import make_env
@@ -96,12 +96,14 @@ class ImitationTrainer:
     def _course(self, race, port: int) -> Course:
         """The env (its own TORCS on ``port``) and the expert's loss for one of the run's races."""
         s = self.s
-        model = None
-        if s.expert == "planner" or s.transforms.preview:
+        model = car = None
+        if s.expert == "planner":
+            model, car, _ = track_and_car(race, port, s.track_cache)
+        elif s.transforms.preview:
             model, _ = track_model(race, port, s.track_cache)
         params = expert_params(s.expert, s.teacher_params)
         if s.expert == "planner":
-            expert = Planner(model, params, s.traffic)
+            expert = Planner(model, car, params, s.traffic)
             done = practise(expert, race, port, s.practice, max_slide=s.practice_slide)
             laps = [r.first_lap for r in done.laps if r.first_lap]
             print(f"{race.track}: the planner practised {len(done.laps)} lap(s) in {done.wall_s:.1f} s"

@@ -43,6 +43,8 @@ class TrialConditions:
         max_ticks: bail-out for a car that is slow but never stuck, ticks.
         tracks: the trial races ``race`` on each of these tracks (same
             category); empty: on ``race.track`` alone.
+        cars: ... and with each of these cars, every track with every car (the planner's car model is each
+            car's own); empty: ``race.car`` alone.
         track_cache: the planner's track models (None: ~/.cache/racer/tracks).
         damage_penalty: s added to a lap per point of damage the car took in the race (0: damage is free),
             so that a study prefers clean laps to slightly faster ones that touch a wall.
@@ -55,6 +57,7 @@ class TrialConditions:
     score: str = "best"
     max_ticks: int = 20_000
     tracks: tuple[str, ...] = ()
+    cars: tuple[str, ...] = ()
     track_cache: str | None = None
     damage_penalty: float = 0.0
     practice: int = 0
@@ -70,8 +73,10 @@ class TrialConditions:
             raise ValueError(f"trial.damage_penalty={self.damage_penalty}: give seconds per damage point, >= 0")
 
     def races(self) -> list[RaceConfig]:
-        """The trial's races: ``race`` on each of ``tracks`` (or on its own track)."""
-        return [replace(self.race, track=t) for t in self.tracks] if self.tracks else [self.race]
+        """The trial's races: ``race`` on each of ``tracks`` (or on its own track) with each of ``cars`` (or its
+        own car)."""
+        return [replace(self.race, track=t, car=c) for t in self.tracks or (self.race.track,)
+                for c in self.cars or (self.race.car,)]  # fmt: skip
 
     @property
     def scored_laps(self) -> int:
@@ -138,7 +143,7 @@ def _race(lane: TorcsLane, command: Callable[[np.ndarray], protocol.Command], la
 
 def teacher_trial(params: TeacherParams, port: int, cond: TrialConditions) -> list[LapResult]:
     """:func:`run_trial` on each of the trial's races."""
-    return [run_trial(params, port, replace(cond, race=race, tracks=())) for race in cond.races()]
+    return [run_trial(params, port, replace(cond, race=race, tracks=(), cars=())) for race in cond.races()]
 
 
 def planner_trial(params, port: int, cond: TrialConditions) -> list[LapResult]:
@@ -147,13 +152,13 @@ def planner_trial(params, port: int, cond: TrialConditions) -> list[LapResult]:
     first), after ``cond.practice`` practice laps."""
     from racer.teacher.planner import FIELDS, Planner
     from racer.teacher.practice import practise
-    from racer.track import track_model
+    from racer.track import track_and_car
 
     results = []
     for race in cond.races():
-        model, _ = track_model(race, port, cond.track_cache)
-        planner = Planner(model, params)
-        one = replace(cond, race=race, tracks=())
+        model, car, _ = track_and_car(race, port, cond.track_cache)
+        planner = Planner(model, car, params)
+        one = replace(cond, race=race, tracks=(), cars=())
         practise(planner, race, port, cond.practice, max_slide=cond.practice_slide)
         lane = TorcsLane(one.env_config(port), port, rewards=False)
         result = _race(lane, lane_commands(planner.act, planner.aids, FIELDS), one.scored_laps)

@@ -142,7 +142,9 @@ class RaceConfig:
             tracks = paths.datadir / "tracks" / self.category
             if not (tracks / self.track).is_dir():
                 known = sorted(p.name for p in tracks.iterdir()) if tracks.is_dir() else []
-                raise ValueError(f"track {self.track!r} is not in category {self.category!r}; known: {known}")
+                elsewhere = sorted(p.parent.name for p in (paths.datadir / "tracks").glob(f"*/{self.track}") if p.is_dir())
+                hint = f"; it is in category {elsewhere[0]!r}: set race.category={elsewhere[0]}" if elsewhere else ""
+                raise ValueError(f"track {self.track!r} is not in category {self.category!r}{hint}; known: {known}")
             if not (paths.datadir / "cars" / self.car).is_dir():
                 known = sorted(p.name for p in (paths.datadir / "cars").iterdir())
                 raise ValueError(f"car {self.car!r} is not installed; known cars: {known}")
