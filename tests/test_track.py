@@ -89,7 +89,7 @@ def test_model_file_round_trip_and_damage(tmp_path):
 
 #: a hand-made car model (a single-seater's numbers) for the planner's unit tests
 CAR = CarModel(car="test", rev_limit=18000.0, ratios=(17.5, 13.0, 10.3, 8.4, 7.6, 6.9), wheel_radius=0.3,
-               driven="rear", grip=2.0, downforce=0.004, accel=15.0)  # fmt: skip
+               driven="rear", grip=2.0, downforce=0.004, accel=15.0, steer_gain=0.125)  # fmt: skip
 
 
 def test_planner_parameters_are_checked(tmp_path):
@@ -203,10 +203,13 @@ def test_max_slip_bounds_the_steering_at_the_grips_tightest_turn():
                        width=np.full(200, 12.0))  # fmt: skip
     scr = {"speedX": np.array([200.0]), "angle": np.array([0.5]), "trackPos": np.array([0.0]),
            "distFromStart": np.array([10.0])}  # fmt: skip
-    params = PlannerParams({"max_slip": 0.02, "steer_lock": 21.0})
-    steer = float(Planner(model, CAR, params).act(scr)[0])
+    params = PlannerParams({"max_slip": 0.02})
+    planner = Planner(model, CAR, params)
+    lock = params.steer_scale * CAR.steer_gain * params.wheelbase  # rad at full command
+    assert planner._lock == pytest.approx(lock)
+    steer = float(planner.act(scr)[0])
     v = 200.0 / 3.6
     bound = math.atan(params.wheelbase * CAR.grip * (9.81 + CAR.downforce * v * v) / (v * v)) + 0.02
-    assert 0 < steer * math.radians(21.0) <= bound + 1e-6
-    free = float(Planner(model, CAR, PlannerParams({"steer_lock": 21.0})).act(scr)[0])  # max_slip 1.5: no bound here
-    assert free * math.radians(21.0) > bound + 0.1
+    assert 0 < steer * lock <= bound + 1e-6
+    free = float(Planner(model, CAR, PlannerParams()).act(scr)[0])  # max_slip 1.5: no bound here
+    assert free * lock > bound + 0.1

@@ -16,7 +16,9 @@ where the car ran wide (:meth:`Planner.slow_down`).
 Tracking, at the car's ``distFromStart`` s and speed v (m/s):
 
 - steering (Stanley): ``delta = angle + atan(dline/ds) + clip(atan(k_lat * (line - d) / v),
-  +-max_correction) + atan(wheelbase * kappa(s + v * lookahead))``, rad, over the steer lock; d
+  +-max_correction) + atan(wheelbase * kappa(s + v * lookahead))``, rad, over the lock
+  ``steer_scale * steer_gain * wheelbase`` (the car model's gain: the command that turns the car on the
+  curvature kappa at low speed is ``kappa / steer_gain``; ``steer_scale`` under 1 steers harder); d
   is the car's offset from the axis (``trackPos * width / 2``), ``line`` the planned one (the
   clip keeps a large error, as on the grid, from turning the car across the track); |delta| is
   bounded by ``atan(wheelbase * a_max / v^2) + max_slip``, the tightest turn the grip allows
@@ -75,7 +77,8 @@ PLANNER_SPACE: dict[str, tuple[float, float, float]] = {
     "lookahead": (0.15, 0.0, 1.0),       # s of travel ahead for the speed and the curvature
     "k_lat": (1.5, 0.1, 10.0),           # Stanley gain on the lateral error, 1/s
     "wheelbase": (2.6, 1.5, 4.0),        # m, for the curvature feed-forward
-    "steer_lock": (21.0, 10.0, 45.0),    # deg at full steering command
+    "steer_scale": (0.86, 0.4, 1.9),     # the steering's lock over the car model's: full command turns
+                                         # atan(steer_scale * steer_gain * wheelbase) rad
     "throttle_gain": (0.5, 0.05, 3.0),   # throttle per m/s under the target
     "brake_gain": (0.3, 0.02, 3.0),      # brake per m/s over the target plus the margin
     "brake_margin": (0.5, 0.0, 5.0),     # m/s over the target before braking
@@ -177,7 +180,7 @@ class Planner:
         self.scale = np.ones(len(self.offset))
         self.speed = speed_profile(self.curvature, self.steps, self.limits)
         self.slope = (np.roll(self.offset, -1) - np.roll(self.offset, 1)) / (2 * model.step)  # d offset / ds
-        self._lock = math.radians(p.steer_lock)
+        self._lock = p.steer_scale * car.steer_gain * p.wheelbase  # rad of delta at full command
         self.traffic = Traffic(traffic)
         #: the warm-up that built ``model`` for this run (ticks, wall times, file), or None when it was cached
         self.warmup: dict | None = None

@@ -15,7 +15,9 @@ car's files:
   limiter), the highest rpm of such a plateau;
 - the wheel radius: speedX over the spin of the wheels while cruising (no brake, little throttle);
 - the top gear: the highest gear the car engaged; the warm-up's :class:`GearProbe` asks for one more and sees
-  the car stay.
+  the car stay;
+- grip and downforce from the warm-up's straight-line stop (:class:`BrakeTest`), the acceleration from its
+  full-throttle running, the steering's gain from the launch off the grid.
 
 The gearbox then shifts up at :data:`UPSHIFT` of the rev limit and down under :data:`DOWNSHIFT` of it
 (dimensionless margins, one pair for every car; they reproduce seed 004's box on car1-ow1).
@@ -34,12 +36,13 @@ from racer.envs.torcs.protocol import SCR_RPM_PER_RPM, SENSOR_SLICES, TICK_SECON
 from racer.track.plan import G
 from racer.transforms.aids import AidsConfig
 
-__all__ = ["BrakeTest", "CarLog", "CarModel", "GearProbe", "fit_car_model"]
+__all__ = ["BrakeTest", "CarLog", "CarModel", "GearProbe", "LAUNCH_SPEED", "fit_car_model", "steer_probe"]
 
 FORMAT = 1
 UPSHIFT = 0.944  # of the rev limit: where the gearbox shifts up (inferno 0.90, olethros 0.98)
 DOWNSHIFT = 0.477  # of the rev limit: where it shifts down (at most 0.95 of the upshift over the largest step)
 SETTLE_TICKS = 25  # ticks after a gear change before its ratio is read (the shift and the clutch)
+LAUNCH_SPEED = 12.0  # m/s: the launch, where the warm-up weaves to read the steering, ends at this speed
 IDLE_MARGIN = 1.15  # the engine reads above this times its lowest moving speed (idle) for a ratio sample
 
 
@@ -102,6 +105,8 @@ class CarModel:
         downforce: 1/m, how the braking grows with speed: deceleration ``grip (g + downforce v^2)``.
         accel: m/s^2, full-throttle acceleration extrapolated to standstill (the fit ``accel (1 - v / top)``,
             ``top`` the :attr:`top_speed`).
+        steer_gain: rad/m per unit of steering command: the path's curvature the wheels give at low speed
+            (no slip: ``tan(wheel angle) / wheelbase``), read off the launch from the grid.
     """
 
     car: str
@@ -112,12 +117,13 @@ class CarModel:
     grip: float
     downforce: float
     accel: float
+    steer_gain: float
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "ratios", tuple(float(r) for r in self.ratios))
         if not self.ratios or any(r <= 0 for r in self.ratios):
             raise ValueError(f"car model of {self.car}: gear ratios {self.ratios} must be positive, one per gear")
-        for name in ("rev_limit", "wheel_radius", "grip", "accel"):
+        for name in ("rev_limit", "wheel_radius", "grip", "accel", "steer_gain"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise ValueError(f"car model of {self.car}: {name}={value} must be a positive number")
@@ -201,7 +207,7 @@ def fit_car_model(log: CarLog, car: str) -> CarModel:
     top = rev_limit * 2 * np.pi / 60 / chosen[-1] * radius
     return CarModel(
         car=car, rev_limit=rev_limit, ratios=tuple(chosen), wheel_radius=radius, driven=driven, grip=grip,
-        downforce=downforce, accel=_acceleration(log, car, settled, top, rev_limit),
+        downforce=downforce, accel=_acceleration(log, car, settled, top, rev_limit), steer_gain=_steer_gain(log, car),
     )  # fmt: skip
 
 
@@ -246,6 +252,30 @@ def _acceleration(log: CarLog, car: str, settled: np.ndarray, top: float, rev_li
     if accel <= 0:
         raise ValueError(f"{car}: full throttle measured no acceleration ({accel:.2f} m/s^2)")
     return accel
+
+
+def _steer_gain(log: CarLog, car: str) -> float:
+    """rad/m per unit of steering: the yaw rate over the speed over the steering command that turned the car
+    (the previous tick's), median over the launch (until the car first reaches :data:`LAUNCH_SPEED`) at 2 m/s
+    or more with a command over 0.03 (the warm-up weaves there: :func:`steer_probe`). The grid stands on a
+    straight, so the yaw rate is the change of ``angle``."""
+    fast = np.flatnonzero(log.speed >= LAUNCH_SPEED)
+    launch = np.arange(len(log.speed)) < (fast[0] if len(fast) else len(log.speed))
+    yaw = -np.gradient(log.angle, TICK_SECONDS)
+    command = np.concatenate([[0.0], log.steer[:-1]])
+    rows = launch & (log.speed > 2.0) & (np.abs(command) > 0.03)
+    if rows.sum() < 10:
+        raise ValueError(f"{car}: the launch steered too little ({rows.sum()} ticks) to read the steering")
+    gain = float(np.median(yaw[rows] / log.speed[rows] / command[rows]))
+    if gain <= 0:
+        raise ValueError(f"{car}: the steering turned the car the wrong way ({gain:.4f} rad/m per unit)")
+    return gain
+
+
+def steer_probe(tick: int, amplitude: float = 0.1, period: int = 25) -> float:
+    """The warm-up's weave during the launch, added to the steering: ``amplitude`` of command, a sine of
+    ``period`` ticks."""
+    return amplitude * float(np.sin(2 * np.pi * tick / period))
 
 
 def _settled(gear: np.ndarray) -> np.ndarray:

@@ -7,11 +7,18 @@ are modelled.
 
 The controller is the hand-set analytic teacher (``racer.teacher``, no
 per-track knobs) with its speed held under ``speed_cap`` km/h: slow enough to
-stay on a road circuit, and every metre gets several ticks of readings. Its
-gearbox is :class:`racer.track.car.GearProbe`: first gear up to the rev
-limiter (the cap is lifted to ``probe_cap`` times itself while it does, on the
-straight out of the grid), then every gear in turn at low revs. It reads only
-the SCR fields.
+stay on a road circuit, and every metre gets several ticks of readings. It
+reads only the SCR fields, and it drives so that the car can be modelled too
+(:mod:`racer.track.car`):
+
+- off the grid it weaves (:func:`racer.track.car.steer_probe`, until
+  :data:`racer.track.car.LAUNCH_SPEED`): the steering's gain;
+- its gearbox is :class:`racer.track.car.GearProbe`: first gear up to the rev
+  limiter (the cap lifted to ``probe_cap`` times itself until then; first
+  gear bounds the speed), then every gear in turn at low revs;
+- on the first straight at 0.85 of the cap (of :data:`BRAKE_TEST_SPEED` at
+  most) it brakes to 0.3 of that speed (:class:`racer.track.car.BrakeTest`):
+  the grip.
 
 :func:`warmup_with_retries` drives again ``retry_factor`` slower each time a
 lap does not complete (and says so), and raises :class:`WarmupFailed` with
@@ -30,7 +37,7 @@ from racer.envs.torcs_lane import TorcsLane
 from racer.evaluation.laps import drive, lane_steps
 from racer.teacher import Teacher
 from racer.teacher.controller import FIELDS as TEACHER_FIELDS
-from racer.track.car import BrakeTest, CarLog, GearProbe
+from racer.track.car import LAUNCH_SPEED, BrakeTest, CarLog, GearProbe, steer_probe
 from racer.track.model import WarmupLog
 from racer.transforms.aids import AIDS_FIELDS, AidsConfig, aids_command
 
@@ -62,6 +69,7 @@ def drive_warmup(lane: TorcsLane, speed_cap: float = 120.0, max_ticks: int = 60_
     rows: list[np.ndarray] = []
     sent: list[tuple[float, float, float, float]] = []
     tested: list[bool] = []
+    launched = {"yes": False}
 
     def command(flat: np.ndarray) -> protocol.Command:
         scr = {name: flat[_SLICES[name]].astype(np.float32) for name in _READ}
@@ -75,6 +83,9 @@ def drive_warmup(lane: TorcsLane, speed_cap: float = 120.0, max_ticks: int = 60_
         if testing:
             action[1] = -1.0
         out = aids_command(action, scr, aids)
+        launched["yes"] = launched["yes"] or float(scr["speedX"][0]) / 3.6 >= LAUNCH_SPEED
+        if not launched["yes"]:  # weave off the grid: the steering's gain
+            out["steer"] = out["steer"] + np.float32(steer_probe(len(sent)))
         rpm = float(scr["rpm"][0]) / protocol.SCR_RPM_PER_RPM
         gear = probe(int(round(float(scr["gear"][0]))), rpm, float(scr["speedX"][0]) / 3.6, float(action[1]))
         out["gear"] = np.array([min(gear, aids.max_gear)], dtype=np.int64)
