@@ -305,8 +305,9 @@ def test_dagger_from_the_planner_on_two_tracks_with_a_track_preview(tmp_path, po
           "loss.mirror=true", "loss.demo_steps=600", "loss.epochs=2", "loss.iterations=1", "loss.steps_per_iter=300",
           "eval_max_ticks=300", timeout=400)  # fmt: skip
     assert sorted(p.name for p in cache.iterdir()) == [
-        "road-corkscrew.car1-ow1.car.json", "road-corkscrew.json", "road-street-1.car1-ow1.car.json", "road-street-1.json"
-    ]  # each track's model and, beside it, the car's
+        "road-corkscrew.car1-ow1.car.json", "road-corkscrew.car1-ow1.json", "road-street-1.car1-ow1.car.json",
+        "road-street-1.car1-ow1.json",
+    ]  # each track's model as the car's warm-up built it and, beside it, the car's
     stages = rows(run / "distill.csv")
     assert [r["stage"] for r in stages] == ["bc", "dagger 1"] and int(stages[-1]["transitions"]) == 900
     for r in stages:  # both tracks driven by each stage's lap, and the totals add them up

@@ -220,8 +220,9 @@ def test_planner_study_over_two_tracks_scores_seconds_per_km_and_exports(tmp_pat
     run = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     assert sorted(p.name for p in cache.iterdir()) == [
-        "road-corkscrew.car1-ow1.car.json", "road-corkscrew.json", "road-street-1.car1-ow1.car.json", "road-street-1.json"
-    ]  # each track's model and, beside it, the car's
+        "road-corkscrew.car1-ow1.car.json", "road-corkscrew.car1-ow1.json", "road-street-1.car1-ow1.car.json",
+        "road-street-1.car1-ow1.json",
+    ]  # each track's model as the car's warm-up built it and, beside it, the car's
     trials = optuna.load_study(study_name="racer-planner", storage=f"sqlite:///{db}").trials
     assert len(_finished(trials)) == len(trials) == 3
     # one worker: trials 1 and 2 start once the start has finished, drawn by CMA-ES from it (the defaults)

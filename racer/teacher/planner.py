@@ -35,8 +35,9 @@ Parameters are few (:data:`PLANNER_SPACE`: default, low, high), in the flat
 JSON format of the teacher's parameter files: the car's limits as shares of
 what its model measured (dimensionless, the same for every car), the line's
 margins and the controller's gains; ``tcs_sigma0`` is the driving aids'
-traction-control threshold (Eq. 2), the one aid the planner sets. The gearbox
-is the car model's (:meth:`racer.track.car.CarModel.aids`).
+traction-control threshold (Eq. 2), and ``upshift`` the fraction of the rev
+limit where the car model's gearbox (:meth:`racer.track.car.CarModel.aids`)
+shifts up: the aids the planner sets.
 """
 
 from __future__ import annotations
@@ -86,6 +87,7 @@ PLANNER_SPACE: dict[str, tuple[float, float, float]] = {
     "corner_throttle_cut": (0.0, 0.0, 1.0),  # throttle removed per unit of |steer| (the tyres' grip is shared)
     "tcs_sigma0": (5.0, 1.0, 40.0),      # rad/s of rear-over-front wheel spin the traction control allows
     "max_slip": (1.5, 0.01, 1.5),        # rad the steering may exceed the grip's tightest turn by (1.5: no bound)
+    "upshift": (0.944, 0.85, 0.99),      # of the car model's rev limit: where the gearbox shifts up
 }
 FIELDS = ("speedX", "angle", "trackPos", "distFromStart", "opponents")  # the raw fields the planner reads
 PASS_CURVATURE = 1.0 / 250.0  # 1/m: the line's curvature below which it may leave the line to pass ...
@@ -189,8 +191,8 @@ class Planner:
 
     @property
     def aids(self) -> AidsConfig:
-        """The parameters' aids with the car model's gearbox."""
-        return self.car.aids(self.params.aids())
+        """The parameters' aids with the car model's gearbox, shifting up at ``upshift`` of its rev limit."""
+        return self.car.aids(self.params.aids(), upshift=self.params.upshift)
 
     def slow_down(self, spots, factor: float = 0.9, before: float = 60.0, after: float = 20.0) -> None:
         """Lower the cornering limit (v^2 times ``factor``) from ``before`` m ahead of each of ``spots`` (m along

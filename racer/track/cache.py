@@ -4,8 +4,11 @@
     model, car, warmup = track_and_car(race, port=3001)   # and the car's (race.car as it drives race.track)
 
 Models live in ``~/.cache/racer/tracks/`` (or ``cache=``): the track's in
-``CATEGORY-NAME.json``, the car's beside it in ``CATEGORY-NAME.CAR.car.json``
-(what a car holds can depend on the surface). One warm-up lap builds both. A
+``CATEGORY-NAME.CAR.json``, the car's beside it in ``CATEGORY-NAME.CAR.car.json``
+(what a car holds can depend on the surface). One warm-up lap builds both,
+and each car its own: a warm-up is driven in the car's own way, and a track's
+model, fitted to the beams of one car's lap, differs a little from another's,
+so that a car's laps never depend on which car warmed up first. A
 cached model is used when it loads cleanly; a damaged one, or
 ``rebuild=True``, runs the warm-up lap again and replaces both. When the server
 reports the track's length (racer's robot does), a new model's measured
@@ -40,13 +43,14 @@ class Warmup:
 
 
 def model_path(race: RaceConfig, cache: str | Path | None = None) -> Path:
+    """The track's model as ``race.car``'s warm-up built it."""
     folder = Path(cache).expanduser() if cache else Path.home() / ".cache" / "racer" / "tracks"
-    return folder / f"{race.category}-{race.track}.json"
+    return folder / f"{race.category}-{race.track}.{race.car}.json"
 
 
 def car_path(race: RaceConfig, cache: str | Path | None = None) -> Path:
-    track = model_path(race, cache)
-    return track.with_name(f"{track.stem}.{race.car}.car.json")
+    """The car's model beside the track's."""
+    return model_path(race, cache).with_suffix(".car.json")
 
 
 def track_model(

@@ -20,7 +20,8 @@ car's files:
   full-throttle running, the steering's gain from the launch off the grid.
 
 The gearbox then shifts up at :data:`UPSHIFT` of the rev limit and down under :data:`DOWNSHIFT` of it
-(dimensionless margins, one pair for every car; they reproduce seed 004's box on car1-ow1).
+(dimensionless margins, one pair for every car; they reproduce seed 004's box on car1-ow1; the planner's
+``upshift`` parameter may move the first).
 """
 
 from __future__ import annotations
