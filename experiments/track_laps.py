@@ -27,6 +27,7 @@ from pathlib import Path
 from common import Job, arguments, run_jobs, write_table
 
 from racer.envs.torcs.paths import torcs_paths
+from racer.envs.torcs.race_file import track_categories
 
 DEV = ("corkscrew", "alpine-1", "e-track-2", "wheel-1", "ruudskogen", "street-1")
 UNSEEN = ("e-track-1", "e-track-3", "e-track-4", "e-track-6", "forza", "g-track-1", "g-track-2", "g-track-3",
@@ -48,7 +49,7 @@ def policy_overrides(spec: str) -> tuple[str, ...]:
 
 def category(track: str) -> str:
     """The install's category folder of ``track`` (road, oval, dirt, ...)."""
-    found = sorted(p.parent.name for p in (torcs_paths().datadir / "tracks").glob(f"*/{track}") if p.is_dir())
+    found = track_categories(torcs_paths(), track)
     if not found:
         raise SystemExit(f"track {track!r} is not installed (no tracks/*/{track} in the TORCS data)")
     return found[0]

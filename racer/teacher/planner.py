@@ -254,8 +254,8 @@ class Planner:
             + max(min(math.atan(p.k_lat * (line - d) / max(v, 5.0)), p.max_correction), -p.max_correction)
             + math.atan(p.wheelbase * self._at(self.curvature, ahead))
         )
-        car = self.limits
-        bound = math.atan(p.wheelbase * car.grip * (G + car.downforce * v * v) / max(v * v, 1.0)) + p.max_slip
+        limits = self.limits
+        bound = math.atan(p.wheelbase * limits.grip * (G + limits.downforce * v * v) / max(v * v, 1.0)) + p.max_slip
         steer = min(max(max(min(delta, bound), -bound) / self._lock, -1.0), 1.0)
         target = self._at(self.speed, ahead)
         gap = (target if cap is None else min(target, cap)) - v

@@ -56,9 +56,7 @@ class CarLog:
         rpm: engine rpm (true rpm, the SCR field over :data:`SCR_RPM_PER_RPM`).
         gear: the gear engaged (``gear``).
         wheel_spin: rad/s, ``(ticks, 4)`` ``wheelSpinVel`` (front left, front right, rear left, rear right).
-        dist_from_start: m, ``distFromStart``.
         angle: rad, ``angle`` (the track axis's direction less the car's).
-        track_pos: ``trackPos``.
         accel, brake: the throttle and brake commands that led to this tick, 0 to 1.
         ask: the driver's accel-brake action that led to this tick, -1 to 1 (before traction control).
         steer: the steering command that led to this tick, -1 to 1 (positive left).
@@ -69,9 +67,7 @@ class CarLog:
     rpm: np.ndarray
     gear: np.ndarray
     wheel_spin: np.ndarray
-    dist_from_start: np.ndarray
     angle: np.ndarray
-    track_pos: np.ndarray
     accel: np.ndarray
     brake: np.ndarray
     ask: np.ndarray
@@ -82,12 +78,12 @@ class CarLog:
     def from_rows(cls, obs: np.ndarray, sent: np.ndarray, braking_test: np.ndarray) -> "CarLog":
         """From the raw sensor vectors (``(ticks, n)``), the commands that led to each (``(ticks, 4)``: accel,
         brake, steer and the driver's accel-brake) and the brake test's flags."""
-        col = {name: obs[:, SENSOR_SLICES[name]][:, 0] for name in ("speedX", "rpm", "gear", "distFromStart", "angle", "trackPos")}
+        col = {name: obs[:, SENSOR_SLICES[name]][:, 0] for name in ("speedX", "rpm", "gear", "angle")}
         sent = np.asarray(sent, dtype=np.float64)
         return cls(
             speed=col["speedX"] / 3.6, rpm=col["rpm"] / SCR_RPM_PER_RPM, gear=np.rint(col["gear"]).astype(np.int64),
-            wheel_spin=obs[:, SENSOR_SLICES["wheelSpinVel"]], dist_from_start=col["distFromStart"],
-            angle=col["angle"], track_pos=col["trackPos"], accel=sent[:, 0], brake=sent[:, 1], steer=sent[:, 2], ask=sent[:, 3],
+            wheel_spin=obs[:, SENSOR_SLICES["wheelSpinVel"]], angle=col["angle"], accel=sent[:, 0], brake=sent[:, 1],
+            steer=sent[:, 2], ask=sent[:, 3],
             braking_test=np.asarray(braking_test, dtype=bool),
         )  # fmt: skip
 
@@ -136,7 +132,7 @@ class CarModel:
     @property
     def top_speed(self) -> float:
         """km/h in the top gear at the rev limit (drag may hold the car under it)."""
-        return self.rev_limit * 2 * np.pi / 60 / self.ratios[-1] * self.wheel_radius * 3.6
+        return _top_speed(self.rev_limit, self.ratios, self.wheel_radius) * 3.6
 
     def aids(self, base: AidsConfig, upshift: float = UPSHIFT, downshift: float = DOWNSHIFT) -> AidsConfig:
         """``base`` with this car's gearbox: up at ``upshift`` of the rev limit, down under ``downshift`` of it
@@ -182,19 +178,19 @@ def fit_car_model(log: CarLog, car: str) -> CarModel:
     ratios: dict[str, list[float]] = {"front": [], "rear": []}
     spreads: dict[str, list[float]] = {"front": [], "rear": []}
     gears = sorted({int(g) for g in log.gear[moving] if g >= 1})
-    top = []
+    read = []
     for g in gears:
         rows = settled & (log.gear == g) & moving & (log.rpm > IDLE_MARGIN * idle)
         if rows.sum() < 10:
             break  # a gear passed through too fast to read, and every gear above it
-        top.append(g)
+        read.append(g)
         for axle, w in axles.items():
             r = log.rpm[rows] * 2 * np.pi / 60 / np.maximum(w[rows], 1e-3)
             ratios[axle].append(float(np.median(r)))
             q75, q25 = np.percentile(r, [75, 25])
             spreads[axle].append(float((q75 - q25) / np.median(r)))
-    if not top or top != list(range(1, len(top) + 1)):
-        raise ValueError(f"{car}: the warm-up read no ratio for gear(s) {sorted(set(range(1, max(gears, default=1) + 1)) - set(top))}")
+    if not read or read != list(range(1, len(read) + 1)):
+        raise ValueError(f"{car}: the warm-up read no ratio for gear(s) {sorted(set(range(1, max(gears, default=1) + 1)) - set(read))}")
     front, rear = np.mean(spreads["front"]), np.mean(spreads["rear"])
     driven = "all" if max(front, rear) < 0.01 else ("front" if front < rear else "rear")
     chosen = ratios["rear" if driven == "rear" else "front"]
@@ -205,11 +201,16 @@ def fit_car_model(log: CarLog, car: str) -> CarModel:
     radius = float(np.median(log.speed[cruise] / np.maximum(free[cruise].mean(1), 1e-3)))
     grip, downforce = _braking(log, car)
     rev_limit = _rev_limit(log, car, idle)
-    top = rev_limit * 2 * np.pi / 60 / chosen[-1] * radius
+    accel = _acceleration(log, car, settled, _top_speed(rev_limit, chosen, radius), rev_limit)
     return CarModel(
         car=car, rev_limit=rev_limit, ratios=tuple(chosen), wheel_radius=radius, driven=driven, grip=grip,
-        downforce=downforce, accel=_acceleration(log, car, settled, top, rev_limit), steer_gain=_steer_gain(log, car),
+        downforce=downforce, accel=accel, steer_gain=_steer_gain(log, car),
     )  # fmt: skip
+
+
+def _top_speed(rev_limit: float, ratios, wheel_radius: float) -> float:
+    """m/s in the top gear (the last of ``ratios``) at ``rev_limit`` rpm."""
+    return rev_limit * 2 * np.pi / 60 / ratios[-1] * wheel_radius
 
 
 def _rate(speed: np.ndarray) -> np.ndarray:
@@ -281,9 +282,9 @@ def steer_probe(tick: int, amplitude: float = 0.1, period: int = 25) -> float:
 
 def _settled(gear: np.ndarray) -> np.ndarray:
     """True at the ticks at least :data:`SETTLE_TICKS` after the last gear change."""
-    change = np.flatnonzero(np.diff(gear) != 0) + 1
-    since = np.arange(len(gear)) - np.maximum.accumulate(np.where(np.isin(np.arange(len(gear)), change), np.arange(len(gear)), 0))
-    return since >= SETTLE_TICKS
+    tick = np.arange(len(gear))
+    changed = np.concatenate([[False], np.diff(gear) != 0])
+    return tick - np.maximum.accumulate(np.where(changed, tick, 0)) >= SETTLE_TICKS
 
 
 def _rev_limit(log: CarLog, car: str, idle: float, window: int = 10) -> float:

@@ -69,25 +69,25 @@ def drive_warmup(lane: TorcsLane, speed_cap: float = 120.0, max_ticks: int = 60_
     rows: list[np.ndarray] = []
     sent: list[tuple[float, float, float, float]] = []
     tested: list[bool] = []
-    launched = {"yes": False}
+    launched = False  # the car has reached LAUNCH_SPEED
 
     def command(flat: np.ndarray) -> protocol.Command:
+        nonlocal launched
         scr = {name: flat[_SLICES[name]].astype(np.float32) for name in _READ}
         action = teacher.act(scr, lane.track_length or 1.0)
+        kmh = float(scr["speedX"][0])
         cap = speed_cap * (probe_cap if probe.limit is None else 1.0)  # in first gear: under its limiter's speed
-        over = float(scr["speedX"][0]) - cap
-        if over > 0:  # hold the cap: brake in proportion to the overspeed
-            action[1] = min(float(action[1]), -min(0.1 * over, 1.0))
-        testing = brake_test(probe.limit is not None, float(scr["speedX"][0]) / 3.6, float(scr["track"][9]),
-                             float(scr["angle"][0]))  # fmt: skip
+        if kmh > cap:  # hold the cap: brake in proportion to the overspeed
+            action[1] = min(float(action[1]), -min(0.1 * (kmh - cap), 1.0))
+        testing = brake_test(probe.limit is not None, kmh / 3.6, float(scr["track"][9]), float(scr["angle"][0]))
         if testing:
             action[1] = -1.0
         out = aids_command(action, scr, aids)
-        launched["yes"] = launched["yes"] or float(scr["speedX"][0]) / 3.6 >= LAUNCH_SPEED
-        if not launched["yes"]:  # weave off the grid: the steering's gain
+        launched = launched or kmh / 3.6 >= LAUNCH_SPEED
+        if not launched:  # weave off the grid: the steering's gain
             out["steer"] = out["steer"] + np.float32(steer_probe(len(sent)))
         rpm = float(scr["rpm"][0]) / protocol.SCR_RPM_PER_RPM
-        gear = probe(int(round(float(scr["gear"][0]))), rpm, float(scr["speedX"][0]) / 3.6, float(action[1]))
+        gear = probe(int(round(float(scr["gear"][0]))), rpm, kmh / 3.6, float(action[1]))
         out["gear"] = np.array([min(gear, aids.max_gear)], dtype=np.int64)
         sent.append((float(out["accel"][0]), float(out["brake"][0]), float(out["steer"][0]), float(action[1])))
         tested.append(testing)

@@ -46,6 +46,11 @@ def robot_indices(drivers_dir, module: str) -> list[int]:
     return sorted({int(i) for i in re.findall(r'<section name="(\d+)">', block)})
 
 
+def track_categories(paths: TorcsPaths, track: str) -> list[str]:
+    """The category folders (road, oval, dirt, ...) of the install that hold ``track``."""
+    return sorted(p.parent.name for p in (paths.datadir / "tracks").glob(f"*/{track}") if p.is_dir())
+
+
 @dataclass
 class RaceConfig:
     """A race: racer's SCR cars and built-in robots on one grid.
@@ -142,7 +147,7 @@ class RaceConfig:
             tracks = paths.datadir / "tracks" / self.category
             if not (tracks / self.track).is_dir():
                 known = sorted(p.name for p in tracks.iterdir()) if tracks.is_dir() else []
-                elsewhere = sorted(p.parent.name for p in (paths.datadir / "tracks").glob(f"*/{self.track}") if p.is_dir())
+                elsewhere = track_categories(paths, self.track)
                 hint = f"; it is in category {elsewhere[0]!r}: set race.category={elsewhere[0]}" if elsewhere else ""
                 raise ValueError(f"track {self.track!r} is not in category {self.category!r}{hint}; known: {known}")
             if not (paths.datadir / "cars" / self.car).is_dir():
