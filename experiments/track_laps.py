@@ -4,8 +4,9 @@
     python experiments/track_laps.py planner student=outputs/train/X/student.pt residual=outputs/train/Y --tracks dev
     python experiments/track_laps.py planner pretrained/generalist.pt --tracks unseen --out outputs/experiments/unseen
     python experiments/track_laps.py planner --tracks corkscrew,a-speedway,dirt-1 --cars car1-ow1,p406
+    python experiments/track_laps.py planner tried=planner:study.json --tracks dev
 
-A policy is ``planner`` (the shipped planner, practised), a student checkpoint (a ``.pt`` file: ``policy=checkpoint``)
+A policy is ``planner`` (the shipped planner, practised), ``planner:FILE.json`` (the planner with those parameters), a student checkpoint (a ``.pt`` file: ``policy=checkpoint``)
 or a racer.train run folder (``policy=run``, its last weights; ``NAME=best:DIR`` for its ``best_policy.pt``), each
 optionally named ``NAME=SPEC``. ``--tracks`` takes ``dev`` (the six road development tracks), ``unseen`` (the
 fourteen road circuits held out for validation), or names separated by commas (of any category: road, oval,
@@ -38,6 +39,8 @@ def policy_overrides(spec: str) -> tuple[str, ...]:
     """racer.evaluate's overrides of a policy spec (module docstring)."""
     if spec == "planner":
         return ("policy=planner",)
+    if spec.startswith("planner:"):
+        return ("policy=planner", f"planner.params={Path(spec.removeprefix('planner:')).resolve()}")
     weights = "best" if spec.startswith("best:") else "last"
     path = Path(spec.removeprefix("best:"))
     if path.is_dir():

@@ -48,6 +48,19 @@ def test_eq2_traction_control_hand_computed():
     assert cmd["accel"].item() == pytest.approx(0.4)
 
 
+def test_traction_control_reads_the_driven_wheels():
+    spin = np.array([[30.0, 30.0, 25.0, 25.0]], dtype=np.float32)  # the front pair spins 10 rad/s faster
+    assert traction_factor(spin, AidsConfig()).item() == 1.0  # a rear-driven car: the front wheels are free
+    assert traction_factor(spin, AidsConfig(driven="front")).item() == pytest.approx(0.5)
+    # all four driven: 410 rad/s of spin against 4 x 25 m/s / 0.25 m = 400 at the car's speed (90 km/h)
+    four, fast = AidsConfig(driven="all", wheel_radius=0.25), [105.0, 105.0, 100.0, 100.0]
+    assert traction_factor(np.array([fast]), four, np.array([[90.0]])).item() == pytest.approx(0.5)
+    cmd = apply_aids(torch.tensor([0.0, 0.8]), raw(wheelSpinVel=fast, speedX=[90.0]), four)
+    assert cmd["accel"].item() == pytest.approx(0.4)
+    with pytest.raises(ValueError, match="driven='left'"):
+        AidsConfig(driven="left")
+
+
 def test_gearbox_in_true_rpm():
     cfg = AidsConfig()
     to_scr = lambda rpm: np.array([rpm * SCR_RPM_PER_RPM], dtype=np.float32)  # noqa: E731

@@ -137,12 +137,12 @@ class CarModel:
     def aids(self, base: AidsConfig, upshift: float = UPSHIFT, downshift: float = DOWNSHIFT) -> AidsConfig:
         """``base`` with this car's gearbox: up at ``upshift`` of the rev limit, down under ``downshift`` of it
         (at most 0.95 of the upshift rpm over the largest step between two gears, so that a downshift never
-        lands above the upshift), gears 1 to the top; the wheel radius for the ABS."""
+        lands above the upshift), gears 1 to the top; the wheel radius for the ABS; traction control on the driven wheels."""
         steps = [a / b for a, b in zip(self.ratios, self.ratios[1:])] or [1.0]
         down = min(downshift, 0.95 * upshift / max(steps))
         return base.with_overrides(
             upshift_rpm=upshift * self.rev_limit, downshift_rpm=down * self.rev_limit, max_gear=self.top_gear,
-            wheel_radius=self.wheel_radius,
+            wheel_radius=self.wheel_radius, driven=self.driven,
         )  # fmt: skip
 
     def save(self, path: Path) -> Path:

@@ -6,8 +6,10 @@ turn it into ``("command", accel | brake | steer | clutch | gear)``:
 - Eq. 1, accel/brake split: accel = a_ab * kappa for a_ab >= 0, else 0;
   brake = max(0, -a_ab).
 - Eq. 2, traction control: sigma = (w_RL + w_RR) - (w_FL + w_FR) (rad/s, rear
-  minus front wheel spin); kappa = max(floor, sigma_0 / sigma) when
-  sigma > sigma_0, else 1.
+  minus front wheel spin: the driven pair less the free one; a front-driven car
+  reads front minus rear, a four-wheel-driven one all four wheels less what they
+  would turn at the car's speed, 4 speedX / ``wheel_radius``);
+  kappa = max(floor, sigma_0 / sigma) when sigma > sigma_0, else 1.
 - Gearbox on engine speed: up above ``upshift_rpm``, down below
   ``downshift_rpm``, within [min_gear, max_gear]; from neutral or reverse it
   engages ``min_gear``. Thresholds are true engine rpm; the SCR ``rpm`` field
@@ -40,12 +42,16 @@ from racer.envs.torcs.protocol import SCR_RPM_PER_RPM  # re-exported: SCR rpm fi
 from racer.keys import ACTION, COMMAND, SCR
 
 
+DRIVEN = ("rear", "front", "all")
+
+
 @dataclass(frozen=True)
 class AidsConfig:
     """Every setting of the driving aids, with seed 004's values as defaults.
 
     Attributes:
-        tcs_sigma0: rear-minus-front wheel spin (rad/s) where traction control starts (Eq. 2).
+        tcs_sigma0: driven-minus-free wheel spin (rad/s) where traction control starts (Eq. 2).
+        driven: ``"rear"``, ``"front"`` or ``"all"``: the wheels the engine drives (traction control's sigma).
         tcs_floor: smallest throttle factor traction control applies.
         upshift_rpm, downshift_rpm: gearbox thresholds, true engine rpm.
         min_gear, max_gear: gear range the box uses (car1-ow1 has 7 forward ratios; seed 004's box used 6).
@@ -62,6 +68,7 @@ class AidsConfig:
 
     tcs_sigma0: float = 5.0
     tcs_floor: float = 0.1
+    driven: str = "rear"
     upshift_rpm: float = 17800.0
     downshift_rpm: float = 9000.0
     min_gear: int = 1
@@ -83,6 +90,8 @@ class AidsConfig:
             )
         if not 1 <= self.min_gear <= self.max_gear:
             raise ValueError(f"gear range [{self.min_gear}, {self.max_gear}] must satisfy 1 <= min_gear <= max_gear")
+        if self.driven not in DRIVEN:
+            raise ValueError(f"driven={self.driven!r} must be one of {DRIVEN} (the wheels the engine drives)")
         if not 0 < self.tcs_floor <= 1:
             raise ValueError(f"tcs_floor={self.tcs_floor} must lie in (0, 1]")
 
@@ -117,9 +126,18 @@ def numpy_fields(scr: TensorDictBase, names) -> dict[str, np.ndarray]:
     return {name: scr.get(name).detach().cpu().numpy() for name in names}
 
 
-def traction_factor(wheel_spin: np.ndarray, cfg: AidsConfig) -> np.ndarray:
-    """Eq. 2 from ``wheelSpinVel`` (shape ``batch + (4,)``, rad/s; front pair first, rear pair last)."""
-    sigma = wheel_spin[..., 2:4].sum(-1, keepdims=True) - wheel_spin[..., 0:2].sum(-1, keepdims=True)
+def traction_factor(wheel_spin: np.ndarray, cfg: AidsConfig, speed_x: np.ndarray | None = None) -> np.ndarray:
+    """Eq. 2 from ``wheelSpinVel`` (shape ``batch + (4,)``, rad/s; front pair first, rear pair last) and, for a
+    four-wheel-driven car, ``speedX`` (km/h, ``batch + (1,)``)."""
+    front, rear = wheel_spin[..., 0:2].sum(-1, keepdims=True), wheel_spin[..., 2:4].sum(-1, keepdims=True)
+    if cfg.driven == "rear":
+        sigma = rear - front
+    elif cfg.driven == "front":
+        sigma = front - rear
+    else:
+        if speed_x is None:
+            raise ValueError("traction control of a four-wheel-driven car needs speedX")
+        sigma = front + rear - 4.0 * (speed_x / 3.6) / cfg.wheel_radius
     # sigma_0 / sigma as reciprocal times sigma_0: the rounding torch's scalar / tensor has, which the
     # recorded figures were measured with (true division moves lap times by a few ms)
     factor = np.maximum(np.reciprocal(np.maximum(sigma, 1e-6)) * cfg.tcs_sigma0, cfg.tcs_floor)
@@ -158,7 +176,7 @@ def aids_command(action: np.ndarray, scr: Mapping[str, np.ndarray], cfg: AidsCon
     ``clutch`` and int64 ``gear``, each shaped ``batch + (1,)``."""
     action = clip(action, -1.0, 1.0)
     steer, ab = action[..., 0:1], action[..., 1:2]
-    accel = np.where(ab >= 0, ab * traction_factor(scr["wheelSpinVel"], cfg).astype(ab.dtype), np.zeros_like(ab))
+    accel = np.where(ab >= 0, ab * traction_factor(scr["wheelSpinVel"], cfg, scr["speedX"]).astype(ab.dtype), np.zeros_like(ab))
     brake = np.maximum(-ab, 0.0)
     if cfg.abs_enabled:
         brake = brake * abs_factor(brake, scr, cfg).astype(brake.dtype)
