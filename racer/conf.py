@@ -16,7 +16,8 @@ aids' overrides one spelling (``transforms.aids.upshift_rpm=8200``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import difflib
+from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
@@ -194,8 +195,33 @@ def register() -> None:
 
 
 def to_object(cfg: DictConfig) -> Any:
-    """The composed configuration as its dataclasses (interpolations resolved)."""
+    """The composed configuration as its dataclasses (interpolations resolved).
+
+    Raises:
+        ValueError: a key the schema does not have (Hydra adds ``+key=value`` to any node), naming it and the
+            closest known setting.
+    """
+    unknown = unknown_keys(cfg)
+    if unknown:
+        raise ValueError(f"unknown setting(s): {'; '.join(unknown)}. See `--cfg job` for every setting")
     return OmegaConf.to_object(cfg)
+
+
+def unknown_keys(node: DictConfig, prefix: str = "") -> list[str]:
+    """The keys of ``node`` and its sub-nodes that their dataclass does not declare, each as
+    ``"KEY (did you mean KNOWN?)"`` where a known one is close."""
+    kind = OmegaConf.get_type(node)
+    if not is_dataclass(kind):
+        return []  # a dict-typed setting takes any key
+    known = [f.name for f in fields(kind)]
+    found = []
+    for key, child in node.items_ex(resolve=False):
+        if key not in known:
+            close = difflib.get_close_matches(str(key), known, n=1)
+            found.append(f"{prefix}{key}" + (f" (did you mean {prefix}{close[0]}?)" if close else ""))
+        elif isinstance(child, DictConfig):
+            found += unknown_keys(child, f"{prefix}{key}.")
+    return found
 
 
 __all__ = ["EvaluateConfig", "TuneConfig", "register", "to_object"]

@@ -3,7 +3,7 @@
 Library code raises ordinary exceptions (``ValueError``, ``FileNotFoundError``,
 ``KeyError``, racer's own ``TorcsCrashed`` / ``PortBusy`` / ``WarmupFailed``); an entry point
 wrapped in :func:`exit_on_error` prints the message, without a traceback, and
-exits with status 2. ``RACER_TRACEBACK=1`` keeps the traceback. SIGTERM (a
+exits with status 2; :func:`run` gives Hydra's own configuration errors the same status. ``RACER_TRACEBACK=1`` keeps the traceback. SIGTERM (a
 scheduler's stop, ``timeout``, ``kill``) becomes ``SystemExit(143)`` in the
 main thread, so the run's ``finally`` clauses stop its TORCS processes and
 remove their work folders as on Ctrl-C; what was written atomically stays.
@@ -24,11 +24,16 @@ from racer.track.warmup import WarmupFailed
 USER_ERRORS = (ValueError, FileNotFoundError, KeyError, PortBusy, TorcsCrashed, WarmupFailed)
 
 
+_started = False  # an entry point's own main has begun (Hydra composed its configuration)
+
+
 def exit_on_error(main):
     """Wrap an entry point's main: a :data:`USER_ERRORS` exception becomes ``error: MESSAGE`` and exit 2."""
 
     @functools.wraps(main)
     def wrapped(*args, **kwargs):
+        global _started
+        _started = True
         if threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGTERM, _stop)
         try:
@@ -41,6 +46,20 @@ def exit_on_error(main):
             raise SystemExit(2) from None
 
     return wrapped
+
+
+def run(main) -> None:
+    """Call a ``@hydra.main`` entry point (its function wrapped in :func:`exit_on_error`) from ``__main__``.
+
+    Hydra reports its own errors, met before the entry point begins (``+exp=nosuch``, an override that does not
+    parse, a value of the wrong type), and exits 1; they are the user's to fix, so they exit 2 like every other
+    user error. An exit 1 after the entry point began (a bug's traceback) stays 1."""
+    try:
+        main()
+    except SystemExit as e:
+        if e.code == 1 and not _started:
+            raise SystemExit(2) from None
+        raise
 
 
 def _stop(signum, frame):

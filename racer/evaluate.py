@@ -35,7 +35,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from racer.conf import EvaluateConfig, register, to_object
-from racer.errors import exit_on_error
+from racer.errors import exit_on_error, run
 from racer.evaluation import CarResult, attempt_race, results_table, run_laps, run_races
 from racer.keys import ACTION
 from racer.training.settings import env_config
@@ -232,4 +232,4 @@ def main(dcfg: DictConfig) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

@@ -34,7 +34,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from racer.atomic import write_text
 from racer.conf import register, to_object
-from racer.errors import exit_on_error
+from racer.errors import exit_on_error, run
 from racer.training.base import ensure_base
 from racer.training.imitation import ImitationTrainer
 from racer.training.off_policy import OffPolicyTrainer
@@ -76,4 +76,4 @@ def main(dcfg: DictConfig) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

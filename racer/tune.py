@@ -26,7 +26,7 @@ import hydra
 from omegaconf import DictConfig
 
 from racer.conf import TuneConfig, register, to_object
-from racer.errors import exit_on_error
+from racer.errors import exit_on_error, run
 from racer.atomic import write_json
 from racer.envs.torcs.paths import torcs_paths
 from racer.tuning.objective import TrialConditions, searches
@@ -64,4 +64,4 @@ def main(dcfg: DictConfig) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

@@ -7,9 +7,10 @@ import time
 
 import pytest
 
-from racer.envs import LEAGUE_TIMEOUT_US, EndReason, TorcsEnv
+from racer.envs import LEAGUE_TIMEOUT_US, EndReason, RaceConfig, TorcsEnv, TorcsEnvConfig
 from racer.envs.torcs import protocol
 from racer.envs.torcs.instance import PortBusy, TorcsCrashed
+from racer.envs.torcs_lane import TorcsLane
 
 from conftest import command
 
@@ -114,3 +115,36 @@ def test_busy_port_is_a_clear_error(port):
     finally:
         env.close()
         holder.close()
+
+
+def test_a_busy_port_of_the_second_car_is_named_before_torcs_starts(port):
+    holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    holder.bind(("127.0.0.1", port + 1))
+    env = TorcsEnv(TorcsEnvConfig(race=RaceConfig(racers=2), port=port))
+    try:
+        with pytest.raises(PortBusy, match=f"UDP port {port + 1} .*already in use.*env.port=P in racer.train"):
+            env.reset()
+    finally:
+        env.close()
+        holder.close()
+
+
+def test_a_torcs_that_exits_before_identifying_is_reported_at_once(port):
+    lane = TorcsLane(TorcsEnvConfig(port=port), port)
+    try:
+        lane.open_client()
+        lane.instance.start()
+        os.killpg(lane.instance.pid, signal.SIGKILL)
+        t0 = time.monotonic()
+        with pytest.raises(TorcsCrashed, match="exited"):
+            lane.identify()
+        assert time.monotonic() - t0 < 2.0  # not the 10 s identification deadline
+    finally:
+        lane.close()
+
+
+@pytest.mark.parametrize("bad", [70000, -1, 80, 65535])
+def test_a_port_out_of_range_names_the_range_and_the_setting(bad):
+    racers = 2 if bad == 65535 else 1  # the second car would need 65536
+    with pytest.raises(ValueError, match=f"port {bad} is out of range.*from 1024 to {65536 - racers}.*env.port=P"):
+        TorcsEnv(TorcsEnvConfig(race=RaceConfig(racers=racers), port=bad))

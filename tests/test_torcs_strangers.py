@@ -6,8 +6,9 @@ import threading
 import time
 
 import pytest
+from conftest import command
 
-from racer.envs import RaceConfig
+from racer.envs import RaceConfig, TorcsEnv
 from racer.envs.torcs import protocol
 from racer.envs.torcs_lane import TorcsLane
 from racer.evaluation.laps import drive, lane_steps
@@ -94,4 +95,26 @@ def test_a_stranger_cannot_take_over_at_a_restart(port):
     finally:
         stop.set()
         lane.close()
+        stranger.close()
+
+
+def test_the_ignored_count_is_the_sum_over_races(port):
+    """Each race of one TORCS process loads the robot afresh and its count starts again: 2, 4 and 8 strangers'
+    datagrams in three races count 14 (powers of two, which the robot logs at once)."""
+    env = TorcsEnv(port=port)
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for count in (2, 4, 8):
+            td = env.reset()
+            for tick in range(40):
+                if tick == 10:
+                    for _ in range(count):
+                        stranger.sendto(b"(accel 1)", ("127.0.0.1", port))
+                td = env.step(td.update(command(accel=0.3)))["next"]
+        deadline = time.monotonic() + 5
+        while env.ignored_datagrams < 14 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert env.instance.starts == 1 and env.ignored_datagrams == 14
+    finally:
+        env.close()
         stranger.close()

@@ -191,11 +191,16 @@ class TorcsLane:
     def identify(self) -> np.ndarray:
         """Identify to a freshly started TORCS; raises :class:`TorcsCrashed` (with the log) when it does not
         answer."""
-        try:
-            return self.client.identify(deadline=10.0)
+        try:  # a TORCS that exits while we wait (a port another program took, a bad race) is reported at once
+            return self.client.identify(deadline=10.0, alive=self._alive)
         except ServerLost as e:
             self.instance.check_health()  # a precise error when TORCS died (busy port, bad race)
             raise TorcsCrashed(f"{e}; TORCS log {self.instance.log_path}:\n{self.instance.log_tail()}") from None
+
+    def _alive(self) -> None:
+        """Raise :class:`PortBusy` or :class:`TorcsCrashed` (with the log) when the TORCS process has exited."""
+        if not self.instance.running:
+            self.instance.check_health()
 
     def _connect(self) -> np.ndarray:
         """Start (or restart) TORCS and identify; returns the first sensor vector."""

@@ -39,7 +39,7 @@ from omegaconf import DictConfig
 
 from racer.atomic import write_text
 from racer.conf import EvaluateConfig, register, to_object
-from racer.errors import exit_on_error
+from racer.errors import exit_on_error, run
 
 NETWORK_POLICIES = ("checkpoint", "run")
 
@@ -154,4 +154,4 @@ def main(dcfg: DictConfig) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    run(main)

@@ -13,6 +13,7 @@ import errno
 import select
 import socket
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -116,14 +117,17 @@ class ScrClient:
 
     # -- protocol ------------------------------------------------------------
 
-    def identify(self, deadline: float = 10.0) -> np.ndarray:
+    def identify(self, deadline: float = 10.0, alive: Callable[[], None] | None = None) -> np.ndarray:
         """Identify, retrying every ``identify_interval`` s, and return the first sensor vector.
 
+        ``alive``, called before each try, may raise to end the wait at once (a server process that died).
         Raises :class:`ServerLost` when no server answers within ``deadline`` seconds.
         """
         end = time.monotonic() + deadline
         self.stale_ticks = 0
         while True:
+            if alive is not None:
+                alive()
             sent = time.monotonic()
             self._send(self._identify_msg)
             reply = self._recv(self.identify_interval)

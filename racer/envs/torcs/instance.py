@@ -93,10 +93,29 @@ def port_is_free(port: int, host: str = "127.0.0.1") -> bool:
     return True
 
 
+FIRST_PORT = 1024  # the lowest UDP port an instance takes: those under it are the system's (root only)
+
+
+def check_port(port: int, racers: int = 1) -> None:
+    """Raise ValueError naming ``port`` and the valid range when an instance whose ``racers`` cars listen on
+    ``port .. port + racers - 1`` cannot use it."""
+    last = 65535 - racers + 1
+    if not isinstance(port, int) or not FIRST_PORT <= port <= last:
+        cars = f" (its {racers} cars take ports port .. port + {racers - 1})" if racers > 1 else ""
+        raise ValueError(
+            f"port {port} is out of range: an instance needs a UDP port from {FIRST_PORT} to {last}{cars}; "
+            f"set one with {PORT_SETTINGS}"
+        )
+
+
+#: Where a user sets the port, for the hints.
+PORT_SETTINGS = "env.port=P in racer.train and racer.evaluate, port=P in racer.tune"
+
+
 def _free_port_hint(port: int, host: str) -> str:
-    """``", e.g. port=P"`` with the next port above ``port`` that is free now (empty when none is near)."""
+    """Where to set another port, and the next one above ``port`` that is free now (when one is near)."""
     free = next((p for p in range(port + 1, min(port + 200, 65536)) if port_is_free(p, host)), None)
-    return f", e.g. port={free} (free now)" if free else ""
+    return f" ({PORT_SETTINGS}; P={free} is free now)" if free else f" ({PORT_SETTINGS})"
 
 
 #: The line racer's robot writes to the log when a race loads its track (native/scr_server).
@@ -108,7 +127,9 @@ _CAR_LINE = re.compile(
     r"finished ([01]) name (.*)$", re.MULTILINE
 )
 #: The robot's count of datagrams it ignored because they came from another sender than its client.
-_IGNORED_LINE = re.compile(rb"^scr_server \d+: ignored (\d+) datagram", re.MULTILINE)
+_RACE_OR_IGNORED = re.compile(
+    rb"^scr_server (?P<index>\d+): (?:track \S+ length|ignored (?P<count>\d+) datagram)", re.MULTILINE
+)
 
 
 @dataclass
@@ -144,6 +165,7 @@ class TorcsInstance:
     paths: TorcsPaths = field(default_factory=torcs_paths)
 
     def __post_init__(self) -> None:
+        check_port(self.port, self.race.racers)
         self.paths.check()
         self.race.validate(self.paths)
         self._own_workdir = self.workdir is None
@@ -151,7 +173,6 @@ class TorcsInstance:
         self._proc: subprocess.Popen | None = None
         self._log = None
         self.starts = 0
-        self._log_starts: list[int] = []  # byte offset in the log where each process began
 
     # -- files ---------------------------------------------------------------
 
@@ -184,11 +205,12 @@ class TorcsInstance:
         """Start TORCS; returns once the process runs (the robot then waits for a client)."""
         if self.running:
             return
-        if not port_is_free(self.port, self.bind):
-            raise PortBusy(
-                f"UDP port {self.port} on {self.bind} is already in use (another TORCS instance or SCR program?). "
-                f"Stop that process or choose another port{_free_port_hint(self.port, self.bind)}."
-            )
+        for port in range(self.port, self.port + self.race.racers):  # one for each of racer's cars
+            if not port_is_free(port, self.bind):
+                raise PortBusy(
+                    f"UDP port {port} on {self.bind} is already in use (another TORCS instance or SCR program?). "
+                    f"Stop that process or choose another port{_free_port_hint(self.port, self.bind)}."
+                )
         race_file = self._write_files()
         env = dict(os.environ)
         env.update(
@@ -209,7 +231,6 @@ class TorcsInstance:
             "-r", str(race_file),
         ]  # fmt: skip
         self._log = open(self.log_path, "ab")
-        self._log_starts.append(self._log.tell())
         self._proc = subprocess.Popen(
             argv,
             cwd=self.paths.datadir,
@@ -249,18 +270,22 @@ class TorcsInstance:
             raise TorcsCrashed(f"TORCS (pid {self._proc.pid}) exited with code {code}; log {self.log_path}:\n{tail}")
 
     def ignored_datagrams(self) -> int:
-        """Datagrams racer's robot ignored because another sender than its identified client sent them,
-        over every process this instance started (the robot logs its count at 1, 2, 4, ..., at most a second
-        late in between, and when a race ends)."""
+        """Datagrams racer's robot ignored because another sender than its identified client sent them, over
+        every race of every process this instance started. Each race loads the robot afresh, so its count
+        starts again at 0; it logs the count at 1, 2, 4, ..., at most a second late in between, and when the
+        race ends: the sum over each car's races of the last count logged."""
         try:
             data = self.log_path.read_bytes()
         except FileNotFoundError:
             return 0
-        total = 0
-        for begin, end in zip(self._log_starts, self._log_starts[1:] + [len(data)]):
-            found = _IGNORED_LINE.findall(data[begin:end])
-            total += int(found[-1]) if found else 0
-        return total
+        total, last = 0, {}  # last: car index -> its latest count in the race it runs
+        for line in _RACE_OR_IGNORED.finditer(data):
+            index = int(line["index"])
+            if line["count"] is None:  # the car's next race loaded its track: its count starts again
+                total += last.pop(index, 0)
+            else:
+                last[index] = int(line["count"])
+        return total + sum(last.values())
 
     def track_length(self) -> float:
         """The track's centre-line length in m, as racer's robot reported it in the log when the race loaded."""

@@ -1,0 +1,22 @@
+"""A user's mistakes at the command line: each is one ``error:`` line and exit 2, before any TORCS starts."""
+
+import subprocess
+import sys
+
+import pytest
+
+
+def entry(module: str, *overrides: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", module, *overrides], capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("module", ["racer.train", "racer.evaluate", "racer.tune"])
+def test_hydras_own_config_errors_exit_2(module):
+    proc = entry(module, "+exp=nosuch" if module == "racer.train" else "race.laps=many")
+    assert proc.returncode == 2, proc.stderr[-2000:]
+
+
+def test_a_plus_key_the_schema_lacks_is_refused_with_the_close_name():
+    proc = entry("racer.train", "+total_step=10", "+env.prot=3")
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "total_step (did you mean total_steps?)" in proc.stderr and "env.prot (did you mean env.port?)" in proc.stderr
