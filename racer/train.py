@@ -67,7 +67,11 @@ def main(dcfg: DictConfig) -> dict:
         return result
     trainer = (PPOTrainer if cfg.loss.name in ON_POLICY else OffPolicyTrainer)(resolve(cfg), run_dir)
     if cfg.resume:
-        trainer.restore()
+        try:
+            trainer.restore()
+        except BaseException:  # a refused checkpoint: leave no TORCS folder behind
+            trainer.close()
+            raise
         held = f", {len(trainer.buffer)} transitions" if hasattr(trainer, "buffer") else ""  # ppo keeps no replay
         print(f"resumed {run_dir} at {trainer.counters['env_steps']} steps{held}")
     counters = trainer.run()

@@ -429,3 +429,28 @@ def test_when_every_kept_checkpoint_is_damaged_the_message_names_the_current_one
         load(run)
     message = str(e.value)
     assert message.startswith(f"{memmap(run)} is 1000 bytes") and "the 1 earlier one kept beside it too" in message
+
+
+@pytest.mark.torcs
+def test_a_resume_with_an_edited_config_is_refused_by_setting_and_leaves_no_torcs_folder(tmp_path, port):
+    import subprocess
+    import sys
+    import tempfile
+
+    run = tmp_path / "run"
+    first = subprocess.run([sys.executable, "-m", "racer.train", f"hydra.run.dir={run}", f"env.port={port}",
+                            "+exp=sac", "total_steps=200", "checkpoint_every=200", "collector.warmup_steps=150",
+                            "replay.size=5000", "logger.log_every=50"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
+    config = run / "config.yaml"
+    text = config.read_text()
+    assert "  size: 5000\n" in text
+    config.write_text(text.replace("  size: 5000\n", "  size: 6000\n"))
+    folders = lambda: set(Path(tempfile.gettempdir()).glob(f"racer-torcs-{port}-*"))  # noqa: E731
+    before = folders()
+    out = subprocess.run([sys.executable, "-m", "racer.train", f"resume={run}", f"env.port={port}", "total_steps=300",
+                          f"hydra.run.dir={tmp_path / 'resume-log'}"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert out.returncode == 2, out.stdout[-2000:] + out.stderr[-2000:]
+    assert f"error: {config} differs" in out.stderr and "replay.size=6000 (the checkpoint's: 5000)" in out.stderr
+    assert "Traceback" not in out.stderr
+    assert folders() == before  # the refused resume closed its TORCS and removed its work folder

@@ -215,6 +215,33 @@ def test_sigterm_stops_a_run_with_its_torcs_and_work_folder(tmp_path, port):
     assert not any(str(folders[0]) in _cmdline(p) for p in torcs)
 
 
+def test_the_work_folder_of_a_sigkilled_run_is_swept_by_the_next_instance(tmp_path, port):
+    """SIGKILL leaves racer.train no chance to clean up: its TORCS work folder stays until the next instance,
+    which removes the folders whose owner process is gone."""
+    from racer.envs.torcs.instance import TorcsInstance
+
+    cmd = [sys.executable, "-m", "racer.train", f"hydra.run.dir={tmp_path / 'sac'}", f"env.port={port}", *SMALL,
+           "+exp=sac", "total_steps=100000"]  # fmt: skip
+    pattern = f"racer-torcs-{port}-*"
+    before = set(Path(tempfile.gettempdir()).glob(pattern))
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (tmp_path / "sac" / "metrics.csv").exists():
+            assert time.monotonic() < deadline and proc.poll() is None
+            time.sleep(0.1)
+        proc.kill()  # SIGKILL to racer.train alone; its TORCS follows (parent-death signal)
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    left = set(Path(tempfile.gettempdir()).glob(pattern)) - before
+    assert len(left) == 1 and (next(iter(left)) / "owner.pid").read_text() == str(proc.pid)
+    TorcsInstance(port=port + 5).close()
+    assert not next(iter(left)).exists()
+
+
 def _cmdline(proc_dir: Path) -> str:
     try:
         return (proc_dir / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")

@@ -11,7 +11,9 @@ next checkpoint succeeds) as a fallback. Each version holds:
   :func:`racer.training.builders.make_optimisers`), ``"counters"``
   (``env_steps``, ``updates``, ``episodes``), ``"best_lap"`` (s, the fastest
   evaluation lap so far, or None), ``"rng"`` (torch, numpy and Python random
-  states, see :func:`rng_state`) and ``"time"`` (Unix time of writing);
+  states, see :func:`rng_state`), ``"time"`` (Unix time of writing) and ``"config"`` (the run's
+  ``config.yaml`` then, or None: a resume refuses a config.yaml changed since, but for
+  :data:`RESUME_OVERRIDES`);
 - ``replay/`` (:data:`REPLAY`): the replay buffer's ``dumps``, exactly the
   transitions the counters count;
 - ``MANIFEST.json`` (:data:`racer.atomic.MANIFEST`), written last: the size and
@@ -62,6 +64,11 @@ STATE = "state.pt"
 REPLAY = "replay"
 BEST_POLICY = "best_policy.pt"  # the actor of the fastest evaluation lap: {"actor", "lap_time", "env_steps"}
 STATE_KEYS = ("loss", "optimisers", "counters", "rng")
+CONFIG = "config.yaml"  # the run's resolved settings, in its folder (racer.train writes it)
+#: The settings a resumed run may change (its length, where and with how many threads it runs, its logging):
+#: every other setting of the run's config.yaml must be the one its checkpoint was made with.
+RESUME_OVERRIDES = ("resume", "total_steps", "loss.iterations", "env.port", "threads", "device", "collector.update_threads",
+                    "collector.num_workers", "collector.address", "logger.")  # fmt: skip
 HINT = ("give the folder of a racer.train sac, residual_sac or ppo run that wrote a checkpoint (it writes checkpoint/ "
         "every checkpoint_every steps and at the end)")  # fmt: skip
 
@@ -91,6 +98,7 @@ def save_checkpoint(
                 "best_lap": best_lap,
                 "rng": rng_state(),
                 "time": time.time(),
+                "config": _read_config(run_dir),
                 **(extra or {}),
             },
             tmp / STATE,
@@ -160,6 +168,7 @@ def load_checkpoint(
     version. The replay buffer is separate (:func:`load_replay`): the caller builds an empty one first.
     """
     state = read_state(run_dir)
+    _check_settings(run_dir, state.get("config"))
     loss.load_state_dict(state["loss"])
     for k, o in optimisers.items():
         if k not in state["optimisers"]:
@@ -169,6 +178,40 @@ def load_checkpoint(
     counters.update(state["counters"])
     set_rng_state(state["rng"])
     return state
+
+
+def _read_config(run_dir: Path) -> str | None:
+    path = Path(run_dir) / CONFIG
+    return path.read_text() if path.is_file() else None
+
+
+def _check_settings(run_dir: Path, saved: str | None) -> None:
+    """Raise ValueError naming each setting of ``run_dir/config.yaml`` (but :data:`RESUME_OVERRIDES`) that differs
+    from ``saved``, the config.yaml its checkpoint was made with (None: a checkpoint from before they kept it)."""
+    current = _read_config(run_dir)
+    if saved is None or current is None:
+        return
+    then, now = _flat_settings(saved), _flat_settings(current)
+    changed = [f"{k}={now.get(k, '(unset)')} (the checkpoint's: {then.get(k, '(unset)')})"
+               for k in sorted(set(then) | set(now)) if not k.startswith(RESUME_OVERRIDES) and then.get(k) != now.get(k)]  # fmt: skip
+    if changed:
+        raise ValueError(
+            f"{Path(run_dir) / CONFIG} differs from the settings its checkpoint was made with: {'; '.join(changed)}. "
+            "A resumed run keeps its settings: put the checkpoint's values back, or start a new run (without "
+            "resume=) with the new ones"
+        )
+
+
+def _flat_settings(text: str) -> dict[str, object]:
+    """A config.yaml's settings as dotted key -> value."""
+    from omegaconf import OmegaConf
+
+    def flat(node, prefix: str) -> dict[str, object]:
+        if not isinstance(node, dict):
+            return {prefix[:-1]: node}
+        return {k: v for key, child in node.items() for k, v in flat(child, f"{prefix}{key}.").items()}
+
+    return flat(OmegaConf.to_container(OmegaConf.create(text)), "")
 
 
 def load_replay(run_dir: Path, buffer: ReplayBuffer) -> ReplayBuffer:

@@ -203,10 +203,14 @@ class OffPolicyTrainer:
         finally:
             transitions.close()
             bar.close()
-            self.logger.close()
-            for env in self.envs:
-                env.close()
+            self.close()
         return {**c, "best_eval_lap": self.best_lap}
+
+    def close(self) -> None:
+        """Stop the envs' TORCS (their work folders go with them) and close the logs; :meth:`run` ends with it."""
+        self.logger.close()
+        for env in self.envs:
+            env.close()
 
     def record_evaluation(self, laps: dict[str, float | None], selection: dict | None = None) -> None:
         """Log an evaluation (:meth:`evaluate`'s lap per track); a mean lap over the tracks faster than every

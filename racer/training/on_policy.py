@@ -156,11 +156,15 @@ class PPOTrainer:
             self.checkpoint()
         finally:
             bar.close()
-            self.logger.close()
-            self.env.close()
-            if self.eval_env is not None:
-                self.eval_env.close()
+            self.close()
         return {**c, "first_lap_steps": self.first_lap_steps, "best_eval_lap": self.best_lap}
+
+    def close(self) -> None:
+        """Stop the envs' TORCS (their work folders go with them) and close the logs; :meth:`run` ends with it."""
+        self.logger.close()
+        self.env.close()
+        if self.eval_env is not None:
+            self.eval_env.close()
 
     def _postfix(self, mean_return) -> dict[str, str]:
         out = {"return": f"{mean_return:.1f}"} if mean_return != "" else {}

@@ -18,6 +18,7 @@ from typing import Any, Optional, get_type_hints
 
 from racer.envs import RaceConfig, TorcsEnvConfig
 from racer.teacher.practice import check_practice_slide
+from racer.training.checkpoint import RESUME_OVERRIDES
 from racer.teacher.traffic import TrafficRules
 from racer.transforms import AidsConfig, TransformsConfig
 
@@ -614,13 +615,6 @@ def train_config_from(raw, source) -> TrainConfig:
         return OmegaConf.to_object(OmegaConf.merge(schema, raw))
     except OmegaConfBaseException as e:
         raise ValueError(f"{source} does not fit this version's training settings ({e}); retrain, or read it by hand") from None
-
-
-#: What may change when a run is resumed: its length, where it runs, how it logs.
-#: what may change when a run resumes: its length (``total_steps``; a distillation's ``loss.iterations``), where and
-#: how fast it runs, and its logging
-RESUME_OVERRIDES = ("resume", "total_steps", "loss.iterations", "env.port", "threads", "device", "collector.update_threads",
-                    "collector.num_workers", "collector.address", "logger.")  # fmt: skip
 
 
 def resume_config(run_dir: Path, overrides: list[str]):

@@ -63,6 +63,36 @@ class TorcsCrashed(RuntimeError):
     """The TORCS process exited or stopped answering; the message carries its log tail."""
 
 
+WORKDIR_PREFIX = "racer-torcs-"  # the temporary work folders' names: racer-torcs-PORT-RANDOM
+OWNER_FILE = "owner.pid"  # in each: the PID of the process that made it
+
+
+def sweep_stale_workdirs(root: Path | None = None) -> list[Path]:
+    """Remove the temporary work folders (under ``root``, default the system's temporary folder) whose owner
+    process is gone: a run killed by SIGKILL cannot remove its own. Folders without an owner file (being made
+    now, or not racer's) stay. Returns the removed folders."""
+    removed = []
+    for folder in Path(root or tempfile.gettempdir()).glob(f"{WORKDIR_PREFIX}*"):
+        try:
+            pid = int((folder / OWNER_FILE).read_text())
+        except (OSError, ValueError):
+            continue
+        if not _process_exists(pid):
+            shutil.rmtree(folder, ignore_errors=True)
+            removed.append(folder)
+    return removed
+
+
+def _process_exists(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)  # signal 0: no signal, only the check
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        pass
+    return True
+
+
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
     """Have the kernel send SIGTERM to TORCS when the process that started it dies."""
     PR_SET_PDEATHSIG = 1
@@ -169,7 +199,11 @@ class TorcsInstance:
         self.paths.check()
         self.race.validate(self.paths)
         self._own_workdir = self.workdir is None
-        self.workdir = Path(self.workdir or tempfile.mkdtemp(prefix=f"racer-torcs-{self.port}-"))
+        if self._own_workdir:
+            sweep_stale_workdirs()
+            self.workdir = Path(tempfile.mkdtemp(prefix=f"{WORKDIR_PREFIX}{self.port}-"))
+            (self.workdir / OWNER_FILE).write_text(str(os.getpid()))
+        self.workdir = Path(self.workdir)
         self._proc: subprocess.Popen | None = None
         self._log = None
         self.starts = 0
