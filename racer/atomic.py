@@ -25,7 +25,9 @@ Every file, the manifest and the folders are fsynced before the swap, the
 parent folder after it.
 
 A folder written before versions existed (a real folder at ``path``, without
-a manifest) becomes a version at the first new write, kept as the previous one.
+a manifest) becomes a version at the first new write, kept as the previous one,
+with a manifest written for it then: every folder in ``.NAME.versions/`` has one,
+and a reader treats one without as damaged (:func:`in_store`).
 """
 
 from __future__ import annotations
@@ -93,6 +95,7 @@ def atomic_dir(path: Path) -> Iterator[Path]:
         os.symlink(os.path.join(store.name, final.name), link_tmp)
         if slot and path.is_dir() and not path.is_symlink():  # written before versions: keep it as the previous
             previous = legacy = slot
+            write_manifest(path)  # every stored version has one (it vouches for the folder as read until now)
             os.rename(path, store / legacy)  # (the only moment without `path`, once per such folder)
             _fsync(store)
         os.replace(link_tmp, path)
@@ -220,6 +223,12 @@ def _plain(obj):
 
 
 # -- helpers ---------------------------------------------------------------------------
+
+
+def in_store(folder: Path) -> bool:
+    """True when ``folder`` (or what it links to) is a version kept in a ``.NAME.versions/`` folder."""
+    parent = Path(os.path.realpath(folder)).parent.name
+    return parent.startswith(".") and parent.endswith(".versions")
 
 
 def _store(path: Path) -> Path:

@@ -152,7 +152,7 @@ def test_a_truncated_state_file_is_refused_by_name_without_torchs_advice(tmp_pat
         load(run)
     assert str(state) in str(e.value) and "truncated" in str(e.value)
     # unverifiable (a folder written before manifests): torch's failure, reworded, still names the file
-    (run / "checkpoint" / MANIFEST).unlink()
+    make_legacy(run)
     for size in (0, 10, 100, state.stat().st_size - 10):
         os.truncate(state, size)
         with pytest.raises(ValueError) as e:
@@ -161,21 +161,43 @@ def test_a_truncated_state_file_is_refused_by_name_without_torchs_advice(tmp_pat
         assert "weights_only=False" not in str(e.value) and "PytorchStreamReader" not in str(e.value)
 
 
-def test_a_legacy_checkpoint_without_manifest_is_read_with_a_warning_then_kept_as_the_previous(tmp_path, capsys):
-    run = tmp_path / "run"
-    save(run, 30)
-    legacy = tmp_path / "legacy"  # what the earlier atomic_dir left: a real folder, no manifest
+def make_legacy(run: Path) -> None:
+    """Turn a run's only checkpoint into what the earlier atomic_dir left: a real folder, no manifest."""
+    legacy = run.parent / "legacy"
     os.rename(os.path.realpath(run / "checkpoint"), legacy)
     (run / "checkpoint").unlink()
     (run / ".checkpoint.versions").rmdir()
     os.rename(legacy, run / "checkpoint")
     (run / "checkpoint" / MANIFEST).unlink()
+
+
+def test_a_legacy_checkpoint_without_manifest_is_read_with_a_warning_then_kept_as_the_previous(tmp_path, capsys):
+    run = tmp_path / "run"
+    save(run, 30)
+    make_legacy(run)
     assert load(run)[0]["env_steps"] == 30
     assert "no MANIFEST.json" in capsys.readouterr().err
     save(run, 60)
     assert (run / "checkpoint").is_symlink()
     assert sorted(p.name for p in (run / ".checkpoint.versions").iterdir()) == ["1", "2"]
+    verify_dir(run / ".checkpoint.versions" / "1")  # kept with a manifest of its own, as every version is
     assert load(run)[0]["env_steps"] == 60
+
+
+def test_a_kept_version_without_its_manifest_is_damaged_and_the_verified_one_serves(tmp_path, capsys):
+    """The report: the current version's MANIFEST.json gone and its replay memmap truncated, a verified version
+    beside it: it was read unverified and 2,992 observations zero-filled; now the verified one serves."""
+    run = tmp_path / "run"
+    save(run, 30)
+    save(run, 60)
+    current = Path(os.path.realpath(run / "checkpoint"))
+    (current / MANIFEST).unlink()
+    os.truncate(memmap(run), 100)
+    counters, buffer = load(run)
+    assert counters["env_steps"] == 30 and len(buffer) == 30
+    err = capsys.readouterr().err
+    assert f"{run / 'checkpoint'} has no MANIFEST.json, which every kept version has" in err
+    assert "previous checkpoint" in err and "unverified" not in err
 
 
 def test_load_networks_reads_a_verified_checkpoint(tmp_path):

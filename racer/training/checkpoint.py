@@ -23,8 +23,9 @@ Reading verifies the manifest first (:func:`load_checkpoint` and
 :func:`load_replay` the whole folder, :func:`load_networks` only ``state.pt``).
 When the current version is damaged, the newest earlier complete one is used
 instead, with a warning on stderr naming the damaged file; when there is none,
-ValueError names the damaged file. A folder from before manifests is read
-unverified, with a warning.
+ValueError names the damaged file. A folder from before manifests (a real
+``checkpoint/`` folder) is read unverified, with a warning; a version in
+``.checkpoint.versions/`` without a manifest is damaged.
 
 ``best_policy.pt`` (:data:`BEST_POLICY`), replaced by :func:`save_best_policy`
 at each evaluation lap faster than the earlier ones: ``"actor"`` (the actor's
@@ -57,7 +58,7 @@ from tensordict import TensorDict
 from torch import nn
 from torchrl.data import ReplayBuffer
 
-from racer.atomic import MANIFEST, atomic_dir, atomic_path, verify_dir, versions
+from racer.atomic import MANIFEST, atomic_dir, atomic_path, in_store, verify_dir, versions
 
 CHECKPOINT = "checkpoint"
 STATE = "state.pt"
@@ -230,12 +231,15 @@ _VERIFIED: dict[tuple, str | None] = {}
 
 
 def _verify(folder: Path, only: tuple[str, ...] | None) -> tuple[str | None, bool]:
-    """``(problem, fresh)``: what is wrong with ``folder`` (None: nothing; a folder without a manifest, from before
-    manifests, passes with a warning) and whether this call found it out (False: remembered)."""
+    """``(problem, fresh)``: what is wrong with ``folder`` (None: nothing; a real folder at ``checkpoint/`` without a
+    manifest, from before manifests, passes with a warning; a kept version without one is damaged) and whether
+    this call found it out (False: remembered)."""
     manifest = folder / MANIFEST
     legacy = not manifest.exists()
     if legacy and not (folder / STATE).is_file():
         return f"{folder} holds neither {STATE} nor {MANIFEST}", True
+    if legacy and in_store(folder):
+        return f"{folder} has no {MANIFEST}, which every kept version has: it is incomplete or damaged", True
     st = (folder / STATE if legacy else manifest).stat()
     key = (os.path.realpath(folder), legacy, st.st_ino, st.st_mtime_ns, st.st_size)
     if _VERIFIED.get((*key, None), "") is None:  # the whole folder verified earlier
