@@ -46,6 +46,34 @@ from pathlib import Path
 MANIFEST = "MANIFEST.json"
 MANIFEST_FORMAT = "racer.manifest/1"
 TMP = ".tmp"
+LOW_SPACE = 1024**2  # bytes: a failed write with less than this free on its device ran out of space
+
+
+class DiskFull(OSError):
+    """A write that ran out of space on its device; what it was replacing is intact."""
+
+    def __str__(self) -> str:
+        return str(self.strerror)
+
+
+def _disk_full(error: BaseException, target: Path, folder: Path) -> DiskFull | None:
+    """A :class:`DiskFull` naming ``target`` when ``error`` is a write into ``folder`` that ran out of space (an
+    ``ENOSPC`` OSError, or a library's own write error, such as torch.save's, with under :data:`LOW_SPACE`
+    bytes left on the device), else None. Call it before removing the half-written files."""
+    if isinstance(error, DiskFull):
+        return None
+    try:
+        free = shutil.disk_usage(folder).free
+    except OSError:
+        return None
+    nospace = isinstance(error, OSError) and error.errno == errno.ENOSPC
+    if not nospace and not (isinstance(error, (OSError, RuntimeError)) and free < LOW_SPACE):
+        return None
+    return DiskFull(
+        errno.ENOSPC,
+        f"no space left on the device of {target} ({free // 1024} KiB free) while writing it; what it replaces "
+        "is intact. Free some space (or write the run elsewhere) and run again",
+    )
 
 
 @contextmanager
@@ -60,6 +88,12 @@ def atomic_path(path: Path) -> Iterator[Path]:
         _fsync(tmp)
         os.replace(tmp, path)
         _fsync(path.parent)
+    except BaseException as e:
+        full = _disk_full(e, path, path.parent)
+        if full is not None:
+            os.unlink(tmp)
+            raise full from e
+        raise
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
@@ -100,7 +134,8 @@ def atomic_dir(path: Path) -> Iterator[Path]:
             _fsync(store)
         os.replace(link_tmp, path)
         _fsync(path.parent)
-    except BaseException:
+    except BaseException as e:
+        full = _disk_full(e, path, store)
         if legacy and not os.path.lexists(path):
             os.rename(store / legacy, path)
         _remove(tmp)
@@ -109,6 +144,8 @@ def atomic_dir(path: Path) -> Iterator[Path]:
             _discard(final)
         if not any(store.iterdir()):  # a first write that failed leaves nothing behind
             store.rmdir()
+        if full is not None:
+            raise full from e
         raise
     keep = _fallback(store, final.name, previous)
     for entry in store.iterdir():

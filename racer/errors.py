@@ -1,7 +1,7 @@
 """From library exceptions to exit messages, for the ``python -m`` entry points only.
 
 Library code raises ordinary exceptions (``ValueError``, ``FileNotFoundError``,
-``KeyError``, racer's own ``TorcsCrashed`` / ``PortBusy`` / ``WarmupFailed``); an entry point
+``KeyError``, racer's own ``TorcsCrashed`` / ``PortBusy`` / ``WarmupFailed`` / ``DiskFull``); an entry point
 wrapped in :func:`exit_on_error` prints the message, without a traceback, and
 exits with status 2; :func:`run` gives Hydra's own configuration errors the same status. ``RACER_TRACEBACK=1`` keeps the traceback. SIGTERM (a
 scheduler's stop, ``timeout``, ``kill``) becomes ``SystemExit(143)`` in the
@@ -17,11 +17,12 @@ import signal
 import sys
 import threading
 
+from racer.atomic import DiskFull
 from racer.envs.torcs.instance import PortBusy, TorcsCrashed
 from racer.track.warmup import WarmupFailed
 
 #: What a user can fix from the message alone.
-USER_ERRORS = (ValueError, FileNotFoundError, KeyError, PortBusy, TorcsCrashed, WarmupFailed)
+USER_ERRORS = (ValueError, FileNotFoundError, KeyError, PortBusy, TorcsCrashed, WarmupFailed, DiskFull)
 
 
 _started = False  # an entry point's own main has begun (Hydra composed its configuration)

@@ -30,7 +30,7 @@ from racer.errors import exit_on_error, run
 from racer.atomic import write_json
 from racer.envs.torcs.paths import torcs_paths
 from racer.tuning.objective import TrialConditions, searches
-from racer.tuning.study import Sampling, run_study
+from racer.tuning.study import Sampling, best_trial, run_study
 
 register()
 
@@ -56,7 +56,7 @@ def main(dcfg: DictConfig) -> dict:
     sampling = Sampling(cfg.sampler, cfg.sigma0)
     study = run_study(cfg.storage, name, cfg.n_trials, workers, cfg.port, cond, cfg.seed, beat, start,
                       controller=cfg.controller, sampling=sampling)  # fmt: skip
-    best = study.best_trial
+    best = best_trial(study)
     export = Path(cfg.export or f"outputs/tune/best_{cfg.controller}.json")
     write_json(export, search.to_flat(search.from_flat(best.params)))
     print(f"best trial {best.number}: score {best.value:.3f} (laps {best.user_attrs.get('laps')}) -> {export}")

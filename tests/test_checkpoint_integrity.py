@@ -476,3 +476,44 @@ def test_a_resume_with_an_edited_config_is_refused_by_setting_and_leaves_no_torc
     assert f"error: {config} differs" in out.stderr and "replay.size=6000 (the checkpoint's: 5000)" in out.stderr
     assert "Traceback" not in out.stderr
     assert folders() == before  # the refused resume closed its TORCS and removed its work folder
+
+
+FULL_DISK_CHILD = """
+import sys
+from pathlib import Path
+import torch
+sys.path.insert(0, "tests")
+from test_checkpoint_integrity import save
+from racer.atomic import atomic_dir, verify_dir
+from racer.errors import exit_on_error
+
+run = Path(sys.argv[1]) / "run"
+save(run, 30)  # fits
+first = (run / "checkpoint").resolve()
+
+@exit_on_error
+def main():
+    try:
+        with atomic_dir(run / "checkpoint") as tmp:  # as save_checkpoint writes state.pt: 8 MB does not fit
+            torch.save({"loss": torch.zeros(2_000_000)}, tmp / "state.pt")
+    finally:
+        verify_dir(first)  # the previous version is intact, and still the current one
+        assert (run / "checkpoint").resolve() == first
+main()
+"""
+
+
+def test_a_checkpoint_that_fills_the_disk_is_one_error_line_and_the_previous_one_stays(tmp_path):
+    """On a 4 MB file system of its own (a private mount namespace): the second checkpoint does not fit."""
+    import subprocess
+    import sys
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    script = f"mount -t tmpfs -o size=4m tmpfs {disk} && exec {sys.executable} -c \"$0\" {disk}"
+    proc = subprocess.run(["unshare", "--mount", "--map-root-user", "sh", "-c", script, FULL_DISK_CHILD],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    lines = proc.stderr.strip().splitlines()
+    assert lines[-1].startswith(f"error: no space left on the device of {disk / 'run'}") and "Traceback" not in proc.stderr
+    assert "what it replaces is intact" in lines[-1]

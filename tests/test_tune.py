@@ -1,7 +1,9 @@
 """python -m racer.tune on real TORCS: a small study on SQLite (WAL), resumed, with the best parameters exported."""
 
+import multiprocessing as mp
 import os
 import signal
+import socket
 import sqlite3
 import subprocess
 import sys
@@ -15,7 +17,7 @@ from racer.teacher import TeacherParams
 from racer.envs import EndReason
 from racer.evaluation.laps import LapResult
 from racer.tuning.objective import FAILURE, TrialConditions, score, trial_score
-from racer.tuning.study import Sampling
+from racer.tuning.study import Sampling, best_trial, run_trial, storage
 
 pytestmark = pytest.mark.torcs
 
@@ -233,3 +235,66 @@ def test_planner_study_over_two_tracks_scores_seconds_per_km_and_exports(tmp_pat
     assert set(first.user_attrs["laps"]) == {"corkscrew", "street-1"} and all(first.user_attrs["laps"].values())
     assert 15 < first.value < 30  # s per km: 3,608 m in about 82 s is 22.8 s/km
     assert set(PlannerParams.load(best).values) == set(PLANNER_SPACE)
+
+
+def _claiming_worker(url: str, claim, runs: int) -> None:
+    study = optuna.load_study(study_name="race", storage=url)
+    store = storage(url)
+
+    def objective(trial):
+        x = trial.suggest_float("x", 0.0, 10.0)
+        time.sleep(0.05)
+        return x
+
+    for _ in range(runs):
+        run_trial(study, store, objective, claim, 10)
+
+
+def test_each_enqueued_trial_is_run_by_exactly_one_worker(tmp_path):
+    """The report: two workers on a fresh SQLite study both took the enqueued trial 0. Four workers asking at
+    once, over rounds of enqueued points: every point runs once, and no worker samples a point of its own."""
+    url = f"sqlite:///{tmp_path / 'race.db'}"
+    study = optuna.create_study(study_name="race", storage=url)
+    points = [float(i) for i in range(12)]
+    for x in points:
+        study.enqueue_trial({"x": x})
+    ctx = mp.get_context("fork")
+    claim = ctx.Lock()
+    procs = [ctx.Process(target=_claiming_worker, args=(url, claim, 3)) for _ in range(4)]
+    for proc in procs:
+        proc.start()
+    for proc in procs:
+        proc.join(timeout=120)
+    assert [proc.exitcode for proc in procs] == [0] * 4
+    trials = optuna.load_study(study_name="race", storage=url).trials
+    assert sorted(t.params["x"] for t in trials) == points
+    assert all(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
+
+
+def test_the_exported_best_is_never_a_trial_whose_laps_failed():
+    study = optuna.create_study()
+    for value, failure in ((50.0, "OFF_TRACK"), (80.0, None), (70.0, {"corkscrew": "STUCK"}), (75.0, None)):
+        trial = study.ask()
+        trial.set_user_attr("failure", failure)
+        study.tell(trial, value)
+    assert best_trial(study).value == 75.0
+    failed = optuna.create_study(study_name="all-failed")
+    trial = failed.ask()
+    trial.set_user_attr("failure", "OFF_TRACK")
+    failed.tell(trial, 50.0)
+    with pytest.raises(ValueError, match="no trial of study 'all-failed' completed its laps"):
+        best_trial(failed)
+
+
+def test_a_held_port_is_refused_before_any_trial(tmp_path, port):
+    holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    holder.bind(("127.0.0.1", port + 1))
+    try:
+        proc = subprocess.run([sys.executable, "-m", "racer.tune", f"storage=sqlite:///{tmp_path / 's.db'}",
+                               f"port={port}", "workers=2", "n_trials=2", f"hydra.run.dir={tmp_path / 'run'}"],
+                              capture_output=True, text=True, timeout=120)  # fmt: skip
+    finally:
+        holder.close()
+    assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert f"error: UDP port {port + 1} (worker 2 of 2" in proc.stderr and "port=P" in proc.stderr
+    assert "trials/hour" not in proc.stdout and not (tmp_path / "s.db").exists()

@@ -105,9 +105,10 @@ def _warm_up(race: RaceConfig, port: int, cache: str | Path | None, speed_cap: f
     t1 = time.perf_counter()
     model = fit_track_model(track_log, name=f"{race.category}/{race.track}")
     if reported is not None and abs(model.length - reported) > 1.0:
-        raise RuntimeError(
-            f"the warm-up lap measured {model.length:.1f} m but the server reports a {reported:.1f} m track; "
-            "the lap was not driven through (distFromStart jumped?)"
+        raise WarmupFailed(
+            f"{race.track}: the warm-up lap measured {model.length:.1f} m but the server reports a {reported:.1f} m "
+            "track: the lap was not driven through (the car cut the course, or distFromStart jumped). Drive the "
+            "warm-up again at another speed cap (planner.warmup_speed, km/h)"
         )
     try:
         car = fit_car_model(car_log, race.car)

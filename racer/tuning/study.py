@@ -21,6 +21,7 @@ import multiprocessing as mp
 import os
 import socket
 import sqlite3
+import threading
 import time
 import warnings
 from dataclasses import dataclass
@@ -29,7 +30,7 @@ from pathlib import Path
 
 import optuna
 
-from racer.envs.torcs.instance import port_is_free
+from racer.envs.torcs.instance import PortBusy, check_port, port_is_free
 from racer.tuning.objective import TrialConditions, searches, trial_score
 
 # heartbeats and their retry callback are marked experimental; they are what makes a killed run's trial rerun
@@ -113,15 +114,17 @@ class Sampling:
 
 def worker(
     url: str, name: str, port: int, cond: TrialConditions, seed: int, beat: tuple[int, int], conn: Connection,
-    controller: str, sampling: Sampling, x0: dict[str, float],
+    controller: str, sampling: Sampling, x0: dict[str, float], claim,
 ) -> None:  # fmt: skip
     """Run trials of ``controller`` on ``port``, one per ticket: ask the parent on ``conn`` before each trial;
-    ``x0`` is the study's start point (where CMA-ES starts)."""
+    ``x0`` is the study's start point (where CMA-ES starts); ``claim`` the run's lock for taking a trial
+    (:func:`run_trial`)."""
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     search = searches()[controller]
     sampler = sampling.sampler(seed, x0)
-    study = optuna.load_study(study_name=name, storage=storage(url, *beat), sampler=sampler)
+    store = storage(url, *beat)
+    study = optuna.load_study(study_name=name, storage=store, sampler=sampler)
     me = worker_name(os.getpid())
 
     def objective(trial: optuna.Trial) -> float:
@@ -147,11 +150,47 @@ def worker(
             conn.send("ready")
             if not conn.recv():
                 break
-            study.optimize(objective, n_trials=1, catch=(Exception,))
+            run_trial(study, store, objective, claim, beat[0])
     except (EOFError, OSError):  # the parent is gone: stop after the trial in hand
         pass
     finally:
         conn.close()
+
+
+def run_trial(
+    study: optuna.Study, store: optuna.storages.RDBStorage, objective, claim, interval: float
+) -> optuna.trial.FrozenTrial | None:
+    """One trial, as ``study.optimize(n_trials=1)`` runs it, but with ``claim`` (a lock the run's workers share)
+    held while the trial is taken: Optuna hands an enqueued trial to whichever worker asks, and on SQLite (no
+    row locks) two workers asking at once may both take it. A trial that raises is failed with a warning; a
+    trial failed meanwhile by the parent (it took this worker for dead) is left as it is. ``store`` is the
+    study's storage, where the trial's heartbeat goes every ``interval`` s. Returns the trial as stored, or
+    None when it could not be told."""
+    with claim:
+        optuna.storages.fail_stale_trials(study)  # a killed run's trials: failed, and queued again once
+        trial = study.ask()
+    stop = threading.Event()
+
+    def beat() -> None:
+        while not stop.wait(interval):
+            store.record_heartbeat(trial._trial_id)
+
+    heart = threading.Thread(target=beat, daemon=True)
+    store.record_heartbeat(trial._trial_id)
+    heart.start()
+    try:
+        value, state = objective(trial), None
+    except Exception as e:  # noqa: BLE001 - a trial's failure is the study's data, not the worker's end
+        value, state = None, optuna.trial.TrialState.FAIL
+        print(f"trial {trial.number} failed: {type(e).__name__}: {e}", flush=True)
+    finally:
+        stop.set()
+        heart.join()
+    try:
+        return study.tell(trial, value, state=state)
+    except optuna.exceptions.UpdateFinishedTrialError as e:
+        print(f"trial {trial.number} was finished elsewhere meanwhile ({e}); going on", flush=True)
+        return None
 
 
 @dataclass
@@ -199,6 +238,37 @@ def wait_port_free(port: int, timeout: float = 30.0) -> bool:
     return port_is_free(port)
 
 
+def check_ports(port: int, workers: int) -> None:
+    """Raise (ValueError, PortBusy) before any trial when a worker's port (``port + slot``) is out of range or held."""
+    for slot in range(workers):
+        check_port(port + slot)
+        if not port_is_free(port + slot):
+            free = next((p for p in range(port + workers, 65536 - workers)
+                         if all(port_is_free(p + k) for k in range(workers))), None)  # fmt: skip
+            raise PortBusy(
+                f"UDP port {port + slot} (worker {slot + 1} of {workers}: ports port .. port + {workers - 1}) is already "
+                f"in use by another process; stop it or give racer.tune another port=P"
+                + (f" (P={free} is free for {workers} worker(s) now)" if free else "")
+            )
+
+
+def best_trial(study: optuna.Study) -> optuna.trial.FrozenTrial:
+    """The study's best finished trial whose laps all completed (a failed lap scores, so that the search
+    learns from it, but it is never a result).
+
+    Raises:
+        ValueError: no trial completed its laps.
+    """
+    done = [t for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+            if not t.user_attrs.get("failure")]  # fmt: skip
+    if not done:
+        raise ValueError(
+            f"no trial of study {study.study_name!r} completed its laps, so there is no best point to export; "
+            "look at the trials' 'failure' attribute (optuna-dashboard) and the workers' messages above"
+        )
+    return min(done, key=lambda t: t.value)
+
+
 def run_study(
     url: str, name: str, n_trials: int, workers: int, port: int, cond: TrialConditions, seed: int = 0,
     beat: tuple[int, int] = (10, 60), start=None, echo=print, controller: str = "teacher",
@@ -215,6 +285,7 @@ def run_study(
     and is replaced on its port. Raises RuntimeError when the workers exited
     (crashed at start) before the trials were delivered.
     """
+    check_ports(port, workers)
     url = prepare_storage(url)
     store = storage(url, *beat)
     study = optuna.create_study(study_name=name, storage=store, direction="minimize", load_if_exists=True)
@@ -225,12 +296,14 @@ def run_study(
         study.enqueue_trial(x0)
     optuna.storages.fail_stale_trials(study)  # a killed run's trial: failed now, its retry queued for this run
     ctx = mp.get_context("spawn")
+    claim = ctx.Lock()
     launches = 0
 
     def launch(slot: int) -> _Worker:
         nonlocal launches
         conn, child = ctx.Pipe()
-        args = (url, name, port + slot, cond, worker_seed(seed, size, launches), beat, child, controller, sampling, x0)
+        args = (url, name, port + slot, cond, worker_seed(seed, size, launches), beat, child, controller, sampling, x0,
+                claim)  # fmt: skip
         proc = ctx.Process(target=worker, args=args, daemon=False)
         proc.start()
         child.close()
