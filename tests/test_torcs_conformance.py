@@ -74,3 +74,18 @@ def test_golden_openloop_replay(port):
             compared += 1
     assert compared == 5
     assert GOLDEN["messages"]["after_tick_300"] == RESTART.decode()
+
+
+def test_gears_pass_on_as_the_standard_server_passes_them(port):
+    """The standard server reads the gear as an integer (2.6 is 2) and hands it on; the physics ignores a gear
+    the car lacks (-50, 9 on car1-ow1's seven), where racer's robot once rounded and clamped it."""
+    with TorcsInstance(RaceConfig(laps=1), port=port), ScrClient(port) as client:
+        client.identify()
+        engaged = {}
+        for sent, ticks in (("1", 100), ("-50", 40), ("2.6", 40), ("9", 40)):
+            for _ in range(ticks):
+                client._send(f"(accel 0.5)(brake 0)(gear {sent})(steer 0)(clutch 0)".encode())
+                data = client._recv(5.0)
+                assert data is not None
+            engaged[sent] = fields(data.rstrip(b"\0").decode())["gear"][0]
+    assert engaged == {"1": "1", "-50": "1", "2.6": "2", "9": "2"}

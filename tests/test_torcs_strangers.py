@@ -118,3 +118,40 @@ def test_the_ignored_count_is_the_sum_over_races(port):
     finally:
         env.close()
         stranger.close()
+
+
+def test_an_unpinned_client_keeps_its_guard_into_the_next_race(port):
+    """No client pinned (as with pytocl): a stranger spamming identifications through a restart does not take
+    the next race of the same TORCS process; the client that drove the last one does."""
+    from racer.envs.torcs.client import ScrClient
+    from racer.envs.torcs.instance import TorcsInstance
+
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.settimeout(0.01)
+    heard: list[bytes] = []
+    stop = threading.Event()
+
+    def spam():
+        while not stop.is_set():
+            stranger.sendto(INIT, ("127.0.0.1", port))
+            try:
+                heard.append(stranger.recv(4096))
+            except (TimeoutError, ConnectionRefusedError):
+                pass
+
+    with TorcsInstance(RaceConfig(laps=1, races=3), port=port) as instance, ScrClient(port) as client:
+        client.identify()
+        for _ in range(50):
+            client.exchange(protocol.Command(accel=0.5))
+        spammer = threading.Thread(target=spam, daemon=True)
+        spammer.start()
+        try:
+            time.sleep(0.2)
+            first = client.restart()  # the next race of the process: a new robot module, a new socket
+            assert first[protocol.SENSOR_SLICES["distRaced"]][0] < 1.0
+            client.exchange(protocol.Command(accel=0.5))
+        finally:
+            stop.set()
+            spammer.join()
+            stranger.close()
+        assert instance.starts == 1 and heard == []

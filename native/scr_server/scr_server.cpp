@@ -337,10 +337,9 @@ std::string sensor_message(Driver& d, const tCarElt* car, const tSituation* s) {
 }
 
 void apply(const scr::Command& c, tCarElt* car) {
-    int top_gear = car->_gearNb - 1;  // gears run -1 .. gearNb - 1 (car1-ow1: 7 forward ratios)
     car->_accelCmd = static_cast<tdble>(c.accel);
     car->_brakeCmd = static_cast<tdble>(c.brake);
-    car->_gearCmd = c.gear > top_gear ? top_gear : c.gear;
+    car->_gearCmd = c.gear;  // as the standard server: the physics keeps the gear when the car has no such one
     car->_steerCmd = static_cast<tdble>(c.steer);
     car->_clutchCmd = static_cast<tdble>(c.clutch);
 }
@@ -398,6 +397,37 @@ void pin_client(int index) {
     g_peers[index].pinned = true;
 }
 
+// TORCS loads the robot afresh for each race, so its memory of an unpinned
+// client would end with the race and a stranger could identify at once in the
+// next. The process's environment outlives the module: shutdown_driver keeps
+// the client there (RACER_SCR_PEER_<index> = address port heard) and the next
+// race's new_race takes it back, guard included.
+void keep_peer(int index) {
+    const Peer& peer = g_peers[index];
+    if (!peer.known || peer.pinned) return;
+    char name[32], value[96];
+    std::snprintf(name, sizeof name, "RACER_SCR_PEER_%d", index);
+    std::snprintf(value, sizeof value, "%u %u %.6f", static_cast<unsigned>(peer.addr.sin_addr.s_addr),
+                  static_cast<unsigned>(peer.addr.sin_port), peer.heard);
+    setenv(name, value, 1);
+}
+
+void recall_peer(int index) {
+    Peer& peer = g_peers[index];
+    char name[32];
+    std::snprintf(name, sizeof name, "RACER_SCR_PEER_%d", index);
+    const char* v = std::getenv(name);
+    unsigned addr = 0, port = 0;
+    double heard = 0.0;
+    if (peer.known || v == nullptr || std::sscanf(v, "%u %u %lf", &addr, &port, &heard) != 3) return;
+    peer.addr = sockaddr_in{};
+    peer.addr.sin_family = AF_INET;
+    peer.addr.sin_addr.s_addr = addr;
+    peer.addr.sin_port = static_cast<uint16_t>(port);
+    peer.heard = heard;
+    peer.known = true;
+}
+
 double g_tick_time = -1e30;  // s->currentTime of the tick exchanged last (drive, exchange_tick)
 const tSituation* g_situation = nullptr;  // the race's situation (drive), until its standings are logged
 
@@ -411,6 +441,7 @@ void new_race(int index, tCarElt* car, tSituation*) {
     d.timeout_us = env_long("RACER_SCR_TIMEOUT_US", 10000);
     d.extra_fields = env_long("RACER_SCR_EXTRA_FIELDS", 0) == 1;
     pin_client(index);
+    recall_peer(index);
     open_socket(index);
     identify(index);
 }
@@ -483,6 +514,7 @@ void shutdown_driver(int index) {
     if (d.link.fd >= 0) close(d.link.fd);
     d.link = Link();
     d.car = nullptr;
+    keep_peer(index);
     if (g_ignored[index] > 0) log_ignored(index);
 }
 

@@ -37,7 +37,8 @@ Command parse_command(const char* data, std::size_t len) {
     double v;
     if (find_number(data, len, "accel", &v)) c.accel = clamp(v, 0.0, 1.0);
     if (find_number(data, len, "brake", &v)) c.brake = clamp(v, 0.0, 1.0);
-    if (find_number(data, len, "gear", &v)) c.gear = static_cast<int>(clamp(std::lround(v), -1, 10));
+    // as the standard server reads it (an int from the text: 2.6 is 2); the physics ignores a gear the car lacks
+    if (find_number(data, len, "gear", &v)) c.gear = static_cast<int>(clamp(v, -1000.0, 1000.0));
     if (find_number(data, len, "steer", &v)) c.steer = clamp(v, -1.0, 1.0);
     if (find_number(data, len, "clutch", &v)) c.clutch = clamp(v, 0.0, 1.0);
     if (find_number(data, len, "focus", &v)) c.focus = clamp(v, -1000.0, 1000.0);

@@ -16,7 +16,7 @@ constexpr std::size_t kMaxDatagram = 4096;
 struct Command {
     double accel = 0.0;   // [0, 1]
     double brake = 0.0;   // [0, 1]
-    int gear = 1;         // -1 .. top gear
+    int gear = 1;         // as sent, truncated toward 0 (-1 reverse, 0 neutral, 1 .. top gear; others ignored)
     double steer = 0.0;   // [-1, 1], +1 full left
     double clutch = 0.0;  // [0, 1]
     double focus = 0.0;   // degrees, [-90, 90]; outside asks for no reading
@@ -25,7 +25,8 @@ struct Command {
 
 // Parse "(accel a)(brake b)..." in any order. Unknown groups are ignored;
 // a missing or unparsable value keeps its default. Values are clamped to
-// their documented ranges. Never throws, never reads past `len`.
+// their documented ranges, but the gear, which passes on as the standard server
+// passes it. Never throws, never reads past `len`.
 Command parse_command(const char* data, std::size_t len);
 
 // Parse the angles of "SCR(init a1 ... a19)". Returns true and fills
