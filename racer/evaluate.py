@@ -12,6 +12,7 @@
     python -m racer.evaluate policy=checkpoint checkpoint=a.pt 'rivals=[b.pt]' races=10  # head to head
     python -m racer.evaluate +race=inferno5 policy=checkpoint checkpoint=student.pt telemetry.expert=planner \
         traffic=cautious races=1     # every tick of the race, with the teacher's action beside the student's
+    python -m racer.evaluate policy=planner env.attach=10.0.0.5:3001   # on a server racer did not start (a league's)
 
 A time trial prints each lap's time, top speed, damage and time off track, and
 writes ``summary.json``, ``telemetry.parquet``, ``speed.png``, ``line.png`` and
@@ -21,6 +22,11 @@ and write ``races.csv``, ``standings.csv``, ``races.json`` and
 ``positions.png`` (:mod:`racer.evaluation.races`), and with ``telemetry.races=true`` or
 ``telemetry.expert=planner|teacher`` a ``telemetry/race_NN.parquet`` per race. See ``conf/evaluate.yaml``
 for every option.
+
+``env.attach=HOST:PORT`` drives the scored laps on an SCR server that someone else started (its track, car
+and reply timeout are its own; ``race.track`` names the track for the track model, whose length stands in for
+the length such a server does not report, unless ``env.track_length=M`` gives it). The planner's warm-up and
+practice still run on racer's own TORCS, on ``env.port``.
 """
 
 from __future__ import annotations
@@ -218,6 +224,11 @@ def main(dcfg: DictConfig) -> dict:
     if cfg.racing:
         return _race(cfg, policy, label, transforms, track, out_dir)
     env = env_config(cfg.env, attempt_race(cfg.race))
+    if env.attach and env.track_length is None:  # the server does not report it: the track model's
+        model = track or track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed,
+                                     cfg.planner.rebuild)[0]  # fmt: skip
+        env = replace(env, track_length=model.length)
+        print(f"env.attach={env.attach}: the track's length, {model.length:.1f} m, from the track model {model.name}")
     summary = run_laps(
         policy, env, transforms, out_dir, laps=cfg.race.laps, telemetry_format=cfg.telemetry.format,
         plots=cfg.telemetry.plots, reference=Path(cfg.reference) if cfg.reference else None, label=label,

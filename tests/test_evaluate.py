@@ -6,6 +6,8 @@ import sys
 
 import pytest
 
+from racer.envs import RaceConfig
+from racer.envs.torcs.instance import TorcsCrashed
 from racer.evaluation.telemetry import SENSOR_COLUMNS, read_rows
 from racer.transforms import AidsConfig, DrivingAids, TransformsConfig, build_transforms
 
@@ -76,3 +78,40 @@ def test_race_telemetry_from_the_command_line_labels_the_cars_states_with_the_ex
     assert len(rows) == 150 and {"expert_steer", "expert_accel_brake", "action_steer"} <= set(rows[0])
     assert any(r["expert_steer"] != r["action_steer"] for r in rows)  # two drivers' actions, not one copied
     assert all(-1 <= r["expert_steer"] <= 1 for r in rows)
+
+
+def test_evaluate_attaches_to_a_robot_started_apart_and_laps_as_on_its_own_torcs(tmp_path, port):
+    """env.attach: racer.evaluate drives the race of a server it did not start (racer's robot started here, with
+    no client pinned, as a league's server runs) and laps the teacher as on the TORCS it starts itself."""
+    from racer.envs.torcs.instance import TorcsInstance
+
+    args = ("policy=teacher", "race.laps=1", "env.timeout_us=0", "telemetry.plots=false")
+    own, _, _ = evaluate(tmp_path, "own", f"env.port={port}", *args)
+    with TorcsInstance(RaceConfig(laps=1), port=port + 1, timeout_us=0) as server:
+        attached, out, _ = evaluate(tmp_path, "attached", f"env.port={port + 2}", f"env.attach=127.0.0.1:{port + 1}",
+                                    "env.track_length=3608.4463", *args)  # fmt: skip
+        assert server.running and server.starts == 1  # racer started no other TORCS for it
+    assert attached["laps"] and attached["laps"][0]["time"] == own["laps"][0]["time"]
+    assert attached["track_length"] == 3608.4463
+
+
+def test_an_attached_server_that_does_not_restart_its_race_is_named(port):
+    from racer.envs import TorcsEnv, TorcsEnvConfig
+    from racer.envs.torcs.instance import TorcsInstance
+
+    with TorcsInstance(RaceConfig(laps=1, races=1), port=port, timeout_us=0):
+        env = TorcsEnv(TorcsEnvConfig(attach=f"127.0.0.1:{port}", track_length=3608.4463))
+        try:
+            env.reset()
+            with pytest.raises(TorcsCrashed, match=f"the SCR server at 127.0.0.1:{port} \\(env.attach\\) did not answer"):
+                env.reset()  # racer's robot ends its only race at (meta 1): nothing to come back to
+        finally:
+            env.close()
+
+
+@pytest.mark.parametrize("bad", ["localhost", "127.0.0.1", "127.0.0.1:x", "1.2.3:3001", "127.0.0.1:80"])
+def test_a_malformed_attach_address_is_named(bad):
+    from racer.envs import TorcsEnvConfig
+
+    with pytest.raises(ValueError, match="env.attach=|port 80 is out of range"):
+        TorcsEnvConfig(attach=bad).validate()

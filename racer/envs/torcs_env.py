@@ -155,6 +155,9 @@ class TorcsEnv(EnvBase):
             setattr(cfg, k, v)
         cfg.validate()
         racers = cfg.race.racers
+        if cfg.attach and num_envs not in (None, 1):
+            raise ValueError(f"num_envs={num_envs} with env.attach={cfg.attach}: racer drives one car of a server it "
+                             "did not start; leave num_envs unset")  # fmt: skip
         if racers > 1 and num_envs is not None:
             raise ValueError(
                 f"num_envs={num_envs} with race.racers={racers}: a race of several racer cars is one TORCS "

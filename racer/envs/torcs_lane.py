@@ -11,12 +11,14 @@ it waits for any, letting the TORCS processes simulate side by side.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Optional
 
 import numpy as np
 
 from racer.envs.reward import CONTACT_DISTANCE, RACE_TERMS, REWARDS, TERMS, race_terms, reward_terms
 from racer.envs.termination import EndReason, TerminationConfig, TerminationTracker
 from racer.envs.torcs import protocol
+from racer.envs.torcs.attached import AttachedServer
 from racer.envs.torcs.client import RaceOver, ScrClient, ServerLost
 from racer.envs.torcs.instance import SYNC, TorcsCrashed, TorcsInstance
 from racer.envs.torcs.race_file import RaceConfig
@@ -62,6 +64,10 @@ class TorcsEnvConfig:
             contact terms, :mod:`racer.envs.reward`).
         random_grid: draw racer's grid slots at random at every reset (seeded by ``env.set_seed``); TORCS
             starts again with the new grid when it differs from the last one. False: ``race.grid``.
+        attach: ``HOST:PORT`` of an SCR server racer did not start (:mod:`racer.envs.torcs.attached`): the env
+            drives the race it runs, one car; ``port``, ``timeout_us`` and ``bind`` are then the server's business.
+            None: racer starts its own TORCS.
+        track_length: m, the track's length where the server does not report it (``attach``); None: its report.
     """
 
     race: RaceConfig = field(default_factory=RaceConfig)
@@ -74,9 +80,20 @@ class TorcsEnvConfig:
     angles: tuple[float, ...] = protocol.DEFAULT_ANGLES
     reward: str = "time_trial"
     random_grid: bool = False
+    attach: Optional[str] = None
+    track_length: Optional[float] = None
 
     def validate(self) -> None:
         """Raise ValueError naming a bad value (the race's own checks need TORCS's paths: TorcsInstance)."""
+        if self.attach is not None:
+            AttachedServer.parse(self.attach)
+            if self.random_grid or self.race.racers > 1 or self.race.opponents:
+                raise ValueError(
+                    f"env.attach={self.attach}: racer drives one car on a server it did not start, in the race that "
+                    "server runs; leave random_grid, race.racers and race.opponents at their defaults"
+                )
+        if self.track_length is not None and not self.track_length > 0:
+            raise ValueError(f"env.track_length={self.track_length}: give the track's length in m (or leave it unset)")
         if self.on_crash not in ("raise", "restart"):
             raise ValueError(f"on_crash={self.on_crash!r}: use 'raise' or 'restart'")
         if self.reward not in REWARDS:
@@ -133,6 +150,9 @@ class TorcsLane:
         self.config = config
         self.port = port
         self.rewards = rewards
+        if instance is None and config.attach:
+            instance = AttachedServer.parse(config.attach, config.race, config.track_length)
+            self.port = instance.port
         self.instance = instance or TorcsInstance(
             race=config.race, port=port, timeout_us=config.timeout_us, bind=config.bind
         )
@@ -178,13 +198,15 @@ class TorcsLane:
         self._prev_steer = 0.0
         self._contact = False
         if self.track_length is None:
-            self.track_length = self.instance.track_length()
+            self.track_length = self.config.track_length or self.instance.track_length()
         return self.obs
 
     def open_client(self) -> ScrClient:
         """This lane's SCR client (made at the first call)."""
         if self.client is None:
             host = "127.0.0.1" if self.config.bind in ("0.0.0.0", "") else self.config.bind
+            if isinstance(self.instance, AttachedServer):
+                host = self.instance.host
             self.client = ScrClient(self.port, host, angles=self.config.angles, server_timeout=self.config.server_timeout)
         return self.client
 
