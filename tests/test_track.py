@@ -213,3 +213,13 @@ def test_max_slip_bounds_the_steering_at_the_grips_tightest_turn():
     assert 0 < steer * lock <= bound + 1e-6
     free = float(Planner(model, CAR, PlannerParams()).act(scr)[0])  # max_slip 1.5: no bound here
     assert free * lock > bound + 0.1
+
+
+def test_the_cache_keys_a_model_by_the_car_and_the_warmups_speed_cap(tmp_path):
+    from racer.track.cache import car_path, model_path
+
+    race = RaceConfig(track="dirt-1", category="dirt", car="p406")
+    assert model_path(race, tmp_path).name == "dirt-dirt-1.p406.json"  # the default cap, 120 km/h
+    assert car_path(race, tmp_path).name == "dirt-dirt-1.p406.car.json"
+    assert model_path(race, tmp_path, 80.0).name == "dirt-dirt-1.p406@80kmh.json"
+    assert car_path(race, tmp_path, 67.5).name == "dirt-dirt-1.p406@67.5kmh.car.json"

@@ -5,7 +5,9 @@
 
 Models live in ``~/.cache/racer/tracks/`` (or ``cache=``): the track's in
 ``CATEGORY-NAME.CAR.json``, the car's beside it in ``CATEGORY-NAME.CAR.car.json``
-(what a car holds can depend on the surface). One warm-up lap builds both,
+(what a car holds can depend on the surface); a warm-up at another speed cap
+than the default 120 km/h (``planner.warmup_speed``) keeps its own pair,
+``CATEGORY-NAME.CAR@80kmh.json``, since a model depends on how its lap was driven. One warm-up lap builds both,
 and each car its own: a warm-up is driven in the car's own way, and a track's
 model, fitted to the beams of one car's lap, differs a little from another's,
 so that a car's laps never depend on which car warmed up first. A
@@ -42,25 +44,30 @@ class Warmup:
     path: Path
 
 
-def model_path(race: RaceConfig, cache: str | Path | None = None) -> Path:
-    """The track's model as ``race.car``'s warm-up built it."""
+WARMUP_SPEED = 120.0  # km/h: the warm-up's default speed cap
+
+
+def model_path(race: RaceConfig, cache: str | Path | None = None, speed_cap: float = WARMUP_SPEED) -> Path:
+    """The track's model as ``race.car``'s warm-up at ``speed_cap`` km/h built it (another cap than the default
+    is part of the name: ``CATEGORY-TRACK.CAR@80kmh.json``)."""
     folder = Path(cache).expanduser() if cache else Path.home() / ".cache" / "racer" / "tracks"
-    return folder / f"{race.category}-{race.track}.{race.car}.json"
+    cap = "" if speed_cap == WARMUP_SPEED else f"@{speed_cap:g}kmh"
+    return folder / f"{race.category}-{race.track}.{race.car}{cap}.json"
 
 
-def car_path(race: RaceConfig, cache: str | Path | None = None) -> Path:
+def car_path(race: RaceConfig, cache: str | Path | None = None, speed_cap: float = WARMUP_SPEED) -> Path:
     """The car's model beside the track's."""
-    return model_path(race, cache).with_suffix(".car.json")
+    return model_path(race, cache, speed_cap).with_suffix(".car.json")
 
 
 def track_model(
-    race: RaceConfig, port: int, cache: str | Path | None = None, speed_cap: float = 120.0, rebuild: bool = False
+    race: RaceConfig, port: int, cache: str | Path | None = None, speed_cap: float = WARMUP_SPEED, rebuild: bool = False
 ) -> tuple[TrackModel, Warmup | None]:
     """The model of ``race``'s track and, when one had to be built, its :class:`Warmup` (else None).
 
     The warm-up lap races a fresh one-lap race of the same track and car on ``port`` (synchronous), before and
     apart from any scored race; it builds the car's model too."""
-    cached = None if rebuild else _load(TrackModel, model_path(race, cache))
+    cached = None if rebuild else _load(TrackModel, model_path(race, cache, speed_cap))
     if cached is not None:
         return cached, None
     model, _, warmup = _warm_up(race, port, cache, speed_cap)
@@ -68,12 +75,12 @@ def track_model(
 
 
 def track_and_car(
-    race: RaceConfig, port: int, cache: str | Path | None = None, speed_cap: float = 120.0, rebuild: bool = False
+    race: RaceConfig, port: int, cache: str | Path | None = None, speed_cap: float = WARMUP_SPEED, rebuild: bool = False
 ) -> tuple[TrackModel, CarModel, Warmup | None]:
     """The models of ``race``'s track and of ``race.car`` as it drives there and, when they had to be built, the
     :class:`Warmup` (else None): a warm-up lap builds both when either is missing."""
-    track = None if rebuild else _load(TrackModel, model_path(race, cache))
-    car = None if rebuild else _load(CarModel, car_path(race, cache))
+    track = None if rebuild else _load(TrackModel, model_path(race, cache, speed_cap))
+    car = None if rebuild else _load(CarModel, car_path(race, cache, speed_cap))
     if track is not None and car is not None:
         return track, car, None
     return _warm_up(race, port, cache, speed_cap)
@@ -116,8 +123,8 @@ def _warm_up(race: RaceConfig, port: int, cache: str | Path | None, speed_cap: f
         raise WarmupFailed(
             f"{race.track}: {e}. Drive the warm-up again at another speed cap (planner.warmup_speed, km/h)"
         ) from None
-    path = model_path(race, cache)
+    path = model_path(race, cache, speed_cap)
     path.parent.mkdir(parents=True, exist_ok=True)
     model.save(path)
-    car.save(car_path(race, cache))
+    car.save(car_path(race, cache, speed_cap))
     return model, car, Warmup(ticks=len(track_log.angle), drive_s=t1 - t0, fit_s=time.perf_counter() - t1, path=path)
