@@ -105,25 +105,16 @@ def test_missing_command_fields_take_the_defaults(port):
         env.close()
 
 
-def test_busy_port_is_a_clear_error(port):
+@pytest.mark.parametrize("racers, held", [(1, 0), (2, 1)])
+def test_busy_port_is_a_clear_error_before_torcs_starts(port, racers, held):
+    """The port of racer's first car, or of its second (port + 1), held by another socket."""
     holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    holder.bind(("127.0.0.1", port))
-    env = TorcsEnv(port=port)
+    holder.bind(("127.0.0.1", port + held))
+    env = TorcsEnv(TorcsEnvConfig(race=RaceConfig(racers=racers), port=port))
     try:
-        with pytest.raises(PortBusy, match=f"UDP port {port}.*already in use"):
+        with pytest.raises(PortBusy, match=f"UDP port {port + held} .*already in use.*env.port=P in racer.train"):
             env.reset()
-    finally:
-        env.close()
-        holder.close()
-
-
-def test_a_busy_port_of_the_second_car_is_named_before_torcs_starts(port):
-    holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    holder.bind(("127.0.0.1", port + 1))
-    env = TorcsEnv(TorcsEnvConfig(race=RaceConfig(racers=2), port=port))
-    try:
-        with pytest.raises(PortBusy, match=f"UDP port {port + 1} .*already in use.*env.port=P in racer.train"):
-            env.reset()
+        assert not env.instance.running
     finally:
         env.close()
         holder.close()

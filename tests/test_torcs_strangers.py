@@ -4,12 +4,15 @@ import random
 import socket
 import threading
 import time
+from contextlib import contextmanager
 
 import pytest
 from conftest import command
 
 from racer.envs import RaceConfig, TorcsEnv
 from racer.envs.torcs import protocol
+from racer.envs.torcs.client import ScrClient
+from racer.envs.torcs.instance import TorcsInstance
 from racer.envs.torcs_lane import TorcsLane
 from racer.evaluation.laps import drive, lane_steps
 from racer.teacher import Teacher, TeacherParams
@@ -60,10 +63,10 @@ def test_a_strangers_datagrams_change_nothing(port):
         stranger.close()
 
 
-def test_a_stranger_cannot_take_over_at_a_restart(port):
-    """A stranger spamming identifications while the client restarts the race: the client gets its new race,
-    the stranger gets nothing."""
-    lane = TorcsLane(TrialConditions(race=RaceConfig(laps=1)).env_config(port), port)
+@contextmanager
+def stranger_spamming(port: int):
+    """A stranger's socket sending identifications to ``port`` from a thread while the block runs; yields the
+    list of what the server answered it (it should stay empty)."""
     stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     stranger.settimeout(0.01)
     heard: list[bytes] = []
@@ -74,28 +77,37 @@ def test_a_stranger_cannot_take_over_at_a_restart(port):
             stranger.sendto(INIT, ("127.0.0.1", port))
             try:
                 heard.append(stranger.recv(4096))
-            except TimeoutError:
+            except (TimeoutError, ConnectionRefusedError):
                 pass
 
+    spammer = threading.Thread(target=spam, daemon=True)
+    spammer.start()
+    try:
+        yield heard
+    finally:
+        stop.set()
+        spammer.join()
+        stranger.close()
+
+
+def test_a_stranger_cannot_take_over_at_a_restart(port):
+    """A stranger spamming identifications while the client restarts the race: the client gets its new race,
+    the stranger gets nothing."""
+    lane = TorcsLane(TrialConditions(race=RaceConfig(laps=1)).env_config(port), port)
     try:
         lane.start_episode()
         for _ in range(50):
             lane.send(protocol.Command(accel=0.5))
             lane.receive()
-        spammer = threading.Thread(target=spam, daemon=True)
-        spammer.start()
-        time.sleep(0.2)
-        first = lane.start_episode()  # restart: the next race of the file waits for an identification
-        assert first[protocol.SENSOR_SLICES["distRaced"]][0] < 1.0  # at the grid
-        lane.send(protocol.Command(accel=0.5))
-        assert lane.receive().reason.name == "NONE"
-        stop.set()
-        spammer.join()
+        with stranger_spamming(port) as heard:
+            time.sleep(0.2)
+            first = lane.start_episode()  # restart: the next race of the file waits for an identification
+            assert first[protocol.SENSOR_SLICES["distRaced"]][0] < 1.0  # at the grid
+            lane.send(protocol.Command(accel=0.5))
+            assert lane.receive().reason.name == "NONE"
         assert heard == [] and lane.instance.ignored_datagrams() > 0
     finally:
-        stop.set()
         lane.close()
-        stranger.close()
 
 
 def test_the_ignored_count_is_the_sum_over_races(port):
@@ -123,35 +135,13 @@ def test_the_ignored_count_is_the_sum_over_races(port):
 def test_an_unpinned_client_keeps_its_guard_into_the_next_race(port):
     """No client pinned (as with pytocl): a stranger spamming identifications through a restart does not take
     the next race of the same TORCS process; the client that drove the last one does."""
-    from racer.envs.torcs.client import ScrClient
-    from racer.envs.torcs.instance import TorcsInstance
-
-    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    stranger.settimeout(0.01)
-    heard: list[bytes] = []
-    stop = threading.Event()
-
-    def spam():
-        while not stop.is_set():
-            stranger.sendto(INIT, ("127.0.0.1", port))
-            try:
-                heard.append(stranger.recv(4096))
-            except (TimeoutError, ConnectionRefusedError):
-                pass
-
     with TorcsInstance(RaceConfig(laps=1, races=3), port=port) as instance, ScrClient(port) as client:
         client.identify()
         for _ in range(50):
             client.exchange(protocol.Command(accel=0.5))
-        spammer = threading.Thread(target=spam, daemon=True)
-        spammer.start()
-        try:
+        with stranger_spamming(port) as heard:
             time.sleep(0.2)
             first = client.restart()  # the next race of the process: a new robot module, a new socket
             assert first[protocol.SENSOR_SLICES["distRaced"]][0] < 1.0
             client.exchange(protocol.Command(accel=0.5))
-        finally:
-            stop.set()
-            spammer.join()
-            stranger.close()
         assert instance.starts == 1 and heard == []
