@@ -48,7 +48,7 @@ from racer.envs import TerminationConfig, TorcsEnv
 from racer.envs.step import advance
 from racer.envs.torcs.client import ScrClient
 from racer.envs.torcs.instance import TorcsInstance, port_is_free
-from racer.envs.torcs.protocol import Command, format_command, format_identify
+from racer.protocol import Command, format_command, format_identify
 from racer.envs.torcs.race_file import RaceConfig
 from racer.transforms import build_transforms
 

@@ -22,7 +22,7 @@ import statistics
 import time
 
 from racer.envs import RaceConfig, TorcsEnv
-from racer.evaluation.laps import LapResult, drive, env_steps
+from racer.laps import LapResult, drive, env_steps
 from racer.teacher import Teacher, TeacherParams
 from racer.transforms import DrivingAids
 from racer.tuning.objective import TrialConditions, run_trial

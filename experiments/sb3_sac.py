@@ -6,7 +6,7 @@
 
 The env is the one ``python -m racer.train +exp=sac`` trains on: the same TORCS race (2 laps of corkscrew),
 transform stack (seed 004's aids, Table 1's observation, previous-steer noise in training), reward and end
-predicates, through :class:`racer.envs.gym_drive.TorcsDriveEnv` on ``env.port``. SAC gets racer's settings
+predicates, through :class:`racer.task.gym.TorcsDriveEnv` on ``env.port``. SAC gets racer's settings
 where SB3 has them: Adam 3e-4, batch 256, tau 0.005, gamma 0.99, one gradient step per env step after
 ``warmup_steps`` uniform random ones, automatic entropy from alpha 1 to target -2, replay of every step,
 256-256-128 networks (SB3's MlpPolicy has no LayerNorm; racer's trunks do). Evaluation: before learning and

@@ -50,7 +50,7 @@ def checks(run: bool = False) -> list[tuple[str, bool, str]]:
 def _smoke() -> tuple[str, bool, str]:
     from racer.envs.torcs.client import ScrClient
     from racer.envs.torcs.instance import TorcsInstance, port_is_free
-    from racer.envs.torcs.protocol import Command
+    from racer.protocol import Command
     from racer.envs.torcs.race_file import RaceConfig
 
     port = next((p for p in range(3001, 3100) if port_is_free(p)), None)

@@ -19,7 +19,7 @@ import threading
 
 from racer.atomic import DiskFull
 from racer.envs.torcs.instance import PortBusy, TorcsCrashed
-from racer.track.warmup import WarmupFailed
+from racer.warmup.lap import WarmupFailed
 
 #: What a user can fix from the message alone.
 USER_ERRORS = (ValueError, FileNotFoundError, KeyError, PortBusy, TorcsCrashed, WarmupFailed, DiskFull)

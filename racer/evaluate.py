@@ -74,7 +74,7 @@ def make_policy(cfg: EvaluateConfig, echo=print):
     if cfg.policy == "planner":
         from racer.teacher.planner import Planner, PlannerParams
         from racer.teacher.practice import practise
-        from racer.track import track_and_car
+        from racer.warmup import track_and_car
 
         params = PlannerParams.named(cfg.planner.params)
         model, car, warmup = track_and_car(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed,
@@ -215,7 +215,8 @@ def main(dcfg: DictConfig) -> dict:
     transforms = cfg.transforms.resolve(policy.aids)
     if policy.observation is not None:
         transforms = transforms.with_observation(policy.observation)  # the observation it learnt from
-    from racer.track import TrackModel, track_model
+    from racer.track import TrackModel
+    from racer.warmup import track_model
 
     track = policy.model if isinstance(getattr(policy, "model", None), TrackModel) else None  # the planner's
     if transforms.preview and track is None:  # the policy reads the track's model ahead

@@ -7,15 +7,16 @@ import numpy as np
 import pytest
 
 from racer.envs import RaceConfig, TerminationConfig, TorcsEnvConfig
-from racer.envs.torcs import protocol
+from racer import protocol
 from racer.envs.torcs.paths import torcs_paths
 from racer.envs.torcs_lane import TorcsLane
 from racer.errors import exit_on_error
-from racer.evaluation.laps import attempt_race, drive, lane_commands, lane_steps
+from racer.laps import attempt_race, drive, lane_commands, lane_steps
 from racer.teacher.planner import FIELDS, Planner, PlannerParams
-from racer.track import CarModel, fit_car_model, track_and_car
+from racer.track import CarModel, fit_car_model
+from racer.warmup import track_and_car
 from racer.track.car import CarLog, GearProbe
-from racer.track.warmup import WarmupFailed, warmup_with_retries
+from racer.warmup.lap import WarmupFailed, warmup_with_retries
 from conftest import ROOT
 
 GEAR = protocol.SENSOR_SLICES["gear"].start

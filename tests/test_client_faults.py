@@ -11,7 +11,7 @@ import time
 import pytest
 
 from racer.envs.torcs.client import RaceOver, ScrClient, ServerLost
-from racer.envs.torcs.protocol import Command, ProtocolError
+from racer.protocol import Command, ProtocolError
 
 from test_protocol import TICK1
 

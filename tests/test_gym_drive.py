@@ -9,6 +9,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import racer.envs  # noqa: F401  (registers the envs)
+import racer.task
 from racer.transforms.observation import ObservationLayout
 
 pytestmark = pytest.mark.torcs
@@ -85,7 +86,7 @@ def test_sb3_sac_learns_on_real_torcs(port, tmp_path):
 
 
 def test_async_vector_env_runs_one_torcs_per_sub_env(port):
-    envs = racer.envs.make_drive_vec(2, port=port, timeout_us=0)
+    envs = racer.task.make_drive_vec(2, port=port, timeout_us=0)
     try:
         obs, infos = envs.reset(seed=0)
         assert obs.shape == (2, 32)

@@ -1,10 +1,10 @@
-"""The one lap driver (racer.evaluation.laps): its rules on synthetic ticks, and both sources on real TORCS in-process."""
+"""The one lap driver (racer.laps): its rules on synthetic ticks, and both sources on real TORCS in-process."""
 
 import pytest
 from torchrl.envs import TransformedEnv
 
 from racer.envs import EndReason, RaceConfig, TorcsEnv
-from racer.evaluation.laps import LapResult, Step, attempt_race, drive, env_steps
+from racer.laps import LapResult, Step, attempt_race, drive, env_steps
 from racer.teacher import Teacher, TeacherParams
 from racer.transforms import DrivingAids
 from racer.tuning.objective import FAILURE, TrialConditions, run_trial, score

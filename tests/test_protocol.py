@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from racer.envs.torcs import protocol
-from racer.envs.torcs.protocol import Command, ProtocolError
+from racer import protocol
+from racer.protocol import Command, ProtocolError
 
 GOLDEN = json.loads((Path(__file__).parent / "data" / "golden-openloop.json").read_text())
 TICK1 = (

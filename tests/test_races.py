@@ -13,7 +13,8 @@ from racer.evaluate import SimplePolicy
 from racer.evaluation import CarResult, run_races
 from racer.keys import ACTION, CONTACT, NEXT, OBSERVATION, SCR
 from racer.models import Student, StudentPolicy
-from racer.transforms import TransformsConfig, make_env
+from racer.task import make_env
+from racer.transforms import TransformsConfig
 
 pytestmark = pytest.mark.torcs
 
@@ -154,7 +155,7 @@ def test_the_planning_teacher_passes_a_slower_robot_without_touching_it(port, tm
     then takes the lead without contact or damage."""
     from racer.teacher.planner import Planner, PlannerParams
     from racer.teacher.practice import practise
-    from racer.track import track_and_car
+    from racer.warmup import track_and_car
 
     race = RaceConfig(session="race", opponents=(Opponent("inferno", 3),), grid=(2,), laps=1)
     model, car, _ = track_and_car(race, port, cache=tmp_path)

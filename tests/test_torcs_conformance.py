@@ -9,7 +9,7 @@ import pytest
 
 from racer.envs.torcs.client import ScrClient
 from racer.envs.torcs.instance import TorcsInstance
-from racer.envs.torcs.protocol import RESTART
+from racer.protocol import RESTART
 from racer.envs.torcs.race_file import RaceConfig
 
 pytestmark = pytest.mark.torcs

@@ -8,7 +8,7 @@ import time
 import pytest
 
 from racer.envs import LEAGUE_TIMEOUT_US, EndReason, RaceConfig, TorcsEnv, TorcsEnvConfig
-from racer.envs.torcs import protocol
+from racer import protocol
 from racer.envs.torcs.instance import PortBusy, TorcsCrashed
 from racer.envs.torcs_lane import TorcsLane
 

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from racer.envs import Opponent, RaceConfig
-from racer.envs.torcs import protocol
+from racer import protocol
 from racer.envs.torcs.client import ScrClient
 from racer.envs.torcs.instance import TorcsInstance
-from racer.envs.torcs.protocol import Command
+from racer.protocol import Command
 
 pytestmark = pytest.mark.torcs
 EXTRA = ("x", "y", "yaw")

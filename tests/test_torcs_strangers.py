@@ -10,11 +10,11 @@ import pytest
 from conftest import command
 
 from racer.envs import RaceConfig, TorcsEnv
-from racer.envs.torcs import protocol
+from racer import protocol
 from racer.envs.torcs.client import ScrClient
 from racer.envs.torcs.instance import TorcsInstance
 from racer.envs.torcs_lane import TorcsLane
-from racer.evaluation.laps import drive, lane_steps
+from racer.laps import drive, lane_steps
 from racer.teacher import Teacher, TeacherParams
 from racer.tuning.objective import TrialConditions, run_trial, teacher_commands
 

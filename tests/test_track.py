@@ -13,11 +13,12 @@ import pytest
 from racer.envs import RaceConfig, TerminationConfig, TorcsEnvConfig
 from racer.envs.torcs.paths import torcs_paths
 from racer.envs.torcs_lane import TorcsLane
-from racer.evaluation.laps import attempt_race, drive, lane_commands, lane_steps
+from racer.laps import attempt_race, drive, lane_commands, lane_steps
 from racer.teacher.planner import FIELDS, PLANNER_SPACE, Planner, PlannerParams
 from racer.evaluation.report import model_corners
 from racer.teacher.practice import practise, trouble_spots
-from racer.track import CarLimits, CarModel, TrackModel, racing_line, speed_profile, track_and_car, track_model
+from racer.track import CarLimits, CarModel, TrackModel, racing_line, speed_profile
+from racer.warmup import track_and_car, track_model
 from racer.track.plan import G, line_curvature
 from track_truth import curvature_profile
 
@@ -216,7 +217,7 @@ def test_max_slip_bounds_the_steering_at_the_grips_tightest_turn():
 
 
 def test_the_cache_keys_a_model_by_the_car_and_the_warmups_speed_cap(tmp_path):
-    from racer.track.cache import car_path, model_path
+    from racer.warmup import car_path, model_path
 
     race = RaceConfig(track="dirt-1", category="dirt", car="p406")
     assert model_path(race, tmp_path).name == "dirt-dirt-1.p406.json"  # the default cap, 120 km/h

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from racer.envs.torcs.protocol import OPPONENT_RANGE
+from racer.protocol import OPPONENT_RANGE
 from racer.teacher.traffic import Traffic, TrafficRules
 from tests.test_presets import settings
 

@@ -154,7 +154,7 @@ def test_aids_overrides_name_unknown_settings():
 
 def test_opponent_motion_hand_computed():
     from racer.transforms import OpponentMotion, TransformsConfig
-    from racer.envs.torcs.protocol import TICK_SECONDS as STEP
+    from racer.protocol import TICK_SECONDS as STEP
     from racer.transforms.opponent_motion import MOTION_SCALE, sector_closing
 
     far = [200.0] * 36

@@ -15,7 +15,7 @@ import pytest
 
 from racer.teacher import TeacherParams
 from racer.envs import EndReason
-from racer.evaluation.laps import LapResult
+from racer.laps import LapResult
 from racer.tuning.objective import FAILURE, TrialConditions, score, trial_score
 from racer.tuning.study import Sampling, best_trial, run_trial, storage
 

@@ -21,11 +21,12 @@ from gymnasium import spaces
 from tensordict import TensorDict
 
 from racer.envs.termination import EndReason
-from racer.envs.torcs import protocol
+from racer import protocol
 from racer.envs.torcs_env import TorcsEnv, TorcsEnvConfig
 from racer.keys import END_REASON, LAP_TIME, SCR, STALE_TICKS
 
 ENV_ID = "racer/Torcs-v0"
+DRIVE_ID = "racer/TorcsDrive-v0"  # the driving task (racer.task.gym), registered here with the raw env
 
 
 class EpisodeInfo:
@@ -110,6 +111,9 @@ class TorcsGymEnv(gym.Env):
 
 
 def register() -> None:
-    """Register :data:`ENV_ID` with Gymnasium (idempotent)."""
+    """Register :data:`ENV_ID` and :data:`DRIVE_ID` (:class:`racer.task.gym.TorcsDriveEnv`, loaded when made)
+    with Gymnasium (idempotent)."""
     if ENV_ID not in gym.registry:
         gym.register(ENV_ID, entry_point="racer.envs.gym_adapter:TorcsGymEnv")
+    if DRIVE_ID not in gym.registry:
+        gym.register(DRIVE_ID, entry_point="racer.task.gym:TorcsDriveEnv")

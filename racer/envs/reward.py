@@ -2,7 +2,7 @@
 
 Pure functions of one tick's raw SCR fields and the tick before; no state.
 Fields are read from mappings keyed by SCR names
-(``racer.envs.torcs.protocol.SENSOR_FIELDS``) whose values are sequences
+(``racer.protocol.SENSOR_FIELDS``) whose values are sequences
 (numpy arrays or lists) of that field's values.
 
     r_t = dd - 0.1 - 0.05 rho^2 - 0.05 |psi| - 0.1 |steer_t - steer_{t-1}|

@@ -59,7 +59,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from racer.envs.termination import EndReason
-from racer.envs.torcs import protocol
+from racer import protocol
 from racer.envs.torcs.client import ScrClient, ServerLost
 from racer.envs.torcs.instance import TorcsCrashed, TorcsInstance
 from racer.envs.torcs_lane import Tick, TorcsEnvConfig, TorcsLane

@@ -17,7 +17,7 @@ import numpy as np
 
 from racer.envs.reward import CONTACT_DISTANCE, RACE_TERMS, REWARDS, TERMS, race_terms, reward_terms
 from racer.envs.termination import EndReason, TerminationConfig, TerminationTracker
-from racer.envs.torcs import protocol
+from racer import protocol
 from racer.envs.torcs.attached import AttachedServer
 from racer.envs.torcs.client import RaceOver, ScrClient, ServerLost
 from racer.envs.torcs.instance import SYNC, TorcsCrashed, TorcsInstance

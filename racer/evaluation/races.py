@@ -36,14 +36,15 @@ from tensordict import TensorDictBase
 
 from racer.atomic import write_json, write_text
 from racer.envs import SYNC, TorcsEnvConfig
-from racer.envs.torcs.protocol import OPPONENT_RANGE
+from racer.protocol import OPPONENT_RANGE
 from racer.envs.step import advance
 from racer.envs.termination import EndReason
-from racer.evaluation.laps import decimal_seconds, attempt_race
+from racer.laps import decimal_seconds, attempt_race
 from racer.evaluation.report import save_figure
 from racer.evaluation.telemetry import check_format, tick_row, write_rows
 from racer.keys import ACTION, CONTACT, END_REASON, EXPERT_ACTION, LAP_TIME, NEXT, SCR
-from racer.transforms import TransformsConfig, make_env
+from racer.task import make_env
+from racer.transforms import TransformsConfig
 
 Policy = Callable[[TensorDictBase], TensorDictBase]
 SAMPLE_TICKS = 50  # one position sample a second for the plot

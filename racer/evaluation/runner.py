@@ -25,10 +25,11 @@ from tensordict import TensorDictBase
 
 from racer.atomic import write_json, write_text
 from racer.envs import TorcsEnvConfig
-from racer.evaluation.laps import LapResult, Step, drive, env_steps
+from racer.laps import LapResult, Step, drive, env_steps
 from racer.evaluation.report import corner_table, find_corners, plot_lap, plot_map
 from racer.evaluation.telemetry import TelemetryRecorder, check_format, read_rows, write_rows
-from racer.transforms import TransformsConfig, make_env
+from racer.task import make_env
+from racer.transforms import TransformsConfig
 
 Policy = Callable[[TensorDictBase], TensorDictBase]
 

@@ -14,9 +14,9 @@ from pathlib import Path
 
 from racer.atomic import atomic_path
 from racer.envs.reward import TERMS
-from racer.envs.torcs import protocol
+from racer import protocol
 from racer.envs.torcs_env import COMMAND_FIELDS
-from racer.evaluation.laps import Step
+from racer.laps import Step
 from racer.keys import ACTION, EXPERT_ACTION, NEXT, REWARD, REWARD_TERMS, SCR, SENT
 
 FORMATS = ("parquet", "csv")  # what write_rows writes
@@ -72,7 +72,7 @@ def tick_row(td) -> dict[str, float]:
 
 
 class TelemetryRecorder:
-    """A per-tick hook of :func:`racer.evaluation.laps.drive` on :func:`~racer.evaluation.laps.env_steps`:
+    """A per-tick hook of :func:`racer.laps.drive` on :func:`~racer.laps.env_steps`:
     one row per tick; :meth:`laps` cuts them into laps from the lap times reported at each lap's end.
 
     Reads the step's policy ``"action"`` and, from its output, the raw fields, the

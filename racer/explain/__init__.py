@@ -36,7 +36,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from racer.envs.torcs.protocol import DEFAULT_ANGLES
+from racer.protocol import DEFAULT_ANGLES
 from racer.keys import ACTION, OBSERVATION
 from racer.transforms.observation import BEAMS
 

@@ -72,11 +72,11 @@ def record_lap(policy, cfg: ExplainConfig):
     """One attempt at a lap of ``policy``: (LapResult, observations ``(T, obs_dim)``, actions ``(T, A)``,
     distFromStart ``(T,)``, the raw range finders ``(T, 19)``, the track model or None)."""
     from racer.evaluation import attempt_race
-    from racer.evaluation.laps import drive, env_steps
+    from racer.laps import drive, env_steps
     from racer.keys import ACTION, OBSERVATION, SCR
-    from racer.track import track_model
+    from racer.warmup import track_model
     from racer.training.settings import env_config
-    from racer.transforms import make_env
+    from racer.task import make_env
 
     transforms = cfg.transforms.resolve(policy.aids)
     transforms = replace(transforms.with_observation(policy.observation), steer_noise=0.0)

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 
-from racer.envs.torcs.protocol import DEFAULT_ANGLES
+from racer.protocol import DEFAULT_ANGLES
 from racer.keys import SCR, TRACK_LENGTH
 from racer.teacher.params import TeacherParams
 from racer.transforms.aids import ACTION, AidsConfig, clip, numpy_fields

@@ -56,7 +56,7 @@ from racer.atomic import write_json
 from racer.keys import SCR
 from racer.track.car import CarModel
 from racer.track.model import TrackModel
-from racer.envs.torcs.protocol import OPPONENT_RANGE
+from racer.protocol import OPPONENT_RANGE
 from racer.teacher.traffic import Traffic, TrafficRules
 from racer.track.plan import G, CarLimits, line_curvature, racing_line, speed_profile
 from racer.transforms.aids import ACTION, AidsConfig, numpy_fields

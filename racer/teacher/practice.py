@@ -29,9 +29,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from racer.envs import RaceConfig, TerminationConfig, TorcsEnvConfig
-from racer.envs.torcs import protocol
+from racer import protocol
 from racer.envs.torcs_lane import TorcsLane
-from racer.evaluation.laps import LapResult, Step, attempt_race, drive, lane_commands, lane_steps
+from racer.laps import LapResult, Step, attempt_race, drive, lane_commands, lane_steps
 from racer.teacher.planner import FIELDS, Planner
 
 __all__ = ["Practice", "check_practice_slide", "practise", "trouble_spots"]

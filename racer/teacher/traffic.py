@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from racer.envs.torcs.protocol import OPPONENT_RANGE, TICK_SECONDS
+from racer.protocol import OPPONENT_RANGE, TICK_SECONDS
 
 _BEARING = np.radians(np.arange(36) * 10.0 + 5.0 - 180.0)  # each sector's middle, + to the right of ahead
 _COS, _SIN = np.cos(_BEARING), np.sin(_BEARING)

@@ -29,13 +29,16 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from racer.atomic import write_json
-from racer.envs.torcs.protocol import SCR_RPM_PER_RPM, SENSOR_SLICES, TICK_SECONDS
+from racer.protocol import SCR_RPM_PER_RPM, SENSOR_SLICES, TICK_SECONDS
 from racer.track.plan import G
-from racer.transforms.aids import AidsConfig
+
+if TYPE_CHECKING:  # the aids are a layer above; a model only fills in their settings
+    from racer.transforms.aids import AidsConfig
 
 __all__ = ["BrakeTest", "CarLog", "CarModel", "GearProbe", "LAUNCH_SPEED", "fit_car_model", "steer_probe"]
 

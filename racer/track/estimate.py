@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from racer.envs.torcs.protocol import DEFAULT_ANGLES
+from racer.protocol import DEFAULT_ANGLES
 
 __all__ = ["beam_points", "tick_curvature", "tick_width"]
 

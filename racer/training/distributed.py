@@ -27,7 +27,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType
 
-from racer.transforms import make_env
+from racer.task import make_env
 
 RAY_HINT = "collector=ray needs Ray: pip install 'ray>=2.40' (in racer's dev extras: pip install -e '.[dev]')"
 WORKER_MEMORY = 2 * 1024**3  # bytes a worker reserves on its node (its TORCS and env)

@@ -56,7 +56,7 @@ from tqdm import tqdm
 from racer.atomic import atomic_dir, verify_dir, write_text
 from racer.envs import RaceConfig
 from racer.envs.step import advance
-from racer.evaluation.laps import LapResult, drive, env_steps
+from racer.laps import LapResult, drive, env_steps
 from racer.evaluation.races import selection_key, selection_races
 from racer.keys import ACTION, DONE, LEARNER_ACTION, NEXT, OBSERVATION
 from racer.losses import DAggerLoss, critical_states
@@ -64,10 +64,11 @@ from racer.models import Student, StudentPolicy
 from racer.teacher import Teacher
 from racer.teacher.planner import Planner
 from racer.teacher.practice import practise
-from racer.track import TrackModel, track_and_car, track_model
+from racer.track import TrackModel
+from racer.warmup import track_and_car, track_model
 from racer.training.checkpoint import load_file, rng_state, set_rng_state
 from racer.training.settings import expert_params
-from racer.transforms import make_env
+from racer.task import make_env
 from racer.transforms.mirror import mirror_labels
 
 MODES = ("bc", "dagger", "da_rb")

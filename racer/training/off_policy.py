@@ -45,7 +45,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
 from racer.envs.step import advance
-from racer.evaluation.laps import drive, env_steps
+from racer.laps import drive, env_steps
 from racer.evaluation.races import selection_key, selection_races
 from racer.keys import ACTION, DONE, END_REASON, EPISODE, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
 from racer.losses import soft_update
@@ -53,9 +53,9 @@ from racer.training.device import OnDevice
 from racer.training.checkpoint import load_checkpoint, load_replay, save_best_policy, save_checkpoint
 from racer.training.builders import build_actor_and_loss, demo_observations, make_optimisers, make_replay_buffer
 from racer.training.logging import MetricsLogger
-from racer.track import track_model
+from racer.warmup import track_model
 from racer.training.update import SACUpdate
-from racer.transforms import make_env
+from racer.task import make_env
 
 KEEP = (OBSERVATION, ACTION, (NEXT, OBSERVATION), (NEXT, REWARD), (NEXT, DONE), (NEXT, TERMINATED))
 

@@ -36,12 +36,12 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
-from racer.evaluation.laps import drive, env_steps
+from racer.laps import drive, env_steps
 from racer.keys import ACTION, DONE, END_REASON, EPISODE, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
 from racer.training.builders import build_ppo
 from racer.training.checkpoint import load_checkpoint, save_best_policy, save_checkpoint
 from racer.training.logging import MetricsLogger
-from racer.transforms import make_env
+from racer.task import make_env
 
 __all__ = ["PPOPolicy", "PPOTrainer", "observation_norm"]
 

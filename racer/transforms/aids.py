@@ -38,7 +38,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
 from torchrl.envs.transforms import Transform
 
-from racer.envs.torcs.protocol import SCR_RPM_PER_RPM  # re-exported: SCR rpm field per engine rpm
+from racer.protocol import SCR_RPM_PER_RPM  # re-exported: SCR rpm field per engine rpm
 from racer.keys import ACTION, COMMAND, SCR
 
 

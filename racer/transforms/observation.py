@@ -39,8 +39,8 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
-from racer.envs.torcs.protocol import OPPONENT_RANGE
 from racer.keys import OBSERVATION, SCR, SENT, TRACK_LENGTH
+from racer.protocol import DEFAULT_ANGLES, OPPONENT_RANGE, SENSORS
 from racer.transforms.preview import check_preview
 
 PREV_STEER_INDEX = 31
@@ -148,8 +148,6 @@ class ObservationLayout:
 
     def names(self) -> list[str]:
         """One name per value (the table above; the opponents' motion and a preview's values after Table 1's)."""
-        from racer.envs.torcs.protocol import DEFAULT_ANGLES
-
         names = [f"track[{a:+d}]" for a in DEFAULT_ANGLES]
         names += ["speedX", "speedY", "angle", "trackPos", "rpm", "gear", *(f"wheelSpinVel[{i}]" for i in range(4)),
                   "distFromStart", "curLapTime", "prev_steer"]  # fmt: skip
@@ -164,8 +162,6 @@ class ObservationLayout:
         (``protocol.SENSORS``) through the same divisors and clips as :func:`observation_vector`; infinite where the
         field has no bound. Index 29 is in [0, 1] (a place on the lap), the previous steer in [-1, 1], the opponent
         sectors in [0, 1] under either encoding, their motion in [-1, 1], a preview's scaled curvatures unbounded."""
-        from racer.envs.torcs.protocol import SENSORS
-
         low, high = [], []
         for name, divisor, clip in SCALED_FIELDS:
             field = SENSORS[name]

@@ -24,7 +24,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
-from racer.envs.torcs.protocol import OPPONENT_RANGE, TICK_SECONDS
+from racer.protocol import OPPONENT_RANGE, TICK_SECONDS
 from racer.keys import OBSERVATION, SCR
 from racer.transforms.observation import MOTION_COLUMNS
 

@@ -4,7 +4,7 @@ With ``transforms.preview=[20,50,100]`` the observation grows by one value per
 distance: the curvature of the track's axis (1/m, positive to the left) at
 ``distFromStart + d`` for each ``d`` (m), times :data:`PREVIEW_SCALE` (so a
 40 m radius reads 1), from a :class:`racer.track.TrackModel` built on a
-warm-up lap (``racer.track.track_model``). An empty preview (the default)
+warm-up lap (``racer.warmup.track_model``). An empty preview (the default)
 leaves Table 1's 32 (68) values alone.
 """
 

@@ -2,7 +2,7 @@
 
     env = TransformedEnv(TorcsEnv(port=3001), build_transforms(TransformsConfig()))
 
-    env = make_env(env_config, TransformsConfig(preview=[20, 50, 100]))   # the track's model first (cached)
+(:func:`racer.task.make_env` builds the env under it, a preview's track model included.)
 
 Order: the optional StartNoise (on the command), DrivingAids (action -> command,
 applied on the way in), the optional ConstantSpeed (seed 003's steering task: a
@@ -19,9 +19,8 @@ its stack here from the same :class:`AidsConfig`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
-from torchrl.envs.transforms import Compose, RewardClipping, RewardScaling, TransformedEnv, VecNormV2
+from torchrl.envs.transforms import Compose, RewardClipping, RewardScaling, VecNormV2
 
 from racer.transforms.aids import AidsConfig, DrivingAids
 from racer.transforms.episode_stats import EpisodeStats
@@ -125,18 +124,3 @@ def build_transforms(cfg: TransformsConfig | None = None, track=None) -> Compose
         parts.append(RewardClipping(-cfg.reward_clip, cfg.reward_clip))
     parts.append(EpisodeStats(race=cfg.stage == 2))
     return Compose(*parts)
-
-
-def make_env(env_config, cfg: TransformsConfig | None = None, track_cache: str | Path | None = None, port: int | None = None,
-             track=None, num_envs: int | None = None) -> TransformedEnv:
-    """``TorcsEnv(env_config, num_envs=num_envs)`` under the stack of ``cfg``. With a preview, the race's track
-    model comes from ``track`` or from :func:`racer.track.track_model` (cached in ``track_cache``, else a
-    warm-up lap first on ``port``, default the env's)."""
-    from racer.envs import TorcsEnv
-
-    cfg = cfg or TransformsConfig()
-    if cfg.preview and track is None:
-        from racer.track import track_model
-
-        track, _ = track_model(env_config.race, env_config.port if port is None else port, track_cache)
-    return TransformedEnv(TorcsEnv(env_config, num_envs=num_envs), build_transforms(cfg, track))

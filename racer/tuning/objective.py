@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 
 from racer.envs import RaceConfig, TerminationConfig, TorcsEnvConfig
-from racer.envs.torcs import protocol
+from racer import protocol
 from racer.envs.torcs_lane import TorcsLane
-from racer.evaluation.laps import LapResult, attempt_race, drive, lane_commands, lane_steps
+from racer.laps import LapResult, attempt_race, drive, lane_commands, lane_steps
 from racer.teacher import Teacher, TeacherParams
 from racer.teacher.controller import FIELDS as TEACHER_FIELDS
 from racer.teacher.practice import check_practice_slide
@@ -148,11 +148,11 @@ def teacher_trial(params: TeacherParams, port: int, cond: TrialConditions) -> li
 
 def planner_trial(params, port: int, cond: TrialConditions) -> list[LapResult]:
     """The planning teacher (:class:`racer.teacher.planner.Planner` with ``params``) once on each of the
-    trial's races, each on its track's model (:func:`racer.track.track_model`: cached, or a warm-up lap
+    trial's races, each on its track's model (:func:`racer.warmup.track_model`: cached, or a warm-up lap
     first), after ``cond.practice`` practice laps."""
     from racer.teacher.planner import FIELDS, Planner
     from racer.teacher.practice import practise
-    from racer.track import track_and_car
+    from racer.warmup import track_and_car
 
     results = []
     for race in cond.races():

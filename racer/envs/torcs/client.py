@@ -17,8 +17,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from racer.envs.torcs import protocol
-from racer.envs.torcs.protocol import Command
+from racer import protocol
+from racer.protocol import Command
 
 _MAX_DATAGRAM = 65536
 

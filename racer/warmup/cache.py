@@ -15,7 +15,7 @@ cached model is used when it loads cleanly; a damaged one, or
 ``rebuild=True``, runs the warm-up lap again and replaces both. When the server
 reports the track's length (racer's robot does), a new model's measured
 length must agree with it within a metre. A warm-up lap that does not complete
-is driven again slower (:func:`racer.track.warmup.warmup_with_retries`).
+is driven again slower (:func:`racer.warmup.lap.warmup_with_retries`).
 """
 
 from __future__ import annotations
@@ -26,10 +26,10 @@ from pathlib import Path
 
 from racer.envs import RaceConfig, TerminationConfig, TorcsEnvConfig
 from racer.envs.torcs_lane import TorcsLane
-from racer.evaluation.laps import attempt_race
+from racer.laps import attempt_race
 from racer.track.car import CarModel, fit_car_model
 from racer.track.model import TrackModel, fit_track_model
-from racer.track.warmup import WarmupFailed, drive_warmup, warmup_with_retries
+from racer.warmup.lap import WarmupFailed, drive_warmup, warmup_with_retries
 
 __all__ = ["Warmup", "car_path", "model_path", "track_and_car", "track_model"]
 

@@ -30,7 +30,7 @@ from torchrl.envs import EnvBase
 
 from racer.envs.step import advance
 from racer.envs.termination import EndReason
-from racer.envs.torcs import protocol
+from racer import protocol
 from racer.envs.torcs.race_file import RaceConfig
 from racer.envs.torcs_env import commands_from
 from racer.envs.torcs_lane import TorcsLane

@@ -1,10 +1,10 @@
 """The driving task as a Gymnasium env, registered as ``racer/TorcsDrive-v0``: real TORCS under the same
 transform stack as every racer path, for Stable-Baselines3, CleanRL and other Gymnasium code.
 
-    import gymnasium as gym, racer.envs
+    import gymnasium as gym, racer.envs                                          # registers the id
     env = gym.make("racer/TorcsDrive-v0", port=3001)                          # Table 1, stage 1, seed 004's aids
     env = gym.make("racer/TorcsDrive-v0", race={"track": "e-track-3"}, transforms={"stage": 2})
-    envs = racer.envs.make_drive_vec(4, port=3001)                              # 4 TORCS, ports 3001..3004
+    envs = racer.task.make_drive_vec(4, port=3001)                              # 4 TORCS, ports 3001..3004
 
 - observation: ``Box(obs_size,)`` float32, Table 1's vector (32 values, 68 with ``stage=2``, plus the
   opponents' motion and any preview), bounded per value by :meth:`racer.transforms.observation.ObservationLayout.bounds`;
@@ -35,14 +35,14 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from racer.envs.gym_adapter import EpisodeInfo
+from racer.envs.gym_adapter import DRIVE_ID, EpisodeInfo, register
 from racer.envs.step import advance
 from racer.envs.termination import TerminationConfig
 from racer.envs.torcs.race_file import RaceConfig
 from racer.envs.torcs_lane import TorcsEnvConfig
 from racer.keys import ACTION, NEXT, OBSERVATION
-
-DRIVE_ID = "racer/TorcsDrive-v0"
+from racer.task.env import make_env
+from racer.transforms import AidsConfig, TransformsConfig
 
 
 class TorcsDriveEnv(gym.Env):
@@ -52,8 +52,6 @@ class TorcsDriveEnv(gym.Env):
 
     def __init__(self, race: RaceConfig | dict | None = None, transforms=None, track_cache: str | None = None,
                  **env) -> None:  # fmt: skip
-        from racer.transforms import AidsConfig, TransformsConfig, make_env
-
         race = RaceConfig(**race) if isinstance(race, dict) else (race or RaceConfig())
         if race.racers != 1:
             raise ValueError(f"race.racers={race.racers}: a Gymnasium env drives one car; use racer.envs.TorcsEnv "
@@ -123,12 +121,6 @@ def make_drive_vec(num_envs: int, port: int = 3001, **kwargs) -> gym.vector.Asyn
 
 
 def _make_drive(port: int, kwargs: dict) -> gym.Env:
-    """One sub-env, made in its worker process (importing this module there registers the env)."""
-    register_drive()
+    """One sub-env, made in its worker process (registering the env there first)."""
+    register()
     return gym.make(DRIVE_ID, port=port, **kwargs)
-
-
-def register_drive() -> None:
-    """Register :data:`DRIVE_ID` with Gymnasium (idempotent)."""
-    if DRIVE_ID not in gym.registry:
-        gym.register(DRIVE_ID, entry_point="racer.envs.gym_drive:TorcsDriveEnv")

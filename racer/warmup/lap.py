@@ -31,10 +31,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from racer.envs.torcs import protocol
+from racer import protocol
 from racer.envs.torcs_env import commands_from
 from racer.envs.torcs_lane import TorcsLane
-from racer.evaluation.laps import drive, lane_steps
+from racer.laps import drive, lane_steps
 from racer.teacher import Teacher
 from racer.teacher.controller import FIELDS as TEACHER_FIELDS
 from racer.track.car import LAUNCH_SPEED, BrakeTest, CarLog, GearProbe, steer_probe
