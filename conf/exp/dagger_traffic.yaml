@@ -10,7 +10,7 @@
 # races 3 selection races from the last grid slot (select_races; about 2 minutes a stage), and student.pt
 # is the stage they rank first (loss.keep=best, the default). In the run of 2026-12-20 they kept DAgger 9:
 # from last it finished all 10 races of racer.evaluate seed 0 and of seed 2, P4 each time, without a
-# contact (README, "Racing in traffic"). The teacher drives by the cautious traffic rules
+# contact (docs/results.md, "Racing in traffic"). The teacher drives by the cautious traffic rules
 # (conf/traffic/cautious.yaml). The run takes about an hour here.
 defaults:
   - /race@race: inferno5

@@ -1,2 +1,2 @@
 # The planning teacher's traffic rules as racer.teacher.traffic.TrafficRules sets them (the default):
-# the rules that finished every race from last in the README's traffic tables.
+# the rules that finished every race from last in the traffic tables (docs/results.md).

@@ -63,7 +63,7 @@ from racer.transforms.aids import ACTION, AidsConfig, numpy_fields
 
 __all__ = ["FIELDS", "PLANNER_SPACE", "Planner", "PlannerParams", "SHIPPED"]
 
-#: The shipped parameters: ``racer.tune controller=planner`` over the six development tracks (README).
+#: The shipped parameters: ``racer.tune controller=planner`` over the six development tracks (docs/teachers.md).
 SHIPPED = Path(__file__).resolve().parents[2] / "conf" / "planner" / "tuned.json"
 
 #: every knob -> (default, low, high)
