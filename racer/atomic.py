@@ -91,8 +91,7 @@ def atomic_path(path: Path) -> Iterator[Path]:
     except BaseException as e:
         full = _disk_full(e, path, path.parent)
         if full is not None:
-            os.unlink(tmp)
-            raise full from e
+            raise full from e  # the half-written file goes in the finally clause
         raise
     finally:
         if os.path.exists(tmp):

@@ -151,7 +151,7 @@ class TorcsLane:
         self.port = port
         self.rewards = rewards
         if instance is None and config.attach:
-            instance = AttachedServer.parse(config.attach, config.race, config.track_length)
+            instance = AttachedServer.parse(config.attach, config.race)
             self.port = instance.port
         self.instance = instance or TorcsInstance(
             race=config.race, port=port, timeout_us=config.timeout_us, bind=config.bind

@@ -28,7 +28,6 @@ class AttachedServer:
         port: the UDP port of the car racer drives.
         race: what racer assumes the server races (for the records; the server decides).
         client: the address racer's client sends from (set by the lane; the server decides whom it obeys).
-        length: m, the track's length (``env.track_length``; the server does not report it).
         starts: how often a lane began to use it.
     """
 
@@ -36,11 +35,10 @@ class AttachedServer:
     port: int
     race: RaceConfig = field(default_factory=RaceConfig)
     client: object = None
-    length: float | None = None
     starts: int = 0
 
     @classmethod
-    def parse(cls, address: str, race: RaceConfig | None = None, length: float | None = None) -> "AttachedServer":
+    def parse(cls, address: str, race: RaceConfig | None = None) -> "AttachedServer":
         """``HOST:PORT`` (IPv4) as a server; ValueError naming the address and the form otherwise."""
         host, _, port = str(address).rpartition(":")
         try:
@@ -49,7 +47,7 @@ class AttachedServer:
         except ValueError:
             raise ValueError(f"env.attach={address!r}: give the server as IPV4:PORT, e.g. env.attach=127.0.0.1:3001") from None
         check_port(number)
-        return cls(host, number, race or RaceConfig(), length=length)
+        return cls(host, number, race or RaceConfig())
 
     @property
     def address(self) -> str:
@@ -85,14 +83,13 @@ class AttachedServer:
         """Nothing to check from here: the client's deadlines find a server that stopped answering."""
 
     def track_length(self) -> float:
-        """m: :attr:`length`; ValueError when it was not given (the server does not report it)."""
-        if self.length is None:
-            raise ValueError(
-                f"the SCR server at {self.address} (env.attach) does not report its track's length, which the lap "
-                "clock needs (distFromStart over it): give env.track_length=M (m), or race.track=NAME with a track "
-                "model of it (racer.evaluate takes the length from the planner's or the preview's model)"
-            )
-        return self.length
+        """Raises ValueError: the server does not report its track's length (the lane asks only when
+        ``env.track_length`` is unset)."""
+        raise ValueError(
+            f"the SCR server at {self.address} (env.attach) does not report its track's length, which the lap "
+            "clock needs (distFromStart over it): give env.track_length=M (m), or race.track=NAME with a track "
+            "model of it (racer.evaluate takes the length from the planner's or the preview's model)"
+        )
 
     def log_tail(self, lines: int = 15) -> str:
         return f"(no log: the server at {self.address} is not racer's to read)"
