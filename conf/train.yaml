@@ -1,5 +1,5 @@
 # python -m racer.train +exp=NAME [group=option] [key=value ...]
-# The schema is racer.training.settings.TrainConfig (registered by racer.conf): every key below and on the
+# The schema is racer.training.config.TrainConfig (registered by racer.conf): every key below and on the
 # command line is one of its fields, so a typo is an error naming the key. Groups: loss (sac, residual_sac, ppo,
 # bc, dagger, da_rb), collector (per_step, between_episodes, ray), logger (csv, wandb); presets in exp/.
 defaults:
@@ -11,7 +11,7 @@ defaults:
   - traffic: racing
   - _self_
 
-base_build:                       # (racer.training.settings.BaseBuildConfig: the planner, the preview, the budget)
+base_build:                       # (racer.training.config.BaseBuildConfig: the planner, the preview, the budget)
   loss:
     demo_steps: 40000
     epochs: 30

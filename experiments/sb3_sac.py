@@ -68,7 +68,7 @@ def main() -> None:
 
     from racer.envs import EndReason
     from racer.training.logging import MetricsLogger
-    from racer.training.settings import TrainConfig
+    from racer.training.config import TrainConfig
 
     a = parse(sys.argv[1:])
     torch.set_num_threads(1)

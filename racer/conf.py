@@ -2,7 +2,7 @@
 
 ``register()`` stores in Hydra's ConfigStore:
 
-- ``train_schema`` (:class:`racer.training.settings.TrainConfig`), ``evaluate_schema``
+- ``train_schema`` (:class:`racer.training.config.TrainConfig`), ``evaluate_schema``
   (:class:`EvaluateConfig`) and ``tune_schema`` (:class:`TuneConfig`): the first entry of
   ``conf/train.yaml``, ``conf/evaluate.yaml`` and ``conf/tune.yaml``'s defaults;
 - the options of the groups ``loss`` (sac, residual_sac, ppo, bc, dagger, da_rb), ``collector``
@@ -25,9 +25,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from racer.envs import LEAGUE_TIMEOUT_US, RaceConfig, TerminationConfig
 from racer.teacher.traffic import TrafficRules
-from racer.training.settings import (
-    LOSSES, CollectorConfig, EnvSettings, LoggerConfig, TrainConfig, TransformsSettings,
-)  # fmt: skip
+from racer.losses.config import LOSSES
+from racer.training.collection import CollectorConfig
+from racer.training.config import EnvSettings, TrainConfig, TransformsSettings
+from racer.training.logging import LoggerConfig
 
 
 @dataclass

@@ -44,7 +44,7 @@ from racer.conf import EvaluateConfig, register, to_object
 from racer.errors import exit_on_error, run
 from racer.evaluation import CarResult, attempt_race, results_table, run_laps, run_races
 from racer.keys import ACTION
-from racer.training.settings import env_config
+from racer.training.config import env_config
 from racer.transforms import AidsConfig
 
 POLICIES = ("teacher", "planner", "checkpoint", "simple", "run")

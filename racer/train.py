@@ -14,7 +14,7 @@
 Presets (``conf/exp/``): ``sac``, ``residual_sac``, ``ppo``, ``ppo_steer``, ``bc``, ``dagger``, ``da_rb``
 (the last three distil the teacher, or with ``expert=planner`` the planning teacher on each of ``tracks``, into
 ``student.pt``, the base of residual_sac). The configuration is
-:class:`racer.training.settings.TrainConfig` (nodes race, env, transforms, model, loss, collector, replay,
+:class:`racer.training.config.TrainConfig` (nodes race, env, transforms, model, loss, collector, replay,
 logger; groups loss, collector, logger). Each run writes into its
 Hydra folder: ``config.yaml`` (the resolved configuration), CSV logs (metrics, episodes, laps, evals), ``checkpoint/``
 (networks, optimisers, replay buffer, counters, random states; atomic) and
@@ -39,7 +39,9 @@ from racer.training.base import ensure_base
 from racer.training.imitation import ImitationTrainer
 from racer.training.off_policy import OffPolicyTrainer
 from racer.training.on_policy import PPOTrainer
-from racer.training.settings import IMITATION, ON_POLICY, resume_config, resolve
+from racer.losses.config import IMITATION, ON_POLICY
+from racer.training.resolve import resolve
+from racer.training.resume import resume_config
 
 register()
 

@@ -11,7 +11,11 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from racer.models.actor_critic import make_actor
 from racer.training.device import OnDevice
 from racer.training.off_policy import OffPolicyTrainer
-from racer.training.settings import CollectorConfig, ReplayConfig, SACConfig, TrainConfig, learner_device, resolve
+from racer.losses.config import SACConfig
+from racer.training.collection import CollectorConfig, ReplayConfig
+from racer.training.config import TrainConfig
+from racer.training.device import learner_device
+from racer.training.resolve import resolve
 
 
 def test_on_device_policy_writes_the_actors_outputs_and_keeps_the_rest():

@@ -157,7 +157,7 @@ def test_traffic_weight_hand_computed_and_refused_without_opponent_sectors():
     assert BCLoss(Zero(), steer_noise=0.0, traffic_weight=2.0, traffic_range=40.0)(td)["loss_bc"].item() == pytest.approx(0.3)
     with pytest.raises(ValueError, match=r"traffic_range=0.0.*\(0, 200\]"):
         DAggerLoss(Zero(), None, traffic_weight=2.0, traffic_range=0.0)
-    from racer.training.settings import ImitationConfig
+    from racer.losses.config import ImitationConfig
 
     with pytest.raises(ValueError, match=r"traffic_range=250.0.*\(0, 200\]"):  # the config, before any car drives
         ImitationConfig(name="dagger", traffic_range=250.0)

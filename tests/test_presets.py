@@ -13,7 +13,8 @@ from racer.models import Student
 from racer.transforms.observation import ObservationLayout
 from racer.teacher.planner import PlannerParams
 from racer.training.base import base_key, build_config
-from racer.training.settings import BASE_PREVIEW, resolve
+from racer.training.config import BASE_PREVIEW
+from racer.training.resolve import resolve
 
 CONF = Path(__file__).parents[1] / "conf"
 PRESETS = sorted(p.stem for p in (CONF / "exp").glob("*.yaml"))

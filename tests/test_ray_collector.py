@@ -6,7 +6,10 @@ import sys
 import pytest
 import torch
 
-from racer.training.settings import CollectorConfig, ImitationConfig, SACConfig, TrainConfig, resolve
+from racer.losses.config import ImitationConfig, SACConfig
+from racer.training.collection import CollectorConfig
+from racer.training.config import TrainConfig
+from racer.training.resolve import resolve
 from tests.test_train import rows, train
 
 

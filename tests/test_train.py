@@ -18,7 +18,8 @@ from racer.evaluation.races import selection_key
 from racer.models import Student
 from racer.transforms.observation import ObservationLayout
 from racer.teacher.planner import PlannerParams
-from racer.training.settings import load_train_config, resolve
+from racer.training.resolve import resolve
+from racer.training.resume import load_train_config
 from racer.training.off_policy import OffPolicyTrainer
 from racer.transforms import AidsConfig
 

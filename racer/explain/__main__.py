@@ -75,7 +75,7 @@ def record_lap(policy, cfg: ExplainConfig):
     from racer.laps import drive, env_steps
     from racer.keys import ACTION, OBSERVATION, SCR
     from racer.warmup import track_model
-    from racer.training.settings import env_config
+    from racer.training.config import env_config
     from racer.task import make_env
 
     transforms = cfg.transforms.resolve(policy.aids)

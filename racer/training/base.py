@@ -16,7 +16,8 @@ from pathlib import Path
 
 from racer.atomic import atomic_dir, verify_dir
 from racer.training.imitation import ImitationTrainer
-from racer.training.settings import EXPERTS, TrainConfig, resolve
+from racer.training.config import TrainConfig
+from racer.training.resolve import EXPERTS, resolve
 
 #: Bumped when what a cached base was built with changes meaning (observation, file format).
 BASE_FORMAT = 3

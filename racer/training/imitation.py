@@ -67,7 +67,7 @@ from racer.teacher.practice import practise
 from racer.track import TrackModel
 from racer.warmup import track_and_car, track_model
 from racer.training.checkpoint import load_file, rng_state, set_rng_state
-from racer.training.settings import expert_params
+from racer.training.resolve import expert_params
 from racer.task import make_env
 from racer.transforms.mirror import mirror_labels
 
@@ -76,7 +76,7 @@ STAGE = "stage"  # the last finished stage of a run: what resume= goes on from
 
 
 class ImitationTrainer:
-    """Runs one of :data:`MODES` from :class:`racer.training.settings.RunSettings`."""
+    """Runs one of :data:`MODES` from :class:`racer.training.config.RunSettings`."""
 
     def __init__(self, settings, run_dir: Path) -> None:
         s = self.s = settings

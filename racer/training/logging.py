@@ -17,10 +17,21 @@ import csv
 import io
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from racer.atomic import write_text
 from racer.envs import EndReason
+
+
+@dataclass
+class LoggerConfig:
+    """``logger``: ``csv`` or ``wandb`` (also writes the CSV; offline unless WANDB_MODE or a key says
+    otherwise); a loss row every ``log_every`` env steps."""
+
+    backend: str = "csv"
+    project: str = "racer"
+    log_every: int = 1000
 
 
 LOGS = ("metrics", "episodes", "laps", "evals")

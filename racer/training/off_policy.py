@@ -64,7 +64,7 @@ class OffPolicyTrainer:
     """Builds env, networks, loss, optimisers and buffer from a run's settings, and runs the loop.
 
     Args:
-        settings: a :class:`racer.training.settings.RunSettings`.
+        settings: a :class:`racer.training.config.RunSettings`.
         run_dir: the run's folder (Hydra's output folder, or the one being resumed).
     """
 

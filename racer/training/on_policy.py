@@ -56,7 +56,7 @@ class PPOTrainer:
     """Builds the batched env, networks, loss and optimiser from a run's settings, and runs the loop.
 
     Args:
-        settings: a :class:`racer.training.settings.RunSettings` with ``loss`` a PPOConfig.
+        settings: a :class:`racer.training.config.RunSettings` with ``loss`` a PPOConfig.
         run_dir: the run's folder.
     """
 

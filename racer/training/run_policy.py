@@ -23,7 +23,10 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from racer.training.builders import build_actor_and_loss, build_ppo
 from racer.training.checkpoint import BEST_POLICY, CHECKPOINT, STATE, load_best_policy, load_networks
 from racer.training.on_policy import PPOPolicy
-from racer.training.settings import ON_POLICY, RunSettings, load_train_config, resolve
+from racer.losses.config import ON_POLICY
+from racer.training.config import RunSettings
+from racer.training.resolve import resolve
+from racer.training.resume import load_train_config
 from racer.transforms.steer_task import ConstantSpeed
 
 WEIGHTS = ("last", "best")

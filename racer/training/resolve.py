@@ -1,0 +1,174 @@
+"""A training run's configuration checked and resolved: :func:`resolve` turns a
+:class:`racer.training.config.TrainConfig` into the :class:`racer.training.config.RunSettings` the trainers
+read, with the driving aids resolved (the expert's or the base's aids with the command line's
+``transforms.aids.*`` on top) and the residual base's files checked. Every error names the bad value and
+the fix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from racer.models.ppo import DISTRIBUTIONS
+from racer.losses.config import IMITATION, OFF_POLICY, ON_POLICY, PPOConfig
+from racer.teacher import TeacherParams
+from racer.teacher.planner import PlannerParams
+from racer.teacher.practice import check_practice_slide
+from racer.training.builders import load_base
+from racer.training.collection import SCHEDULES, CollectorConfig
+from racer.training.config import RunSettings, TrainConfig, env_config
+from racer.training.device import learner_device
+from racer.transforms import AidsConfig
+
+BASE_HINT = (
+    "residual_sac trains on top of a frozen base network: give base=PATH, a student checkpoint, or leave base "
+    "unset to build one. Make one by distilling the teacher: "
+    "`python -m racer.train +exp=dagger teacher_params=conf/teacher/hillclimb.json` (writes <run folder>/student.pt)."
+)
+#: Who labels a distillation's states (``expert=``).
+EXPERTS = ("teacher", "planner")
+
+
+def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = None) -> RunSettings:
+    """Check ``cfg`` and resolve it into :class:`RunSettings`; errors name the bad value and the fix.
+
+    ``loss`` and ``teacher_params`` replace the config's (the automatic base build
+    runs its own distillation loss within the main job's config)."""
+    loss = loss if loss is not None else cfg.loss
+    teacher_params = teacher_params if teacher_params is not None else cfg.teacher_params
+    if loss is None or loss.name not in OFF_POLICY + ON_POLICY + IMITATION:
+        raise ValueError(f"loss={getattr(loss, 'name', None)!r}: choose one of {OFF_POLICY + ON_POLICY + IMITATION} "
+                         "(+exp=NAME)")  # fmt: skip
+    if cfg.total_steps < 1:
+        raise ValueError(f"total_steps={cfg.total_steps}: give a positive number of environment steps")
+    if cfg.collector.schedule not in SCHEDULES:
+        raise ValueError(f"collector.schedule={cfg.collector.schedule!r}: choose one of {SCHEDULES}")
+    if cfg.collector.update_threads is not None and cfg.collector.update_threads < 0:
+        raise ValueError(
+            f"collector.update_threads={cfg.collector.update_threads}: give null (the run's threads), 0 (every CPU) "
+            "or a thread count"
+        )
+    if cfg.threads < 1:
+        raise ValueError(f"threads={cfg.threads}: give a positive number of torch intra-op threads")
+    if cfg.collector.schedule == "ray":
+        _check_ray(cfg.collector, loss.name)
+    if cfg.collector.envs < 1 or (cfg.collector.envs > 1 and loss.name not in ON_POLICY):
+        raise ValueError(f"collector.envs={cfg.collector.envs}: ppo collects from 1 or more TORCS instances; "
+                         f"{loss.name} drives one (collector.envs=1)")  # fmt: skip
+    if loss.name in ON_POLICY:
+        _check_ppo(loss, cfg)
+    elif cfg.transforms.constant_speed is not None:
+        raise ValueError(f"transforms.constant_speed={cfg.transforms.constant_speed} (the steering-only task) is for "
+                         f"ppo; {loss.name}'s networks act (steer, accel-brake)")  # fmt: skip
+    if cfg.expert not in EXPERTS:
+        raise ValueError(f"expert={cfg.expert!r}: choose one of {EXPERTS}")
+    if cfg.practice < 0:
+        raise ValueError(f"practice={cfg.practice}: give a number of practice laps, >= 0")
+    check_practice_slide(cfg.practice_slide)  # before the warm-up
+    if cfg.tracks and loss.name not in IMITATION + OFF_POLICY:
+        raise ValueError(f"tracks={list(cfg.tracks)} is for {IMITATION + OFF_POLICY}; {loss.name} trains on race.track "
+                         "alone")  # fmt: skip
+    if len(cfg.tracks) > 1 and loss.name in OFF_POLICY and (cfg.collector.schedule == "ray" or cfg.select_races):
+        raise ValueError(f"tracks={list(cfg.tracks)}: {loss.name} over several tracks drives them here in turn; "
+                         "use collector=per_step or between_episodes and select_races=0")  # fmt: skip
+    _check_selection(cfg, loss.name)
+    env = env_config(cfg.env, cfg.race)
+    aids, base, demo, params, observation = None, None, None, None, None
+    transforms = cfg.transforms
+    if loss.name in IMITATION:
+        if loss.mirror and transforms.lap_clock:
+            raise ValueError("loss.mirror=true with transforms.lap_clock=true: a mirror image keeps its place and time "
+                             "on the lap, which names the unmirrored track; set transforms.lap_clock=false")  # fmt: skip
+        params = Path(teacher_params) if teacher_params else None
+        # the expert's aids (the teacher's tuned shift, traction, ABS and launch knobs) are the run's aids
+        aids = expert_params(cfg.expert, params).aids()
+    elif loss.name == "residual_sac":
+        base, demo = _base_files(cfg.base, loss.demo)
+        student = load_base(base, transforms.stage, transforms.opponent_encoding)  # at the run's stage
+        aids = AidsConfig.from_dict(student.aids)  # drive the base through its own aids
+        observation = student.observation  # and give it the observation it learnt from
+        if transforms.preview and list(transforms.preview) != list(observation.preview):
+            raise ValueError(f"transforms.preview={list(transforms.preview)}: the base {base} reads the preview "
+                             f"{list(observation.preview)}; leave transforms.preview unset")  # fmt: skip
+        if transforms.opponent_motion and not observation.opponent_motion:
+            raise ValueError(f"transforms.opponent_motion=true: the base {base} does not read the opponents' motion; "
+                             "leave transforms.opponent_motion unset")  # fmt: skip
+    transforms = transforms.resolve(aids)
+    if observation is not None:
+        transforms = transforms.with_observation(observation)
+    races = tuple(replace(cfg.race, track=t) for t in cfg.tracks) or (cfg.race,)
+    return RunSettings(
+        env=env, transforms=transforms, model=cfg.model, loss=loss, collector=cfg.collector,
+        replay=cfg.replay, logger=cfg.logger, total_steps=cfg.total_steps, checkpoint_every=cfg.checkpoint_every,
+        eval_every=cfg.eval_every, eval_max_ticks=cfg.eval_max_ticks, select_races=cfg.select_races,
+        select_noise=cfg.select_noise, seed=cfg.seed, threads=cfg.threads, device=learner_device(cfg.device),
+        teacher_params=params, base=base, demo=demo, expert=cfg.expert, traffic=cfg.traffic, races=races,
+        track_cache=cfg.track_cache, practice=cfg.practice, practice_slide=cfg.practice_slide,
+    )  # fmt: skip
+
+
+def _check_selection(cfg: TrainConfig, loss: str) -> None:
+    if cfg.select_races < 0 or cfg.select_noise < 0:
+        raise ValueError(f"select_races={cfg.select_races}, select_noise={cfg.select_noise}: give a number of races "
+                         ">= 0 and a steer sigma >= 0")  # fmt: skip
+    if not cfg.select_races:
+        return
+    if not cfg.race.opponents:
+        raise ValueError(f"select_races={cfg.select_races}: selection races are races among opponents; give the race "
+                         "opponents (+race@race=inferno5) or leave select_races=0")  # fmt: skip
+    if cfg.race.racers != 1:
+        raise ValueError(f"select_races={cfg.select_races} races one racer car; race.racers={cfg.race.racers}")
+    if loss in ON_POLICY:
+        raise ValueError(f"select_races={cfg.select_races} is for {IMITATION + OFF_POLICY}; ppo keeps its fastest "
+                         "evaluation lap")  # fmt: skip
+
+
+def _check_ray(collector: CollectorConfig, loss: str) -> None:
+    if loss not in OFF_POLICY:
+        raise ValueError(f"collector=ray collects for {OFF_POLICY}; {loss} collects in its own loop (ppo: "
+                         "collector.envs=N TORCS instances; bc/dagger/da_rb: the expert's episodes)")  # fmt: skip
+    if collector.num_workers < 1:
+        raise ValueError(f"collector.num_workers={collector.num_workers}: give at least one Ray worker")
+    if collector.frames_per_batch < 1:
+        raise ValueError(f"collector.frames_per_batch={collector.frames_per_batch}: give a positive number of steps")
+
+
+def _check_ppo(loss: PPOConfig, cfg: TrainConfig) -> None:
+    if cfg.model.distribution not in DISTRIBUTIONS:
+        raise ValueError(f"model.distribution={cfg.model.distribution!r}: choose one of {sorted(DISTRIBUTIONS)}")
+    envs = cfg.collector.envs
+    if loss.frames_per_batch < envs or loss.frames_per_batch % envs:
+        raise ValueError(f"loss.frames_per_batch={loss.frames_per_batch}: give a multiple of collector.envs={envs} "
+                         "(each instance drives the same number of steps a batch)")  # fmt: skip
+    if not 0 < loss.minibatch_size <= loss.frames_per_batch:
+        raise ValueError(f"loss.minibatch_size={loss.minibatch_size}: give 1 .. loss.frames_per_batch "
+                         f"({loss.frames_per_batch})")  # fmt: skip
+    if loss.epochs < 1:
+        raise ValueError(f"loss.epochs={loss.epochs}: give at least one pass over each batch")
+    if not 0 < loss.clip_epsilon < 1:
+        raise ValueError(f"loss.clip_epsilon={loss.clip_epsilon}: give a ratio clip in (0, 1), e.g. 0.1 or 0.2")
+
+
+def expert_params(expert: str, path: Path | None):
+    """The parameters of ``expert`` (:data:`EXPERTS`) from ``path``: a TeacherParams (None: hand-set) or a
+    PlannerParams (None: the shipped tuned ones)."""
+    if expert == "planner":
+        return PlannerParams.named(None if path is None else str(path))
+    return TeacherParams.load(path) if path else TeacherParams()
+
+
+def _base_files(base: str | None, demo: str | None) -> tuple[Path, Path]:
+    if not base:
+        raise ValueError(BASE_HINT)
+    base = Path(base)
+    if not base.is_file():
+        raise FileNotFoundError(f"base={base}: no such file. {BASE_HINT}")
+    demo = Path(demo) if demo else base.parent / "dataset"
+    if not (demo / "meta.json").is_file():
+        raise FileNotFoundError(
+            f"loss.demo={demo}: no demonstration dataset there. The anchor of Eq. 6 samples its states from one: "
+            "give loss.demo=FOLDER, the dataset/ a distillation run (+exp=bc|dagger|da_rb) writes next to student.pt"
+        )
+    return base, demo
