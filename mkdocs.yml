@@ -3,6 +3,8 @@ site_description: learning racing agents in TORCS with TorchRL
 docs_dir: docs
 site_dir: build/site
 strict: true
+exclude_docs: |
+  results/
 theme:
   name: material
   features:
@@ -26,6 +28,9 @@ markdown_extensions:
   - admonition
   - toc:
       permalink: true
+  - pymdownx.snippets:  # --8<-- "results/NAME/TABLE.md": a table as an experiment's --publish wrote it
+      base_path: [docs]
+      check_paths: true
 nav:
   - Home: index.md
   - Getting started: getting-started.md

@@ -5,7 +5,9 @@ each in its own folder under the experiment's output folder. A job that
 finished leaves ``done.json`` there and is skipped when the experiment runs
 again, so an interrupted experiment resumes where it stopped. Jobs run up to
 ``jobs`` at a time, each on its own port (TORCS instance). The result is a
-table (``NAME.csv`` and ``NAME.md``, written atomically) and a plot.
+table (``NAME.csv`` and ``NAME.md``, written atomically, headed by the command that made it) and a plot.
+``--publish NAME`` also copies the Markdown tables to ``docs/results/NAME/``, which the documentation
+includes: the docs' results tables are these files, never copied by hand.
 """
 
 from __future__ import annotations
@@ -15,11 +17,13 @@ import csv
 import io
 import json
 import math
+import shlex
 import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from datetime import date
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
@@ -27,6 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 from racer.atomic import write_text  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+#: Where ``--publish NAME`` puts an experiment's tables for the documentation (``docs/results/NAME/``).
+PUBLISHED = ROOT / "docs" / "results"
 
 
 @dataclass
@@ -46,7 +52,24 @@ def arguments(doc: str, name: str, port: int) -> argparse.ArgumentParser:
     parser.add_argument("--parallel", type=int, default=2, help="runs at a time (each with its own TORCS instance)")
     parser.add_argument("--port", type=int, default=port, help="UDP port of the first run's TORCS")
     parser.add_argument("--out", type=Path, default=Path("outputs/experiments") / name, help="the experiment's folder")
+    parser.add_argument("--publish", metavar="NAME", help="also copy the tables to docs/results/NAME/ (the docs include them)")
     return parser
+
+
+def command_line() -> str:
+    """This experiment's command as typed (``python experiments/NAME.py ARGS``)."""
+    return shlex.join(["python", f"experiments/{Path(sys.argv[0]).name}", *sys.argv[1:]])
+
+
+def publish(out: Path, name: str | None) -> None:
+    """Copy the Markdown tables of ``out`` to ``docs/results/NAME/`` (nothing when ``name`` is None)."""
+    if name is None:
+        return
+    if not name.replace("-", "").replace("_", "").isalnum():
+        raise SystemExit(f"--publish {name!r}: give a folder name of letters, digits, - and _")
+    for table in sorted(Path(out).glob("*.md")):
+        write_text(PUBLISHED / name / table.name, table.read_text())
+        print(f"published {PUBLISHED / name / table.name}")
 
 
 def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1, stride: int = 1) -> None:
@@ -131,7 +154,8 @@ def write_table(rows: list[dict], out: Path, name: str, title: str) -> str:
             return "" if math.isnan(v) else f"{v:.5g}"
         return "" if v is None else str(v)
 
-    lines = [f"# {title}", "", "| " + " | ".join(cols) + " |", "|" + " --- |" * len(cols)]
+    made = f"Written by `{command_line()}` on {date.today().isoformat()}."
+    lines = [f"**{title}**", "", made, "", "| " + " | ".join(cols) + " |", "|" + " --- |" * len(cols)]
     lines += ["| " + " | ".join(cell(r[c]) for c in cols) + " |" for r in rows]
     md = "\n".join(lines) + "\n"
     write_text(out / f"{name}.md", md)

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from common import Job, arguments, mean_std, number, read_csv, run_jobs, save_plot, write_comparison, write_table
+from common import Job, arguments, mean_std, number, publish, read_csv, run_jobs, save_plot, write_comparison, write_table
 
 NOISE = (0.15, 0.0)
 
@@ -82,6 +82,7 @@ def main() -> None:
     driven = {f"sigma {noise:g}": [r["distance_m"] for r in rows if r["steer_noise"] == noise] for noise in NOISE}
     print(write_comparison(driven, out, "copycat_stats", "Distance driven in closed loop, m", "distance_m"))
     plot(rows, out / "copycat.png")
+    publish(out, args.publish)
     print(f"table and plot in {out}")
 
 

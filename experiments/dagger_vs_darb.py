@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from common import Job, arguments, mean_std, number, read_csv, run_jobs, save_plot, write_comparison, write_table
+from common import Job, arguments, mean_std, number, publish, read_csv, run_jobs, save_plot, write_comparison, write_table
 
 METHODS = ("dagger", "da_rb")
 
@@ -97,6 +97,7 @@ def main() -> None:
              for m, runs in stages.items()}  # fmt: skip
     print(write_comparison(final, out, "dagger_vs_darb_stats", "Last stage's lap time, s, over the seeds that lapped", "lap_s"))
     plot(stages, out / "dagger_vs_darb.png")
+    publish(out, args.publish)
     print(f"table and plot in {out}")
 
 

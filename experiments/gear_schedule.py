@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from common import Job, arguments, run_jobs, save_plot, write_table
+from common import Job, arguments, publish, run_jobs, save_plot, write_table
 
 from racer.teacher import TeacherParams
 from racer.transforms import AidsConfig
@@ -82,6 +82,7 @@ def main() -> None:
     rows = [summarise(name, j, up or tuned) for (name, up), (_, j) in zip(schedules, runs)]
     print(write_table(rows, out, "gear_schedule", f"Gear schedule, teacher {args.teacher}, {args.laps} lap(s)"))
     plot(runs, out / "gear_schedule.png")
+    publish(out, args.publish)
     print(f"table and plot in {out}")
 
 

@@ -38,7 +38,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from common import Job, arguments, number, read_csv, run_jobs, save_plot, write_comparison, write_table
+from common import Job, arguments, number, publish, read_csv, run_jobs, save_plot, write_comparison, write_table
 
 HEADS = ("normal", "truncated_normal", "beta")
 PORTS_PER_RUN = 3  # two collecting TORCS instances and the evaluation one
@@ -139,6 +139,7 @@ def main() -> None:
     deviance = {h: [float(r["deviance"]) for e in explained[h] for r in read_csv(e.folder / "deviance.csv")
                     if r["deviance"] != "nan"] for h in args.heads}  # fmt: skip
     plot_deviance(deviance, out / "ppo_deviance.png")
+    publish(out, args.publish)
     print(f"tables and plots in {out}")
 
 

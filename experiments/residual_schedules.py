@@ -28,7 +28,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from common import Job, arguments, number, read_csv, run_jobs, save_plot, write_comparison, write_table
+from common import Job, arguments, number, publish, read_csv, run_jobs, save_plot, write_comparison, write_table
 
 SCHEDULES = ("per_step", "between_episodes")
 
@@ -101,6 +101,7 @@ def main() -> None:
             for sch in SCHEDULES}  # fmt: skip
     print(write_comparison(last, out, "residual_schedules_stats", "Last evaluation lap, s, over the seeds", "lap_s"))
     plot([(f"{sch} seed {seed}", j) for sch, seed, j in jobs], base_lap, out / "residual_schedules.png")
+    publish(out, args.publish)
     print(f"table and plot in {out}")
 
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from common import Job, arguments, number, read_csv, run_jobs, save_plot, write_comparison, write_table
+from common import Job, arguments, number, publish, read_csv, run_jobs, save_plot, write_comparison, write_table
 
 SIDES = ("SB3", "racer")
 LAST = 10  # episodes whose mean return is a run's figure
@@ -115,6 +115,7 @@ def main() -> None:
     speed = {side: sum(r["steps_per_s"] for r in rows if r["side"] == side) / len(args.seeds) for side in SIDES}
     ratio = speed["racer"] / speed["SB3"]
     print(f"racer / SB3 = {ratio:.2f} (env steps per second, mean over {len(args.seeds)} seeds)")
+    publish(out, args.publish)
     print(f"table and plot in {out}")
 
 

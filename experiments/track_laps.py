@@ -15,9 +15,10 @@ dirt); ``--cars`` cars separated by commas (default: car1-ow1), every track with
 same lap to the millisecond on a rerun), each in its own folder, skipped when done; a track and car without a
 cached model gets a warm-up lap first.
 
-Writes ``track_laps.csv|md``: per track (and car), each policy's lap (s; empty without one), damage and, beside the
-first policy's, the difference in percent; and the number of clean laps (no damage, never off the track) per
-policy.
+Writes ``track_laps.csv|md``: per track (and car), the built-in robots' lap where ``--robots`` (default
+``experiments/data/robot_laps.json``) has one, each policy's lap (s; empty without one), damage and the
+difference in percent to the robot's and, beside the first policy's, to that one; and the number of clean laps
+(no damage, never off the track) per policy. ``--publish NAME`` copies the table to ``docs/results/NAME/``.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from common import Job, arguments, run_jobs, write_table
+from common import ROOT, Job, arguments, publish, run_jobs, write_table
 
 from racer.envs.torcs.paths import torcs_paths
 from racer.envs.torcs.race_file import track_categories
@@ -64,7 +65,10 @@ def main() -> None:
     parser.add_argument("--tracks", default="dev", help="dev, unseen, or track names separated by commas")
     parser.add_argument("--cars", default="car1-ow1", help="cars separated by commas; every track with every car")
     parser.add_argument("--max-ticks", type=int, default=None, help="tick limit of each attempt (default: the env's)")
+    parser.add_argument("--robots", type=Path, default=ROOT / "experiments" / "data" / "robot_laps.json",
+                        help="the built-in robots' laps to compare with (JSON: {'laps': {'CAR/TRACK': {...}}})")
     args = parser.parse_args()
+    robots = json.loads(args.robots.read_text())["laps"] if args.robots.name else {}
     limit = (f"env.termination.max_ticks={args.max_ticks}",) if args.max_ticks else ()
     tracks = {"dev": DEV, "unseen": UNSEEN}.get(args.tracks) or tuple(args.tracks.split(","))
     named = [p.split("=", 1) if "=" in p else [Path(p).stem if p != "planner" else p, p] for p in args.policies]
@@ -82,11 +86,16 @@ def main() -> None:
     rows, clean = [], {name: 0 for name, _ in named}
     for car, track in courses:
         row, first = ({"track": track} if cars == ("car1-ow1",) else {"car": car, "track": track}), None
+        robot = robots.get(f"{car}/{track}", {})
+        if robots:
+            row |= {"robot": robot.get("robot"), "robot lap": robot.get("lap"), "robot damage": robot.get("damage")}
         for name, _ in named:
             summary = json.loads((args.out / name / folder(car, track) / "summary.json").read_text())
             first_lap = summary["laps"][0] if summary["laps"] else {}
             lap, damage = first_lap.get("time"), first_lap.get("damage")
             row[f"{name} lap"], row[f"{name} damage"] = lap, damage
+            if robots:
+                row[f"{name} vs robot %"] = round(100 * (lap / robot["lap"] - 1), 2) if lap and robot else None
             if first is None:
                 first = lap
             elif lap is not None and first is not None:
@@ -95,9 +104,10 @@ def main() -> None:
         rows.append(row)
     columns = list(dict.fromkeys(k for r in rows for k in r))
     rows = [{c: r.get(c) for c in columns} for r in rows]
-    rows.append({c: (f"{clean[c.removesuffix(' lap')]} clean of {len(courses)}" if c.endswith(" lap") else None)
-                 for c in columns} | {"track": "clean laps"})  # fmt: skip
+    counts = {f"{name} lap": f"{n} clean of {len(courses)}" for name, n in clean.items()}
+    rows.append({c: counts.get(c) for c in columns} | {"track": "clean laps"})
     print(write_table(rows, args.out, "track_laps", f"Standing-start laps on {args.tracks}"))
+    publish(args.out, args.publish)
 
 
 if __name__ == "__main__":

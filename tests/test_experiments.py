@@ -11,7 +11,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "experiments"))
 
-from common import mean_std, number, write_comparison, write_table  # noqa: E402
+import common  # noqa: E402
+from common import mean_std, number, publish, write_comparison, write_table  # noqa: E402
 
 
 def test_table_helpers(tmp_path):
@@ -25,13 +26,27 @@ def test_table_helpers(tmp_path):
     assert not list(tmp_path.glob(".*"))  # no temporary files left behind
 
 
+def test_published_tables_are_the_experiments_own(tmp_path, monkeypatch):
+    """--publish NAME copies each table, headed by the command that made it, to where the docs include it."""
+    monkeypatch.setattr(common, "PUBLISHED", tmp_path / "docs")
+    monkeypatch.setattr(sys, "argv", ["experiments/track_laps.py", "planner", "--tracks", "dirt-1,dirt-3"])
+    md = write_table([{"track": "dirt-1", "lap": 36.89}], tmp_path / "out", "track_laps", "Laps")
+    assert "Written by `python experiments/track_laps.py planner --tracks dirt-1,dirt-3` on " in md
+    publish(tmp_path / "out", "dirt")
+    assert (tmp_path / "docs" / "dirt" / "track_laps.md").read_text() == md
+    publish(tmp_path / "out", None)  # not asked: nothing more
+    assert [p.name for p in (tmp_path / "docs").rglob("*.md")] == ["track_laps.md"]
+    with pytest.raises(SystemExit, match="--publish '../x'"):
+        publish(tmp_path / "out", "../x")
+
+
 def test_comparison_table_of_an_experiment(tmp_path):
     md = write_comparison({"dagger": [84.1, 84.6, 85.0], "da_rb": [85.2, 85.9, 85.5], "none": []}, tmp_path, "s", "S", "lap_s")
     rows = {r["method"]: r for r in csv.DictReader((tmp_path / "s.csv").open())}
     assert set(rows) == {"dagger", "da_rb"}  # a method without results is left out
     assert float(rows["da_rb"]["diff"]) == pytest.approx(85.5333 - 84.5667, abs=1e-3)
     assert 0 < float(rows["da_rb"]["welch_p_holm"]) < 1 and rows["dagger"]["welch_p"] == ""
-    assert md.startswith("# S") and "IQM 95% CI" in md
+    assert md.startswith("**S**\n\nWritten by `python experiments/") and "IQM 95% CI" in md
     assert "nothing" not in md and "no method" in write_comparison({"a": []}, tmp_path, "e", "E", "x")
 
 
@@ -82,5 +97,6 @@ def test_track_laps_tables_each_policy_on_each_track(tmp_path, port):
     rows = list(csv.DictReader((tmp_path / "out" / "track_laps.csv").open()))
     assert [r["track"] for r in rows] == ["corkscrew", "clean laps"]
     assert rows[0]["a lap"] == "" and rows[1]["a lap"] == "0 clean of 1" and rows[1]["b lap"] == "0 clean of 1"
+    assert rows[0]["robot lap"] == "74.37" and rows[0]["robot"] == "olethros 1"  # experiments/data/robot_laps.json
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)  # every lap done: skipped
     assert again.returncode == 0 and "2 of 2 runs already done" in again.stdout
