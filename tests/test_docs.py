@@ -63,3 +63,17 @@ def test_the_site_builds_strictly(tmp_path):
                           cwd=ROOT, capture_output=True, text=True, timeout=300,
                           env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
+
+
+def test_published_tables_are_included_as_the_experiments_wrote_them():
+    """docs/results/NAME/TABLE.md are experiments' --publish output: each names the command that wrote it, and a
+    page includes it (``--8<-- "results/NAME/TABLE.md"``); every include names a file that exists."""
+    published = sorted((ROOT / "docs" / "results").rglob("*.md"))
+    assert published
+    included = set()
+    for page in PAGES:
+        included |= set(re.findall(r'^--8<-- "([^"]+)"$', page.read_text(), flags=re.M))
+    assert included and all((ROOT / "docs" / name).is_file() for name in included), included
+    for table in published:
+        assert table.read_text().split("\n")[2].startswith("Written by `python experiments/"), table
+        assert str(table.relative_to(ROOT / "docs")) in included, f"{table} is published but no page includes it"
