@@ -415,7 +415,7 @@ def test_a_resumed_run_falls_back_from_a_truncated_checkpoint_on_real_torcs(tmp_
 
     run = tmp_path / "run"  # checkpoints at 200 (kept as the previous) and 300 (the current, truncated below)
     first = subprocess.run([sys.executable, "-m", "racer.train", f"hydra.run.dir={run}", f"env.port={port}",
-                            "+exp=sac", "total_steps=300", "checkpoint_every=200", "collector.warmup_steps=150",
+                            "+exp=sac", "loss.compile=false", "total_steps=300", "checkpoint_every=200", "collector.warmup_steps=150",
                             "replay.size=5000", "logger.log_every=50"], capture_output=True, text=True, timeout=300)  # fmt: skip
     assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
     os.truncate(memmap(run), 100000)  # as in the report
@@ -461,7 +461,7 @@ def test_a_resume_with_an_edited_config_is_refused_by_setting_and_leaves_no_torc
 
     run = tmp_path / "run"
     first = subprocess.run([sys.executable, "-m", "racer.train", f"hydra.run.dir={run}", f"env.port={port}",
-                            "+exp=sac", "total_steps=200", "checkpoint_every=200", "collector.warmup_steps=150",
+                            "+exp=sac", "loss.compile=false", "total_steps=200", "checkpoint_every=200", "collector.warmup_steps=150",
                             "replay.size=5000", "logger.log_every=50"], capture_output=True, text=True, timeout=300)  # fmt: skip
     assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
     config = run / "config.yaml"

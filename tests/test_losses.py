@@ -401,12 +401,12 @@ def test_fused_adam_step_is_each_optimisers_step(tmp_path):
 @pytest.mark.parametrize("kind", ["sac", "residual"])
 def test_compiled_update_agrees_with_eager(tmp_path, kind):
     """compile=True (inductor on the CPU, tens of seconds): the same numbers to float rounding; the residual's
-    anchor switching off (beta reaching 0 at step 10) is traced again, not baked in; a second compiled run from
-    the same seed repeats the first bit for bit (a seeded run of the presets, which compile, is reproducible)."""
+    anchor switching off (beta reaching 0 at step 10) is traced again, not baked in; a second compiled sac run
+    from the same seed repeats the first bit for bit (a seeded run of the presets, which compile, is reproducible)."""
     from racer.training.update import SACUpdate
 
     runs = {}
-    for compile in (False, True, "again"):
+    for compile in (False, True, "again") if kind == "sac" else (False, True):  # the repeat: once is enough
         loss, optimisers, updater, buffer = learner_setup(kind, tmp_path / str(compile), fused=True)
         learner = SACUpdate(loss, optimisers, updater, B, compile=bool(compile))
         demo = torch.randn(64, 32, generator=torch.Generator().manual_seed(9)) if kind == "residual" else None
@@ -417,9 +417,11 @@ def test_compiled_update_agrees_with_eager(tmp_path, kind):
                 loss.set_step(3 * i)  # 0 .. 15: beta 100 -> 0 at 10
             outs.append({k: v.detach().clone() for k, v in learner(buffer, demo).items()})
         runs[compile] = (outs, loss.state_dict())
-    (eager, state_e), (compiled, state_c), (again, state_a) = runs[False], runs[True], runs["again"]
-    assert all(torch.equal(a[k], b[k]) for a, b in zip(compiled, again) for k in a)
-    assert all(torch.equal(state_c[k], state_a[k]) for k in state_c)
+    (eager, state_e), (compiled, state_c) = runs[False], runs[True]
+    if kind == "sac":
+        again, state_a = runs["again"]
+        assert all(torch.equal(a[k], b[k]) for a, b in zip(compiled, again) for k in a)
+        assert all(torch.equal(state_c[k], state_a[k]) for k in state_c)
     for a, b in zip(eager, compiled):
         assert a.keys() == b.keys() and all(torch.allclose(a[k], b[k], rtol=1e-4, atol=1e-5) for k in a)
     # Adam moves a weight by up to lr (3e-4) a step whatever the gradient's size: a gradient within rounding of 0

@@ -35,7 +35,7 @@ def test_sweep_overrides_become_optuna_distributions():
 def run_sweep(tmp_path, port, *overrides):
     cmd = [sys.executable, "-m", "racer.train", "-m", "hydra/sweeper=optuna", f"hydra.sweep.dir={tmp_path / 'sweep'}",
            f"hydra.sweeper.storage=sqlite:///{tmp_path / 'study.db'}", "hydra.sweeper.seed=0", f"env.port={port}",
-           *SMALL, "+exp=sac", "total_steps=300", *overrides]  # fmt: skip
+           *SMALL, "+exp=sac", "loss.compile=false", "total_steps=300", *overrides]  # fmt: skip
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return proc

@@ -49,7 +49,28 @@ def rows(path):
         return list(csv.DictReader(f))
 
 
+
+def test_sac_trains_and_evaluates_on_a_server_it_did_not_start(tmp_path, port):
+    """env.attach: racer.train's episodes and evaluation laps drive the races of an SCR server started apart
+    (racer's robot, unpinned, with a race entry for each episode); racer starts no TORCS of its own."""
+    from racer.envs import RaceConfig
+    from racer.envs.torcs.instance import TorcsInstance
+
+    run = tmp_path / "attached"
+    own = lambda: set(Path(tempfile.gettempdir()).glob(f"racer-torcs-{port}-*"))  # noqa: E731  (racer's TORCS here)
+    before = own()
+    with TorcsInstance(RaceConfig(laps=1, races=12), port=port + 1, timeout_us=0) as server:
+        train(run, port, "+exp=sac", "loss.compile=false", "total_steps=300", "checkpoint_every=0",
+              "env.termination.max_ticks=120", "eval_every=150", "eval_max_ticks=60",
+              f"env.attach=127.0.0.1:{port + 1}", "env.track_length=3608.4463")  # fmt: skip
+        assert server.running and server.starts == 1
+    episodes, evals = rows(run / "episodes.csv"), rows(run / "evals.csv")
+    assert len(episodes) >= 2 and [int(r["env_steps"]) for r in evals][0] == 0 and len(evals) >= 2
+    assert own() <= before  # racer started no TORCS of its own
+
+
 def test_sac_smoke_run(tmp_path, port):
+    """The preset as a user runs it, its gradient step compiled (the other sac runs here set loss.compile=false)."""
     run = tmp_path / "sac"
     train(run, port, "+exp=sac", "total_steps=300", "checkpoint_every=150")
     metrics = rows(run / "metrics.csv")
@@ -62,7 +83,8 @@ def test_sac_in_traffic_keeps_the_best_evaluation_by_its_selection_races(tmp_pat
     """select_races=2: every evaluation races twice from the last slot on its own TORCS; evals.csv has the
     totals, best_policy.pt the best evaluation's actor and totals, and the checkpoint remembers them."""
     run = tmp_path / "sac"
-    train(run, port, "+exp=sac", "+race@race=inferno5", "transforms.stage=2", "total_steps=200", "eval_every=200",
+    train(run, port, "+exp=sac", "loss.compile=false", "+race@race=inferno5", "transforms.stage=2", "total_steps=200",
+          "eval_every=200",
           "eval_max_ticks=50", "env.termination.max_ticks=100", "select_races=2", "collector=between_episodes",
           "checkpoint_every=0")  # fmt: skip
     evals = rows(run / "evals.csv")
@@ -90,7 +112,7 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     missing = train(run, port, "+exp=residual_sac", f"base={base}", "total_steps=10", check=False)
     assert missing.returncode != 0 and "loss.demo=" in missing.stdout + missing.stderr  # no D_demo: named
     TensorDict(observation=torch.rand(64, 32), batch_size=[64]).memmap_(tmp_path / "dataset")
-    train(run, port, "+exp=residual_sac", f"base={base}", "total_steps=450", "env.termination.max_ticks=200", "checkpoint_every=0",
+    train(run, port, "+exp=residual_sac", "loss.compile=false", f"base={base}", "total_steps=450", "env.termination.max_ticks=200", "checkpoint_every=0",
           "eval_every=150", "eval_max_ticks=50")  # fmt: skip
     metrics = rows(run / "metrics.csv")
     assert metrics and float(metrics[-1]["lambda"]) > 0 and float(metrics[-1]["beta_bc"]) > 99
@@ -153,7 +175,7 @@ def test_residual_sac_with_a_missing_base_file_names_the_fix(tmp_path, port):
 
 
 def test_killed_run_resumes_with_its_own_settings_and_no_repeated_rows(tmp_path, port):
-    args = (*SMALL, "+exp=sac", "total_steps=700", "checkpoint_every=200")
+    args = (*SMALL, "+exp=sac", "loss.compile=false", "total_steps=700", "checkpoint_every=200")
     whole = tmp_path / "whole"
     train(whole, port, *args)  # the same run, never killed
     run = tmp_path / "killed"
@@ -192,7 +214,7 @@ def test_killed_run_resumes_with_its_own_settings_and_no_repeated_rows(tmp_path,
 def test_sigterm_stops_a_run_with_its_torcs_and_work_folder(tmp_path, port):
     """SIGTERM to racer.train alone: it exits 143 after closing its TORCS, whose work folder is removed."""
     cmd = [sys.executable, "-m", "racer.train", f"hydra.run.dir={tmp_path / 'sac'}", f"env.port={port}", *SMALL,
-           "+exp=sac", "total_steps=100000"]  # fmt: skip
+           "+exp=sac", "loss.compile=false", "total_steps=100000"]  # fmt: skip
     pattern = f"racer-torcs-{port}-*"
     before = set(Path(tempfile.gettempdir()).glob(pattern))  # (folders of runs killed by SIGKILL elsewhere)
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -222,7 +244,7 @@ def test_the_work_folder_of_a_sigkilled_run_is_swept_by_the_next_instance(tmp_pa
     from racer.envs.torcs.instance import TorcsInstance
 
     cmd = [sys.executable, "-m", "racer.train", f"hydra.run.dir={tmp_path / 'sac'}", f"env.port={port}", *SMALL,
-           "+exp=sac", "total_steps=100000"]  # fmt: skip
+           "+exp=sac", "loss.compile=false", "total_steps=100000"]  # fmt: skip
     pattern = f"racer-torcs-{port}-*"
     before = set(Path(tempfile.gettempdir()).glob(pattern))
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
@@ -284,7 +306,7 @@ def test_a_killed_distillation_goes_on_after_its_last_stage(tmp_path, port):
 
 def test_multirun_sweep_gives_each_run_its_folder(tmp_path, port):
     cmd = [sys.executable, "-m", "racer.train", "-m", f"hydra.sweep.dir={tmp_path / 'sweep'}", f"env.port={port}",
-           *SMALL, "+exp=sac", "total_steps=60", "checkpoint_every=0", "loss.lr=1e-4,3e-4"]  # fmt: skip
+           *SMALL, "+exp=sac", "loss.compile=false", "total_steps=60", "checkpoint_every=0", "loss.lr=1e-4,3e-4"]  # fmt: skip
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     for n in ("0", "1"):
@@ -356,7 +378,7 @@ def test_dagger_from_the_planner_on_two_tracks_with_a_track_preview(tmp_path, po
     assert summary["ticks"] == 100 and summary["observation"] == {"stage": 1, "preview": [20.0, 50.0, 100.0], "lap_clock": False,
                                                                    "opponent_encoding": "linear", "opponent_motion": False}
     residual = tmp_path / "residual"  # over both tracks: episodes take them in turn, evaluations lap each
-    train(residual, port, "+exp=residual_sac", f"base={run / 'student.pt'}", f"loss.demo={run / 'dataset'}",
+    train(residual, port, "+exp=residual_sac", "loss.compile=false", f"base={run / 'student.pt'}", f"loss.demo={run / 'dataset'}",
           f"track_cache={cache}", "tracks=[corkscrew,street-1]", "total_steps=300", "collector.warmup_steps=100",
           "env.termination.max_ticks=100", "eval_every=150", "eval_max_ticks=50", "checkpoint_every=0")  # fmt: skip
     assert load_train_config(residual / "config.yaml").transforms.preview == []  # taken from the base, not given
