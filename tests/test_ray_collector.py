@@ -20,6 +20,29 @@ def test_ray_collection_is_refused_where_it_does_not_apply():
         resolve(TrainConfig(loss=SACConfig(), collector=CollectorConfig(schedule="ray", num_workers=0)))
 
 
+
+def test_ray_workers_wait_for_the_weight_sync_as_long_as_the_learner():
+    """TorchRL's weight sync gives its Gloo connection 60 s, which workers starting on a loaded machine miss: the
+    learner and, through their runtime environment, the workers wait WEIGHT_SYNC_TIMEOUT."""
+    import ray
+    from torchrl.weight_update import _ray
+
+    from racer.training.distributed import WEIGHT_SYNC_TIMEOUT, allow_slow_workers, join_cluster
+
+    allow_slow_workers()
+    assert _ray._DIST_TIMEOUT == WEIGHT_SYNC_TIMEOUT
+    assert join_cluster(CollectorConfig(schedule="ray", num_workers=1))
+    try:
+        @ray.remote
+        def worker_timeout():
+            from torchrl.weight_update import _ray
+
+            return _ray._DIST_TIMEOUT
+
+        assert ray.get(worker_timeout.remote(), timeout=300) == WEIGHT_SYNC_TIMEOUT
+    finally:
+        ray.shutdown()
+
 @pytest.mark.torcs
 def test_sac_on_a_local_ray_cluster_with_two_torcs_workers_checkpoints_and_resumes(tmp_path, port):
     run = tmp_path / "ray"

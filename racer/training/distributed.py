@@ -20,6 +20,7 @@ import os
 import warnings
 from collections.abc import Iterator
 from dataclasses import replace
+from datetime import timedelta
 from functools import partial
 
 import torch
@@ -31,6 +32,41 @@ from racer.task import make_env
 
 RAY_HINT = "collector=ray needs Ray: pip install 'ray>=2.40' (in racer's dev extras: pip install -e '.[dev]')"
 WORKER_MEMORY = 2 * 1024**3  # bytes a worker reserves on its node (its TORCS and env)
+#: How long the learner and its workers wait for each other while TorchRL's weight sync connects them (a Gloo
+#: process group). TorchRL fixes 60 s (``torchrl.weight_update._ray._DIST_TIMEOUT``), which workers starting
+#: torch and TORCS on a loaded 2-core machine miss ("Gloo connectFullMesh failed ... timed out connecting").
+WEIGHT_SYNC_TIMEOUT = timedelta(minutes=10)
+
+
+def allow_slow_workers() -> None:
+    """Give TorchRL's Ray weight sync :data:`WEIGHT_SYNC_TIMEOUT` to connect, in this process: the learner calls
+    it, and every worker runs it first (Ray's ``worker_process_setup_hook``). RuntimeError when the installed
+    TorchRL no longer has the setting (racer pins the version it was tested with)."""
+    from torchrl.weight_update import _ray
+
+    if not isinstance(getattr(_ray, "_DIST_TIMEOUT", None), timedelta):
+        raise RuntimeError("this TorchRL has no torchrl.weight_update._ray._DIST_TIMEOUT: racer's collector=ray "
+                           "cannot lengthen its weight-sync timeout; install the torchrl version pyproject.toml pins")
+    _ray._DIST_TIMEOUT = WEIGHT_SYNC_TIMEOUT
+
+
+#: The run's Ray runtime environment: :func:`allow_slow_workers` runs in each worker before any of its code.
+WORKER_RUNTIME_ENV = {"worker_process_setup_hook": f"{__name__}.allow_slow_workers"}
+
+
+def join_cluster(collector) -> bool:
+    """Connect to the cluster of ``collector`` (a :class:`racer.training.collection.CollectorConfig`:
+    ``address``, or a local cluster of this machine's CPUs), its workers under :data:`WORKER_RUNTIME_ENV`.
+    True when this call connected (the caller shuts Ray down); False when Ray was already initialised (the
+    workers then wait TorchRL's own 60 s for the weight sync)."""
+    import ray
+
+    if ray.is_initialized():
+        return False
+    local = {"num_cpus": max(os.cpu_count() or 1, collector.num_workers), "include_dashboard": False}
+    ray.init(address=collector.address, **({} if collector.address else local), log_to_driver=False,
+             runtime_env=WORKER_RUNTIME_ENV)  # fmt: skip
+    return True
 
 
 def worker_env(env_config, transforms, track_cache, port: int, seed: int = 0) -> TransformedEnv:
@@ -66,10 +102,8 @@ def ray_transitions(settings, actor: torch.nn.Module, steps: int, random_steps: 
     except ImportError as e:
         raise ImportError(f"{RAY_HINT} ({e})") from None
     c = settings.collector
-    started = not ray.is_initialized()
-    if started:
-        local = {"num_cpus": max(os.cpu_count() or 1, c.num_workers), "include_dashboard": False}
-        ray.init(address=c.address, **({} if c.address else local), log_to_driver=False)
+    started = join_cluster(c)
+    allow_slow_workers()
     weights = ActorWeights(actor)
     makers = [partial(worker_env, settings.env, settings.transforms, settings.track_cache, settings.env.port + k,
                       settings.seed + k) for k in range(1, c.num_workers + 1)]  # fmt: skip
@@ -93,4 +127,4 @@ def ray_transitions(settings, actor: torch.nn.Module, steps: int, random_steps: 
             ray.shutdown()
 
 
-__all__ = ["ActorWeights", "RAY_HINT", "ray_transitions", "worker_env"]
+__all__ = ["ActorWeights", "RAY_HINT", "WEIGHT_SYNC_TIMEOUT", "WORKER_RUNTIME_ENV", "allow_slow_workers", "join_cluster", "ray_transitions", "worker_env"]
