@@ -31,6 +31,11 @@ def fields(text: str) -> dict[str, list[str]]:
     return {m.group(1): m.group(2).split() for m in FIELD.finditer(text)}
 
 
+#: Fields whose values racer's robot computes by its own ray walk (rays.cpp), not the standard server's formulas:
+#: they agree to the 6th significant digit (at most 1e-5 relative on these ticks), not byte for byte.
+RANGE_FINDERS = ("track", "focus")
+
+
 def assert_conforms(tick: int, got: str, want: str) -> None:
     g, w = fields(got), fields(want)
     assert list(g) == list(w), f"tick {tick}: fields {list(g)} != {list(w)}"
@@ -38,11 +43,11 @@ def assert_conforms(tick: int, got: str, want: str) -> None:
         gv = g[name]
         assert len(gv) == len(wv), f"tick {tick} {name}: {len(gv)} values, want {len(wv)}"
         for i, (a, b) in enumerate(zip(gv, wv)):
-            if re.fullmatch(r"-?\d+", b):
-                assert a == b, f"tick {tick} {name}[{i}]: {a} != {b} (integers match exactly)"
-            else:
-                tol = max(1e-3 * abs(float(b)), 0.01)
+            if name in RANGE_FINDERS:
+                tol = 2e-5 * abs(float(b))
                 assert abs(float(a) - float(b)) <= tol, f"tick {tick} {name}[{i}]: {a} vs {b} (tolerance {tol:g})"
+            else:
+                assert a == b, f"tick {tick} {name}[{i}]: {a} != {b} (the standard server's bytes)"
 
 
 def test_golden_openloop_replay(port):
