@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+
 @dataclass
 class ModelConfig:
     """Actor and critics: hidden layer widths, LayerNorm after every hidden layer (seed 004, Table 4);

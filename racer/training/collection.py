@@ -14,6 +14,7 @@ from typing import Optional
 
 SCHEDULES = ("per_step", "between_episodes", "ray")
 
+
 @dataclass
 class CollectorConfig:
     """``collector``: ``per_step`` (``utd`` gradient steps after every env step), ``between_episodes``

@@ -127,4 +127,7 @@ def ray_transitions(settings, actor: torch.nn.Module, steps: int, random_steps: 
             ray.shutdown()
 
 
-__all__ = ["ActorWeights", "RAY_HINT", "WEIGHT_SYNC_TIMEOUT", "WORKER_RUNTIME_ENV", "allow_slow_workers", "join_cluster", "ray_transitions", "worker_env"]
+__all__ = [
+    "ActorWeights", "RAY_HINT", "WEIGHT_SYNC_TIMEOUT", "WORKER_RUNTIME_ENV", "allow_slow_workers", "join_cluster",
+    "ray_transitions", "worker_env",
+]  # fmt: skip
