@@ -1,5 +1,6 @@
 """Races on real TORCS: racer's cars among built-in robots, several racer cars in one race, race results."""
 
+import csv
 import json
 
 import numpy as np
@@ -221,3 +222,35 @@ def test_race_telemetry_has_every_cars_ticks_and_the_experts_unexecuted_action(p
     assert sum(b["ticks"] * b["steer"] for b in gap.values() if b["ticks"]) / 120 == pytest.approx(mean, abs=1e-3)
     with pytest.raises(ValueError, match="1 experts for race.racers=2"):
         run_races(policies, ["a", "b"], env, TransformsConfig(), tmp_path / "x", races=1, experts=experts[:1])
+
+
+def test_the_standings_agree_with_the_race_rows_however_slow_the_files_after_a_race(port, tmp_path, monkeypatch):
+    """Under the 10 ms reply timeout the server drives on with the last command while racer is busy; a race's
+    files (here a telemetry write that takes 3 s) come after TORCS has ended the race, so the standings are those
+    of the finishing tick: racer's car's damage is the race row's and the race's clock stopped within a tick."""
+    import time
+
+    from racer.evaluation import races as races_module
+    from racer.teacher import Teacher
+
+    write = races_module.write_rows
+    monkeypatch.setattr(races_module, "write_rows", lambda *a: (time.sleep(3.0), write(*a)))
+    race = RaceConfig(session="race", opponents=(Opponent("inferno", 1),), grid=(2,), laps=1)
+    env = TorcsEnvConfig(race=race, port=port, timeout_us=10_000, termination=TerminationConfig(max_ticks=8000))
+    summary = run_races([Teacher()], ["teacher"], env, TransformsConfig(), tmp_path, races=2, echo=lambda s: None,
+                        telemetry="csv")  # fmt: skip
+    rows = [row.split(",") for row in (tmp_path / "standings.csv").read_text().splitlines()]
+    head, rows = rows[0], [dict(zip(rows[0], r)) for r in rows[1:]]
+    assert "time" in head
+    gaps = []
+    for car in summary["cars"]:
+        assert car["finished"], car
+        mine = next(r for r in rows if int(r["race"]) == car["race"] and r["module"] == "scr_server")
+        assert float(mine["damage"]) == car["damage"]
+        with open(tmp_path / "telemetry" / f"race_{car['race'] + 1:02d}.csv") as f:
+            last = list(csv.DictReader(f))[-1]
+        finish = sum(car["laps"]) + float(last["curLapTime"])  # the race's clock on the finishing tick
+        gaps.append(float(mine["time"]) - finish)
+    # the race's clock runs a constant second ahead of the lap clock from a standing start; driving on after the
+    # finish for the 3 s of the write would add 6 s (300 ticks of 10 ms timeouts) and differ between the races
+    assert abs(gaps[0] - gaps[1]) < 0.03 and 0 <= gaps[0] < 2.0, gaps

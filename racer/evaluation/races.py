@@ -5,7 +5,7 @@ index order) through the transform stack, race after race, and writes into
 ``out_dir``:
 
     races.csv        one row per racer car and race (:class:`CarResult`'s fields)
-    standings.csv    every car of every race when it ended (robots included: their damage)
+    standings.csv    every car of every race when it ended (robots included: their damage; time: the race clock)
     races.json       the conditions, the rows and the totals per policy (:func:`summarise`)
     positions.png    each racer car's race position over the race, one line per race
     telemetry/       with ``telemetry``: race_01.parquet, ... one row per car and tick (with ``experts``,
@@ -60,7 +60,8 @@ class CarResult:
         start: grid slot (1-based, the position at the start). position: at the finish, or where its race ended.
         finished: drove all the race's laps. gained: ``start - position``.
         laps: s, each completed lap. best_lap: s (None before a lap). laps_led: laps completed in first place.
-        contacts: contacts with other cars (:data:`racer.envs.reward.CONTACT_DISTANCE`). damage: points.
+        contacts: contacts with other cars (:data:`racer.envs.reward.CONTACT_DISTANCE`). damage: points when the
+            race ended (a car that finished before the last racer car drives on until then).
         distance: m raced (SCR's distRaced) when its race ended.
         end_reason: ``NONE`` when finished, else why its episode ended (``TIME_LIMIT``: the tick limit).
         field_damage: the robots' mean damage when the race ended (None without robots).
@@ -116,9 +117,10 @@ def race_once(env, policies: Sequence[Policy], labels: Sequence[str], laps: int,
         distance = nxt.get((SCR, "distRaced")).reshape(n).tolist()
         reason = nxt.get(END_REASON).reshape(n).tolist()
         for i, car in enumerate(cars):
+            car.damage = damage[i]  # a car that finished drives on until the last racer car is done
             if done[i]:
                 continue
-            car.position, car.damage, car.contacts = pos[i], damage[i], car.contacts + contact[i]
+            car.position, car.contacts = pos[i], car.contacts + contact[i]
             car.distance = round(distance[i], 2)
             if lap[i] > 0:
                 car.laps.append(decimal_seconds(lap[i]))
@@ -189,13 +191,14 @@ def run_races(
             record = None if telemetry is None and experts is None else lambda td: _record(ticks, td, race.racers)
             cars, trace = race_once(env, policies, labels, race.laps, number, config.termination.max_ticks,
                                     experts, record)  # fmt: skip
+            # at once: a server with a reply timeout drives the cars on with their last command until it ends
+            env.reset()  # ends this race in TORCS, which logs every car's standing
+            table = instance.standings()
             if telemetry is not None:
                 write_rows(Path(out_dir) / "telemetry" / f"race_{number + 1:02d}.{telemetry}", ticks)
             if experts is not None:
                 for car, label in enumerate(labels):
                     gaps[label].append(gap_samples([r for r in ticks if r["car"] == car]))
-            env.reset()  # ends this race in TORCS, which logs every car's standing
-            table = instance.standings()
             robots = [s.damage for s in table if s.module != "scr_server"]
             for car in cars:
                 car.field_damage = sum(robots) / len(robots) if robots else None

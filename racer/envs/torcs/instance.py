@@ -43,6 +43,7 @@ class Standing:
         position: 1-based race position. module, index: the driver (``scr_server`` for racer's cars).
         laps: TORCS's lap counter (laps started: 1 on the first lap). damage: damage points.
         best_lap: s, the best lap (0 before one). finished: the car had taken the flag. name: the driver's name.
+        time: s, the race's clock when it ended (the same for every car of the race).
     """
 
     position: int
@@ -53,6 +54,7 @@ class Standing:
     best_lap: float
     finished: bool
     name: str
+    time: float
 
 
 class PortBusy(RuntimeError):
@@ -151,7 +153,7 @@ def _free_port_hint(port: int, host: str) -> str:
 #: The line racer's robot writes to the log when a race loads its track (native/scr_server).
 _TRACK_LINE = re.compile(r"^scr_server \d+: track \S+ length ([0-9.]+) m", re.MULTILINE)
 #: The standings racer's robot writes to the log when a race ends: a header, then one line per car.
-_STANDINGS_LINE = re.compile(r"^scr_server: standings of (\d+) cars", re.MULTILINE)
+_STANDINGS_LINE = re.compile(r"^scr_server: standings of (\d+) cars at (-?[0-9.]+) s", re.MULTILINE)
 _CAR_LINE = re.compile(
     r"^scr_server: car pos (\d+) module (\S+) index (\d+) laps (\d+) damage (-?\d+) best ([0-9.]+) "
     r"finished ([01]) name (.*)$", re.MULTILINE
@@ -347,7 +349,7 @@ class TorcsInstance:
             return []
         block = text[headers[-1].end():]
         cars = [
-            Standing(int(p), m, int(i), int(lp), int(dm), float(b), f == "1", n.strip())
+            Standing(int(p), m, int(i), int(lp), int(dm), float(b), f == "1", n.strip(), float(headers[-1].group(2)))
             for p, m, i, lp, dm, b, f, n in _CAR_LINE.findall(block)[: int(headers[-1].group(1))]
         ]
         return sorted(cars, key=lambda c: c.position)
