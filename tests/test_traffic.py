@@ -79,6 +79,30 @@ def test_a_car_close_ahead_and_just_off_the_path_is_followed():
     assert Traffic().update(sectors(s19=30.0 / np.cos(np.radians(15.0))), 50.0, 0.0, 6.0, passing=False)[1] is None
 
 
+def test_a_car_in_the_path_is_followed_behind_a_nearer_one_beside_it():
+    # 8.75 m at bearing -25 degrees: 7.9 m ahead and 3.7 m left, in the corridor but not in the way; 10 m at +5
+    # degrees: squarely in the path behind it
+    beside = sectors(s15=3.7 / np.sin(np.radians(25.0)))
+    assert Traffic().update(beside, 40.0, 0.0, 6.0, passing=False) == (None, None)
+    line, cap = Traffic().update(sectors(s15=3.7 / np.sin(np.radians(25.0)), s18=10.0), 40.0, 0.0, 6.0, passing=False)
+    assert line is None and cap is not None and cap < 40.0
+
+
+def test_a_pass_given_up_at_a_corner_drops_back_behind_the_car_beside():
+    traffic = Traffic()
+    for distance in np.arange(20.0, 11.9, -0.4):  # the pass starts and runs while the plan is straight
+        line, _ = traffic.update(sectors(s18=distance), 40.0, 0.0, 7.0)
+    assert line is not None
+    # a corner comes with the car 11.6 m ahead and 5.4 m to the right (sector 20: bearing 25 degrees), out of
+    # the corridor: the pass is given up, and that car is followed until it is behind
+    far_right = 11.6 / np.cos(np.radians(25.0))
+    line, cap = traffic.update(sectors(s20=far_right), 40.0, 0.0, 7.0, passing=False)
+    assert line is None and cap is not None and cap < 40.0
+    assert Traffic().update(sectors(s20=far_right), 40.0, 0.0, 7.0, passing=False) == (None, None)  # no pass: free
+    assert traffic.update(sectors(s20=far_right - 0.4), 40.0, 0.0, 7.0, passing=False)[1] is not None
+    assert traffic.update(sectors(s20=far_right - 0.4), 40.0, 0.0, 7.0)[1] is None  # straight again: free
+
+
 def test_the_cautious_rules_turn_the_three_passing_rules_off():
     rules = settings("traffic=cautious").traffic  # as racer.train composes it (+exp=dagger_traffic takes it)
     assert rules != TrafficRules() and rules.alongside_pull

@@ -7,8 +7,8 @@ every car in range a position relative to the car: ``x`` m ahead and ``y`` m to
 the right, from the sector's middle bearing (a sector is 10 degrees wide: 1.7 m
 across at 10 m, 7 m at 40 m; the test of a car that blocks matters close
 behind it, where the estimate is good). A car is in the corridor when
-``0 < x < look`` and ``|y| < corridor``; the nearest such car is the one to
-deal with. Its closing speed comes from its ``x`` a tick before (the same car
+``0 < x < look`` and ``|y| < corridor``; the nearest such car that blocks
+(Following, below) is the one to deal with. Its closing speed comes from its ``x`` a tick before (the same car
 while ``x`` moves less than ``jump`` m a tick).
 
 - **Passing** (where the plan ahead is straight enough, ``passing``): the
@@ -21,14 +21,18 @@ while ``x`` moves less than ``jump`` m a tick).
   to tell 3 m aside from in the path). When that side has no room, or its
   line runs within ``pass_others`` m of another car along the way, the other
   side is taken, and when neither is free, the planner follows. A pass is
-  given up where the plan bends while the other car is still ahead.
+  given up where the plan bends while the other car is still ahead, and that
+  car is then followed wherever it is beside us (within ``pass_window`` m)
+  until it is behind or the plan is straight again: the car drops back
+  instead of running beside it into the corner.
 - **Alongside** (a car within ``gap`` m fore or aft): the line (a pass's, or
   the plan's) is moved away from it until it is ``alongside`` m from its
   centre on our side, as far as the track allows; a line that far already is
   left alone (with ``alongside_pull``, it is drawn to that line too).
-- **Following**: while the car still blocks (``|y| < width``, or ``|y| < width
-  + near_margin`` within ``gap + near`` m, where a swerve reaches the path
-  before the sectors show it there), the speed is capped at its speed plus
+- **Following**: the nearest car ahead that blocks (``|y| < width``, or ``|y| <
+  width + near_margin`` within ``gap + near`` m, where a swerve reaches the
+  path before the sectors show it there; a nearer car beside the path does not
+  hide it) caps the speed at its speed plus
   ``follow_gain`` times the distance beyond the gap (``v_o + k (x - gap -
   headway v_o)``), so the car brakes to the other's speed before it reaches
   it, and slower still inside the gap.
@@ -107,6 +111,7 @@ class Traffic:
         self._side = 0  # +1 passing on the left, -1 on the right, 0 none chosen
         self._pass: float | None = None  # m, the line of a pass under way (offset from the axis)
         self._pass_x = 0.0  # m, how far ahead the car being passed is
+        self._yield_x: float | None = None  # m, how far ahead the car of a pass given up at a corner is
 
     def update(self, opponents: np.ndarray, v: float, d: float, half_width: float, passing: bool = True,
                plan: float | None = None) -> tuple[float | None, float | None]:  # fmt: skip
@@ -125,7 +130,8 @@ class Traffic:
         seen = around & (np.abs(y) < r.corridor)
         reach = half_width - r.edge
         line = self._passing(x, y, around, passing, reach)
-        if not seen.any():
+        given_up = self._given_up(x, y, around, passing)
+        if not seen.any() and not given_up.any():
             if line is None:
                 self.reset()
             return line, None
@@ -135,10 +141,13 @@ class Traffic:
             base = line if line is not None else (d if plan is None else plan)
             clear = self._keep_clear(base, d - float(y[j]), 1 if y[j] > 0 else -1, reach)
             line = clear if clear is not None else line
-        ahead = seen & (x > 0.0)
+        ahead = (seen | given_up) & (x > 0.0)
         if not ahead.any():
             return line, None
-        i = int(np.argmin(np.where(ahead, x, np.inf)))
+        passed = np.abs(x - self._pass_x) < r.jump if self._pass is not None else np.zeros(len(x), bool)
+        near = ~passed & (x < r.gap + r.near) & (np.abs(y) < r.width + r.near_margin)  # a swerve would hit
+        blocks = ahead & ((np.abs(y) < r.width) | near | given_up)
+        i = int(np.argmin(np.where(blocks if blocks.any() else ahead, x, np.inf)))  # the nearest car in the way
         xb, yb = float(x[i]), float(y[i])
         if self._x is not None and abs(self._x - xb) < r.jump:
             self._closing = 0.7 * self._closing + 0.3 * (self._x - xb) / TICK_SECONDS
@@ -147,9 +156,7 @@ class Traffic:
             if self._pass is None:
                 self._side = 0
         self._x = xb
-        passed = self._pass is not None and abs(xb - self._pass_x) < r.jump  # the car a pass under way clears
-        near = not passed and xb < r.gap + r.near and abs(yb) < r.width + r.near_margin  # a swerve would hit
-        if abs(yb) >= r.width and not near:
+        if not blocks[i]:
             return line, None
         # it blocks the path: follow it, and start passing where the plan allows
         other_v = max(v - self._closing, 0.0)
@@ -182,9 +189,28 @@ class Traffic:
         i = int(np.argmin(np.where(tracked, np.abs(x - self._pass_x), np.inf)))
         self._pass_x = float(x[i])
         if not passing and self._pass_x > 0.0:
-            self._pass = None
+            self._pass, self._yield_x = None, self._pass_x
             return None
         return self._pass
+
+    def _given_up(self, x: np.ndarray, y: np.ndarray, around: np.ndarray, passing: bool) -> np.ndarray:
+        """The car of a pass given up at a corner (followed as :meth:`_passing` follows the car being passed),
+        as a mask of the sectors: it is followed wherever it is beside us until it is behind, or the plan
+        allows passing again, so the car drops back behind it instead of running beside it into the corner."""
+        r = self.rules
+        none = np.zeros(len(x), bool)
+        if self._yield_x is None:
+            return none
+        tracked = around & (np.abs(y) < r.pass_window) & (np.abs(x - self._yield_x) < r.jump)
+        if passing or not tracked.any():
+            self._yield_x = None
+            return none
+        i = int(np.argmin(np.where(tracked, np.abs(x - self._yield_x), np.inf)))
+        if x[i] <= 0.0:  # behind us now
+            self._yield_x = None
+            return none
+        self._yield_x = float(x[i])
+        return np.arange(len(x)) == i
 
     def _beside(self, other: float, side: int, reach: float, others: np.ndarray = np.empty(0)) -> float | None:
         """The offset ``clearance`` m to ``side`` (+1 left) of a car at offset ``other``; None off the track or
