@@ -252,6 +252,18 @@ def write_json(path: Path, data: dict) -> None:
     write_text(path, json.dumps(data, indent=2, default=_plain))
 
 
+def write_csv(path: Path, rows: list[dict]) -> None:
+    """``rows`` (dicts with the first row's keys) as CSV with a header line."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text(path, buf.getvalue())
+
+
 def _plain(obj):
     if is_dataclass(obj):
         return asdict(obj)

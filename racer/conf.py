@@ -3,8 +3,9 @@
 ``register()`` stores in Hydra's ConfigStore:
 
 - ``train_schema`` (:class:`racer.training.config.TrainConfig`), ``evaluate_schema``
-  (:class:`EvaluateConfig`) and ``tune_schema`` (:class:`TuneConfig`): the first entry of
-  ``conf/train.yaml``, ``conf/evaluate.yaml`` and ``conf/tune.yaml``'s defaults;
+  (:class:`EvaluateConfig`), ``tune_schema`` (:class:`TuneConfig`) and ``league_schema``
+  (:class:`LeagueConfig`): the first entry of ``conf/train.yaml``, ``conf/evaluate.yaml``,
+  ``conf/tune.yaml`` and ``conf/league.yaml``'s defaults;
 - the options of the groups ``loss`` (sac, residual_sac, ppo, bc, dagger, da_rb), ``collector``
   (per_step, between_episodes, ray) and ``logger`` (csv, wandb).
 
@@ -180,12 +181,46 @@ class TuneConfig:
     sigma0: float = 0.1
 
 
+@dataclass
+class LeagueConfig:
+    """``python -m racer.league``: racer's policies and built-in robots raced against each other, with a rating
+    per entrant (:mod:`racer.evaluation.league`).
+
+    Attributes:
+        entrants: ``SPEC`` or ``NAME@SPEC`` each: planner | teacher | simple | a student checkpoint | a racer.train
+            run folder | a built-in robot as MODULE:INDEX (inferno:1, olethros:1).
+        format: field (every entrant in every race) | pairs (every pair with one of racer's cars in it).
+        races: races of the field, or of each pair. seed: the grids' draws (and the start noise's).
+        race: track, car, laps and session; ``race.opponents`` are background robots in every race, unrated.
+        env: port, reply timeout (the standard 10 ms by default) and end predicates.
+        transforms: the observation and aids' overrides, as for racer.evaluate; ``transforms.start_noise``
+            (0.3 by default) perturbs each start so races from one grid differ.
+        run_weights, teacher, planner, traffic: how racer's entrants are built, as for racer.evaluate.
+    """
+
+    entrants: list[str] = field(default_factory=list)
+    format: str = "field"
+    races: int = 20
+    seed: int = 0
+    race: RaceConfig = field(default_factory=lambda: RaceConfig(session="race", laps=3))
+    env: EnvSettings = field(
+        default_factory=lambda: EnvSettings(timeout_us=LEAGUE_TIMEOUT_US, termination=TerminationConfig(max_ticks=30_000))
+    )
+    transforms: TransformsSettings = field(default_factory=lambda: TransformsSettings(start_noise=0.3))
+    run_weights: str = "last"
+    teacher: TeacherNode = field(default_factory=TeacherNode)
+    planner: PlannerNode = field(default_factory=PlannerNode)
+    traffic: TrafficRules = field(default_factory=TrafficRules)
+    threads: int = 1
+
+
 def register() -> None:
     """Store the schemas and the group options in Hydra's ConfigStore (idempotent)."""
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="evaluate_schema", node=EvaluateConfig)
     cs.store(name="tune_schema", node=TuneConfig)
+    cs.store(name="league_schema", node=LeagueConfig)
     for name, loss in LOSSES.items():
         cs.store(group="loss", name=name, node=loss)
     cs.store(group="collector", name="per_step", node=CollectorConfig())
@@ -225,4 +260,4 @@ def unknown_keys(node: DictConfig, prefix: str = "") -> list[str]:
     return found
 
 
-__all__ = ["EvaluateConfig", "TuneConfig", "register", "to_object"]
+__all__ = ["EvaluateConfig", "LeagueConfig", "TuneConfig", "register", "to_object"]

@@ -143,14 +143,23 @@ def race_field(cfg: EvaluateConfig, policy, label: str, transforms):
     """The policies (one per racer car), their labels and the transforms of a race: one observation for all (the
     first stage-2 reader's, else the first network's; a stage-1 student is widened to stage 2 when another reads
     stage 2: racer.models.expand) and one set of aids (ValueError when the cars' differ)."""
-    from racer.models import StudentPolicy
-
     if cfg.rivals:
         policies = [policy] + [rival_policy(r, cfg.run_weights) for r in cfg.rivals]
         labels = [label] + list(cfg.rivals)
     else:
         policies = [policy] * cfg.race.racers
         labels = [label] + [f"{label} (car {i + 1})" for i in range(1, cfg.race.racers)]
+    return shared_layout(policies, labels, transforms)
+
+
+def shared_layout(policies: list, labels: list[str], transforms):
+    """``policies`` (one per racer car, labelled ``labels``) ready to share one race, with its transforms: one
+    observation for all (the first stage-2 reader's, else the first network's; a stage-1 student is widened to
+    stage 2 when another reads stage 2) and the first car's aids (ValueError when another car's differ)."""
+    from racer.models import StudentPolicy
+
+    policies = list(policies)
+    policy, label = policies[0], labels[0]
     own = [p.observation for p in policies if p.observation is not None]
     layout = max(own, key=lambda o: o.stage) if own else transforms.observation  # the first of the highest stage
     for i, p in enumerate(policies):

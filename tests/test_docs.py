@@ -16,8 +16,8 @@ from racer.conf import register, unknown_keys
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = sorted((ROOT / "docs").rglob("*.md")) + [ROOT / "README.md"]
-ENTRY = re.compile(r"(?:\.venv/bin/)?python -m racer\.(train|evaluate|tune|explain)\b(.*)")
-CONFIGS = {"train": "train", "evaluate": "evaluate", "tune": "tune", "explain": "explain"}
+ENTRY = re.compile(r"(?:\.venv/bin/)?python -m racer\.(train|evaluate|tune|explain|league)\b(.*)")
+CONFIGS = {"train": "train", "evaluate": "evaluate", "tune": "tune", "explain": "explain", "league": "league"}
 
 
 def commands() -> list[tuple[str, str, list[str]]]:

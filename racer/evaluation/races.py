@@ -6,7 +6,7 @@ index order) through the transform stack, race after race, and writes into
 
     races.csv        one row per racer car and race (:class:`CarResult`'s fields)
     standings.csv    every car of every race when it ended (robots included: their damage; time: the race clock)
-    races.json       the conditions, the rows and the totals per policy (:func:`summarise`)
+    races.json       the conditions, the rows, the standings and the totals per policy (:func:`summarise`)
     positions.png    each racer car's race position over the race, one line per race
     telemetry/       with ``telemetry``: race_01.parquet, ... one row per car and tick (with ``experts``,
                      an expert's action beside each car's own)
@@ -24,8 +24,6 @@ moment. Files are written atomically.
 
 from __future__ import annotations
 
-import csv
-import io
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -34,7 +32,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 
-from racer.atomic import write_json, write_text
+from racer.atomic import write_csv, write_json
 from racer.envs import SYNC, TorcsEnvConfig
 from racer.protocol import OPPONENT_RANGE
 from racer.envs.step import advance
@@ -213,12 +211,12 @@ def run_races(
         env.close()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    _write_csv(out_dir / "races.csv", [asdict(r) for r in rows])
+    write_csv(out_dir / "races.csv", [asdict(r) for r in rows])
     if standings:
-        _write_csv(out_dir / "standings.csv", standings)
+        write_csv(out_dir / "standings.csv", standings)
     plot_positions(traces, labels, race.cars, out_dir / "positions.png")
     summary = {"race": asdict(race), "random_grid": env_config.random_grid, "seed": seed,
-               "totals": summarise(rows), "cars": [asdict(r) for r in rows]}  # fmt: skip
+               "totals": summarise(rows), "cars": [asdict(r) for r in rows], "standings": standings}  # fmt: skip
     if experts is not None:
         summary["expert_gap"] = {label: expert_gap(np.concatenate(g)) for label, g in gaps.items()}
     write_json(out_dir / "races.json", summary)
@@ -335,14 +333,6 @@ def results_table(rows: Sequence[CarResult]) -> str:
                      f"{len(r.laps):>4} {r.best_lap or 0:>8.3f} {r.laps_led:>3} {r.contacts:>4} {r.damage:>6.0f} "
                      f"{fd:>6}  {'finished' if r.finished else r.end_reason}")  # fmt: skip
     return "\n".join(lines)
-
-
-def _write_csv(path: Path, rows: list[dict]) -> None:
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
-    writer.writeheader()
-    writer.writerows(rows)
-    write_text(path, buf.getvalue())
 
 
 def plot_positions(traces: list[list[list[int]]], labels: Sequence[str], cars: int, path: Path) -> Path:
