@@ -209,3 +209,16 @@ def test_a_student_of_the_opponents_motion_keeps_it(tmp_path):
         race_field(EvaluateConfig(rivals=[str(tmp_path / "stage1.pt")]), mine, "mine", transforms)
     policies, _, race_transforms = race_field(EvaluateConfig(rivals=[str(tmp_path / "motion.pt")]), mine, "mine", transforms)
     assert race_transforms.opponent_motion and all(p.observation.opponent_motion for p in policies)
+
+
+def test_lead_in_draws_each_episodes_distance_in_its_range_from_its_own_seed():
+    from racer.training.lead_in import LeadIn
+
+    draws = [LeadIn(100.0, 500.0, seed="0/1").start() for _ in range(2)]
+    assert draws[0] == draws[1]  # the same seed, the same first draws
+    lead = LeadIn(100.0, 500.0, seed=3)
+    many = [lead.start() for _ in range(200)]
+    assert all(100.0 <= d <= 500.0 for d in many) and max(many) - min(many) > 300.0
+    assert LeadIn(0.0, 0.0).distance == 0.0
+    with pytest.raises(ValueError, match="from 50 to 10 m"):
+        LeadIn(50, 10)

@@ -254,3 +254,24 @@ def test_the_standings_agree_with_the_race_rows_however_slow_the_files_after_a_r
     # the race's clock runs a constant second ahead of the lap clock from a standing start; driving on after the
     # finish for the 3 s of the write would add 6 s (300 ticks of 10 ms timeouts) and differ between the races
     assert abs(gaps[0] - gaps[1]) < 0.03 and 0 <= gaps[0] < 2.0, gaps
+
+
+def test_a_lead_in_hands_the_car_over_where_asked_in_every_race(port, tmp_path):
+    """LeadIn on real TORCS, in the pack (slot 2 behind inferno 1): the scripted driver drives until the car has
+    raced 120 m, the policy after; each race (each reset) starts with the expert again."""
+    from racer.training.lead_in import LeadIn
+
+    simple, calls = SimplePolicy(), []
+    log = lambda who, policy: lambda td: (calls.append((who, float(td[SCR, "distRaced"]))), policy(td))[1]  # noqa: E731
+    lead = LeadIn(120.0, 120.0, expert=log("expert", simple), policy=log("policy", simple))
+    race = RaceConfig(session="race", opponents=(Opponent("inferno", 1),), grid=(2,), laps=1)
+    env = TorcsEnvConfig(race=race, port=port, termination=TerminationConfig(max_ticks=900))
+    summary = run_races([lead], ["lead-in"], env, TransformsConfig(), tmp_path, races=2, echo=lambda s: None)
+    assert [c["distance"] > 150 for c in summary["cars"]] == [True, True]
+    starts = [i for i, (_, d) in enumerate(calls) if i == 0 or d < calls[i - 1][1]]
+    assert len(starts) == 2  # two races
+    for begin, end in zip(starts, starts[1:] + [len(calls)]):
+        race_calls = calls[begin:end]
+        handover = next(i for i, (who, _) in enumerate(race_calls) if who == "policy")
+        assert all(who == "expert" and d < 120.0 for who, d in race_calls[:handover])
+        assert race_calls[handover][1] >= 120.0 and all(who == "policy" for who, _ in race_calls[handover:])

@@ -410,7 +410,7 @@ def test_the_traffic_distillation_preset_smoke(tmp_path, port):
     run = tmp_path / "traffic"
     train(run, port, "+exp=dagger_traffic", "practice=1", f"track_cache={tmp_path / 'tracks'}", "loss.demo_steps=600",
           "loss.epochs=2", "loss.iterations=1", "loss.steps_per_iter=300", "eval_max_ticks=300",
-          "select_races=2", timeout=400)  # fmt: skip
+          "select_races=2", "loss.lead_in=150", timeout=400)  # fmt: skip
     stages = rows(run / "distill.csv")
     assert [r["stage"] for r in stages] == ["bc", "dagger 1"] and all(r["damage"] != "" for r in stages)
     for r in stages:

@@ -79,6 +79,9 @@ class ImitationConfig:
             student sees how the expert recovers); 0: the expert drives its own line.
         expert_noise_ticks: ticks each draw of that noise is held (1: a new draw every tick; 25: half a second,
             which moves the car off the line further than white noise of the same sigma).
+        lead_in: m; each learner rollout's episode begins with the expert driving until the car has raced a
+            distance drawn uniformly in ``[0, lead_in]`` (:class:`racer.training.lead_in.LeadIn`), so the learner
+            takes over along the lap and in the pack; 0: the learner drives from the grid.
         mirror: also train on every labelled state's mirror image (:mod:`racer.transforms.mirror`: the track
             reflected left to right, the steer label negated), which doubles each fit's data; needs
             ``transforms.lap_clock=false``.
@@ -104,6 +107,7 @@ class ImitationConfig:
     traffic_range: float = 20.0
     expert_noise: float = 0.0
     expert_noise_ticks: int = 1
+    lead_in: float = 0.0
     mirror: bool = False
     keep: str = "best"
 
@@ -117,6 +121,9 @@ class ImitationConfig:
         if self.expert_noise_ticks < 1:
             raise ValueError(f"loss.expert_noise_ticks={self.expert_noise_ticks}: give the ticks a noise draw is held, "
                              ">= 1")  # fmt: skip
+        if self.lead_in < 0:
+            raise ValueError(f"loss.lead_in={self.lead_in}: give the metres the expert may drive before the learner "
+                             "takes over, >= 0 (0: from the grid)")  # fmt: skip
 
 
 @dataclass

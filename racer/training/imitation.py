@@ -58,6 +58,7 @@ from racer.envs import RaceConfig
 from racer.envs.step import advance
 from racer.laps import LapResult, drive, env_steps
 from racer.evaluation.races import selection_key, selection_races
+from racer.training.lead_in import LeadIn
 from racer.keys import ACTION, DONE, LEARNER_ACTION, NEXT, OBSERVATION
 from racer.losses import DAggerLoss, critical_states
 from racer.models import Student, StudentPolicy
@@ -125,13 +126,14 @@ class ImitationTrainer:
 
     # -- data ----------------------------------------------------------------
 
-    def drive(self, steps: int, learner: bool, teacher_prob: float, desc: str) -> TensorDict:
+    def drive(self, steps: int, learner: bool, teacher_prob: float, desc: str, iteration: int = 0) -> TensorDict:
         """Drive ``steps`` steps, split evenly over the courses (each restarting after its episodes); label
         every state with the course's expert's action (its loss's ``relabel`` on the step's td, once: the
         label is also what the expert would execute).
 
-        The executed action is the expert's (``learner=False``, or with probability
-        ``teacher_prob``; its steer with N(0, ``loss.expert_noise``) added, each draw held for
+        The executed action is the expert's (``learner=False``, during an episode's lead-in of up to
+        ``loss.lead_in`` m, its distances drawn by a generator seeded by the run's seed and ``iteration``, or
+        with probability ``teacher_prob``; its steer with N(0, ``loss.expert_noise``) added, each draw held for
         ``loss.expert_noise_ticks`` ticks) or the student's. Returns
         ``observation`` (``(steps, obs)``), ``action`` (expert labels) and ``learner_action``.
         """
@@ -141,13 +143,15 @@ class ImitationTrainer:
         obs, labels, mine = [], [], []
         shares = [steps // len(self.courses) + (i < steps % len(self.courses)) for i in range(len(self.courses))]
         bar = tqdm(total=steps, desc=desc, unit="step", leave=False)
+        lead = LeadIn(0.0, self.s.loss.lead_in if learner else 0.0, seed=f"{self.s.seed}/{iteration}")
         for course, share in zip(self.courses, shares):
             env = course.env
             td = env.reset()
+            lead.start()
             for _ in range(share):
                 label = course.loss.relabel(td).get(ACTION)
                 own = policy(td.clone())[ACTION] if learner else label
-                executed = label if (not learner or random.random() < teacher_prob) else own
+                executed = label if (not learner or lead.leading(td) or random.random() < teacher_prob) else own
                 if sigma and executed is label:
                     noise = random.gauss(0.0, sigma) if tick % hold == 0 else noise
                     executed = label.clone()
@@ -157,7 +161,11 @@ class ImitationTrainer:
                 labels.append(label)
                 mine.append(own)
                 td = env.step(td.set(ACTION, executed))
-                td = env.reset() if td[NEXT, DONE].item() else advance(td)
+                if td[NEXT, DONE].item():
+                    td = env.reset()
+                    lead.start()
+                else:
+                    td = advance(td)
                 bar.update()
         bar.close()
         return TensorDict(
@@ -305,7 +313,8 @@ class ImitationTrainer:
                 self.save_stage(0, aggregate)
                 done = 0
             for it in range(done + 1, s.iterations + 1 if s.name != "bc" else 1):
-                visited = self.drive(s.steps_per_iter, learner=True, teacher_prob=s.mix**it, desc=f"iteration {it}")
+                visited = self.drive(s.steps_per_iter, learner=True, teacher_prob=s.mix**it, desc=f"iteration {it}",
+                                     iteration=it)  # fmt: skip
                 if s.name == "da_rb":
                     keep = critical_states(visited[LEARNER_ACTION], visited[ACTION], s.alpha, s.criterion)
                     visited = visited[keep]
