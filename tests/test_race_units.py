@@ -222,3 +222,15 @@ def test_lead_in_draws_each_episodes_distance_in_its_range_from_its_own_seed():
     assert LeadIn(0.0, 0.0).distance == 0.0
     with pytest.raises(ValueError, match="from 50 to 10 m"):
         LeadIn(50, 10)
+
+
+def test_selection_ranks_finishes_then_places_gained_against_damage_then_race_time():
+    from racer.evaluation.races import selection_key
+
+    row = lambda finished, position, damage, time=None: {"races_finished": finished, "race_position": position,  # noqa: E731
+                                                         "race_damage": damage, "race_time": time}  # fmt: skip
+    passer, clean = row(3, 4.0, 150.0, 240.0), row(3, 5.0, 0.0, 230.0)
+    assert selection_key(passer) < selection_key(clean)  # a place gained is worth 200 points of damage
+    assert selection_key(row(3, 4.0, 250.0)) > selection_key(clean)
+    assert selection_key(row(3, 5.0, 0.0, 229.0)) < selection_key(clean) < selection_key(row(3, 5.0, 0.0, ""))
+    assert selection_key(row(2, 1.0, 0.0, 200.0)) > selection_key(row(3, 6.0, 900.0))  # finishing first of all

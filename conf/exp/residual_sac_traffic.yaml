@@ -15,7 +15,7 @@ replay:
 collector:
   warmup_steps: 3000
 eval_every: 10000
-select_races: 3            # best_policy.pt: the evaluation whose 3 races from last finished most, then least damage
+select_races: 3            # best_policy.pt: the evaluation whose 3 races from last finished most, then scored best (places gained against damage)
 loss:
   compile: true
 race:

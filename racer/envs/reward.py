@@ -45,6 +45,7 @@ TERMS = TIME_TRIAL_TERMS + RACE_TERMS
 #: The rewards :class:`racer.envs.TorcsEnvConfig` offers.
 REWARDS = ("time_trial", "race")
 
+DAMAGE_WEIGHT = 0.025  # per damage point (Eq. 3)
 PROXIMITY_RANGE = 10.0  # m
 PROXIMITY_WEIGHT = 0.1  # per tick, at 0 m
 OVERTAKE_BONUS = 5.0  # per position
@@ -88,7 +89,7 @@ def reward_terms(
         "steer_rate": -0.1 * abs(steer - prev_steer),
         "straight": 0.2 * vx / 300.0 if straight else 0.0,
         "corner": vx / 300.0 * abs(cos_psi) * (1.0 - abs(rho)) * tau,
-        "damage": -0.025 * min(d_damage, 200.0),
+        "damage": -DAMAGE_WEIGHT * min(d_damage, 200.0),
         "off_track": -1.0 if abs(rho) > 1.0 else 0.0,
         "backwards": -10.0 if cos_psi < 0.0 else 0.0,
         "lap": lap_bonus(lap_time) if lap_time is not None else 0.0,

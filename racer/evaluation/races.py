@@ -24,6 +24,7 @@ moment. Files are written atomically.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -34,6 +35,7 @@ from tensordict import TensorDictBase
 
 from racer.atomic import write_csv, write_json
 from racer.envs import SYNC, TorcsEnvConfig
+from racer.envs.reward import DAMAGE_WEIGHT, OVERTAKE_BONUS
 from racer.protocol import OPPONENT_RANGE
 from racer.envs.step import advance
 from racer.envs.termination import EndReason
@@ -265,8 +267,9 @@ def selection_races(policy: Policy, env_config: TorcsEnvConfig, transforms: Tran
     """``races`` races of one racer car from the last grid slot of ``env_config.race``, its steer perturbed by
     N(0, ``noise``) over each start (``transforms.start_noise``) so the races differ, seeded by
     :data:`SELECT_SEED`, each within ``lap_ticks`` ticks a lap: a trainer's choice among its policies. Writes
-    :func:`run_races`'s files into ``out_dir``; returns ``races_finished``, ``race_damage`` (mean points) and
-    ``race_position`` (mean), the fields of :func:`selection_key`. The server waits for every command
+    :func:`run_races`'s files into ``out_dir``; returns ``races_finished``, ``race_damage`` (mean points),
+    ``race_position`` (mean) and ``race_time`` (s, the mean race time of the finished races; None without
+    one), the fields of :func:`selection_key`. The server waits for every command
     (``timeout_us`` :data:`~racer.envs.SYNC`), so the races repeat whatever the machine's load, and torch's global
     random state is left as it was."""
     race = env_config.race
@@ -277,14 +280,25 @@ def selection_races(policy: Policy, env_config: TorcsEnvConfig, transforms: Tran
         summary = run_races([policy], ["policy"], config, replace(transforms, start_noise=noise), out_dir,
                             races=races, seed=SELECT_SEED, echo=lambda line: None, track=track)  # fmt: skip
     totals = summary["totals"]["policy"]
+    times = [sum(c["laps"]) for c in summary["cars"] if c["finished"]]
     return {"races_finished": totals["finished"], "race_damage": round(totals["mean_damage"], 1),
-            "race_position": round(totals["mean_position"], 2)}  # fmt: skip
+            "race_position": round(totals["mean_position"], 2),
+            "race_time": round(sum(times) / len(times), 3) if times else None}  # fmt: skip
+
+
+def selection_score(row: dict) -> float:
+    """A selection row's race score, in the stage-2 reward's units: :data:`racer.envs.reward.OVERTAKE_BONUS` per
+    position (the races start from one slot, so a better mean position is that many places gained) less
+    :data:`racer.envs.reward.DAMAGE_WEIGHT` per point of mean damage: a place is worth 200 points of damage."""
+    return -OVERTAKE_BONUS * float(row["race_position"]) - DAMAGE_WEIGHT * float(row["race_damage"])
 
 
 def selection_key(row: dict) -> tuple:
-    """The order of :func:`selection_races`' results, best first: most races finished, then least mean damage,
-    then the best mean position."""
-    return -int(row["races_finished"]), float(row["race_damage"]), float(row["race_position"])
+    """The order of :func:`selection_races`' results, best first: most races finished, then the best
+    :func:`selection_score` (positions gained against damage), then the shortest mean race time (a row without
+    one, or of an older run, last)."""
+    time = row.get("race_time")
+    return -int(row["races_finished"]), -selection_score(row), float(time) if time not in (None, "") else math.inf
 
 
 def race_seed(seed: int, number: int) -> int:
@@ -356,4 +370,4 @@ def plot_positions(traces: list[list[list[int]]], labels: Sequence[str], cars: i
 
 
 __all__ = ["CarResult", "GAP_BANDS", "expert_gap", "gap_samples", "plot_positions", "race_once", "results_table",
-           "run_races", "selection_key", "selection_races", "summarise"]
+           "run_races", "selection_key", "selection_races", "selection_score", "summarise"]

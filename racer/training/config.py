@@ -133,7 +133,8 @@ class TrainConfig:
         select_races: in traffic (opponents in the race), races from the last grid slot
             (:func:`racer.evaluation.races.selection_races`) that choose the run's kept policy instead of
             one lap: bc / dagger / da_rb race them after every stage, sac / residual_sac at every
-            evaluation (``best_policy.pt``); most finished, then least damage, then best position; each
+            evaluation (``best_policy.pt``); most finished, then positions gained against damage, then race
+            time (:func:`racer.evaluation.races.selection_key`); each
             lap within ``eval_max_ticks``. 0: off.
         select_noise: sigma of N(0, sigma) on the steer over each selection race's start
             (``transforms.start_noise``), which makes the races from one slot distinct.

@@ -215,7 +215,8 @@ class ImitationTrainer:
     def selection_races(self, stage: str) -> dict:
         """``select_races`` races of each course's race from its last grid slot (:func:`selection_races`, each
         lap within ``eval_max_ticks``); returns the row's ``races_finished`` (of all courses' races),
-        ``race_damage`` and ``race_position`` (means over them). They run on their own TORCS, on the port after
+        ``race_damage``, ``race_position`` and ``race_time`` (means over them; no time unless every course
+        finished a race). They run on their own TORCS, on the port after
         the courses' (``env.port + len(courses)``), and write ``selection/STAGE/`` (``selection/STAGE/TRACK/``
         with several courses)."""
         s = self.s
@@ -226,9 +227,11 @@ class ImitationTrainer:
             results.append(selection_races(StudentPolicy(self.student), config, s.transforms, out, s.select_races,
                                            s.select_noise, s.eval_max_ticks, track=c.model))  # fmt: skip
         n = len(results)
+        times = [r["race_time"] for r in results]
         return {"races_finished": sum(r["races_finished"] for r in results),
                 "race_damage": round(sum(r["race_damage"] for r in results) / n, 1),
-                "race_position": round(sum(r["race_position"] for r in results) / n, 2)}  # fmt: skip
+                "race_position": round(sum(r["race_position"] for r in results) / n, 2),
+                "race_time": round(sum(times) / n, 3) if None not in times else None}  # fmt: skip
 
     def record(self, stage: str, data_size: int, val_loss: float) -> None:
         """Drive the stage's closed-loop laps (and its selection races), keep the student if it is the best stage
@@ -349,8 +352,8 @@ def _file_name(stage: str) -> str:
 
 
 def _better(row: dict, best: dict, traffic: bool = False) -> bool:
-    """With selection races in both rows, more finished races win, then less mean damage, then the better
-    mean position. Otherwise a faster lap (summed over the courses) wins; laps on every course beat a missing
+    """With selection races in both rows, their order is :func:`selection_key`'s (finished races, then positions
+    gained against damage, then race time). Otherwise a faster lap (summed over the courses) wins; laps on every course beat a missing
     one; without, the longer drive wins. In ``traffic`` (opponents on a course) less damage wins among laps
     on every course, and a faster lap between equal damage."""
     if "races_finished" in row and "races_finished" in best:
