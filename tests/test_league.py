@@ -56,7 +56,7 @@ def test_ranks_follow_the_standings_and_a_car_out_of_the_race_ranks_last():
     heat = Heat(0, (0, 1, 2), (0, 1, 2))
     standings = [{"module": "scr_server", "index": 1, "position": 1}, {"module": "inferno", "index": 1, "position": 2},
                  {"module": "scr_server", "index": 0, "position": 3}]  # fmt: skip
-    cars = [{"car": 0, "finished": True, "end_reason": "NONE", "position": 3},
+    cars = [{"car": 0, "finished": True, "end_reason": "NONE", "position": 2},  # the standings decide, one table
             {"car": 1, "finished": False, "end_reason": "RACE_OVER", "position": 1}]  # fmt: skip
     assert heat_ranks(heat, entrants, [0, 1], {"cars": cars, "standings": standings}) == {1: 1, 2: 2, 0: 3}
     cars[1] = {"car": 1, "finished": False, "end_reason": "OFF_TRACK", "position": 1}  # its crash ended the race

@@ -226,8 +226,9 @@ def test_race_telemetry_has_every_cars_ticks_and_the_experts_unexecuted_action(p
 
 def test_the_standings_agree_with_the_race_rows_however_slow_the_files_after_a_race(port, tmp_path, monkeypatch):
     """Under the 10 ms reply timeout the server drives on with the last command while racer is busy; a race's
-    files (here a telemetry write that takes 3 s) come after TORCS has ended the race, so the standings are those
-    of the finishing tick: racer's car's damage is the race row's and the race's clock stopped within a tick."""
+    files (here a telemetry write that takes 3 s) come after racer has ended the race, and the robot logs the
+    standings at the tick the restart arrives, so they are those of the finishing tick: racer's car's damage is
+    the race row's and the standings' clock is that tick's."""
     import time
 
     from racer.evaluation import races as races_module
@@ -251,9 +252,9 @@ def test_the_standings_agree_with_the_race_rows_however_slow_the_files_after_a_r
             last = list(csv.DictReader(f))[-1]
         finish = sum(car["laps"]) + float(last["curLapTime"])  # the race's clock on the finishing tick
         gaps.append(float(mine["time"]) - finish)
-    # the race's clock runs a constant second ahead of the lap clock from a standing start; driving on after the
-    # finish for the 3 s of the write would add 6 s (300 ticks of 10 ms timeouts) and differ between the races
-    assert abs(gaps[0] - gaps[1]) < 0.03 and 0 <= gaps[0] < 2.0, gaps
+    # within a tick of the finishing tick: not after the 3 s of the write (6 s of 10 ms timeouts), nor after the
+    # up to 2 s the console engine simulates on before it ends a race that a client ended
+    assert all(abs(gap) < 0.03 for gap in gaps), gaps
 
 
 def test_a_lead_in_hands_the_car_over_where_asked_in_every_race(port, tmp_path):

@@ -429,10 +429,15 @@ void recall_peer(int index) {
 }
 
 double g_tick_time = -1e30;  // s->currentTime of the tick exchanged last (drive, exchange_tick)
-const tSituation* g_situation = nullptr;  // the race's situation (drive), until its standings are logged
+const tSituation* g_situation = nullptr;  // the race's situation (drive)
+bool g_standings_logged = false;  // this race's standings are in the log (log_standings)
+
+void log_standings();
 
 void new_race(int index, tCarElt* car, tSituation*) {
     g_tick_time = -1e30;
+    g_situation = nullptr;
+    g_standings_logged = false;
     Driver& d = g_drivers[index];
     Link keep = d.link;
     d = Driver();
@@ -467,6 +472,7 @@ void exchange_tick(tSituation* s) {
                 static const char kRestart[] = "***restart***";
                 send_text(d.link, kRestart, sizeof kRestart - 1);
                 d.restarting = true;
+                log_standings();  // now: the engine simulates on for up to 2 s before it ends the race
             }
         }
     }
@@ -487,13 +493,16 @@ void end_race(int, tCarElt*, tSituation*) {}
 
 // The standings when a race ends, every car's (built-in robots' too, whose
 // damage SCR does not report): a header line and one line per car in
-// position order, written by the first of racer's cars shut down; racer's
+// position order, written once a race, at the tick a client asks for a
+// restart (the console engine simulates on for up to 2 s of race time before
+// it ends the race: the standings would hold what the cars did meanwhile), or
+// else by the first of racer's cars shut down; racer's
 // TorcsInstance.standings() reads them from TORCS's log.
 
 void log_standings() {
     const tSituation* s = g_situation;
-    if (s == nullptr || s->cars == nullptr) return;
-    g_situation = nullptr;
+    if (g_standings_logged || s == nullptr || s->cars == nullptr) return;
+    g_standings_logged = true;
     std::printf("scr_server: standings of %d cars at %.3f s\n", s->_ncars, s->currentTime);
     for (int i = 0; i < s->_ncars; ++i) {
         const tCarElt* c = s->cars[i];

@@ -128,23 +128,23 @@ def heat_race(heat: Heat, entrants: Sequence[Entrant], race: RaceConfig) -> tupl
     return replace(race, racers=len(racers), opponents=opponents, grid=slots), racers
 
 
-def heat_ranks(heat: Heat, entrants: Sequence[Entrant], racers: Sequence[int], summary: dict) -> dict[int, int]:
+def heat_ranks(heat: Heat, entrants: Sequence[Entrant], racers: Sequence[int], summary: dict,
+               driver_index: int = 0) -> dict[int, int]:  # fmt: skip
     """Each entrant of the heat's rank (1 first) among the heat's entrants, from the race's summary
-    (:func:`racer.evaluation.run_races`: its cars and standings)."""
+    (:func:`racer.evaluation.run_races`): every car's position in its standings (racer's car ``k`` is
+    ``scr_server`` index ``driver_index + k``), a racer car whose episode ended early behind the rest."""
     cars = {racers[c["car"]]: c for c in summary["cars"]}
     table = {(s["module"], s["index"]): s["position"] for s in summary["standings"]}
     key = {}
     for i in heat.entrants:
         robot = entrants[i].robot
-        if robot is None:
-            car = cars[i]
-            out = not car["finished"] and car["end_reason"] not in ("RACE_OVER", "TIME_LIMIT")
-            key[i] = (out, car["position"])
-        else:
-            if (robot.module, robot.index) not in table:
-                raise RuntimeError(f"{entrants[i].label} ({robot.module} {robot.index}) is missing from the race's "
-                                   f"standings {sorted(table)}")  # fmt: skip
-            key[i] = (False, table[robot.module, robot.index])
+        car = cars.get(i)
+        name = ("scr_server", driver_index + car["car"]) if robot is None else (robot.module, robot.index)
+        if name not in table:
+            raise RuntimeError(f"{entrants[i].label} ({name[0]} {name[1]}) is missing from the race's standings "
+                               f"{sorted(table)}")  # fmt: skip
+        out = car is not None and not car["finished"] and car["end_reason"] not in ("RACE_OVER", "TIME_LIMIT")
+        key[i] = (out, table[name])
     order = sorted(heat.entrants, key=lambda i: key[i])
     return {i: order.index(i) + 1 for i in heat.entrants}
 
@@ -223,7 +223,7 @@ def run_league(entrants: Sequence[Entrant], policies: dict[str, Policy], env_con
                             replace(env_config, race=config, random_grid=False), transforms,
                             out_dir / "races" / f"{heat.number + 1:03d}", races=1, seed=seed, track=track,
                             echo=lambda line: None)  # fmt: skip
-        ranks = heat_ranks(heat, entrants, racers, summary)
+        ranks = heat_ranks(heat, entrants, racers, summary, race.driver_index)
         grid = [labels[c] if c >= 0 else f"{race.opponents[-1 - c].module}:{race.opponents[-1 - c].index}"
                 for c in heat.grid]  # fmt: skip
         done.append({"race": heat.number + 1, "grid": grid,
