@@ -147,7 +147,7 @@ def race_field(cfg: EvaluateConfig, policy, label: str, transforms):
         policies = [policy] + [rival_policy(r, cfg.run_weights) for r in cfg.rivals]
         labels = [label] + list(cfg.rivals)
     else:
-        policies = [policy] * cfg.race.racers
+        policies = [policy] + [copy.deepcopy(policy) for _ in range(1, cfg.race.racers)]  # each its own traffic view
         labels = [label] + [f"{label} (car {i + 1})" for i in range(1, cfg.race.racers)]
     return shared_layout(policies, labels, transforms)
 

@@ -224,3 +224,24 @@ def test_the_cache_keys_a_model_by_the_car_and_the_warmups_speed_cap(tmp_path):
     assert car_path(race, tmp_path).name == "dirt-dirt-1.p406.car.json"
     assert model_path(race, tmp_path, 80.0).name == "dirt-dirt-1.p406@80kmh.json"
     assert car_path(race, tmp_path, 67.5).name == "dirt-dirt-1.p406@67.5kmh.car.json"
+
+
+def test_the_planner_forgets_the_last_episodes_traffic_when_a_new_one_starts():
+    from racer.protocol import OPPONENT_RANGE
+
+    model = TrackModel(name="road/oval", length=400.0, step=2.0, curvature=np.full(200, 2 * math.pi / 400.0),
+                       width=np.full(200, 12.0))  # fmt: skip
+    planner = Planner(model, CAR)
+    def tick(raced, gap):  # a car ``gap`` m ahead in the path
+        ahead = np.full(36, OPPONENT_RANGE)
+        ahead[18] = gap
+        return {"speedX": np.array([100.0]), "angle": np.zeros(1), "trackPos": np.zeros(1),
+                "distFromStart": np.array([raced % 400.0]), "distRaced": np.array([raced]), "opponents": ahead}
+
+    planner.act(tick(1000.0, 15.0))
+    planner.act(tick(1000.5, 14.8))
+    assert planner.traffic._closing > 0.0  # it gains on that car
+    planner.act(tick(1000.4, 14.6))  # reversing a little: the same episode
+    assert planner.traffic._closing > 0.0
+    planner.act(tick(0.0, 14.4))  # the next race's grid: that car is another one
+    assert planner.traffic._closing == 0.0

@@ -89,7 +89,7 @@ PLANNER_SPACE: dict[str, tuple[float, float, float]] = {
     "max_slip": (1.5, 0.01, 1.5),        # rad the steering may exceed the grip's tightest turn by (1.5: no bound)
     "upshift": (0.944, 0.85, 0.99),      # of the car model's rev limit: where the gearbox shifts up
 }
-FIELDS = ("speedX", "angle", "trackPos", "distFromStart", "opponents")  # the raw fields the planner reads
+FIELDS = ("speedX", "angle", "trackPos", "distFromStart", "distRaced", "opponents")  # the raw fields the planner reads
 PASS_CURVATURE = 1.0 / 250.0  # 1/m: the line's curvature below which it may leave the line to pass ...
 PASS_TIME = 3.0  # s: ... over this much travel ahead (at least PASS_PREVIEW m)
 PASS_PREVIEW = 50.0  # m
@@ -184,6 +184,7 @@ class Planner:
         self.slope = (np.roll(self.offset, -1) - np.roll(self.offset, 1)) / (2 * model.step)  # d offset / ds
         self._lock = p.steer_scale * car.steer_gain * p.wheelbase  # rad of delta at full command
         self.traffic = Traffic(traffic)
+        self._raced = math.inf  # m, distRaced a tick before: lower now is a new episode
         #: the warm-up that built ``model`` for this run (ticks, wall times, file), or None when it was cached
         self.warmup: dict | None = None
         #: what practice laps did to the plan (:meth:`racer.teacher.practice.Practice.summary`), or None
@@ -243,6 +244,11 @@ class Planner:
         half = self._at(self.model.width, s) / 2
         d = pos * half
         line, cap = None, None
+        raced = scr.get("distRaced")
+        if raced is not None:
+            if float(raced[0]) < self._raced - 0.5:  # further back than a tick's reversing: a new episode
+                self.traffic.reset()  # nothing of the last episode's traffic carries over
+            self._raced = float(raced[0])
         opponents = scr.get("opponents")
         if opponents is not None and opponents.min() < OPPONENT_RANGE:
             line, cap = self.traffic.update(opponents, v, d, half, self.straight_ahead(s, v), self._at(self.offset, s))
