@@ -91,7 +91,7 @@ PLANNER_SPACE: dict[str, tuple[float, float, float]] = {
 }
 FIELDS = ("speedX", "angle", "trackPos", "distFromStart", "distRaced", "opponents")  # the raw fields the planner reads
 PASS_CURVATURE = 1.0 / 250.0  # 1/m: the line's curvature below which it may leave the line to pass ...
-PASS_TIME = 3.0  # s: ... over this much travel ahead (at least PASS_PREVIEW m)
+PASS_TIME = 2.0  # s: ... over this much travel ahead (at least PASS_PREVIEW m)
 PASS_PREVIEW = 50.0  # m
 
 
