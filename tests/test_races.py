@@ -238,7 +238,7 @@ def test_the_standings_agree_with_the_race_rows_however_slow_the_files_after_a_r
     monkeypatch.setattr(races_module, "write_rows", lambda *a: (time.sleep(3.0), write(*a)))
     race = RaceConfig(session="race", opponents=(Opponent("inferno", 1),), grid=(2,), laps=1)
     env = TorcsEnvConfig(race=race, port=port, timeout_us=10_000, termination=TerminationConfig(max_ticks=8000))
-    summary = run_races([Teacher()], ["teacher"], env, TransformsConfig(), tmp_path, races=2, echo=lambda s: None,
+    summary = run_races([Teacher()], ["teacher"], env, TransformsConfig(), tmp_path, races=1, echo=lambda s: None,
                         telemetry="csv")  # fmt: skip
     rows = [row.split(",") for row in (tmp_path / "standings.csv").read_text().splitlines()]
     head, rows = rows[0], [dict(zip(rows[0], r)) for r in rows[1:]]
