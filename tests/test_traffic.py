@@ -88,21 +88,6 @@ def test_a_car_in_the_path_is_followed_behind_a_nearer_one_beside_it():
     assert line is None and cap is not None and cap < 40.0
 
 
-def test_a_pass_given_up_at_a_corner_drops_back_behind_the_car_beside():
-    traffic = Traffic()
-    for distance in np.arange(20.0, 11.9, -0.4):  # the pass starts and runs while the plan is straight
-        line, _ = traffic.update(sectors(s18=distance), 40.0, 0.0, 7.0)
-    assert line is not None
-    # a corner comes with the car 11.6 m ahead and 5.4 m to the right (sector 20: bearing 25 degrees), out of
-    # the corridor: the pass is given up, and that car is followed until it is behind
-    far_right = 11.6 / np.cos(np.radians(25.0))
-    line, cap = traffic.update(sectors(s20=far_right), 40.0, 0.0, 7.0, passing=False)
-    assert line is None and cap is not None and cap < 40.0
-    assert Traffic().update(sectors(s20=far_right), 40.0, 0.0, 7.0, passing=False) == (None, None)  # no pass: free
-    assert traffic.update(sectors(s20=far_right - 0.4), 40.0, 0.0, 7.0, passing=False)[1] is not None
-    assert traffic.update(sectors(s20=far_right - 0.4), 40.0, 0.0, 7.0)[1] is None  # straight again: free
-
-
 def test_the_cautious_rules_turn_the_three_passing_rules_off():
     rules = settings("traffic=cautious").traffic  # as racer.train composes it (+exp=dagger_traffic takes it)
     assert rules != TrafficRules() and rules.alongside_pull

@@ -21,10 +21,7 @@ while ``x`` moves less than ``jump`` m a tick).
   to tell 3 m aside from in the path). When that side has no room, or its
   line runs within ``pass_others`` m of another car along the way, the other
   side is taken, and when neither is free, the planner follows. A pass is
-  given up where the plan bends while the other car is still ahead, and that
-  car is then followed wherever it is beside us (within ``pass_window`` m)
-  until it is behind or the plan is straight again: the car drops back
-  instead of running beside it into the corner.
+  given up where the plan bends while the other car is still ahead.
 - **Alongside** (a car within ``gap`` m fore or aft): the line (a pass's, or
   the plan's) is moved away from it until it is ``alongside`` m from its
   centre on our side, as far as the track allows; a line that far already is
@@ -111,7 +108,6 @@ class Traffic:
         self._side = 0  # +1 passing on the left, -1 on the right, 0 none chosen
         self._pass: float | None = None  # m, the line of a pass under way (offset from the axis)
         self._pass_x = 0.0  # m, how far ahead the car being passed is
-        self._yield_x: float | None = None  # m, how far ahead the car of a pass given up at a corner is
 
     def update(self, opponents: np.ndarray, v: float, d: float, half_width: float, passing: bool = True,
                plan: float | None = None) -> tuple[float | None, float | None]:  # fmt: skip
@@ -130,8 +126,7 @@ class Traffic:
         seen = around & (np.abs(y) < r.corridor)
         reach = half_width - r.edge
         line = self._passing(x, y, around, passing, reach)
-        given_up = self._given_up(x, y, around, passing)
-        if not seen.any() and not given_up.any():
+        if not seen.any():
             if line is None:
                 self.reset()
             return line, None
@@ -141,12 +136,12 @@ class Traffic:
             base = line if line is not None else (d if plan is None else plan)
             clear = self._keep_clear(base, d - float(y[j]), 1 if y[j] > 0 else -1, reach)
             line = clear if clear is not None else line
-        ahead = (seen | given_up) & (x > 0.0)
+        ahead = seen & (x > 0.0)
         if not ahead.any():
             return line, None
         passed = np.abs(x - self._pass_x) < r.jump if self._pass is not None else np.zeros(len(x), bool)
         near = ~passed & (x < r.gap + r.near) & (np.abs(y) < r.width + r.near_margin)  # a swerve would hit
-        blocks = ahead & ((np.abs(y) < r.width) | near | given_up)
+        blocks = ahead & ((np.abs(y) < r.width) | near)
         i = int(np.argmin(np.where(blocks if blocks.any() else ahead, x, np.inf)))  # the nearest car in the way
         xb, yb = float(x[i]), float(y[i])
         if self._x is not None and abs(self._x - xb) < r.jump:
@@ -189,28 +184,9 @@ class Traffic:
         i = int(np.argmin(np.where(tracked, np.abs(x - self._pass_x), np.inf)))
         self._pass_x = float(x[i])
         if not passing and self._pass_x > 0.0:
-            self._pass, self._yield_x = None, self._pass_x
+            self._pass = None
             return None
         return self._pass
-
-    def _given_up(self, x: np.ndarray, y: np.ndarray, around: np.ndarray, passing: bool) -> np.ndarray:
-        """The car of a pass given up at a corner (followed as :meth:`_passing` follows the car being passed),
-        as a mask of the sectors: it is followed wherever it is beside us until it is behind, or the plan
-        allows passing again, so the car drops back behind it instead of running beside it into the corner."""
-        r = self.rules
-        none = np.zeros(len(x), bool)
-        if self._yield_x is None:
-            return none
-        tracked = around & (np.abs(y) < r.pass_window) & (np.abs(x - self._yield_x) < r.jump)
-        if passing or not tracked.any():
-            self._yield_x = None
-            return none
-        i = int(np.argmin(np.where(tracked, np.abs(x - self._yield_x), np.inf)))
-        if x[i] <= 0.0:  # behind us now
-            self._yield_x = None
-            return none
-        self._yield_x = float(x[i])
-        return np.arange(len(x)) == i
 
     def _beside(self, other: float, side: int, reach: float, others: np.ndarray = np.empty(0)) -> float | None:
         """The offset ``clearance`` m to ``side`` (+1 left) of a car at offset ``other``; None off the track or
