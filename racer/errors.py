@@ -6,7 +6,9 @@ wrapped in :func:`exit_on_error` prints the message, without a traceback, and
 exits with status 2; :func:`run` gives Hydra's own configuration errors the same status. ``RACER_TRACEBACK=1`` keeps the traceback. SIGTERM (a
 scheduler's stop, ``timeout``, ``kill``) becomes ``SystemExit(143)`` in the
 main thread, so the run's ``finally`` clauses stop its TORCS processes and
-remove their work folders as on Ctrl-C; what was written atomically stays.
+remove their work folders as on Ctrl-C; what was written atomically stays. A
+library that turns that ``SystemExit`` into an error of its own (tensordict's
+``to_module`` context does, inside a loss) still ends the run with status 143.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ USER_ERRORS = (ValueError, FileNotFoundError, KeyError, PortBusy, TorcsCrashed, 
 
 
 _started = False  # an entry point's own main has begun (Hydra composed its configuration)
+_stopped_by = None  # the signal number once SIGTERM has arrived
 
 
 def exit_on_error(main):
@@ -33,13 +36,17 @@ def exit_on_error(main):
 
     @functools.wraps(main)
     def wrapped(*args, **kwargs):
-        global _started
-        _started = True
+        global _started, _stopped_by
+        _started, _stopped_by = True, None
         if threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGTERM, _stop)
         try:
             return main(*args, **kwargs)
-        except USER_ERRORS as e:
+        except Exception as e:
+            if _stopped_by is not None:  # the stop, turned into another error on its way out
+                raise SystemExit(128 + _stopped_by) from e
+            if not isinstance(e, USER_ERRORS):
+                raise
             if os.environ.get("RACER_TRACEBACK") == "1":
                 raise
             message = e.args[0] if isinstance(e, KeyError) and e.args else e
@@ -64,5 +71,7 @@ def run(main) -> None:
 
 
 def _stop(signum, frame):
+    global _stopped_by
+    _stopped_by = signum
     print("stopped by SIGTERM: closing TORCS; resume=RUN goes on from the last checkpoint or stage", file=sys.stderr)
     raise SystemExit(128 + signum)

@@ -233,9 +233,29 @@ def test_sigterm_stops_a_run_with_its_torcs_and_work_folder(tmp_path, port):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    assert proc.returncode == 143 and "stopped by SIGTERM" in err
+    assert proc.returncode == 143 and "stopped by SIGTERM" in err, err[-3000:]
     assert not folders[0].exists()
     assert not any(str(folders[0]) in _cmdline(p) for p in torcs)
+
+
+LOST_STOP = """
+import os, signal, time
+from racer.errors import exit_on_error
+
+@exit_on_error
+def main():
+    try:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)
+    except SystemExit:  # as tensordict's to_module context does when the stop lands inside it
+        raise RuntimeError("Converting a tensordict to boolean value is not permitted")
+main()
+"""
+
+
+def test_a_stop_that_a_library_turns_into_another_error_still_exits_143():
+    proc = subprocess.run([sys.executable, "-c", LOST_STOP], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 143 and "stopped by SIGTERM" in proc.stderr, proc.stderr[-2000:]
 
 
 def test_the_work_folder_of_a_sigkilled_run_is_swept_by_the_next_instance(tmp_path, port):
