@@ -142,24 +142,26 @@ def rival_policy(spec: str, run_weights: str = "last"):
 def race_field(cfg: EvaluateConfig, policy, label: str, transforms):
     """The policies (one per racer car), their labels and the transforms of a race: one observation for all (the
     first stage-2 reader's, else the first network's; a stage-1 student is widened to stage 2 when another reads
-    stage 2: racer.models.expand) and one set of aids (ValueError when the cars' differ)."""
+    stage 2: racer.models.expand) and each car's own aids."""
     if cfg.rivals:
         policies = [policy] + [rival_policy(r, cfg.run_weights) for r in cfg.rivals]
         labels = [label] + list(cfg.rivals)
     else:
         policies = [policy] + [copy.deepcopy(policy) for _ in range(1, cfg.race.racers)]  # each its own traffic view
         labels = [label] + [f"{label} (car {i + 1})" for i in range(1, cfg.race.racers)]
-    return shared_layout(policies, labels, transforms)
+    return shared_layout(policies, labels, transforms, cfg.transforms)
 
 
-def shared_layout(policies: list, labels: list[str], transforms):
+def shared_layout(policies: list, labels: list[str], transforms, settings):
     """``policies`` (one per racer car, labelled ``labels``) ready to share one race, with its transforms: one
     observation for all (the first stage-2 reader's, else the first network's; a stage-1 student is widened to
-    stage 2 when another reads stage 2) and the first car's aids (ValueError when another car's differ)."""
+    stage 2 when another reads stage 2) and each car's own aids. ``transforms`` holds the first car's aids;
+    ``settings`` (the ``transforms`` node) resolves another car's from its own aids when they differ, with the
+    same ``transforms.aids.*`` overrides on top."""
     from racer.models import StudentPolicy
 
     policies = list(policies)
-    policy, label = policies[0], labels[0]
+    policy = policies[0]
     own = [p.observation for p in policies if p.observation is not None]
     layout = max(own, key=lambda o: o.stage) if own else transforms.observation  # the first of the highest stage
     for i, p in enumerate(policies):
@@ -174,10 +176,11 @@ def shared_layout(policies: list, labels: list[str], transforms):
                              f"{layout.to_dict()}: the cars of one race share the observation; race policies trained "
                              "with the same transforms.stage, preview, lap_clock, opponent_encoding and "
                              "opponent_motion")  # fmt: skip
-        if p.aids != policy.aids:
-            raise ValueError(f"{labels[i]} drives through other aids than {label}: the cars of one race share the "
-                             "driving-aids transform; race policies trained through the same aids")  # fmt: skip
-    return policies, labels, transforms.with_observation(layout)
+    transforms = transforms.with_observation(layout)
+    if any(p.aids != policy.aids for p in policies):
+        own = [transforms.aids] + [settings.resolve(p.aids).aids for p in policies[1:]]
+        transforms = replace(transforms, aids=tuple(own))
+    return policies, labels, transforms
 
 
 def race_experts(cfg: EvaluateConfig, cars: int) -> list | None:

@@ -7,8 +7,8 @@
 
 Each race prints its order; at the end the ratings table (Weng-Lin, openskill's Plackett-Luce: mu with its
 95 % interval) is printed and written with the races into Hydra's run folder (:mod:`racer.evaluation.league`).
-racer's cars of one race share the observation and the driving aids (:func:`racer.evaluate.shared_layout`), so
-its racer entrants must have been trained through the same ones (the planner reads any). See
+racer's cars of one race share the observation (:func:`racer.evaluate.shared_layout`), so its network entrants
+must read the same one (the planner reads any); each car drives through its own policy's driving aids. See
 ``conf/league.yaml`` for every option.
 """
 
@@ -53,7 +53,8 @@ def main(dcfg: DictConfig) -> dict:
     entrants = parse_entrants(cfg.entrants)
     racers = [e for e in entrants if e.robot is None]
     built = [entrant_policy(cfg, e.spec) for e in racers]
-    built, labels, transforms = shared_layout(built, [e.label for e in racers], cfg.transforms.resolve(built[0].aids))
+    built, labels, transforms = shared_layout(built, [e.label for e in racers], cfg.transforms.resolve(built[0].aids),
+                                              cfg.transforms)
     track = next((p.model for p in built if hasattr(p, "planned_lap_time")), None)  # the planner's model
     if transforms.preview and track is None:  # a student reads the track's model ahead
         track, _ = track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed, cfg.planner.rebuild)

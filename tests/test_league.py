@@ -10,6 +10,7 @@ import torch
 from racer.envs import Opponent, RaceConfig
 from racer.evaluation.league import Entrant, Heat, heat_race, heat_ranks, heats, parse_entrants, rate
 from racer.models import Student
+from racer.transforms import AidsConfig
 
 
 def test_entrants_are_controllers_files_or_robots_and_bad_ones_are_named(tmp_path):
@@ -77,10 +78,11 @@ def test_ratings_rise_with_wins_and_narrow_with_races():
 @pytest.mark.torcs
 def test_a_two_policy_league_on_real_torcs_writes_its_ratings_and_goes_on_where_it_stopped(port, tmp_path):
     """simple (the scripted driver) and an untrained student share each race with inferno 1: the student leaves
-    the track at once, which ends the race, and ranks last every time."""
+    the track at once, which ends the race, and ranks last every time. The student was trained through other
+    aids than simple drives with (a 7-speed box): each car drives through its own."""
     torch.manual_seed(0)
     student = tmp_path / "student.pt"
-    Student().save(student)
+    Student(aids=AidsConfig(max_gear=7).to_dict()).save(student)
     out = tmp_path / "league"
     cmd = [sys.executable, "-m", "racer.league", f"entrants=[simple, untrained@{student}, inferno:1]", "races=2",
            "race.laps=1", f"env.port={port}", f"hydra.run.dir={out}"]  # fmt: skip

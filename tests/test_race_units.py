@@ -146,6 +146,45 @@ def test_a_race_field_refuses_cars_that_read_the_lap_clock_differently(tmp_path)
     assert race_transforms.observation == ObservationLayout()
 
 
+def test_a_race_field_drives_each_car_through_its_own_aids(tmp_path):
+    from dataclasses import replace
+
+    from racer.conf import EvaluateConfig
+    from racer.evaluate import race_field
+    from racer.models import StudentPolicy
+    from racer.transforms import AidsConfig, TransformsConfig
+
+    Student(aids=AidsConfig(max_gear=7, tcs_sigma0=21.5).to_dict()).save(tmp_path / "seven.pt")
+    mine = StudentPolicy(Student())
+    cfg = EvaluateConfig(rivals=[str(tmp_path / "seven.pt")])
+    cfg = replace(cfg, transforms=replace(cfg.transforms, aids=replace(cfg.transforms.aids, abs_enabled=True)))
+    transforms = cfg.transforms.resolve(mine.aids)
+    _, _, race_transforms = race_field(cfg, mine, "mine", transforms)
+    assert race_transforms.aids == (AidsConfig(abs_enabled=True), AidsConfig(max_gear=7, tcs_sigma0=21.5, abs_enabled=True))
+    Student().save(tmp_path / "same.pt")
+    _, _, alike = race_field(EvaluateConfig(rivals=[str(tmp_path / "same.pt")]), mine, "mine", TransformsConfig())
+    assert alike.aids == AidsConfig()  # cars alike: one AidsConfig
+
+
+def test_driving_aids_of_several_cars_apply_each_cars_own():
+    from racer.transforms import AidsConfig, DrivingAids
+    from racer.transforms.aids import apply_aids
+
+    scr = TensorDict({"wheelSpinVel": torch.tensor([[90.0, 90.0, 120.0, 120.0]] * 2), "speedX": torch.full((2, 1), 100.0),
+                      "curLapTime": torch.full((2, 1), 20.0), "trackPos": torch.zeros(2, 1),
+                      "gear": torch.full((2, 1), 6.0), "rpm": torch.full((2, 1), 9000.0)}, batch_size=[2])  # fmt: skip
+    td = TensorDict({"action": torch.tensor([[0.1, 1.0], [0.1, 1.0]]), "scr": scr}, batch_size=[2])
+    cars = (AidsConfig(), AidsConfig(max_gear=7, tcs_sigma0=40.0))
+    out = DrivingAids(cars)._inv_call(td.clone())
+    for i, cfg in enumerate(cars):
+        want = apply_aids(td["action"][i], scr[i], cfg)
+        for name, value in want.items():
+            assert torch.equal(out["command", name][i], value), name
+    assert not torch.equal(out["command", "accel"][0], out["command", "accel"][1])  # traction control differs
+    with pytest.raises(ValueError, match="aids of 3 cars; the env's batch is \\(2,\\)"):
+        DrivingAids(cars + (AidsConfig(),))._inv_call(td.clone())
+
+
 def test_the_expert_gap_is_averaged_by_the_nearest_cars_distance():
     from racer.evaluation.races import expert_gap, gap_samples
 

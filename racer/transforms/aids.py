@@ -29,7 +29,7 @@ the TorchRL transform around it.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
@@ -205,11 +205,14 @@ class DrivingAids(Transform):
     An inverse (action-side) transform: before each step it reads ``"action"``
     and the current raw fields ``("scr", ...)`` and writes the command. The
     transformed env's action spec is ``"action"``: Bounded(-1, 1, batch + (2,)).
+    ``config`` may be a sequence with one AidsConfig per car of a race env (batch
+    ``(cars,)``): car ``i`` drives through ``config[i]``, so policies trained
+    through different aids share a race.
     """
 
-    def __init__(self, config: AidsConfig | None = None) -> None:
+    def __init__(self, config: AidsConfig | Sequence[AidsConfig] | None = None) -> None:
         super().__init__(in_keys=[], out_keys=[], in_keys_inv=[ACTION], out_keys_inv=[ACTION])
-        self.config = config or AidsConfig()
+        self.config = tuple(config) if isinstance(config, (list, tuple)) else (config or AidsConfig())
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get(ACTION, None)
@@ -229,7 +232,15 @@ class DrivingAids(Transform):
                 f"DrivingAids reads the tick's raw fields {SCR!r} beside {ACTION!r}; step the TensorDict the env "
                 "returned (from reset() or the last step), with the action set on it"
             )
-        for name, value in apply_aids(action, scr, self.config).items():
+        if isinstance(self.config, AidsConfig):
+            command = apply_aids(action, scr, self.config)
+        else:
+            if tensordict.batch_size[:1] != (len(self.config),):
+                raise ValueError(f"DrivingAids holds the aids of {len(self.config)} cars; the env's batch is "
+                                 f"{tuple(tensordict.batch_size)} (give one AidsConfig per car of the race)")  # fmt: skip
+            cars = [apply_aids(action[i], scr[i], cfg) for i, cfg in enumerate(self.config)]
+            command = {name: torch.stack([car[name] for car in cars]) for name in cars[0]}
+        for name, value in command.items():
             tensordict.set((COMMAND, name), value)
         return tensordict
 

@@ -36,7 +36,8 @@ class TransformsConfig:
     """Settings of the stack; Hydra's ``transforms`` group maps onto it.
 
     Attributes:
-        aids: the driving aids (one object for every path).
+        aids: the driving aids (one object for every path; a race of policies trained through different aids
+            holds a tuple, one per car: :class:`racer.transforms.DrivingAids`).
         stage: observation stage, 1 (32 values) or 2 (68).
         lap_clock: Table 1's indices 29 and 30 (distFromStart / length, curLapTime / 120); False writes 0
             there (a student of several tracks then reads the track from its sensors, not its place on the lap).
@@ -59,7 +60,7 @@ class TransformsConfig:
         start_noise_ticks: ticks (50 a second) the start noise lasts.
     """
 
-    aids: AidsConfig = field(default_factory=AidsConfig)
+    aids: AidsConfig | tuple[AidsConfig, ...] = field(default_factory=AidsConfig)
     stage: int = 1
     lap_clock: bool = True
     opponent_encoding: str = "linear"
