@@ -75,6 +75,36 @@ def test_ratings_rise_with_wins_and_narrow_with_races():
     assert rate([], ["x"])[0]["mu"] == 25.0
 
 
+def test_each_heat_drives_each_car_through_its_own_policys_aids(tmp_path, monkeypatch):
+    """The heats put racer's cars on the grid in another order every race; each car keeps its policy's aids."""
+    import racer.evaluation.league as league
+    from racer.envs import TorcsEnvConfig
+    from racer.transforms import TransformsConfig
+
+    seen = []
+
+    def race(policies, names, env, transforms, *args, **kwargs):  # the race's standings: the grid order
+        seen.append((names, transforms.aids))
+        standings = [{"module": "scr_server", "index": k, "position": k + 1} for k in range(len(names))]
+        standings.append({"module": "inferno", "index": 1, "position": len(names) + 1})
+        cars = [{"car": k, "finished": True, "end_reason": "NONE"} for k in range(len(names))]
+        return {"cars": cars, "standings": standings}
+
+    monkeypatch.setattr(league, "run_races", race)
+    entrants = parse_entrants(["a@planner", "b@simple", "inferno:1"])
+    own = {"a": AidsConfig(max_gear=7), "b": AidsConfig()}
+    transforms = TransformsConfig(aids=(own["a"], own["b"]))
+    league.run_league(entrants, {"a": "A", "b": "B"}, TorcsEnvConfig(race=RaceConfig()), transforms, tmp_path,
+                      races=6, echo=lambda line: None)  # fmt: skip
+    assert {tuple(names) for names, _ in seen} == {("a", "b"), ("b", "a")}  # both orders met
+    assert all(aids == tuple(own[n] for n in names) for names, aids in seen)
+    seen.clear()
+    league.run_league(entrants, {"a": "A", "b": "B"}, TorcsEnvConfig(race=RaceConfig()), transforms, tmp_path / "p",
+                      fmt="pairs", races=3, echo=lambda line: None)  # fmt: skip
+    alone = [(names, aids) for names, aids in seen if len(names) == 1]  # against inferno 1: one racer car
+    assert {names[0] for names, _ in alone} == {"a", "b"} and all(aids == own[names[0]] for names, aids in alone)
+
+
 @pytest.mark.torcs
 def test_a_two_policy_league_on_real_torcs_writes_its_ratings_and_goes_on_where_it_stopped(port, tmp_path):
     """simple (the scripted driver) and an untrained student share each race with inferno 1: the student leaves

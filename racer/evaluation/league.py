@@ -205,8 +205,9 @@ def run_league(entrants: Sequence[Entrant], policies: dict[str, Policy], env_con
                transforms: TransformsConfig, out_dir: Path, fmt: str = "field", races: int = 20, seed: int = 0,
                track=None, echo: Callable[[str], None] = print, settings: dict | None = None) -> dict:  # fmt: skip
     """Race the league of ``entrants`` (``policies``: each racer entrant's policy by label, sharing
-    ``transforms``) on ``env_config.race`` (its opponents: background robots, unrated) and write the files of the
-    module docstring; returns league.json's content. ``settings`` (JSON-able) are stored beside the races; a
+    ``transforms``, whose aids are one for all or a tuple in ``policies``' order) on ``env_config.race`` (its
+    opponents: background robots, unrated) and write the files of the module docstring; returns league.json's
+    content. ``settings`` (JSON-able) are stored beside the races; a
     folder whose league.json holds other settings is refused rather than mixed with this league's races."""
     out_dir = Path(out_dir)
     race = env_config.race
@@ -217,10 +218,14 @@ def run_league(entrants: Sequence[Entrant], policies: dict[str, Policy], env_con
     done = _resume(out_dir / "league.json", key, len(plan))
     if done:
         echo(f"league: {len(done)} of {len(plan)} races already in {out_dir / 'league.json'}; going on")
+    car_aids = dict(zip(policies, transforms.aids)) if isinstance(transforms.aids, tuple) else None
     for heat in plan[len(done):]:
         config, racers = heat_race(heat, entrants, race)
-        summary = run_races([policies[entrants[i].label] for i in racers], [entrants[i].label for i in racers],
-                            replace(env_config, race=config, random_grid=False), transforms,
+        names = [entrants[i].label for i in racers]
+        aids = transforms.aids if car_aids is None else tuple(car_aids[n] for n in names)  # in the heat's car order
+        aids = aids[0] if isinstance(aids, tuple) and len(aids) == 1 else aids
+        summary = run_races([policies[n] for n in names], names, replace(env_config, race=config, random_grid=False),
+                            replace(transforms, aids=aids),
                             out_dir / "races" / f"{heat.number + 1:03d}", races=1, seed=seed, track=track,
                             echo=lambda line: None)  # fmt: skip
         ranks = heat_ranks(heat, entrants, racers, summary, race.driver_index)
