@@ -115,7 +115,7 @@ def test_a_two_policy_league_on_real_torcs_writes_its_ratings_and_goes_on_where_
     Student(aids=AidsConfig(max_gear=7).to_dict()).save(student)
     out = tmp_path / "league"
     cmd = [sys.executable, "-m", "racer.league", f"entrants=[simple, untrained@{student}, inferno:1]", "races=2",
-           "race.laps=1", f"env.port={port}", f"hydra.run.dir={out}"]  # fmt: skip
+           "race.laps=1", "env.timeout_us=0", f"env.port={port}", f"hydra.run.dir={out}"]  # fmt: skip
     first = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert first.returncode == 0, first.stderr[-3000:]
     league = json.loads((out / "league.json").read_text())
