@@ -252,16 +252,22 @@ def write_json(path: Path, data: dict) -> None:
     write_text(path, json.dumps(data, indent=2, default=_plain))
 
 
-def write_csv(path: Path, rows: list[dict]) -> None:
-    """``rows`` (dicts with the first row's keys) as CSV with a header line."""
+def csv_text(rows: list[dict], columns: list[str] | None = None) -> str:
+    """``rows`` as CSV text with a header line: ``columns`` (None: the first row's keys; a row's other keys are
+    an error, a missing one an empty cell), lines ended by ``\n``."""
     import csv
     import io
 
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    writer = csv.DictWriter(buf, fieldnames=columns if columns is not None else list(rows[0]), lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
-    write_text(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def write_csv(path: Path, rows: list[dict], columns: list[str] | None = None) -> None:
+    """:func:`csv_text` of ``rows``, written atomically to ``path``."""
+    write_text(path, csv_text(rows, columns))
 
 
 def _plain(obj):

@@ -67,7 +67,8 @@ class TelemetryNode:
     ``telemetry.races``: races write ``telemetry/race_NN.FORMAT`` (one row per racer car and tick);
     ``telemetry.expert``: planner or teacher, built as for ``policy=`` (its ``planner.*``, ``teacher.*`` and
     ``traffic``), labels every state of those rows with its own action (``expert_steer``, ``expert_accel_brake``;
-    never executed), and turns ``telemetry.races`` on."""
+    never executed) and the side of the pass it has under way there (``expert_pass``: +1 left, -1 right, 0
+    none), and turns ``telemetry.races`` on."""
 
     format: str = "parquet"
     plots: bool = True

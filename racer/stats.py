@@ -19,14 +19,14 @@ bootstrap bands.
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import stats as _st
+
+from racer.atomic import csv_text
 
 __all__ = [
     "Comparison", "Test", "bootstrap_ci", "cohens_d", "compare", "hedges_g", "holm", "iqm", "ks", "mann_whitney",
@@ -152,11 +152,7 @@ class Comparison:
     metric: str
 
     def csv(self) -> str:
-        buf = io.StringIO()
-        writer = csv.DictWriter(buf, fieldnames=list(self.rows[0]), lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(self.rows)
-        return buf.getvalue()
+        return csv_text(self.rows)
 
     def markdown(self) -> str:
         cols = list(self.rows[0])

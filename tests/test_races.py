@@ -60,6 +60,34 @@ def test_one_cars_end_ends_the_race_for_every_car(port):
         env.close()
 
 
+def test_a_retired_car_is_parked_while_the_other_races_on(port):
+    """env.retire: car 1 steers full left off the track and is parked (its rows done with its own end, no reward)
+    while car 0 drives on; the next reset starts both again."""
+    env = TorcsEnv(TorcsEnvConfig(race=RaceConfig(racers=2), port=port, retire=True))
+    driver = SimpleDriver()
+    try:
+        td = env.reset()
+        ended = None
+        for tick in range(600):
+            td = driver(td)
+            td["command", "steer"][1] = 1.0
+            td = env.step(td)[NEXT]
+            if ended is None and td["done"][1].item():
+                ended, reason, raced = tick, td["end_reason"][1].item(), td[SCR, "distRaced"][0].item()
+                assert reason in (EndReason.OFF_TRACK, EndReason.STUCK)  # its own end, not the race's
+            elif ended is not None:
+                assert td["done"][1].item() and td["end_reason"][1].item() == reason
+                assert td["reward"][1].item() == 0.0
+            assert not td["done"][0].item()
+        assert ended is not None and ended < 400, ended
+        assert td[SCR, "distRaced"][0].item() > raced + 50  # car 0 raced on
+        assert abs(td[SCR, "speedX"][1].item()) < 1.0  # car 1 parked
+        again = env.reset()
+        assert not again["done"].any() and (again[SCR, "distRaced"] < 1).all()
+    finally:
+        env.close()
+
+
 def test_random_grid_is_drawn_per_episode_and_seeded(port):
     race = RaceConfig(opponents=(Opponent("inferno", 1), Opponent("inferno", 2)))
     starts = []
@@ -212,6 +240,7 @@ def test_race_telemetry_has_every_cars_ticks_and_the_experts_unexecuted_action(p
     assert len(rows) == 2 * 120 and [r["car"] for r in rows[:4]] == [0, 1, 0, 1] and rows[-1]["tick"] == 119
     assert {r["expert_steer"] for r in rows if r["car"] == 0} == {0.25}
     assert {r["expert_steer"] for r in rows if r["car"] == 1} == {-0.75}
+    assert {r["expert_pass"] for r in rows} == {0}  # experts without a traffic view pass nowhere
     assert experts[0].calls == experts[1].calls == 120
     steer = [r["action_steer"] for r in rows if r["car"] == 0]
     assert len(set(steer)) > 1 and rows[-2]["distRaced"] > 5  # each car's own action and its raw fields

@@ -245,3 +245,13 @@ def test_the_planner_forgets_the_last_episodes_traffic_when_a_new_one_starts():
     assert planner.traffic._closing > 0.0
     planner.act(tick(0.0, 14.4))  # the next race's grid: that car is another one
     assert planner.traffic._closing == 0.0
+
+
+def test_the_next_bend_is_the_side_of_the_first_corner_past_a_point():
+    left = oval_model()  # 300 m straights from 0 m and from 488 m, then half circles to the left (the line bends
+    # from about 275 m and 775 m)
+    mirrored = TrackModel("test/mirrored", left.length, left.step, -left.curvature, left.width)
+    for model, side in ((left, 1), (mirrored, -1)):
+        planner = Planner(model, CAR)
+        assert planner.next_bend(100.0) == planner.next_bend(600.0) == side
+        assert planner.next_bend(100.0, reach=150.0) == 0  # the line runs straight from 50 m to 250 m

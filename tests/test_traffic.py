@@ -41,8 +41,31 @@ def test_a_slower_car_ahead_caps_the_speed_and_is_passed_on_the_roomier_side():
     other = -2.0 - distances[start] * np.sin(np.radians(5.0))  # its offset: sector 18's middle, 5 degrees right
     assert lines[start] == pytest.approx(other + traffic.rules.clearance)  # more room on its left
     assert all(line == lines[start] for line in lines[start:])  # held while that car is ahead
+    assert traffic.pass_side == 1 and Traffic().pass_side == 0
     line, cap = Traffic().update(sectors(s18=20.0), 50.0, -2.0, 6.0, passing=False)
     assert line is None and cap is not None  # in a corner it follows
+
+
+def test_pass_inside_takes_the_next_bends_side_whatever_line_the_car_ahead_holds():
+    """Squarely behind a car 10 m ahead (0.87 m to the right of our path), the roomier side follows its offset
+    (left of it when it is right of the axis, right when left); with pass_inside the side is the next bend's,
+    where that side has room."""
+    ahead = 10.0 * np.sin(np.radians(5.0))  # m, sector 18's middle at 10 m: to the right of us
+    sides = {}
+    for d in (0.0, 2.0):  # our offset: the car ahead is just right (-0.87 m) or just left (1.13 m) of the axis
+        for inside in (False, True):
+            line, _ = Traffic(TrafficRules(pass_inside=inside)).update(sectors(s18=10.0), 50.0, d, 6.0, bend=-1)
+            sides[d, inside] = int(np.sign(line - (d - ahead)))
+    assert sides[0.0, False] == 1 and sides[2.0, False] == -1  # the roomier side flips with its offset
+    assert sides[0.0, True] == sides[2.0, True] == -1  # the next bend is a right-hander: pass on its right
+    line, _ = Traffic(TrafficRules(pass_inside=True)).update(sectors(s18=10.0), 50.0, -2.5, 6.0, bend=-1)
+    assert line > -2.5 - ahead  # no room on its right (3 m beside it is 1.4 m from the edge): on its left
+    far = 20.0 * np.sin(np.radians(5.0))  # 1.74 m: at 20 m the sector straight ahead puts it beside our path
+    for inside, side in ((False, 1), (True, -1)):
+        line, _ = Traffic(TrafficRules(pass_inside=inside)).update(sectors(s18=20.0), 50.0, 0.0, 7.0, bend=-1)
+        assert np.sign(line + far) == side  # its estimate's side, or (it may be square ahead) the bend's
+    line, _ = Traffic(TrafficRules(pass_inside=True)).update(sectors(s19=12.0), 50.0, 0.0, 7.0, bend=-1)
+    assert line > -12.0 * np.sin(np.radians(15.0))  # a sector aside (2 m off at the least): it keeps its side
 
 
 def test_a_car_alongside_keeps_its_distance_on_our_side():

@@ -13,7 +13,9 @@ another checkpoint's. racer's robot sends every car its sensors for a tick
 before it waits for any reply, so a step is the same send-all, receive-all.
 The cars share one race, so they share one episode: when any car's episode
 ends, every other car's ends with it (``RACE_OVER``, truncated), and a reset
-restarts them all (a partial reset is an error).
+restarts them all (a partial reset is an error). With ``retire=True`` a car
+whose own episode ended is parked instead while the others race on
+(:class:`TorcsEnvConfig`).
 
 Keys (every leaf has shape ``batch + (n,)``):
 
@@ -51,6 +53,7 @@ from __future__ import annotations
 
 import math
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -69,6 +72,8 @@ from racer.keys import CONTACT, COMMAND, END_REASON, LAP_TIME, REWARD_TERMS, SCR
 __all__ = ["COMMAND_FIELDS", "TorcsEnv", "TorcsEnvConfig", "commands_from", "scr_fields"]
 
 COMMAND_FIELDS = ("accel", "brake", "steer", "clutch", "gear")
+#: The command a retired car gets (``TorcsEnvConfig.retire``): full brake in neutral, wheels straight.
+PARKED = protocol.Command(accel=0.0, brake=1.0, steer=0.0, clutch=0.0, gear=0)
 #: The command's gear range, the sensor's: -1 reverse, 0 neutral, 1 .. 7 forward (car1-ow1 has 7 ratios).
 GEARS = (int(protocol.SENSORS["gear"].low), int(protocol.SENSORS["gear"].high))
 _SIZES = list(protocol.SENSOR_FIELDS.values())
@@ -172,6 +177,7 @@ class TorcsEnv(EnvBase):
         else:
             self.lanes = [TorcsLane(cfg, cfg.port + i) for i in range(num_envs or 1)]
         self._command_shape = tuple(batch) + (1,)
+        self._retired: list[EndReason] = [EndReason.NONE] * len(self.lanes)  # each car's own end (retire)
         self._make_specs()
 
     @property
@@ -251,6 +257,7 @@ class TorcsEnv(EnvBase):
                 raise ValueError(
                     f"_reset={which}: racer's cars of one race share its episode; reset all of them or none"
                 )
+            self._retired = [EndReason.NONE] * len(self.lanes)
             return self._output([Tick(obs) for obs in self._start_race()], with_reward=False)
         ticks = [Tick(lane.start_episode() if reset else lane.obs) for lane, reset in zip(self.lanes, which)]
         return self._output(ticks, with_reward=False)
@@ -278,14 +285,26 @@ class TorcsEnv(EnvBase):
                 raise
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        for lane, cmd in zip(self.lanes, self._commands(tensordict)):
-            lane.send(cmd)
+        for lane, cmd, out in zip(self.lanes, self._commands(tensordict), self._retired):
+            lane.send(cmd if out == EndReason.NONE else PARKED)
         ticks = [lane.receive() for lane in self.lanes]
-        if self.shared_race and any(t.reason != EndReason.NONE for t in ticks):
-            for t in ticks:  # one car's end is the race's
+        if self.shared_race:
+            self._share_ends(ticks)
+        return self._output(ticks, with_reward=True)
+
+    def _share_ends(self, ticks: list[Tick]) -> None:
+        """The shared race's ends, in place: a retired car keeps its own end reason and gets no reward; any
+        other car's end (every car's without ``retire``, the race's own always) ends the rest (``RACE_OVER``)."""
+        for i, t in enumerate(ticks):
+            if self._retired[i] != EndReason.NONE:
+                ticks[i] = replace(t, reason=self._retired[i], reward=0.0, terms=(0.0,) * len(t.terms))
+            elif self.config.retire and t.reason not in (EndReason.NONE, EndReason.RACE_OVER, EndReason.SERVER_LOST):
+                self._retired[i] = t.reason
+        racing = [t for i, t in enumerate(ticks) if self._retired[i] == EndReason.NONE]
+        if any(t.reason != EndReason.NONE for t in racing):
+            for t in racing:  # the race is over for every car still in it
                 if t.reason == EndReason.NONE:
                     t.reason = EndReason.RACE_OVER
-        return self._output(ticks, with_reward=True)
 
     def _commands(self, td: TensorDictBase) -> list[protocol.Command]:
         command = td.get(COMMAND, None)

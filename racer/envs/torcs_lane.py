@@ -68,6 +68,12 @@ class TorcsEnvConfig:
             drives the race it runs, one car; ``port``, ``timeout_us`` and ``bind`` are then the server's business.
             None: racer starts its own TORCS.
         track_length: m, the track's length where the server does not report it (``attach``); None: its report.
+        retire: with ``race.racers > 1``, a car whose own episode ended (off the track, reversed, damage,
+            stuck) is retired: parked (:data:`PARKED`) where it stopped, its rows done with its own end reason
+            and no reward, while the other cars race on; the episode ends once every car's has (or the race
+            does). For loops that step until each car is done (:func:`racer.evaluation.run_races`, the league).
+            False: one car's end ends every car's (``RACE_OVER``), as a TorchRL collector, which resets a done
+            row at once, needs.
     """
 
     race: RaceConfig = field(default_factory=RaceConfig)
@@ -82,6 +88,7 @@ class TorcsEnvConfig:
     random_grid: bool = False
     attach: Optional[str] = None
     track_length: Optional[float] = None
+    retire: bool = False
 
     def validate(self) -> None:
         """Raise ValueError naming a bad value (the race's own checks need TORCS's paths: TorcsInstance)."""

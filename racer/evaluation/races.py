@@ -15,7 +15,9 @@ With ``experts``, races.json also holds ``expert_gap`` per policy (:func:`expert
 were from the expert's, by how near the nearest other car was.
 
 A car's race ends when it has driven ``race.laps`` laps (its finishing
-position is its ``racePos`` on that tick) or when the episode ends. The race
+position is its ``racePos`` on that tick) or when its episode ends: a car out of
+the race is parked where it stopped while the others race on (the env's
+``retire``), its position the one it held then. The race
 runs in TORCS with one lap more (:func:`racer.evaluation.attempt_race`), so
 the last counted lap ends on a sensor message, and it ends for every car once
 all racer cars are done: the robots' standings (and damage) are those of that
@@ -42,7 +44,7 @@ from racer.envs.termination import EndReason
 from racer.laps import decimal_seconds, attempt_race
 from racer.evaluation.report import save_figure
 from racer.evaluation.telemetry import check_format, tick_row, write_rows
-from racer.keys import ACTION, CONTACT, END_REASON, EXPERT_ACTION, LAP_TIME, NEXT, SCR
+from racer.keys import ACTION, CONTACT, END_REASON, EXPERT_ACTION, EXPERT_PASS, LAP_TIME, NEXT, SCR
 from racer.task import make_env
 from racer.transforms import TransformsConfig
 
@@ -91,12 +93,20 @@ def _actions(policies: Sequence[Policy], td: TensorDictBase) -> torch.Tensor:
     return torch.stack([p(td[i].clone()).get(ACTION) for i, p in enumerate(policies)])
 
 
+def _pass_sides(experts: Sequence[Policy], cars: int) -> torch.Tensor:
+    """Each car's expert's :attr:`racer.teacher.traffic.Traffic.pass_side` after it acted (0 for an expert
+    without a traffic view), shaped like one car's or the batch's ``(cars, 1)``."""
+    sides = [getattr(getattr(e, "traffic", None), "pass_side", 0) for e in experts]
+    return torch.tensor(sides, dtype=torch.int64).reshape((cars, 1) if cars > 1 else (1,))
+
+
 def race_once(env, policies: Sequence[Policy], labels: Sequence[str], laps: int, number: int, max_ticks: int,
               experts: Sequence[Policy] | None = None,
               record: Callable[[TensorDictBase], None] | None = None) -> tuple[list[CarResult], list[list[int]]]:  # fmt: skip
     """One race on ``env`` (its batch: the racer cars, or none for one car); returns each car's result and its
     position every :data:`SAMPLE_TICKS` ticks. ``experts`` (one per car) label every state the cars act on
-    (``"expert_action"``, not executed); ``record`` sees every tick's td (after the step, before the next)."""
+    (``"expert_action"``, not executed, and ``"expert_pass"``, the side of the pass it has under way);
+    ``record`` sees every tick's td (after the step, before the next)."""
     n = len(policies)
     td = env.reset()
     start = td.get((SCR, "racePos")).reshape(n).long().tolist()
@@ -106,6 +116,7 @@ def race_once(env, policies: Sequence[Policy], labels: Sequence[str], laps: int,
     for tick in range(1, max_ticks + 1):
         if experts is not None:
             td.set(EXPERT_ACTION, _actions(experts, td))
+            td.set(EXPERT_PASS, _pass_sides(experts, n))
         td = env.step(td.set(ACTION, _actions(policies, td)))
         if record is not None:
             record(td)
@@ -177,7 +188,7 @@ def run_races(
         raise ValueError(f"{len(experts)} experts for race.racers={race.racers}: give one expert per racer car")
     if telemetry is not None:
         check_format(telemetry)
-    config = replace(env_config, race=attempt_race(race))
+    config = replace(env_config, race=attempt_race(race), retire=True)
     env = make_env(config, transforms, track=track)
     env.transform.eval()
     env.set_seed(seed)

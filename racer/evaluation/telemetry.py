@@ -12,12 +12,12 @@ import csv
 from dataclasses import dataclass
 from pathlib import Path
 
-from racer.atomic import atomic_path
+from racer.atomic import atomic_path, csv_text
 from racer.envs.reward import TERMS
 from racer import protocol
 from racer.envs.torcs_env import COMMAND_FIELDS
 from racer.laps import Step
-from racer.keys import ACTION, EXPERT_ACTION, NEXT, REWARD, REWARD_TERMS, SCR, SENT
+from racer.keys import ACTION, EXPERT_ACTION, EXPERT_PASS, NEXT, REWARD, REWARD_TERMS, SCR, SENT
 
 FORMATS = ("parquet", "csv")  # what write_rows writes
 
@@ -53,7 +53,8 @@ def tick_row(td) -> dict[str, float]:
     """One car's tick as a row: the raw fields after it, the policy's ``"action"`` (clamped to [-1, 1]), the
     ``"sent"`` command, the reward terms and the reward, and, where the td carries one, the
     ``"expert_action"`` (``expert_steer``, ``expert_accel_brake``: an expert's action on the same state, not
-    executed). ``td`` is one car's step (no batch dimensions) with its ``"next"``."""
+    executed; ``expert_pass``: the side of the pass it has under way there, ``"expert_pass"``, 0 without one).
+    ``td`` is one car's step (no batch dimensions) with its ``"next"``."""
     nxt = td.get(NEXT)
     row: dict[str, float] = {}
     scr = nxt.get(SCR)
@@ -63,6 +64,8 @@ def tick_row(td) -> dict[str, float]:
     expert = td.get(EXPERT_ACTION, None)
     if expert is not None:
         row["expert_steer"], row["expert_accel_brake"] = expert.tolist()
+        side = td.get(EXPERT_PASS, None)
+        row["expert_pass"] = int(side.item()) if side is not None else 0
     sent = dict(zip(COMMAND_FIELDS, nxt.get(SENT).tolist()))
     sent["gear"] = int(sent["gear"])
     row.update({f"cmd_{k}": v for k, v in sent.items()})
@@ -122,10 +125,7 @@ def write_rows(path: Path, rows: list[dict[str, float]]) -> Path:
 
             pq.write_table(pa.Table.from_pylist(rows), tmp)
         elif path.suffix == ".csv":
-            with tmp.open("w", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-                writer.writeheader()
-                writer.writerows(rows)
+            tmp.write_text(csv_text(rows))
         else:
             raise ValueError(f"telemetry format {path.suffix!r}: use .parquet or .csv")
     return path

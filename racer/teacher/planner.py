@@ -217,10 +217,19 @@ class Planner:
     def straight_ahead(self, s: float, v: float) -> bool:
         """True when the line is straighter than :data:`PASS_CURVATURE` from ``s`` over :data:`PASS_TIME` s of
         travel at ``v`` m/s (at least :data:`PASS_PREVIEW` m), sampled every 10 m: room to pass and rejoin."""
-        ahead = np.arange(0.0, max(PASS_PREVIEW, PASS_TIME * v) + 10.0, 10.0) + s
-        x = (ahead % self.model.length) / self.model.step
-        i = x.astype(int) % len(self.curvature)
-        return bool(np.abs(self.curvature[i]).max() < PASS_CURVATURE)
+        return bool(np.abs(self._curvature_ahead(s, max(PASS_PREVIEW, PASS_TIME * v) + 10.0)).max() < PASS_CURVATURE)
+
+    def next_bend(self, s: float, reach: float = 1000.0) -> int:
+        """The side of the line's first bend (curvature of at least :data:`PASS_CURVATURE`) within ``reach`` m
+        past ``s``, sampled every 10 m: +1 left, -1 right, 0 none."""
+        c = self._curvature_ahead(s, reach)
+        bent = np.flatnonzero(np.abs(c) >= PASS_CURVATURE)
+        return int(np.sign(c[bent[0]])) if len(bent) else 0
+
+    def _curvature_ahead(self, s: float, reach: float) -> np.ndarray:
+        """1/m, the line's curvature every 10 m from ``s`` to ``reach`` m past it (the sample at or before each)."""
+        ahead = np.arange(0.0, reach, 10.0) + s
+        return self.curvature[((ahead % self.model.length) / self.model.step).astype(int) % len(self.curvature)]
 
     def planned_lap_time(self) -> float:
         """s, the profile's lap time along the line (no standing start)."""
@@ -251,7 +260,9 @@ class Planner:
             self._raced = float(raced[0])
         opponents = scr.get("opponents")
         if opponents is not None and opponents.min() < OPPONENT_RANGE:
-            line, cap = self.traffic.update(opponents, v, d, half, self.straight_ahead(s, v), self._at(self.offset, s))
+            bend = self.next_bend(s) if self.traffic.rules.pass_inside else 0  # only that rule reads it
+            line, cap = self.traffic.update(opponents, v, d, half, self.straight_ahead(s, v), self._at(self.offset, s),
+                                            bend)  # fmt: skip
         if line is None:
             line = self._at(self.offset, s)
         delta = (

@@ -14,7 +14,8 @@ while ``x`` moves less than ``jump`` m a tick).
 - **Passing** (where the plan ahead is straight enough, ``passing``): the
   car's offset from the track axis is ours minus its ``y``; the side we are
   on already (or, squarely behind it, the side with more room between it and
-  an edge) is taken, and the line to follow becomes its offset plus or minus
+  an edge; with ``pass_inside``, the inside of the plan's next bend) is
+  taken, and the line to follow becomes its offset plus or minus
   ``clearance`` m (at least ``edge`` m from the edge), held until that car is
   ``gap`` m behind (followed from tick to tick by its distance ahead, on any
   side within ``pass_window`` m: the sectors' bearings are too coarse at 20 m
@@ -49,6 +50,7 @@ from racer.protocol import OPPONENT_RANGE, TICK_SECONDS
 
 _BEARING = np.radians(np.arange(36) * 10.0 + 5.0 - 180.0)  # each sector's middle, + to the right of ahead
 _COS, _SIN = np.cos(_BEARING), np.sin(_BEARING)
+_HALF_SECTOR = np.sin(np.radians(5.0))  # m across per m ahead: half a sector's width, the bearing's uncertainty
 
 
 @dataclass
@@ -71,6 +73,10 @@ class TrafficRules:
         alongside: m kept beside the centre of a car within ``gap`` m fore or aft.
         alongside_pull: draw the line to ``alongside`` m beside such a car even where it runs farther away.
         pass_others: m a pass's line keeps from the other cars along the way (0: they are not looked at).
+        pass_inside: behind a car that may be squarely in the path (``|y|`` within ``width / 2`` once the
+            sector's half width, ``x sin 5°``, is taken off: at 20 m a car in either sector straight ahead), pass
+            on the inside of the plan's next bend (where it has room) rather than on the side of its estimate
+            or with more room: one side for the whole straight, whatever line the other car holds on it.
     """
 
     look: float = 80.0
@@ -88,6 +94,7 @@ class TrafficRules:
     alongside: float = 3.5
     alongside_pull: bool = False
     pass_others: float = 3.0
+    pass_inside: bool = False
 
     def __post_init__(self) -> None:
         bad = [f"traffic.{k}={v}" for k, v in vars(self).items() if not isinstance(v, bool) and v < 0]
@@ -109,8 +116,13 @@ class Traffic:
         self._pass: float | None = None  # m, the line of a pass under way (offset from the axis)
         self._pass_x = 0.0  # m, how far ahead the car being passed is
 
+    @property
+    def pass_side(self) -> int:
+        """The side of the pass under way after the last :meth:`update`: +1 left, -1 right, 0 none."""
+        return self._side if self._pass is not None else 0
+
     def update(self, opponents: np.ndarray, v: float, d: float, half_width: float, passing: bool = True,
-               plan: float | None = None) -> tuple[float | None, float | None]:  # fmt: skip
+               plan: float | None = None, bend: int = 0) -> tuple[float | None, float | None]:  # fmt: skip
         """``(line, speed cap)`` for this tick: the offset from the axis to follow (m, + left; None: the plan's
         line) and the highest speed allowed (m/s; None: the plan's).
 
@@ -119,6 +131,7 @@ class Traffic:
             half_width: m, half the track's width here. passing: the plan ahead allows leaving the line to pass
                 (False in corners: then the car follows, and a pass under way is given up while the other car is
                 still ahead). plan: m, the plan's line here (offset from the axis; None: ours, ``d``).
+            bend: the side of the plan's next bend (+1 left, -1 right, 0 none), for ``pass_inside``.
         """
         r = self.rules
         x, y = opponents * _COS, opponents * _SIN
@@ -160,7 +173,10 @@ class Traffic:
             other = d - yb
             if not self._side:  # already offset from it: stay on that side; else the side with more room
                 room = 1 if reach - other >= other + reach else -1
-                self._side = (1 if yb > 0 else -1) if abs(yb) > r.width / 2 else room
+                if r.pass_inside and bend and abs(yb) - xb * _HALF_SECTOR <= r.width / 2:
+                    self._side = bend  # it may be squarely ahead: the next bend's inside
+                else:
+                    self._side = (1 if yb > 0 else -1) if abs(yb) > r.width / 2 else room
             free = around & (np.arange(len(x)) != i) & (x < xb + r.gap)  # the other cars beside the way past
             others = d - y[free]  # their offsets from the axis
             line = self._beside(other, self._side, reach, others)

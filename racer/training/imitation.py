@@ -42,8 +42,6 @@ atomic): ``resume=RUN`` goes on after the last finished stage.
 
 from __future__ import annotations
 
-import csv
-import io
 import random
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -53,7 +51,7 @@ from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 from tqdm import tqdm
 
-from racer.atomic import atomic_dir, verify_dir, write_text
+from racer.atomic import atomic_dir, verify_dir, write_csv
 from racer.envs import RaceConfig
 from racer.envs.step import advance
 from racer.laps import LapResult, drive, env_steps
@@ -268,12 +266,9 @@ class ImitationTrainer:
             shown += (f"; selection races: {row['races_finished']} finished, mean damage {row['race_damage']}, "
                       f"mean position {row['race_position']}")  # fmt: skip
         print(f"{stage}: {data_size} transitions, validation loss {val_loss:.5f}, {shown}")
-        table = io.StringIO()
         columns = [k for k in dict.fromkeys(k for r in self.rows for k in r) if k != "kept"] + ["kept"]
-        writer = csv.DictWriter(table, fieldnames=columns)  # every row's columns (a resumed run may add some)
-        writer.writeheader()
-        writer.writerows(self.rows)
-        write_text(self.run_dir / "distill.csv", table.getvalue())  # rewritten whole (and atomically) each stage
+        # every row's columns (a resumed run may add some); rewritten whole (and atomically) each stage
+        write_csv(self.run_dir / "distill.csv", self.rows, columns)
 
     # -- stages ------------------------------------------------------------------
 

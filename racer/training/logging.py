@@ -14,13 +14,12 @@ a resumed run first cuts every file back to its checkpoint's ``env_steps``
 from __future__ import annotations
 
 import csv
-import io
 import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from racer.atomic import write_text
+from racer.atomic import write_csv
 from racer.envs import EndReason
 
 
@@ -65,7 +64,7 @@ class MetricsLogger:
                     header = next(csv.reader(f), None)
             f = path.open("a", newline="")
             # a file of an earlier run keeps its columns (one without wall_s goes on without it)
-            writer = csv.DictWriter(f, fieldnames=header or list(row), extrasaction="ignore")
+            writer = csv.DictWriter(f, fieldnames=header or list(row), extrasaction="ignore", lineterminator="\n")
             if not header:
                 writer.writeheader()
             self._files[name] = (f, writer)
@@ -86,11 +85,7 @@ class MetricsLogger:
                 reader = csv.DictReader(f)
                 fields, rows = reader.fieldnames, [r for r in reader if int(r["env_steps"]) <= env_steps]
             self._wall = max([self._wall] + [float(r["wall_s"]) for r in rows if r.get("wall_s")])
-            table = io.StringIO()
-            writer = csv.DictWriter(table, fieldnames=fields)
-            writer.writeheader()
-            writer.writerows(rows)
-            write_text(path, table.getvalue())
+            write_csv(path, rows, fields)
 
     def losses(self, counters: dict, out, q_mean: float) -> None:
         row = dict(counters)
