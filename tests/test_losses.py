@@ -470,3 +470,75 @@ def test_a_residual_run_s_policy_is_one_student_checkpoint(tmp_path):
     assert loaded.observation == base.observation and loaded.aids == {"tcs_sigma0": 9.0}
     with pytest.raises(ValueError, match="residual head, which is not widened"):
         loaded.to_stage2()
+
+
+def test_a_branched_student_drives_the_head_of_the_decision_it_rates_highest(tmp_path):
+    """Student(branched=True): three decision logits and three actions; forward is the action of the argmax, for
+    a batch and for one state, and a saved student loads branched with the same outputs."""
+    torch.manual_seed(0)
+    student = Student(ObservationLayout(2), branched=True).eval()
+    obs = torch.randn(64, 68)
+    logits, actions = student.heads(obs)
+    assert logits.shape == (64, 3) and actions.shape == (64, 3, 2)
+    chosen = actions[torch.arange(64), logits.argmax(-1)]
+    assert torch.equal(student(obs), chosen)
+    assert torch.allclose(student(obs[5]), chosen[5], atol=1e-6)  # one state (batched matmul rounds apart)
+    assert len(set(logits.argmax(-1).tolist())) > 1  # the batch reaches more than one head
+    student.save(tmp_path / "branched.pt")
+    loaded = Student.load(tmp_path / "branched.pt")
+    assert loaded.branched and torch.equal(loaded(obs), student(obs))
+    with pytest.raises(ValueError, match="one action head"):
+        Student().heads(torch.zeros(32))
+
+
+def test_the_pass_decision_loss_hand_computed_and_its_refusals():
+    """pass_weight: the label's head is regressed (Eq. 7) and the decision's cross-entropy is added, weighted as
+    near other cars; a one-head student, a branched one without a weight and a batch without decisions are
+    refused, naming the fix."""
+    torch.manual_seed(0)
+    student = Student(ObservationLayout(2), branched=True)
+    obs = torch.ones(3, 68)
+    obs[0, 50] = 5.0 / 200.0  # a car 5 m away (linear sectors): closeness 0.75
+    target = torch.tensor([[0.5, 0.2], [0.0, 0.4], [-0.2, -1.0]])
+    side = torch.tensor([1, 0, -1])
+    td = TensorDict(observation=obs, action=target, expert_pass=side, batch_size=[3])
+    loss = DAggerLoss(student, None, steer_noise=0.0, traffic_weight=2.0, pass_weight=0.5)
+    logits, actions = student.heads(obs)
+    near = torch.tensor([1 + 2 * 0.75, 1.0, 1.0])
+    mine = actions[torch.arange(3), side + 1]
+    expected = ((1 + 4 * target[:, 0].abs()) * near * (mine - target).pow(2).sum(-1)
+                + 0.5 * near * torch.nn.functional.cross_entropy(logits, side + 1, reduction="none")).mean()
+    assert loss(td)["loss_dagger"].item() == pytest.approx(expected.item(), rel=1e-6)
+    with pytest.raises(ValueError, match="one action head.*pass_weight=0"):
+        DAggerLoss(Student(ObservationLayout(2)), None, pass_weight=1.0)
+    with pytest.raises(ValueError, match="pass_weight > 0"):
+        DAggerLoss(student, None)
+    with pytest.raises(KeyError, match="expert_pass"):
+        loss(td.exclude("expert_pass"))
+    from racer.losses.config import ImitationConfig
+
+    with pytest.raises(ValueError, match="pass_weight=-1.0"):
+        ImitationConfig(name="dagger", pass_weight=-1.0)
+
+
+def test_a_branched_student_learns_which_head_the_decisions_pick():
+    """Decisions that follow from the state (a car ahead left of the line: pass right, and so on), each with its
+    own steer: a few hundred steps of the loss and the student picks the decision's head and its steer."""
+    torch.manual_seed(0)
+    student = Student(ObservationLayout(2), branched=True)
+    side = torch.randint(-1, 2, (512,))
+    obs = torch.randn(512, 68) * 0.1
+    obs[:, 0] = side.float()  # the decision is readable from the state
+    target = torch.stack([0.4 * side.float(), torch.full((512,), 0.5)], -1)
+    data = TensorDict(observation=obs, action=target, expert_pass=side, batch_size=[512])
+    loss = DAggerLoss(student, None, steer_noise=0.0, pass_weight=1.0)
+    opt = torch.optim.Adam(student.parameters(), lr=1e-3)
+    for _ in range(300):
+        opt.zero_grad()
+        loss(data)["loss_dagger"].backward()
+        opt.step()
+    student.eval()
+    with torch.no_grad():
+        logits, _ = student.heads(obs)
+        assert torch.equal(logits.argmax(-1), side + 1)
+        assert (student(obs) - target).abs().max().item() < 0.1

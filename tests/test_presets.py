@@ -86,6 +86,14 @@ def test_a_negative_practice_slide_is_refused_before_any_driving():
     assert settings("+exp=dagger", "expert=planner", "practice_slide=20").practice_slide == 20.0
 
 
+def test_pass_decisions_are_refused_where_no_planner_passes_anyone():
+    assert settings("+exp=dagger_traffic", "loss.pass_weight=1").loss.pass_weight == 1.0
+    with pytest.raises(ValueError, match="loss.pass_weight=1.0 .* expert=planner \\(now teacher\\)"):
+        settings("+exp=dagger_traffic", "loss.pass_weight=1", "expert=teacher")
+    with pytest.raises(ValueError, match="loss.pass_weight=1.0 .* transforms.stage=2 \\(now 1\\)"):
+        settings("+exp=dagger", "expert=planner", "loss.pass_weight=1")
+
+
 def test_the_fine_tune_reads_its_bases_opponent_motion(base, tmp_path):
     from racer.training.builders import load_base
 

@@ -426,11 +426,14 @@ def test_the_traffic_distillation_preset_smoke(tmp_path, port):
     """+exp=dagger_traffic: the planner's labels among five robots reach a stage-2 student with the log-scaled
     opponent sectors and the preset's preview; distill.csv reports each stage's damage and its selection
     races (from the last slot), every stage's student is kept in stages/, and student.pt is the one those races
-    rank first."""
+    rank first. With loss.pass_weight the student is branched and the dataset holds the planner's pass
+    decisions."""
     run = tmp_path / "traffic"
     train(run, port, "+exp=dagger_traffic", "practice=1", f"track_cache={tmp_path / 'tracks'}", "loss.demo_steps=600",
           "loss.epochs=2", "loss.iterations=1", "loss.steps_per_iter=300", "eval_max_ticks=300",
-          "select_races=2", "loss.lead_in=150", timeout=400)  # fmt: skip
+          "select_races=2", "loss.lead_in=150", "loss.pass_weight=1", timeout=400)  # fmt: skip
+    sides = TensorDict.load_memmap(run / "dataset")["expert_pass"]
+    assert set(sides.tolist()) <= {-1, 0, 1} and 0 < (sides != 0).sum() < len(sides)  # it passed, and not always
     stages = rows(run / "distill.csv")
     assert [r["stage"] for r in stages] == ["bc", "dagger 1"] and all(r["damage"] != "" for r in stages)
     for r in stages:
@@ -447,4 +450,5 @@ def test_the_traffic_distillation_preset_smoke(tmp_path, port):
     assert all(torch.equal(saved[k], stage[k]) for k in saved)  # student.pt is the kept stage's student
     assert sorted(p.name for p in (run / "stages").iterdir()) == ["bc.pt", "dagger_1.pt"]
     student = Student.load(run / "student.pt")
+    assert student.branched
     assert student.observation == ObservationLayout(2, (25, 50, 100, 150, 200), opponent_encoding="log")

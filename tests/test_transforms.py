@@ -9,7 +9,7 @@ from tensordict import TensorDict
 
 from racer.transforms import AidsConfig, PrevSteerNoise, apply_aids, observation_vector, perturb_prev_steer
 from racer.transforms.aids import SCR_RPM_PER_RPM, gear_box, traction_factor
-from racer.transforms.mirror import mirror_action, mirror_observation
+from racer.transforms.mirror import mirror_action, mirror_labels, mirror_observation
 from racer.transforms.observation import ObservationLayout, encode_opponents, opponent_distance
 
 
@@ -208,5 +208,9 @@ def test_the_mirrored_observation_is_the_observation_of_the_mirrored_state():
     torch.testing.assert_close(mirrored[:, :31], batch.flip(0)[:, :31])
     assert mirrored.shape == (2, 32) and mirrored[0, 31] == -batch[0, 31]
     torch.testing.assert_close(mirror_action(torch.tensor([[0.4, -0.7]])), torch.tensor([[-0.4, -0.7]]))
+    labelled = TensorDict(observation=original.unsqueeze(0).repeat(3, 1), action=torch.tensor([[0.4, -0.7]] * 3),
+                          expert_pass=torch.tensor([1, 0, -1]), batch_size=[3])  # fmt: skip
+    flipped = mirror_labels(labelled, layout)  # a pass on the left is one on the right in the mirror
+    assert flipped["expert_pass"].tolist() == [-1, 0, 1] and flipped["action"][0].tolist() == pytest.approx([-0.4, -0.7])
     with pytest.raises(ValueError, match="an observation of 32 values is not one of the layout"):
         mirror_observation(batch, layout)

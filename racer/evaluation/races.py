@@ -46,6 +46,7 @@ from racer.evaluation.report import save_figure
 from racer.evaluation.telemetry import check_format, tick_row, write_rows
 from racer.keys import ACTION, CONTACT, END_REASON, EXPERT_ACTION, EXPERT_PASS, LAP_TIME, NEXT, SCR
 from racer.task import make_env
+from racer.teacher.traffic import pass_side
 from racer.transforms import TransformsConfig
 
 Policy = Callable[[TensorDictBase], TensorDictBase]
@@ -96,8 +97,7 @@ def _actions(policies: Sequence[Policy], td: TensorDictBase) -> torch.Tensor:
 def _pass_sides(experts: Sequence[Policy], cars: int) -> torch.Tensor:
     """Each car's expert's :attr:`racer.teacher.traffic.Traffic.pass_side` after it acted (0 for an expert
     without a traffic view), shaped like one car's or the batch's ``(cars, 1)``."""
-    sides = [getattr(getattr(e, "traffic", None), "pass_side", 0) for e in experts]
-    return torch.tensor(sides, dtype=torch.int64).reshape((cars, 1) if cars > 1 else (1,))
+    return torch.tensor([pass_side(e) for e in experts], dtype=torch.int64).reshape((cars, 1) if cars > 1 else (1,))
 
 
 def race_once(env, policies: Sequence[Policy], labels: Sequence[str], laps: int, number: int, max_ticks: int,

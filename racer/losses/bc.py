@@ -20,11 +20,13 @@ expert-relabelled learner states).
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from torchrl.objectives import LossModule
 
 from racer.keys import ACTION, OBSERVATION
+from racer.models.student import branch_action
 from racer.transforms.observation import SIZES, opponent_distance
 from racer.transforms.steer_noise import perturb_prev_steer
 
@@ -77,6 +79,9 @@ def corner_weighted_loss(
     traffic_weight: float = 0.0,
     opponent_encoding: str = "linear",
     traffic_range: float = TRAFFIC_RANGE,
+    *,
+    pass_side: torch.Tensor | None = None,
+    pass_weight: float = 0.0,
 ) -> torch.Tensor:
     """Eq. 7, the scalar mean_i (1 + k |a_i^steer|) * (1 + k_t c_i) * || f(s_i) - a_i ||^2.
 
@@ -86,13 +91,26 @@ def corner_weighted_loss(
     are under ``opponent_encoding``, within ``traffic_range`` m. ``mask``
     (boolean, ``batch``) restricts the mean to the states it marks: the others contribute nothing, and
     with none marked the loss is 0 (still part of the graph).
+
+    ``pass_side`` (``batch``, the expert's pass decision: +1 left, -1 right, 0 none) trains a branched student
+    (:meth:`racer.models.Student.heads`): f(s_i) is the action of the label's decision, and each state adds
+    ``pass_weight * (1 + k_t c_i) * CE(logits_i, decision_i)``, the decision's cross-entropy weighted as near
+    other cars.
     """
     if steer_noise > 0:
         observation = perturb_prev_steer(observation, steer_noise)
-    weight = 1.0 + corner_weight * target[..., 0].abs()
+    near = 1.0
     if traffic_weight > 0:
-        weight = weight * (1.0 + traffic_weight * traffic_closeness(observation, opponent_encoding, traffic_range))
-    per_state = weight * (student(observation) - target).pow(2).sum(-1)
+        near = 1.0 + traffic_weight * traffic_closeness(observation, opponent_encoding, traffic_range)
+    weight = (1.0 + corner_weight * target[..., 0].abs()) * near
+    if pass_side is None:
+        per_state = weight * (student(observation) - target).pow(2).sum(-1)
+    else:
+        decision = pass_side.long().reshape(target.shape[:-1]) + 1
+        logits, actions = student.heads(observation)
+        per_state = weight * (branch_action(actions, decision) - target).pow(2).sum(-1)
+        per_state = per_state + pass_weight * near * F.cross_entropy(logits.flatten(0, -2), decision.flatten(),
+                                                                     reduction="none").reshape(decision.shape)
     if mask is None:
         return per_state.mean()
     return torch.where(mask, per_state, torch.zeros_like(per_state)).sum() / mask.sum().clamp(min=1)

@@ -85,6 +85,10 @@ class ImitationConfig:
         mirror: also train on every labelled state's mirror image (:mod:`racer.transforms.mirror`: the track
             reflected left to right, the steer label negated), which doubles each fit's data; needs
             ``transforms.lap_clock=false``.
+        pass_weight: > 0: the student has one action head per pass decision of the expert (none, left, right)
+            and a classifier of the decision whose choice drives (``racer.models.Student(branched=True)``),
+            trained on the planner's decisions with this weight on their cross-entropy
+            (:func:`racer.losses.bc.corner_weighted_loss`); needs ``expert=planner`` and opponents. 0: one head.
         keep: which stage's student becomes ``student.pt``: ``best`` (ranked by its closed-loop laps, or by its
             selection races with ``select_races``) or ``last`` (the final stage, trained on the whole aggregate;
             every stage is still lapped, raced and saved in ``stages/``).
@@ -109,6 +113,7 @@ class ImitationConfig:
     expert_noise_ticks: int = 1
     lead_in: float = 0.0
     mirror: bool = False
+    pass_weight: float = 0.0
     keep: str = "best"
 
     def __post_init__(self) -> None:
@@ -124,6 +129,9 @@ class ImitationConfig:
         if self.lead_in < 0:
             raise ValueError(f"loss.lead_in={self.lead_in}: give the metres the expert may drive before the learner "
                              "takes over, >= 0 (0: from the grid)")  # fmt: skip
+        if self.pass_weight < 0:
+            raise ValueError(f"loss.pass_weight={self.pass_weight}: give the weight of the pass decisions' "
+                             "cross-entropy, >= 0 (0: a one-head student)")  # fmt: skip
 
 
 @dataclass

@@ -27,7 +27,7 @@ from torch import nn
 from torchrl.envs.utils import set_exploration_type
 from torchrl.objectives import LossModule
 
-from racer.keys import ACTION, LEARNER_ACTION, OBSERVATION
+from racer.keys import ACTION, EXPERT_PASS, LEARNER_ACTION, OBSERVATION
 from racer.losses.bc import TRAFFIC_RANGE, check_traffic_weight, corner_weighted_loss, student_encoding
 
 CRITERIA = ("brake", "all")
@@ -51,6 +51,20 @@ def critical_states(
     if top <= 0:
         return torch.zeros_like(h, dtype=torch.bool)  # the learner agrees with the teacher everywhere
     return h > alpha * top
+
+
+def check_pass_weight(student: nn.Module, pass_weight: float) -> None:
+    """Refuse a negative ``pass_weight`` and a pass weight for a student without a head per pass decision (or
+    a branched student without one, whose classifier would then never learn)."""
+    if pass_weight < 0:
+        raise ValueError(f"pass_weight={pass_weight}: the weight of the pass decision's cross-entropy is >= 0")
+    branched = getattr(student, "branched", False)
+    if pass_weight > 0 and not branched:
+        raise ValueError(f"pass_weight={pass_weight}: the student has one action head; give a branched one "
+                         "(Student(branched=True), which loss.pass_weight > 0 builds) or pass_weight=0")  # fmt: skip
+    if branched and pass_weight == 0:
+        raise ValueError("pass_weight=0 for a branched student: its choice of head is learnt from the expert's pass "
+                         "decisions; give pass_weight > 0, e.g. 1")  # fmt: skip
 
 
 def _check_alpha(alpha: float) -> None:
@@ -88,6 +102,9 @@ class DAggerLoss(LossModule):
         traffic_weight: k_t, the extra weight of states near other cars (0; stage-2 students only;
             :func:`racer.losses.bc.corner_weighted_loss`).
         traffic_range: m, the nearest car's distance below which a state weighs more (20).
+        pass_weight: > 0 trains a branched student (``Student(branched=True)``) on the expert's pass decisions
+            as well: the label's decision picks the head regressed, and its cross-entropy joins with this weight
+            (:func:`racer.losses.bc.corner_weighted_loss`); 0: a one-head student, no decisions read.
 
     Keys in (names settable with :meth:`set_keys`):
         ``"observation"`` (``batch + (obs_dim,)``, the policy's normalised vector);
@@ -96,7 +113,9 @@ class DAggerLoss(LossModule):
         reads (raw SCR fields in the server's units: m, km/h, rad), so a label is computed once;
         ``"learner_action"`` (``batch + (2,)``, optional, read only with ``critical_alpha``):
         the action the learner chose in each state; when absent, the student's own prediction
-        on the unperturbed observation.
+        on the unperturbed observation; ``"expert_pass"`` (``batch``, int: +1 left, -1 right, 0 none; read
+        only with ``pass_weight``): the side of the pass the expert had under way when it labelled the state
+        (:func:`racer.teacher.traffic.pass_side`, which only the loop that drives the expert can record).
 
     Keys out: ``"loss_dagger"`` (scalar, differentiable in the student's parameters); with
     ``critical_alpha`` also ``"critical_fraction"`` (scalar, detached: the share of the batch in S).
@@ -110,11 +129,13 @@ class DAggerLoss(LossModule):
             observation: the student's input.
             action: the expert's label (the regression target).
             learner_action: the learner's own action, for DA-RB's criterion.
+            expert_pass: the expert's pass decision, for ``pass_weight``.
         """
 
         observation: NestedKey = OBSERVATION
         action: NestedKey = ACTION
         learner_action: NestedKey = LEARNER_ACTION
+        expert_pass: NestedKey = EXPERT_PASS
 
     def __init__(
         self,
@@ -126,9 +147,11 @@ class DAggerLoss(LossModule):
         criterion: str = "brake",
         traffic_weight: float = 0.0,
         traffic_range: float = TRAFFIC_RANGE,
+        pass_weight: float = 0.0,
     ) -> None:
         super().__init__()
         check_traffic_weight(student, traffic_weight, traffic_range)
+        check_pass_weight(student, pass_weight)
         if critical_alpha is not None:
             _check_alpha(critical_alpha)
             _check_criterion(criterion)
@@ -139,6 +162,7 @@ class DAggerLoss(LossModule):
         self.critical_alpha = critical_alpha
         self.criterion = criterion
         self.traffic_weight, self.traffic_range = traffic_weight, traffic_range
+        self.pass_weight = pass_weight
 
     def relabel(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Write the expert's action for every state of ``tensordict`` under the label key (in place); returns it.
@@ -175,8 +199,16 @@ class DAggerLoss(LossModule):
                     learner = self.student(obs)
             mask = critical_states(learner, target, self.critical_alpha, self.criterion)
             out["critical_fraction"] = mask.float().mean()
+        side = None
+        if self.pass_weight > 0:
+            side = tensordict.get(keys.expert_pass, None)
+            if side is None:
+                raise KeyError(f"DAggerLoss(pass_weight={self.pass_weight}): the batch has no {keys.expert_pass!r}, "
+                               "the expert's pass decision of each state; record it where the expert drives "
+                               "(racer.teacher.traffic.pass_side after each label) or set pass_weight=0")  # fmt: skip
         noise = self.steer_noise if self.training else 0.0
         out["loss_dagger"] = corner_weighted_loss(self.student, obs, target, self.corner_weight, noise, mask,
                                                   self.traffic_weight, student_encoding(self.student),
-                                                  self.traffic_range)  # fmt: skip
+                                                  self.traffic_range, pass_side=side,
+                                                  pass_weight=self.pass_weight)  # fmt: skip
         return TensorDict(out, batch_size=[])

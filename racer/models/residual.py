@@ -87,6 +87,6 @@ def residual_student(actor: ProbabilisticActor, delta) -> Student:
     head = ResidualHead(base.obs_dim, heads.hidden, delta)
     head.trunk.load_state_dict(heads.trunk.state_dict())
     head.loc.load_state_dict(heads.loc.state_dict())
-    student = Student(base.observation, base.hidden, base.aids, head)
+    student = Student(base.observation, base.hidden, base.aids, head, branched=base.branched)
     student.net.load_state_dict(base._plain_state_dict())
     return student.eval()

@@ -10,7 +10,8 @@ SAC run on it, so the whole deterministic policy, base + delta * tanh(mu(s)), is
 A checkpoint is a ``torch.save`` of ``{"format": "racer.student/1", "obs_dim": int,
 "hidden": [int, ...], "state_dict": {...}, "aids": {...} | None, "preview": [m, ...], "lap_clock": bool,
 "opponent_encoding": str, "opponent_motion": bool}``, with a residual ``"format": "racer.student/2"`` and
-``"residual": {"hidden": [int, ...], "delta": [steer, accel-brake], "state_dict": {...}}``;
+``"residual": {"hidden": [int, ...], "delta": [steer, accel-brake], "state_dict": {...}}``, and a branched
+student's (one head per pass decision: :attr:`Student.branched`) ``"branched": True``;
 loaded with ``weights_only=True``. ``aids`` holds the driving aids' settings the student
 was trained through (an ``AidsConfig`` as a dict); ``preview``, ``lap_clock``,
 ``opponent_encoding`` and ``opponent_motion`` are its observation's layout
@@ -42,6 +43,9 @@ from racer.transforms.observation import ObservationLayout
 FORMAT = "racer.student/1"
 RESIDUAL_FORMAT = "racer.student/2"  # a student with a residual head
 HIDDEN = (256, 256, 128)
+#: A pass decision's classes, index = side + 1: 0 passing on the right, 1 no pass, 2 passing on the left
+#: (:attr:`racer.teacher.traffic.Traffic.pass_side`).
+PASS_SIDES = 3
 
 
 def mlp(in_dim: int, out_dim: int, hidden: tuple[int, ...] = HIDDEN) -> nn.Sequential:
@@ -86,15 +90,22 @@ class Student(nn.Module):
     ``observation`` is the layout of what it reads (:class:`racer.transforms.observation.ObservationLayout`;
     default Table 1's stage 1), ``aids`` the driving aids (an ``AidsConfig`` as a dict) of the data it learnt from;
     ``residual`` a :class:`ResidualHead` added to its action (the sum clamped to [-1, 1], as the aids clamp it).
+
+    ``branched``: the last layer gives a pass decision's :data:`PASS_SIDES` logits and one action per decision
+    (:meth:`heads`); the action is the one of the decision it rates highest. Trained on an expert's pass
+    decisions (``loss.pass_weight``), each head learns one way of driving behind a car (following, passing
+    left, passing right) instead of their average.
     """
 
     def __init__(self, observation: ObservationLayout | None = None, hidden: tuple[int, ...] = HIDDEN,
-                 aids: dict | None = None, residual: ResidualHead | None = None) -> None:  # fmt: skip
+                 aids: dict | None = None, residual: ResidualHead | None = None,
+                 branched: bool = False) -> None:  # fmt: skip
         super().__init__()
         self.observation = observation or ObservationLayout()
         self.hidden = tuple(hidden)
         self.aids = aids
-        self.net = mlp(self.observation.size, 2, self.hidden)
+        self.branched = branched
+        self.net = mlp(self.observation.size, PASS_SIDES * 3 if branched else 2, self.hidden)
         self.residual = residual
 
     @property
@@ -102,8 +113,20 @@ class Student(nn.Module):
         """Its input size: the values of its observation."""
         return self.observation.size
 
+    def heads(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A branched student's pass-decision logits (``batch + (3,)``, :data:`PASS_SIDES`' order) and each
+        decision's action (``batch + (3, 2)``, in [-1, 1]; without the residual)."""
+        if not self.branched:
+            raise ValueError("this student has one action head; heads() is for a branched one (branched=True)")
+        out = self.net(observation)
+        return out[..., :PASS_SIDES], torch.tanh(out[..., PASS_SIDES:].unflatten(-1, (PASS_SIDES, 2)))
+
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        action = torch.tanh(self.net(observation))
+        if self.branched:
+            logits, actions = self.heads(observation)
+            action = branch_action(actions, logits.argmax(-1))
+        else:
+            action = torch.tanh(self.net(observation))
         if self.residual is None:
             return action
         return (action + self.residual(observation)).clamp(-1.0, 1.0)
@@ -139,6 +162,8 @@ class Student(nn.Module):
             "format": FORMAT, "obs_dim": self.obs_dim, "hidden": list(self.hidden), "state_dict": state,
             "aids": self.aids, **{k: v for k, v in self.observation.to_dict().items() if k != "stage"},
         }  # fmt: skip
+        if self.branched:
+            payload["branched"] = True
         if self.residual is not None:
             head = self.residual
             weights = {k: v for k, v in head.state_dict().items() if k != "delta"}
@@ -188,12 +213,19 @@ class Student(nn.Module):
                 spec = payload["residual"]
                 residual = ResidualHead(layout.size, tuple(spec["hidden"]), tuple(spec["delta"]))
                 residual.load_state_dict({**spec["state_dict"], "delta": residual.delta})
-            model = cls(layout, tuple(payload["hidden"]), payload.get("aids"))
+            model = cls(layout, tuple(payload["hidden"]), payload.get("aids"), branched=payload.get("branched", False))
             model.net.load_state_dict({k.removeprefix("net."): v for k, v in payload["state_dict"].items()})
             model.residual = residual
         except (KeyError, TypeError, ValueError, RuntimeError) as e:
             raise ValueError(f"{damaged} (its contents do not fit the format {FORMAT!r}: {type(e).__name__})") from e
         return model.eval()
+
+
+def branch_action(actions: torch.Tensor, branch: torch.Tensor) -> torch.Tensor:
+    """Each state's action of its ``branch`` (``batch``, integer indices into :data:`PASS_SIDES`) from a branched
+    student's ``actions`` (``batch + (3, 2)``): ``batch + (2,)``."""
+    index = branch.long().unsqueeze(-1).unsqueeze(-1).expand(*branch.shape, 1, actions.shape[-1])
+    return actions.gather(-2, index).squeeze(-2)
 
 
 class StudentPolicy:

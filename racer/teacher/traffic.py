@@ -221,3 +221,10 @@ class Traffic:
 
 
 __all__ = ["Traffic", "TrafficRules"]
+
+
+def pass_side(expert) -> int:
+    """The side of the pass ``expert`` (a policy with a :class:`Traffic` view as ``traffic``, the planner's) has
+    under way after its last action: +1 left, -1 right, 0 none, and 0 for an expert without a traffic view."""
+    traffic = getattr(expert, "traffic", None)
+    return traffic.pass_side if isinstance(traffic, Traffic) else 0

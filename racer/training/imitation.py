@@ -57,12 +57,13 @@ from racer.envs.step import advance
 from racer.laps import LapResult, drive, env_steps
 from racer.evaluation.races import selection_key, selection_races
 from racer.training.lead_in import LeadIn
-from racer.keys import ACTION, DONE, LEARNER_ACTION, NEXT, OBSERVATION
+from racer.keys import ACTION, DONE, EXPERT_PASS, LEARNER_ACTION, NEXT, OBSERVATION
 from racer.losses import DAggerLoss, critical_states
 from racer.models import Student, StudentPolicy
 from racer.teacher import Teacher
 from racer.teacher.planner import Planner
 from racer.teacher.practice import practise
+from racer.teacher.traffic import pass_side
 from racer.track import TrackModel
 from racer.warmup import track_and_car, track_model
 from racer.training.checkpoint import load_file, rng_state, set_rng_state
@@ -83,7 +84,7 @@ class ImitationTrainer:
             raise ValueError(f"loss={s.loss.name!r}: the imitation trainer runs {MODES}")
         self.run_dir = Path(run_dir)
         t = s.transforms
-        self.student = Student(t.observation, aids=t.aids.to_dict())
+        self.student = Student(t.observation, aids=t.aids.to_dict(), branched=s.loss.pass_weight > 0)
         races = s.races or (s.env.race,)
         self.traffic = any(race.opponents for race in races)  # stages are then kept by damage first (_better)
         self.courses = [self._course(race, s.env.port + i) for i, race in enumerate(races)]
@@ -113,8 +114,8 @@ class ImitationTrainer:
         env = make_env(replace(s.env, race=race, port=port), s.transforms, track=model)
         env.transform.eval()  # stored observations carry no noise; the loss perturbs each batch
         loss = DAggerLoss(self.student, expert, corner_weight=s.loss.corner_weight, steer_noise=s.transforms.steer_noise,
-                          traffic_weight=s.loss.traffic_weight,
-                          traffic_range=s.loss.traffic_range)  # fmt: skip
+                          traffic_weight=s.loss.traffic_weight, traffic_range=s.loss.traffic_range,
+                          pass_weight=s.loss.pass_weight)  # fmt: skip
         return Course(race, env, loss, model)
 
     @property
@@ -133,12 +134,14 @@ class ImitationTrainer:
         ``loss.lead_in`` m, its distances drawn by a generator seeded by the run's seed and ``iteration``, or
         with probability ``teacher_prob``; its steer with N(0, ``loss.expert_noise``) added, each draw held for
         ``loss.expert_noise_ticks`` ticks) or the student's. Returns
-        ``observation`` (``(steps, obs)``), ``action`` (expert labels) and ``learner_action``.
+        ``observation`` (``(steps, obs)``), ``action`` (expert labels), ``learner_action`` and ``expert_pass``
+        (``(steps,)``: the side of the pass the expert had under way as it labelled the state,
+        :func:`racer.teacher.traffic.pass_side`).
         """
         policy = StudentPolicy(self.student)
         sigma, hold = self.s.loss.expert_noise, self.s.loss.expert_noise_ticks
         noise, tick = 0.0, 0
-        obs, labels, mine = [], [], []
+        obs, labels, mine, sides = [], [], [], []
         shares = [steps // len(self.courses) + (i < steps % len(self.courses)) for i in range(len(self.courses))]
         bar = tqdm(total=steps, desc=desc, unit="step", leave=False)
         lead = LeadIn(0.0, self.s.loss.lead_in if learner else 0.0, seed=f"{self.s.seed}/{iteration}")
@@ -148,6 +151,7 @@ class ImitationTrainer:
             lead.start()
             for _ in range(share):
                 label = course.loss.relabel(td).get(ACTION)
+                sides.append(pass_side(course.loss.expert))
                 own = policy(td.clone())[ACTION] if learner else label
                 executed = label if (not learner or lead.leading(td) or random.random() < teacher_prob) else own
                 if sigma and executed is label:
@@ -168,7 +172,7 @@ class ImitationTrainer:
         bar.close()
         return TensorDict(
             observation=torch.stack(obs), action=torch.stack(labels), learner_action=torch.stack(mine),
-            batch_size=[steps],
+            expert_pass=torch.tensor(sides, dtype=torch.int64), batch_size=[steps],
         )  # fmt: skip
 
     # -- training --------------------------------------------------------------
@@ -295,8 +299,12 @@ class ImitationTrainer:
         set_rng_state(state["rng"])
         for course, grid in zip(self.courses, state.get("grids", [])):  # (stages of older runs have none)
             course.env.base_env.set_grid_rng_state(grid)
+        aggregate = TensorDict.load_memmap(folder / "aggregate").clone()
+        if self.s.loss.pass_weight > 0 and EXPERT_PASS not in aggregate.keys():
+            raise ValueError(f"resume={self.run_dir}: its aggregate has no expert pass decisions (a run of an "
+                             "earlier racer); resume it with loss.pass_weight=0 or start anew")  # fmt: skip
         print(f"resumed {self.run_dir} after stage {self.rows[-1]['stage']!r}")
-        return state["iteration"], TensorDict.load_memmap(folder / "aggregate").clone()
+        return state["iteration"], aggregate
 
     def run(self, resume: bool = False) -> dict:
         """All stages (after the last finished one when ``resume``); writes ``student.pt`` (the kept
@@ -316,6 +324,8 @@ class ImitationTrainer:
                 if s.name == "da_rb":
                     keep = critical_states(visited[LEARNER_ACTION], visited[ACTION], s.alpha, s.criterion)
                     visited = visited[keep]
+                if EXPERT_PASS not in aggregate.keys():  # a resumed aggregate of an earlier racer
+                    visited = visited.exclude(EXPERT_PASS)
                 aggregate = torch.cat([aggregate, visited]) if len(visited) else aggregate
                 self.record(f"{s.name} {it}", len(aggregate), self.fit(aggregate))
                 self.save_stage(it, aggregate)

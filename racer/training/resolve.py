@@ -81,6 +81,10 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         if loss.mirror and transforms.lap_clock:
             raise ValueError("loss.mirror=true with transforms.lap_clock=true: a mirror image keeps its place and time "
                              "on the lap, which names the unmirrored track; set transforms.lap_clock=false")  # fmt: skip
+        if loss.pass_weight > 0 and (cfg.expert != "planner" or not cfg.race.opponents or transforms.stage != 2):
+            raise ValueError(f"loss.pass_weight={loss.pass_weight} trains on the planner's pass decisions in traffic: "
+                             f"set expert=planner (now {cfg.expert}), race opponents (+race@race=inferno5) and "
+                             f"transforms.stage=2 (now {transforms.stage}), or leave loss.pass_weight=0")  # fmt: skip
         params = Path(teacher_params) if teacher_params else None
         # the expert's aids (the teacher's tuned shift, traction, ABS and launch knobs) are the run's aids
         aids = expert_params(cfg.expert, params).aids()

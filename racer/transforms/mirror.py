@@ -23,7 +23,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-from racer.keys import ACTION, LEARNER_ACTION, OBSERVATION
+from racer.keys import ACTION, EXPERT_PASS, LEARNER_ACTION, OBSERVATION
 from racer.transforms.observation import BEAMS, MOTION_COLUMNS, PREV_STEER_INDEX, SIZES, ObservationLayout
 
 _NEGATED = (20, 21, 22, PREV_STEER_INDEX)  # speedY, angle, trackPos, previous steer
@@ -64,11 +64,14 @@ def mirror_action(action: torch.Tensor) -> torch.Tensor:
 
 
 def mirror_labels(data: TensorDictBase, layout: ObservationLayout) -> TensorDictBase:
-    """A distillation's labelled states (``observation``, ``action`` and, where present, ``learner_action``)
-    mirrored: a new TensorDict of the same batch size."""
+    """A distillation's labelled states (``observation``, ``action`` and, where present, ``learner_action`` and
+    the expert's pass side ``expert_pass``, whose left and right swap) mirrored: a new TensorDict of the same
+    batch size."""
     out = data.clone()
     out.set(OBSERVATION, mirror_observation(data.get(OBSERVATION), layout))
     for key in (ACTION, LEARNER_ACTION):
         if key in data.keys():
             out.set(key, mirror_action(data.get(key)))
+    if EXPERT_PASS in data.keys():
+        out.set(EXPERT_PASS, -data.get(EXPERT_PASS))
     return out
