@@ -4,7 +4,10 @@
 # is taken as it is. The reward adds the race terms, the grid slot is drawn anew every episode among the
 # five inferno robots of race/inferno5, and each episode's start has the steer noise N(0, 0.3) for 3 s.
 #   python -m racer.train +exp=residual_sac_traffic base=<dagger_traffic run>/student.pt
-# Episodes are 2-lap races of at most 8,000 ticks; 40k steps took 31 to 45 minutes here.
+# Episodes are 2-lap races of at most 8,000 ticks; 40k steps took 31 to 45 minutes here. The anchor to the
+# demonstrations (loss.beta_steps) fades to 0 over the run: on pretrained/traffic.pt the last weights then
+# finished P2.80 from last against the base's P3.97 (docs/results.md, 2026-12-22); with an anchor that held
+# (beta_steps 400,000) every fine-tune had raced as its base.
 defaults:
   - /race@race: inferno5
   - override /loss: residual_sac
@@ -18,6 +21,7 @@ eval_every: 10000
 select_races: 3            # best_policy.pt: the evaluation whose 3 races from last finished most, then scored best (places gained against damage)
 loss:
   compile: true
+  beta_steps: 40000        # = total_steps: the anchor is gone by the run's end
 race:
   laps: 2
 transforms:
