@@ -59,6 +59,14 @@ def check_traffic_values(traffic_weight: float, traffic_range: float = TRAFFIC_R
         raise ValueError(f"traffic_weight={traffic_weight}: the weight of states near other cars is >= 0")
 
 
+def check_pass_value(pass_weight: float) -> None:
+    """Refuse a negative weight of the pass decisions' cross-entropy (the check that needs no student: a
+    config's, before any car drives)."""
+    if pass_weight < 0:
+        raise ValueError(f"pass_weight={pass_weight}: give the weight of the pass decisions' cross-entropy, >= 0 "
+                         "(0: a one-head student)")  # fmt: skip
+
+
 def check_traffic_weight(student: nn.Module, traffic_weight: float, traffic_range: float = TRAFFIC_RANGE) -> None:
     """:func:`check_traffic_values`, and refuse a traffic weight the student's observation cannot carry (no
     opponent sectors: stage 1)."""

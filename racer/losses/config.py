@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from racer.losses.bc import check_traffic_values
+from racer.losses.bc import check_pass_value, check_traffic_values
 
 OFF_POLICY = ("sac", "residual_sac")
 ON_POLICY = ("ppo",)
@@ -129,9 +129,7 @@ class ImitationConfig:
         if self.lead_in < 0:
             raise ValueError(f"loss.lead_in={self.lead_in}: give the metres the expert may drive before the learner "
                              "takes over, >= 0 (0: from the grid)")  # fmt: skip
-        if self.pass_weight < 0:
-            raise ValueError(f"loss.pass_weight={self.pass_weight}: give the weight of the pass decisions' "
-                             "cross-entropy, >= 0 (0: a one-head student)")  # fmt: skip
+        check_pass_value(self.pass_weight)
 
 
 @dataclass

@@ -28,7 +28,8 @@ from torchrl.envs.utils import set_exploration_type
 from torchrl.objectives import LossModule
 
 from racer.keys import ACTION, EXPERT_PASS, LEARNER_ACTION, OBSERVATION
-from racer.losses.bc import TRAFFIC_RANGE, check_traffic_weight, corner_weighted_loss, student_encoding
+from racer.losses.bc import (TRAFFIC_RANGE, check_pass_value, check_traffic_weight, corner_weighted_loss,
+                             student_encoding)
 
 CRITERIA = ("brake", "all")
 
@@ -54,10 +55,9 @@ def critical_states(
 
 
 def check_pass_weight(student: nn.Module, pass_weight: float) -> None:
-    """Refuse a negative ``pass_weight`` and a pass weight for a student without a head per pass decision (or
-    a branched student without one, whose classifier would then never learn)."""
-    if pass_weight < 0:
-        raise ValueError(f"pass_weight={pass_weight}: the weight of the pass decision's cross-entropy is >= 0")
+    """:func:`racer.losses.bc.check_pass_value`, and refuse a pass weight for a student without a head per pass
+    decision (or a branched student without one, whose classifier would then never learn)."""
+    check_pass_value(pass_weight)
     branched = getattr(student, "branched", False)
     if pass_weight > 0 and not branched:
         raise ValueError(f"pass_weight={pass_weight}: the student has one action head; give a branched one "

@@ -105,7 +105,8 @@ class Student(nn.Module):
         self.hidden = tuple(hidden)
         self.aids = aids
         self.branched = branched
-        self.net = mlp(self.observation.size, PASS_SIDES * 3 if branched else 2, self.hidden)
+        # branched: each pass decision's logit and its 2-value action
+        self.net = mlp(self.observation.size, PASS_SIDES * (1 + 2) if branched else 2, self.hidden)
         self.residual = residual
 
     @property
