@@ -99,30 +99,6 @@ def test_abs_releases_a_locked_wheel_only_when_enabled():
     assert off["brake"].item() == 1.0 and on["brake"].item() == 0.5 and rolling["brake"].item() == 1.0
 
 
-def sectors(**near):
-    """The 36 ``opponents`` sectors, 200 m but for ``near`` (``s10=2.0``: sector 10 at 2 m)."""
-    values = [200.0] * 36
-    for name, d in near.items():
-        values[int(name[1:])] = d
-    return values
-
-
-def test_side_guard_holds_the_steer_away_from_a_car_alongside():
-    guard = AidsConfig(side_gap=3.0, side_push=0.2)
-    steer = lambda cfg, **near: apply_aids(torch.tensor([0.5, 1.0]), raw(opponents=sectors(**near)), cfg)["steer"].item()  # noqa: E731
-    # sector 9 (bearing -85 degrees, left) at 1.5 m: 1.494 m across, half the gap: the steer is at most -0.1
-    assert steer(guard, s9=1.5) == pytest.approx(-0.2 * (1 - 1.5 * math.sin(math.radians(85)) / 3.0), abs=1e-5)
-    assert steer(guard, s27=1.5) == pytest.approx(0.5)  # a car on the right: turning left is away from it
-    right = apply_aids(torch.tensor([-0.5, 1.0]), raw(opponents=sectors(s27=1.5)), guard)["steer"].item()
-    assert right == pytest.approx(0.2 * (1 - 1.5 * math.sin(math.radians(95)) / 3.0), abs=1e-5)
-    assert steer(guard, s9=3.5) == pytest.approx(0.5)  # beyond the gap across
-    assert steer(guard, s18=1.0, s1=2.0) == pytest.approx(0.5)  # ahead and behind are not alongside
-    assert steer(guard, s9=1.5, s27=1.5) == pytest.approx(0.5)  # a car on each side: nowhere to go
-    assert steer(AidsConfig(), s9=1.5) == pytest.approx(0.5)  # off by default
-    with pytest.raises(ValueError, match="side_gap=-1"):
-        AidsConfig(side_gap=-1.0)
-
-
 def test_observation_vector_index_by_index():
     scr = raw(
         track=[-1.0] + [100.0] * 17 + [400.0], speedX=[150.0], speedY=[-30.0], angle=[math.pi / 2], trackPos=[1.4],

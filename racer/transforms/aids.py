@@ -64,10 +64,6 @@ class AidsConfig:
         abs_release: factor applied to the brake on release.
         abs_min_speed: km/h below which the ABS stays off.
         wheel_radius: m, for the wheels' surface speed (car1-ow1: about 0.33).
-        side_gap: m across, centre to centre, inside which an opponent alongside holds the steer away from it
-            (the side guard); 0 switches it off.
-        side_push: the steer away from a car alongside at no gap across (the guard's bound shrinks linearly to 0
-            at ``side_gap``).
     """
 
     tcs_sigma0: float = 5.0
@@ -86,8 +82,6 @@ class AidsConfig:
     abs_release: float = 0.5
     abs_min_speed: float = 20.0
     wheel_radius: float = 0.33
-    side_gap: float = 0.0
-    side_push: float = 0.2
 
     def __post_init__(self) -> None:
         if not self.downshift_rpm < self.upshift_rpm:
@@ -100,9 +94,6 @@ class AidsConfig:
             raise ValueError(f"driven={self.driven!r} must be one of {DRIVEN} (the wheels the engine drives)")
         if not 0 < self.tcs_floor <= 1:
             raise ValueError(f"tcs_floor={self.tcs_floor} must lie in (0, 1]")
-        if self.side_gap < 0 or not 0 <= self.side_push <= 1:
-            raise ValueError(f"side guard side_gap={self.side_gap}, side_push={self.side_push}: side_gap is m across "
-                             "(>= 0; 0 switches the guard off), side_push a steer in [0, 1]")  # fmt: skip
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -179,29 +170,6 @@ def abs_factor(brake: np.ndarray, scr: Mapping[str, np.ndarray], cfg: AidsConfig
     return np.where(release, np.full_like(brake, cfg.abs_release), np.ones_like(brake))
 
 
-_SIDE_BEARING = np.radians(np.arange(36) * 10.0 + 5.0 - 180.0)  # each sector's middle, + to the right of ahead
-_ALONGSIDE = (np.abs(_SIDE_BEARING) > np.radians(30.0)) & (np.abs(_SIDE_BEARING) < np.radians(150.0))
-_LEFT = _ALONGSIDE & (_SIDE_BEARING < 0)
-_RIGHT = _ALONGSIDE & (_SIDE_BEARING > 0)
-_ACROSS = np.abs(np.sin(_SIDE_BEARING))  # m across per m of distance
-
-
-def side_guard(steer: np.ndarray, scr: Mapping[str, np.ndarray], cfg: AidsConfig) -> np.ndarray:
-    """The side guard: ``steer`` (``batch + (1,)``) held away from an opponent alongside, from the 36
-    ``scr["opponents"]`` sectors (m, ``batch + (36,)``); ``steer`` itself when ``side_gap`` is 0."""
-    if cfg.side_gap <= 0:
-        return steer
-    across = scr["opponents"] * _ACROSS
-
-    def bound(side: np.ndarray) -> np.ndarray:  # the guard's steer away, 0 when no car of that side is inside the gap
-        nearest = np.where(side, across, np.inf).min(-1, keepdims=True)
-        return cfg.side_push * np.maximum(1.0 - nearest / cfg.side_gap, 0.0)
-
-    left, right = bound(_LEFT), bound(_RIGHT)
-    guarded = np.where(left > 0, np.minimum(steer, -left), np.where(right > 0, np.maximum(steer, right), steer))
-    return np.where((left > 0) & (right > 0), steer, guarded).astype(steer.dtype)
-
-
 def aids_command(action: np.ndarray, scr: Mapping[str, np.ndarray], cfg: AidsConfig) -> dict[str, np.ndarray]:
     """The SCR command for ``action`` (float32, ``batch + (2,)``: steer, accel-brake) given the raw
     fields ``scr`` (a mapping of NumPy arrays). Returns float32 ``accel``, ``brake``, ``steer``,
@@ -215,13 +183,13 @@ def aids_command(action: np.ndarray, scr: Mapping[str, np.ndarray], cfg: AidsCon
     return {
         "accel": accel,
         "brake": brake,
-        "steer": side_guard(launch_steer(steer, scr, cfg), scr, cfg).astype(steer.dtype),
+        "steer": launch_steer(steer, scr, cfg).astype(steer.dtype),
         "clutch": np.zeros_like(accel),
         "gear": gear_box(scr["gear"], scr["rpm"], cfg),
     }
 
 
-AIDS_FIELDS = ("wheelSpinVel", "speedX", "curLapTime", "trackPos", "gear", "rpm", "opponents")
+AIDS_FIELDS = ("wheelSpinVel", "speedX", "curLapTime", "trackPos", "gear", "rpm")
 
 
 def apply_aids(action: torch.Tensor, scr: TensorDictBase, cfg: AidsConfig) -> dict[str, torch.Tensor]:
