@@ -120,8 +120,8 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     episodes = rows(run / "episodes.csv")
     assert episodes  # between-episodes updates run after each episode
     evals = [int(r["env_steps"]) for r in rows(run / "evals.csv")]
-    # one before learning, then only at episode ends, so no training episode is cut short
-    assert evals[0] == 0 and len(evals) >= 2 and set(evals[1:]) <= {int(r["env_steps"]) for r in episodes}
+    # one before learning, then only at episode ends, so no training episode is cut short, and the last weights
+    assert evals == [0, 200, 400, 450] and set(evals[1:3]) <= {int(r["env_steps"]) for r in episodes}
     # the trained run drives racer.evaluate as a deterministic policy, through the base's aids
     summary = evaluate(tmp_path / "eval", port, "policy=run", f"run={run}")
     assert summary["policy"] == f"run {run}" and summary["ticks"] > 0

@@ -21,7 +21,7 @@ Transitions go to the buffer, on memmap
 storage in the run folder's ``replay/``; it keeps ``KEEP`` of each step. A
 checkpoint (:mod:`racer.training.checkpoint`: networks, optimisers, buffer,
 counters, random states) is written atomically every ``checkpoint_every`` steps
-and at the end; ``resume`` loads the last one, so the buffer holds exactly the
+and at the end, after a last evaluation of the final weights (unless the run's last step was evaluated); ``resume`` loads the last one, so the buffer holds exactly the
 transitions its counters count. Each evaluation lap faster than the earlier
 ones also saves the actor as ``best_policy.pt``
 (``python -m racer.evaluate policy=run run=DIR run_weights=best``). With
@@ -95,6 +95,7 @@ class OffPolicyTrainer:
         self.last_lap: float | None = None  # s, the last training lap
         self.eval_lap: float | None = None  # s, the last evaluation's lap, the mean over the tracks (None: no lap)
         self.best_lap: float | None = None  # s, the best evaluation lap so far (its actor: BEST_POLICY)
+        self.last_eval: int | None = None  # env steps at the last evaluation
         self.best_selection: dict | None = None  # with select_races: the best evaluation's (its actor: BEST_POLICY)
         self.track = None  # the track model of the selection races' preview (built at the first)
 
@@ -198,7 +199,10 @@ class OffPolicyTrainer:
                     self.logger.losses(c, out, self.q_mean())
                 if s.checkpoint_every and c["env_steps"] % s.checkpoint_every == 0:
                     self.checkpoint()
-            if not (s.checkpoint_every and c["env_steps"] % s.checkpoint_every == 0):
+            final = bool(s.eval_every) and self.last_eval != c["env_steps"]
+            if final:  # the last weights are measured as every evaluation was
+                self.record_evaluation(self.evaluate(), self.selection())
+            if final or not (s.checkpoint_every and c["env_steps"] % s.checkpoint_every == 0):
                 self.checkpoint()  # the end, unless the loop's last step just wrote it
         finally:
             transitions.close()
@@ -218,7 +222,7 @@ class OffPolicyTrainer:
         selection result than every earlier one. Without a lap on every track there is no mean."""
         times = list(laps.values())
         lap = round(sum(times) / len(times), 3) if times and None not in times else None
-        self.eval_lap = lap
+        self.eval_lap, self.last_eval = lap, self.counters["env_steps"]
         self.logger.evaluation(self.counters, lap, selection, laps if len(laps) > 1 else None)
         faster = lap is not None and (self.best_lap is None or lap < self.best_lap)
         if faster:
@@ -273,7 +277,7 @@ class OffPolicyTrainer:
     def checkpoint(self) -> Path:
         """Write ``checkpoint/`` atomically (:func:`racer.training.checkpoint.save_checkpoint`); returns it."""
         return save_checkpoint(self.run_dir, self.loss, self.optimisers, self.counters, self.buffer, self.best_lap,
-                               extra={"best_selection": self.best_selection,
+                               extra={"best_selection": self.best_selection, "last_eval": self.last_eval,
                                       "grids": [env.base_env.grid_rng_state() for env in self.envs]})  # fmt: skip
 
     def restore(self) -> None:
@@ -281,6 +285,7 @@ class OffPolicyTrainer:
         state = load_checkpoint(self.run_dir, self.loss, self.optimisers, self.counters)
         self.best_lap = state.get("best_lap")
         self.best_selection = state.get("best_selection")
+        self.last_eval = state.get("last_eval")
         grids = state.get("grids", [])  # each track's lanes' (checkpoints of older runs: none, or one track's lanes)
         for env, lanes in zip(self.envs, [grids] if grids and isinstance(grids[0], dict) else grids):
             env.base_env.set_grid_rng_state(lanes)

@@ -16,7 +16,8 @@ distribution's ``deterministic_sample``) runs on a separate TORCS at
 ``env.port + N`` under the training stack's frozen statistics; each faster
 one saves ``best_policy.pt``. The checkpoint (:mod:`racer.training.checkpoint`:
 networks, optimiser, counters, random states, the stack's state; no replay)
-is written every ``checkpoint_every`` steps (at a batch end) and at the end;
+is written every ``checkpoint_every`` steps (at a batch end) and at the end, after a last
+evaluation of the final weights (unless the last batch end was evaluated);
 ``resume=`` continues from it with fresh races.
 
 Logs (:mod:`racer.training.logging`): ``metrics.csv`` once per batch (the loss
@@ -78,6 +79,7 @@ class PPOTrainer:
         self.eval_lap: float | None = None
         self.best_lap: float | None = None
         self.first_lap_steps: int | None = None  # env steps at the first training episode that completed a lap
+        self.last_eval: int | None = None  # env steps at the last evaluation
 
     # -- collection -------------------------------------------------------------
 
@@ -139,7 +141,7 @@ class PPOTrainer:
             if s.eval_every and c["env_steps"] == 0:
                 self.record_evaluation(self.evaluate())
             td = self.env.reset()
-            last_eval = c["env_steps"]
+            since = c["env_steps"]  # evaluations every eval_every steps from here (a resumed run's start too)
             while c["env_steps"] < s.total_steps:
                 before = c["env_steps"]
                 batch, td, returns = self.collect(td)
@@ -147,12 +149,14 @@ class PPOTrainer:
                 mean_return = sum(returns) / len(returns) if returns else ""
                 self.logger.values(c, {**terms, "episodes_in_batch": len(returns), "mean_return": mean_return})
                 bar.update(c["env_steps"] - before)
-                if s.eval_every and c["env_steps"] - last_eval >= s.eval_every:
+                if s.eval_every and c["env_steps"] - since >= s.eval_every:
                     self.record_evaluation(self.evaluate())
-                    last_eval = c["env_steps"]
+                    since = c["env_steps"]
                 bar.set_postfix(self._postfix(mean_return))
                 if s.checkpoint_every and c["env_steps"] // s.checkpoint_every > before // s.checkpoint_every:
                     self.checkpoint()
+            if s.eval_every and self.last_eval != c["env_steps"]:  # the last weights, measured as the others were
+                self.record_evaluation(self.evaluate())
             self.checkpoint()
         finally:
             bar.close()
@@ -185,7 +189,7 @@ class PPOTrainer:
 
     def record_evaluation(self, lap: float | None) -> None:
         """Log an evaluation; a lap faster than every earlier one saves the actor as ``best_policy.pt``."""
-        self.eval_lap = lap
+        self.eval_lap, self.last_eval = lap, self.counters["env_steps"]
         self.logger.evaluation(self.counters, lap)
         if lap is not None and (self.best_lap is None or lap < self.best_lap):
             self.best_lap = lap
@@ -197,7 +201,8 @@ class PPOTrainer:
     def checkpoint(self):
         """Write ``checkpoint/`` atomically: networks, optimiser, counters, random states, the stack's state."""
         extra = {"transforms": self.env.transform.state_dict(), "obs_norm": observation_norm(self.env),
-                 "first_lap_steps": self.first_lap_steps, "grids": self.env.base_env.grid_rng_state()}  # fmt: skip
+                 "first_lap_steps": self.first_lap_steps, "grids": self.env.base_env.grid_rng_state(),
+                 "last_eval": self.last_eval}  # fmt: skip
         return save_checkpoint(self.run_dir, self.loss, self.optimisers, self.counters, None, self.best_lap, extra)
 
     def restore(self) -> None:
@@ -205,6 +210,7 @@ class PPOTrainer:
         state = load_checkpoint(self.run_dir, self.loss, self.optimisers, self.counters)
         self.best_lap = state.get("best_lap")
         self.first_lap_steps = state.get("first_lap_steps")
+        self.last_eval = state.get("last_eval")
         self.env.transform.load_state_dict(state["transforms"])
         if "grids" in state:  # (checkpoints of older runs have none)
             self.env.base_env.set_grid_rng_state(state["grids"])
