@@ -26,5 +26,6 @@ TERMINATED = "terminated"
 LEARNER_ACTION = "learner_action"  # distillation: the student's own action at a visited state
 EXPERT_ACTION = "expert_action"  # race telemetry: an expert's action on the state a policy acted on (not executed)
 EXPERT_PASS = "expert_pass"  # race telemetry: the side of an expert's pass under way there (+1 left, -1 right, 0 none)
+POLICY_PASS = "policy_pass"  # race telemetry: a branched student's own pass decision (+1 left, -1 right, 0 none)
 DEMO_OBSERVATION = "demo_observation"  # residual SAC: observations sampled from the demonstrations (Eq. 6)
 BASE_ACTION = "base_action"  # residual SAC: the frozen base's action

@@ -484,6 +484,9 @@ def test_a_branched_student_drives_the_head_of_the_decision_it_rates_highest(tmp
     assert torch.equal(student(obs), chosen)
     assert torch.allclose(student(obs[5]), chosen[5], atol=1e-6)  # one state (batched matmul rounds apart)
     assert len(set(logits.argmax(-1).tolist())) > 1  # the batch reaches more than one head
+    action, side = student.decide(obs)
+    assert torch.equal(action, chosen) and torch.equal(side, logits.argmax(-1) - 1)  # +1 left, -1 right, 0 none
+    assert torch.equal(Student().decide(torch.zeros(4, 32))[1], torch.zeros(4, dtype=torch.int64))
     student.save(tmp_path / "branched.pt")
     loaded = Student.load(tmp_path / "branched.pt")
     assert loaded.branched and torch.equal(loaded(obs), student(obs))

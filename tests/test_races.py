@@ -229,7 +229,9 @@ def test_race_telemetry_has_every_cars_ticks_and_the_experts_unexecuted_action(p
 
     race = RaceConfig(session="race", racers=2, opponents=(Opponent("inferno", 1),), grid=(1, 3), laps=1)
     env = TorcsEnvConfig(race=race, port=port, timeout_us=0, termination=TerminationConfig(max_ticks=120))
-    policies = [SimplePolicy(), SimplePolicy()]
+    torch.manual_seed(0)
+    branched = StudentPolicy(Student(branched=True))  # car 1: its own pass decisions are recorded too
+    policies = [SimplePolicy(), branched]
     experts = [ConstantExpert(0.25), ConstantExpert(-0.75)]
     plain = run_races(policies, ["a", "b"], env, TransformsConfig(), tmp_path / "plain", races=1, echo=lambda s: None)
     summary = run_races(policies, ["a", "b"], env, TransformsConfig(), tmp_path / "told", races=1,
@@ -241,6 +243,9 @@ def test_race_telemetry_has_every_cars_ticks_and_the_experts_unexecuted_action(p
     assert {r["expert_steer"] for r in rows if r["car"] == 0} == {0.25}
     assert {r["expert_steer"] for r in rows if r["car"] == 1} == {-0.75}
     assert {r["expert_pass"] for r in rows} == {0}  # experts without a traffic view pass nowhere
+    assert {r["policy_pass"] for r in rows if r["car"] == 0} == {0}  # a policy that decides no pass
+    assert {r["policy_pass"] for r in rows if r["car"] == 1} <= {-1, 0, 1}
+    assert rows[-1]["policy_pass"] == int(branched.pass_side)  # the decision of the last tick
     assert experts[0].calls == experts[1].calls == 120
     steer = [r["action_steer"] for r in rows if r["car"] == 0]
     assert len(set(steer)) > 1 and rows[-2]["distRaced"] > 5  # each car's own action and its raw fields

@@ -44,7 +44,7 @@ from racer.envs.termination import EndReason
 from racer.laps import decimal_seconds, attempt_race
 from racer.evaluation.report import save_figure
 from racer.evaluation.telemetry import check_format, tick_row, write_rows
-from racer.keys import ACTION, CONTACT, END_REASON, EXPERT_ACTION, EXPERT_PASS, LAP_TIME, NEXT, SCR
+from racer.keys import ACTION, CONTACT, END_REASON, EXPERT_ACTION, EXPERT_PASS, LAP_TIME, NEXT, POLICY_PASS, SCR
 from racer.task import make_env
 from racer.teacher.traffic import pass_side
 from racer.transforms import TransformsConfig
@@ -97,7 +97,20 @@ def _actions(policies: Sequence[Policy], td: TensorDictBase) -> torch.Tensor:
 def _pass_sides(experts: Sequence[Policy], cars: int) -> torch.Tensor:
     """Each car's expert's :attr:`racer.teacher.traffic.Traffic.pass_side` after it acted (0 for an expert
     without a traffic view), shaped like one car's or the batch's ``(cars, 1)``."""
-    return torch.tensor([pass_side(e) for e in experts], dtype=torch.int64).reshape((cars, 1) if cars > 1 else (1,))
+    return _sides([pass_side(e) for e in experts], cars)
+
+
+def _decided_passes(policies: Sequence[Policy], cars: int) -> torch.Tensor | None:
+    """Each car's branched student's own pass decision after it acted (its ``pass_side``; 0 for a policy that
+    decides none), shaped as :func:`_pass_sides`; None when no car's policy decides one."""
+    sides = [getattr(p, "pass_side", None) for p in policies]
+    if all(s is None for s in sides):
+        return None
+    return _sides([0 if s is None else int(s.reshape(-1)[0]) for s in sides], cars)
+
+
+def _sides(sides: Sequence[int], cars: int) -> torch.Tensor:
+    return torch.tensor(sides, dtype=torch.int64).reshape((cars, 1) if cars > 1 else (1,))
 
 
 def race_once(env, policies: Sequence[Policy], labels: Sequence[str], laps: int, number: int, max_ticks: int,
@@ -105,8 +118,8 @@ def race_once(env, policies: Sequence[Policy], labels: Sequence[str], laps: int,
               record: Callable[[TensorDictBase], None] | None = None) -> tuple[list[CarResult], list[list[int]]]:  # fmt: skip
     """One race on ``env`` (its batch: the racer cars, or none for one car); returns each car's result and its
     position every :data:`SAMPLE_TICKS` ticks. ``experts`` (one per car) label every state the cars act on
-    (``"expert_action"``, not executed, and ``"expert_pass"``, the side of the pass it has under way);
-    ``record`` sees every tick's td (after the step, before the next)."""
+    (``"expert_action"``, not executed, and ``"expert_pass"``, the side of the pass it has under way); a
+    branched student's own decision is ``"policy_pass"``; ``record`` sees every tick's td (after the step, before the next)."""
     n = len(policies)
     td = env.reset()
     start = td.get((SCR, "racePos")).reshape(n).long().tolist()
@@ -117,7 +130,11 @@ def race_once(env, policies: Sequence[Policy], labels: Sequence[str], laps: int,
         if experts is not None:
             td.set(EXPERT_ACTION, _actions(experts, td))
             td.set(EXPERT_PASS, _pass_sides(experts, n))
-        td = env.step(td.set(ACTION, _actions(policies, td)))
+        td.set(ACTION, _actions(policies, td))
+        decided = _decided_passes(policies, n)
+        if decided is not None:
+            td.set(POLICY_PASS, decided)
+        td = env.step(td)
         if record is not None:
             record(td)
         nxt = td.get(NEXT)

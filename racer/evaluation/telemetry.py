@@ -17,7 +17,7 @@ from racer.envs.reward import TERMS
 from racer import protocol
 from racer.envs.torcs_env import COMMAND_FIELDS
 from racer.laps import Step
-from racer.keys import ACTION, EXPERT_ACTION, EXPERT_PASS, NEXT, REWARD, REWARD_TERMS, SCR, SENT
+from racer.keys import ACTION, EXPERT_ACTION, EXPERT_PASS, NEXT, POLICY_PASS, REWARD, REWARD_TERMS, SCR, SENT
 
 FORMATS = ("parquet", "csv")  # what write_rows writes
 
@@ -53,7 +53,8 @@ def tick_row(td) -> dict[str, float]:
     """One car's tick as a row: the raw fields after it, the policy's ``"action"`` (clamped to [-1, 1]), the
     ``"sent"`` command, the reward terms and the reward, and, where the td carries one, the
     ``"expert_action"`` (``expert_steer``, ``expert_accel_brake``: an expert's action on the same state, not
-    executed; ``expert_pass``: the side of the pass it has under way there, ``"expert_pass"``, 0 without one).
+    executed; ``expert_pass``: the side of the pass it has under way there, ``"expert_pass"``, 0 without one),
+    and a branched student's own pass decision (``policy_pass``, ``"policy_pass"``: +1 left, -1 right, 0 none).
     ``td`` is one car's step (no batch dimensions) with its ``"next"``."""
     nxt = td.get(NEXT)
     row: dict[str, float] = {}
@@ -66,6 +67,9 @@ def tick_row(td) -> dict[str, float]:
         row["expert_steer"], row["expert_accel_brake"] = expert.tolist()
         side = td.get(EXPERT_PASS, None)
         row["expert_pass"] = int(side.item()) if side is not None else 0
+    decided = td.get(POLICY_PASS, None)
+    if decided is not None:
+        row["policy_pass"] = int(decided.item())
     sent = dict(zip(COMMAND_FIELDS, nxt.get(SENT).tolist()))
     sent["gear"] = int(sent["gear"])
     row.update({f"cmd_{k}": v for k, v in sent.items()})

@@ -123,14 +123,21 @@ class Student(nn.Module):
         return out[..., :PASS_SIDES], torch.tanh(out[..., PASS_SIDES:].unflatten(-1, (PASS_SIDES, 2)))
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        return self.decide(observation)[0]
+
+    def decide(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The action (``batch + (2,)``) and the pass decision it drives by (int64 ``batch``: +1 left, -1 right,
+        0 none; always 0 for a student with one action head)."""
         if self.branched:
             logits, actions = self.heads(observation)
-            action = branch_action(actions, logits.argmax(-1))
+            branch = logits.argmax(-1)
+            action, side = branch_action(actions, branch), branch - 1
         else:
             action = torch.tanh(self.net(observation))
-        if self.residual is None:
-            return action
-        return (action + self.residual(observation)).clamp(-1.0, 1.0)
+            side = torch.zeros(observation.shape[:-1], dtype=torch.int64)
+        if self.residual is not None:
+            action = (action + self.residual(observation)).clamp(-1.0, 1.0)
+        return action, side
 
     def to_stage2(self, opponent_encoding: str = "linear") -> Student:
         """A copy that reads stage 2's observation (the opponent sectors inserted at index 32 under
@@ -232,14 +239,20 @@ def branch_action(actions: torch.Tensor, branch: torch.Tensor) -> torch.Tensor:
 class StudentPolicy:
     """A :class:`Student` as a policy: reads ``"observation"``, writes ``"action"``, no gradients.
 
-    ``aids`` are the driving aids it was trained through, ``observation`` the layout of what it reads.
+    ``aids`` are the driving aids it was trained through, ``observation`` the layout of what it reads;
+    ``pass_side`` a branched student's pass decision at its last call (:meth:`Student.decide`; None for a
+    student with one action head), which race telemetry records as ``"policy_pass"``.
     """
 
     def __init__(self, model: Student) -> None:
         self.model = model.eval()
         self.aids = AidsConfig.from_dict(model.aids)
         self.observation = model.observation
+        self.pass_side: torch.Tensor | None = None
 
     @torch.no_grad()
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
-        return td.set(ACTION, self.model(td.get(OBSERVATION)))
+        action, side = self.model.decide(td.get(OBSERVATION))
+        if self.model.branched:
+            self.pass_side = side
+        return td.set(ACTION, action)
