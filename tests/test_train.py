@@ -65,7 +65,8 @@ def test_sac_trains_and_evaluates_on_a_server_it_did_not_start(tmp_path, port):
               f"env.attach=127.0.0.1:{port + 1}", "env.track_length=3608.4463")  # fmt: skip
         assert server.running and server.starts == 1
     episodes, evals = rows(run / "episodes.csv"), rows(run / "evals.csv")
-    assert len(episodes) >= 2 and [int(r["env_steps"]) for r in evals][0] == 0 and len(evals) >= 2
+    # at the episode end after 150 steps (240), and the final weights (per-step updates went on to 300)
+    assert len(episodes) >= 2 and [int(r["env_steps"]) for r in evals] == [0, 240, 300]
     assert own() <= before  # racer started no TORCS of its own
 
 
@@ -120,8 +121,9 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     episodes = rows(run / "episodes.csv")
     assert episodes  # between-episodes updates run after each episode
     evals = [int(r["env_steps"]) for r in rows(run / "evals.csv")]
-    # one before learning, then only at episode ends, so no training episode is cut short, and the last weights
-    assert evals == [0, 200, 400, 450] and set(evals[1:3]) <= {int(r["env_steps"]) for r in episodes}
+    # one before learning, then only at episode ends, so no training episode is cut short; none at the end (450):
+    # no update came after the episode that ended at 400, so the last weights are the ones evaluated there
+    assert evals == [0, 200, 400] and set(evals[1:]) <= {int(r["env_steps"]) for r in episodes}
     # the trained run drives racer.evaluate as a deterministic policy, through the base's aids
     summary = evaluate(tmp_path / "eval", port, "policy=run", f"run={run}")
     assert summary["policy"] == f"run {run}" and summary["ticks"] > 0

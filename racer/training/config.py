@@ -128,7 +128,8 @@ class TrainConfig:
         resume: a run folder to continue from its last checkpoint.
         checkpoint_every: env steps between checkpoints (0: only at the end).
         eval_every: a deterministic evaluation lap at the first episode end after
-            every ``eval_every`` steps, and one of the final weights at the run's end (0: never).
+            every ``eval_every`` steps, and one of the final weights at the run's end unless no gradient step
+            followed the last (0: never).
         eval_max_ticks: tick limit of an evaluation (and distillation) lap.
         select_races: in traffic (opponents in the race), races from the last grid slot
             (:func:`racer.evaluation.races.selection_races`) that choose the run's kept policy instead of

@@ -21,7 +21,8 @@ Transitions go to the buffer, on memmap
 storage in the run folder's ``replay/``; it keeps ``KEEP`` of each step. A
 checkpoint (:mod:`racer.training.checkpoint`: networks, optimisers, buffer,
 counters, random states) is written atomically every ``checkpoint_every`` steps
-and at the end, after a last evaluation of the final weights (unless the run's last step was evaluated); ``resume`` loads the last one, so the buffer holds exactly the
+and at the end, after a last evaluation of the final weights (unless no gradient
+step came after the last one); ``resume`` loads the last one, so the buffer holds exactly the
 transitions its counters count. Each evaluation lap faster than the earlier
 ones also saves the actor as ``best_policy.pt``
 (``python -m racer.evaluate policy=run run=DIR run_weights=best``). With
@@ -95,7 +96,7 @@ class OffPolicyTrainer:
         self.last_lap: float | None = None  # s, the last training lap
         self.eval_lap: float | None = None  # s, the last evaluation's lap, the mean over the tracks (None: no lap)
         self.best_lap: float | None = None  # s, the best evaluation lap so far (its actor: BEST_POLICY)
-        self.last_eval: int | None = None  # env steps at the last evaluation
+        self.last_eval: int | None = None  # gradient steps at the last evaluation (the weights it measured)
         self.best_selection: dict | None = None  # with select_races: the best evaluation's (its actor: BEST_POLICY)
         self.track = None  # the track model of the selection races' preview (built at the first)
 
@@ -199,7 +200,7 @@ class OffPolicyTrainer:
                     self.logger.losses(c, out, self.q_mean())
                 if s.checkpoint_every and c["env_steps"] % s.checkpoint_every == 0:
                     self.checkpoint()
-            final = bool(s.eval_every) and self.last_eval != c["env_steps"]
+            final = bool(s.eval_every) and self.last_eval != c["updates"]
             if final:  # the last weights are measured as every evaluation was
                 self.record_evaluation(self.evaluate(), self.selection())
             if final or not (s.checkpoint_every and c["env_steps"] % s.checkpoint_every == 0):
@@ -222,7 +223,7 @@ class OffPolicyTrainer:
         selection result than every earlier one. Without a lap on every track there is no mean."""
         times = list(laps.values())
         lap = round(sum(times) / len(times), 3) if times and None not in times else None
-        self.eval_lap, self.last_eval = lap, self.counters["env_steps"]
+        self.eval_lap, self.last_eval = lap, self.counters["updates"]
         self.logger.evaluation(self.counters, lap, selection, laps if len(laps) > 1 else None)
         faster = lap is not None and (self.best_lap is None or lap < self.best_lap)
         if faster:

@@ -17,7 +17,7 @@ distribution's ``deterministic_sample``) runs on a separate TORCS at
 one saves ``best_policy.pt``. The checkpoint (:mod:`racer.training.checkpoint`:
 networks, optimiser, counters, random states, the stack's state; no replay)
 is written every ``checkpoint_every`` steps (at a batch end) and at the end, after a last
-evaluation of the final weights (unless the last batch end was evaluated);
+evaluation of the final weights (unless no gradient step came after the last one);
 ``resume=`` continues from it with fresh races.
 
 Logs (:mod:`racer.training.logging`): ``metrics.csv`` once per batch (the loss
@@ -79,7 +79,7 @@ class PPOTrainer:
         self.eval_lap: float | None = None
         self.best_lap: float | None = None
         self.first_lap_steps: int | None = None  # env steps at the first training episode that completed a lap
-        self.last_eval: int | None = None  # env steps at the last evaluation
+        self.last_eval: int | None = None  # gradient steps at the last evaluation (the weights it measured)
 
     # -- collection -------------------------------------------------------------
 
@@ -155,7 +155,7 @@ class PPOTrainer:
                 bar.set_postfix(self._postfix(mean_return))
                 if s.checkpoint_every and c["env_steps"] // s.checkpoint_every > before // s.checkpoint_every:
                     self.checkpoint()
-            if s.eval_every and self.last_eval != c["env_steps"]:  # the last weights, measured as the others were
+            if s.eval_every and self.last_eval != c["updates"]:  # the last weights, measured as the others were
                 self.record_evaluation(self.evaluate())
             self.checkpoint()
         finally:
@@ -189,7 +189,7 @@ class PPOTrainer:
 
     def record_evaluation(self, lap: float | None) -> None:
         """Log an evaluation; a lap faster than every earlier one saves the actor as ``best_policy.pt``."""
-        self.eval_lap, self.last_eval = lap, self.counters["env_steps"]
+        self.eval_lap, self.last_eval = lap, self.counters["updates"]
         self.logger.evaluation(self.counters, lap)
         if lap is not None and (self.best_lap is None or lap < self.best_lap):
             self.best_lap = lap
