@@ -7,8 +7,8 @@ For each seed, ``python -m racer.train +exp=sac`` (TorchRL's SACLoss, LayerNorm 
 gradient step) and ``experiments/sb3_sac.py`` (SB3's SAC with racer's settings where SB3 has them, on
 ``racer/TorcsDrive-v0``: the same race, transform stack, reward and end predicates) train for ``--steps``
 environment steps with one gradient step per step after ``--steps / 10`` uniform random ones, and drive a
-deterministic standing-start lap before learning and at the first episode end after every ``--steps / 10``
-steps. Both run torch on one thread beside their TORCS, one run at a time (``--parallel 1``), so wall
+deterministic standing-start lap before learning, at the first episode end after every ``--steps / 10``
+steps and of the final weights. Both run torch on one thread beside their TORCS, one run at a time (``--parallel 1``), so wall
 times compare.
 
 Writes ``sb3_baseline.csv|md`` (per run: best and last evaluation lap, clean evaluation laps, episodes,

@@ -10,7 +10,8 @@ predicates, through :class:`racer.task.gym.TorcsDriveEnv` on ``env.port``. SAC g
 where SB3 has them: Adam 3e-4, batch 256, tau 0.005, gamma 0.99, one gradient step per env step after
 ``warmup_steps`` uniform random ones, automatic entropy from alpha 1 to target -2, replay of every step,
 256-256-128 networks (SB3's MlpPolicy has no LayerNorm; racer's trunks do). Evaluation: before learning and
-at the first episode end after every ``eval_every`` steps, one deterministic standing-start lap (at most
+at the first episode end after every ``eval_every`` steps and at the end (where gradient steps came after the
+last), one deterministic standing-start lap (at most
 ``eval_max_ticks`` ticks) on a second TORCS on ``env.port + 1``, steer noise off. Writes ``episodes.csv``,
 ``laps.csv`` and ``evals.csv`` with :class:`racer.training.logging.MetricsLogger` (the same columns, with
 ``wall_s``) and ``summary.json`` (counters, best evaluation lap, wall seconds). torch runs on one thread,
@@ -88,6 +89,7 @@ def main() -> None:
         def __init__(self) -> None:
             super().__init__()
             self.episodes, self.ret, self.length, self.eval_due, self.best = 0, 0.0, 0, False, None
+            self.evaluated: int | None = None  # gradient steps at the last evaluation
 
         def counters(self) -> dict:
             return {"env_steps": self.num_timesteps, "updates": self.model._n_updates, "episodes": self.episodes}
@@ -95,6 +97,7 @@ def main() -> None:
         def evaluate(self) -> None:
             t = lap(eval_env, self.model, a["eval_max_ticks"])
             self.best = t if t is not None and (self.best is None or t < self.best) else self.best
+            self.evaluated = self.model._n_updates
             logger.evaluation(self.counters(), t)
 
         def _on_training_start(self) -> None:
@@ -116,6 +119,10 @@ def main() -> None:
                     self.evaluate()
                     self.eval_due = False
             return True
+
+        def _on_training_end(self) -> None:
+            if a["eval_every"] and self.evaluated != self.model._n_updates:  # the final weights, as racer.train does
+                self.evaluate()
 
     log = Log()
     t0 = time.monotonic()

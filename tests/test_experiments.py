@@ -74,7 +74,7 @@ def test_sb3_baseline_runs_both_sides_on_one_task_and_resumes(tmp_path, port):
     rows = {r["side"]: r for r in csv.DictReader((tmp_path / "sb3_baseline.csv").open())}
     assert set(rows) == {"SB3", "racer"}
     for side, row in rows.items():
-        assert row["clean_evals"].endswith("/2") and float(row["steps_per_s"]) > 0, side  # before learning + 1
+        assert row["clean_evals"].endswith("/3") and float(row["steps_per_s"]) > 0, side  # before, 1, the final
         episodes = list(csv.DictReader((tmp_path / f"{side.lower()}-seed0" / "episodes.csv").open()))
         assert episodes and all(float(e["wall_s"]) > 0 for e in episodes)  # the wall-time curve's x
     assert int(rows["racer"]["updates"]) == 300 - 256 + 1 and int(rows["SB3"]["updates"]) == 300 - 30

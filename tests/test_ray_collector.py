@@ -55,7 +55,8 @@ def test_sac_on_a_local_ray_cluster_with_two_torcs_workers_checkpoints_and_resum
     # random warm-up actions get a car stuck: its episode ends after 251 ticks. Two workers' batches come in
     # turn, so the first episode to end did so after more than its own 251 steps had been received.
     assert episodes and int(episodes[0]["env_steps"]) > int(episodes[0]["length"])
-    assert len(rows(run / "evals.csv")) == 2  # the untrained policy, and after 300 steps: laps driven here
+    evals = rows(run / "evals.csv")  # the untrained policy, after 300 steps and the final weights: laps driven here
+    assert [int(r["env_steps"]) for r in evals][::2] == [0, 600] and len(evals) == 3
     out = subprocess.run([sys.executable, "-m", "racer.train", f"resume={run}", "total_steps=800", f"env.port={port}",
                           f"hydra.run.dir={tmp_path / 'resume-log'}"], capture_output=True, text=True, timeout=400)  # fmt: skip
     assert out.returncode == 0 and "resumed" in out.stdout, out.stdout[-2000:] + out.stderr[-2000:]
