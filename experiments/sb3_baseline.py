@@ -8,8 +8,8 @@ gradient step) and ``experiments/sb3_sac.py`` (SB3's SAC with racer's settings w
 ``racer/TorcsDrive-v0``: the same race, transform stack, reward and end predicates) train for ``--steps``
 environment steps with one gradient step per step after ``--steps / 10`` uniform random ones, and drive a
 deterministic standing-start lap before learning, at the first episode end after every ``--steps / 10``
-steps and of the final weights. Both run torch on one thread beside their TORCS, one run at a time (``--parallel 1``), so wall
-times compare.
+steps and of the final weights. Both run torch on one thread beside their TORCS, one run at a time
+(``--parallel 1``), so wall times compare.
 
 Writes ``sb3_baseline.csv|md`` (per run: best and last evaluation lap, clean evaluation laps, episodes,
 mean return of the last 10 episodes, updates, wall minutes, env steps and updates per second),

@@ -119,7 +119,8 @@ def race_once(env, policies: Sequence[Policy], labels: Sequence[str], laps: int,
     """One race on ``env`` (its batch: the racer cars, or none for one car); returns each car's result and its
     position every :data:`SAMPLE_TICKS` ticks. ``experts`` (one per car) label every state the cars act on
     (``"expert_action"``, not executed, and ``"expert_pass"``, the side of the pass it has under way); a
-    branched student's own decision is ``"policy_pass"``; ``record`` sees every tick's td (after the step, before the next)."""
+    branched student's own decision is ``"policy_pass"``; ``record`` sees every tick's td (after the step,
+    before the next)."""
     n = len(policies)
     td = env.reset()
     start = td.get((SCR, "racePos")).reshape(n).long().tolist()
