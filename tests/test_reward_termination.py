@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from racer.envs.reward import lap_bonus, reward, reward_terms
+from racer.envs.reward import TERMS, RewardWeights, lap_bonus, reward, reward_terms, weight_vector
 from racer.envs.termination import EndReason, TerminationConfig, TerminationTracker
 
 
@@ -76,3 +76,14 @@ def test_other_predicates():
     tr = TerminationTracker(TerminationConfig(max_ticks=5))
     reasons = [tr.update(0.0, 0.0, 0.0, i * 10.0) for i in range(5)]
     assert reasons[-1] == EndReason.TIME_LIMIT and EndReason.TIME_LIMIT.truncates
+
+
+def test_reward_weights_in_term_order_and_bad_ones_named():
+    assert weight_vector(RewardWeights()) is None  # the seed's weights: the terms are summed as they are
+    w = weight_vector({"damage": 4.0, "contact": 2})
+    assert len(w) == len(TERMS) and w[TERMS.index("damage")] == 4.0 and w[TERMS.index("contact")] == 2.0
+    assert sum(w) == len(TERMS) - 2 + 6.0
+    with pytest.raises(ValueError, match=r"\['damge'\] name no reward term"):
+        weight_vector({"damge": 4.0})
+    with pytest.raises(ValueError, match="env.reward_weights.overtake=nan"):
+        weight_vector(RewardWeights(overtake=float("nan")))

@@ -12,6 +12,7 @@ from torchrl.envs.utils import check_env_specs
 
 import racer.envs  # noqa: F401  (registers racer/Torcs-v0)
 from racer.envs import EndReason, RaceConfig, TorcsEnv
+from racer.envs.reward import TERMS, RewardWeights
 from racer.envs.simple_driver import SimpleDriver
 from racer.transforms import EpisodeStats, build_transforms
 
@@ -43,6 +44,18 @@ def test_reset_gives_the_same_standing_start(port):
         assert firsts[0]["distRaced"].item() == 0.0
     finally:
         env.close()
+
+
+def test_reward_weights_scale_each_term_and_the_reward_sums_them(port):
+    env = TorcsEnv(port=port, reward_weights=RewardWeights(time=3.0, progress=0.0))
+    try:
+        td = env.rollout(100, lambda td: td.update(command(accel=1.0)))
+    finally:
+        env.close()
+    terms, reward = td["next", "reward_terms"], td["next", "reward"]
+    assert torch.allclose(terms[:, TERMS.index("time")], torch.tensor(-0.3))  # Eq. 3's -0.1 a tick, tripled
+    assert (terms[:, TERMS.index("progress")] == 0).all() and (td["next", "scr", "distRaced"][-1] > 5).all()
+    torch.testing.assert_close(reward.squeeze(-1), terms.sum(-1))
 
 
 def test_simple_driver_completes_a_lap_and_the_race_ends(port):

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import astuple, make_dataclass
 
 #: Names of the terms :func:`reward_terms` returns, in order.
 TIME_TRIAL_TERMS = (
@@ -44,6 +45,31 @@ RACE_TERMS = ("proximity", "overtake", "contact")
 TERMS = TIME_TRIAL_TERMS + RACE_TERMS
 #: The rewards :class:`racer.envs.TorcsEnvConfig` offers.
 REWARDS = ("time_trial", "race")
+
+#: A multiplier per term of :data:`TERMS` (a field each, 1.0 by default): ``TorcsEnvConfig.reward_weights``, so
+#: ``env.reward_weights.damage=4`` makes a damage point cost four times Eq. 3's 0.025. The step's reward is the
+#: sum of the weighted terms, and ``"reward_terms"`` reports them weighted.
+RewardWeights = make_dataclass("RewardWeights", [(name, float, 1.0) for name in TERMS])
+RewardWeights.__module__ = __name__  # importable by name: pickle and multiprocessing find it here
+
+
+def weight_vector(weights: RewardWeights | Mapping[str, float]) -> tuple[float, ...] | None:
+    """The weights (a :class:`RewardWeights`, or a mapping of some terms' names to their multipliers) in
+    :data:`TERMS` order, or None when every one is 1 (the terms are then summed as they are).
+
+    Raises:
+        ValueError: a name that is no term, or a weight that is not a finite number, named with its term.
+    """
+    if isinstance(weights, Mapping):
+        unknown = sorted(set(weights) - set(TERMS))
+        if unknown:
+            raise ValueError(f"env.reward_weights: {unknown} name no reward term; the terms are {TERMS}")
+        weights = RewardWeights(**weights)
+    values = tuple(float(w) for w in astuple(weights))
+    for name, w in zip(TERMS, values):
+        if not math.isfinite(w):
+            raise ValueError(f"env.reward_weights.{name}={w}: give a finite multiplier (1.0 keeps the term as it is)")
+    return None if all(w == 1.0 for w in values) else values
 
 DAMAGE_WEIGHT = 0.025  # per damage point (Eq. 3)
 PROXIMITY_RANGE = 10.0  # m

@@ -15,7 +15,9 @@ from typing import Optional
 
 import numpy as np
 
-from racer.envs.reward import CONTACT_DISTANCE, RACE_TERMS, REWARDS, TERMS, race_terms, reward_terms
+from racer.envs.reward import (
+    CONTACT_DISTANCE, RACE_TERMS, REWARDS, TERMS, RewardWeights, race_terms, reward_terms, weight_vector,
+)  # fmt: skip
 from racer.envs.termination import EndReason, TerminationConfig, TerminationTracker
 from racer import protocol
 from racer.envs.torcs.attached import AttachedServer
@@ -62,6 +64,8 @@ class TorcsEnvConfig:
         angles: the 19 range-finder angles, degrees, negative to the left.
         reward: ``"time_trial"`` (Eq. 3-4) or ``"race"`` (Eq. 3-4 plus stage 2's proximity, overtake and
             contact terms, :mod:`racer.envs.reward`).
+        reward_weights: a multiplier per reward term (:class:`racer.envs.reward.RewardWeights`, all 1.0: the
+            seed's weights); the reward is the sum of the weighted terms.
         random_grid: draw racer's grid slots at random at every reset (seeded by ``env.set_seed``); TORCS
             starts again with the new grid when it differs from the last one. False: ``race.grid``.
         attach: ``HOST:PORT`` of an SCR server racer did not start (:mod:`racer.envs.torcs.attached`): the env
@@ -85,6 +89,7 @@ class TorcsEnvConfig:
     server_timeout: float = 2.0
     angles: tuple[float, ...] = protocol.DEFAULT_ANGLES
     reward: str = "time_trial"
+    reward_weights: RewardWeights = field(default_factory=RewardWeights)
     random_grid: bool = False
     attach: Optional[str] = None
     track_length: Optional[float] = None
@@ -105,6 +110,7 @@ class TorcsEnvConfig:
             raise ValueError(f"on_crash={self.on_crash!r}: use 'raise' or 'restart'")
         if self.reward not in REWARDS:
             raise ValueError(f"reward={self.reward!r}: use one of {REWARDS}")
+        weight_vector(self.reward_weights)
 
 
 @dataclass
@@ -115,7 +121,8 @@ class Tick:
         obs: raw sensor vector, float64, shape ``(protocol.SENSOR_SIZE,)``.
         reason: why the episode ends here (``EndReason.NONE`` while it runs).
         reward: Eq. 3-4 reward of the step (0 when the race or server ended it).
-        terms: the reward's terms in :data:`racer.envs.reward.TERMS` order (their sum is ``reward``).
+        terms: the reward's terms in :data:`racer.envs.reward.TERMS` order, weighted by the config's
+            ``reward_weights`` (their sum is ``reward``).
         lap_time: s of the lap completed at this step, 0 otherwise.
         stale: ticks the server simulated on a stale command during the step.
         sent: the command this step sent, after clamping: (accel, brake, steer,
@@ -157,6 +164,7 @@ class TorcsLane:
         self.config = config
         self.port = port
         self.rewards = rewards
+        self._weights = weight_vector(config.reward_weights)
         if instance is None and config.attach:
             instance = AttachedServer.parse(config.attach, config.race)
             self.port = instance.port
@@ -300,6 +308,8 @@ class TorcsLane:
             now, before = _reward_view(cur, fields), _reward_view(prev, fields)
             race = race_terms(now, before, onset).values() if race_reward else _NO_RACE_TERMS
             terms = (*reward_terms(now, before, steer, self._prev_steer, lap_time).values(), *race)
+            if self._weights is not None:
+                terms = tuple(w * t for w, t in zip(self._weights, terms))
         reason = self.tracker.update(
             cur[_F["trackPos"]][0], cur[_F["angle"]][0], cur[_F["damage"]][0], cur[_F["distRaced"]][0]
         )
