@@ -46,7 +46,8 @@ def test_every_preset_resolves(preset, base):
 
 def test_the_traffic_presets_train_as_the_readme_reports(base):
     fine_tune = settings("+exp=residual_sac_traffic", f"base={base}")
-    assert (fine_tune.total_steps, fine_tune.env.race.laps, fine_tune.env.termination.max_ticks) == (40000, 2, 8000)
+    assert (fine_tune.total_steps, fine_tune.env.race.laps, fine_tune.env.termination.max_ticks) == (40000, 3, 8000)
+    assert fine_tune.env.reward_weights.damage == 4.0 and fine_tune.env.reward_weights.overtake == 1.0
     assert fine_tune.transforms.start_noise == 0.3 and fine_tune.env.timeout_us == 0
     assert fine_tune.loss.beta_steps == fine_tune.total_steps  # the anchor fades to 0 over the run
     distil = settings("+exp=dagger_traffic")
