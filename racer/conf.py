@@ -6,7 +6,7 @@
   (:class:`EvaluateConfig`), ``tune_schema`` (:class:`TuneConfig`) and ``league_schema``
   (:class:`LeagueConfig`): the first entry of ``conf/train.yaml``, ``conf/evaluate.yaml``,
   ``conf/tune.yaml`` and ``conf/league.yaml``'s defaults;
-- the options of the groups ``loss`` (sac, residual_sac, ppo, bc, dagger, da_rb), ``collector``
+- the options of the groups ``loss`` (sac, residual_sac, ppo, bc, dagger, da_rb, dart, smile), ``collector``
   (per_step, between_episodes, ray) and ``logger`` (csv, wandb).
 
 Every node is typed, so an unknown key is an error that names it, and

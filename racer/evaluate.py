@@ -101,10 +101,11 @@ def make_policy(cfg: EvaluateConfig, echo=print):
         return Teacher(TeacherParams.load(cfg.teacher.params) if cfg.teacher.params else TeacherParams())
     if cfg.policy == "checkpoint":
         if not cfg.checkpoint:
-            raise ValueError("policy=checkpoint needs checkpoint=PATH (a student checkpoint, see racer.models.Student)")
-        from racer.models import Student, StudentPolicy
+            raise ValueError("policy=checkpoint needs checkpoint=PATH (a student checkpoint, see racer.models.Student, or a "
+                             "SMILe mixture, racer.models.Mixture)")
+        from racer.models import load_policy
 
-        return StudentPolicy(Student.load(cfg.checkpoint))
+        return load_policy(cfg.checkpoint)
     if cfg.policy == "simple":
         return SimplePolicy()
     if cfg.policy == "run":
@@ -133,9 +134,9 @@ def rival_policy(spec: str, run_weights: str = "last"):
 
         return RunPolicy(path, run_weights)
     if path.is_file():
-        from racer.models import Student, StudentPolicy
+        from racer.models import load_policy
 
-        return StudentPolicy(Student.load(path))
+        return load_policy(path)
     raise FileNotFoundError(f"rivals: {spec!r} is neither a student checkpoint nor a racer.train run folder")
 
 

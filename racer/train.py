@@ -11,9 +11,9 @@
     python -m racer.train +exp=dagger expert=planner 'tracks=[corkscrew,wheel-1]' 'transforms.preview=[25,50,100]'
     python -m racer.train resume=RUN loss=dagger loss.iterations=6     # more DAgger iterations for a finished run
 
-Presets (``conf/exp/``): ``sac``, ``residual_sac``, ``ppo``, ``ppo_steer``, ``bc``, ``dagger``, ``da_rb``
-(the last three distil the teacher, or with ``expert=planner`` the planning teacher on each of ``tracks``, into
-``student.pt``, the base of residual_sac). The configuration is
+Presets (``conf/exp/``): ``sac``, ``residual_sac``, ``ppo``, ``ppo_steer``, ``bc``, ``dagger``, ``da_rb``,
+``dart``, ``smile`` (the last five distil the teacher, or with ``expert=planner`` the planning teacher on each of
+``tracks``, into ``student.pt``: a student, the base of residual_sac, or for smile a mixture of students). The configuration is
 :class:`racer.training.config.TrainConfig` (nodes race, env, transforms, model, loss, collector, replay,
 logger; groups loss, collector, logger). Each run writes into its
 Hydra folder: ``config.yaml`` (the resolved configuration), CSV logs (metrics, episodes, laps, evals), ``checkpoint/``

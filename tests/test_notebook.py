@@ -15,4 +15,5 @@ def test_losses_notebook_executes():
     assert not [o for o in outputs if o.output_type == "error"]
     text = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
     assert "states are critical" in text
+    assert "SMILe weights" in text and "DART covariance" in text and "triangular steer offsets" in text
     assert "PPO heads" in text and all(head in text for head in ("normal", "tanh_normal", "truncated_normal", "beta"))

@@ -15,7 +15,7 @@ import torch
 from tensordict import TensorDict
 
 from racer.evaluation.races import selection_key
-from racer.models import Student
+from racer.models import Student, load_policy, smile_weights
 from racer.transforms.observation import ObservationLayout
 from racer.teacher.planner import PlannerParams
 from racer.training.resolve import resolve
@@ -335,7 +335,7 @@ def test_multirun_sweep_gives_each_run_its_folder(tmp_path, port):
         assert (tmp_path / "sweep" / n / "checkpoint" / "state.pt").exists()
 
 
-@pytest.mark.parametrize("preset", ["bc", "dagger", "da_rb"])
+@pytest.mark.parametrize("preset", ["bc", "dagger", "da_rb", "dart", "smile"])
 def test_distillation_presets_smoke(tmp_path, port, preset):
     run = tmp_path / preset
     out = train(run, port, f"+exp={preset}", "loss.demo_steps=600", "loss.epochs=2", "loss.iterations=1",
@@ -348,6 +348,23 @@ def test_distillation_presets_smoke(tmp_path, port, preset):
         assert int(stages[-1]["transitions"]) == 900  # DAgger aggregates every visited state
     if preset == "da_rb":
         assert int(stages[-1]["transitions"]) < 900  # DA-RB keeps only the critical ones
+    if preset == "dart":  # the demonstrations were clean; the iteration's noise is the BC student's errors'
+        assert int(stages[-1]["transitions"]) == 900
+        assert float(stages[0]["noise_steer"]) == 0.0 and float(stages[1]["noise_steer"]) > 0.0
+        obs, label = TensorDict.load_memmap(run / "dataset").select("observation", "action").values()
+        # index 31 of the next state is the steer sent (past the launch assist's first 3 s of each collection)
+        assert (obs[151:600, 31] - label[150:599, 0]).abs().max() < 1e-5  # the demonstrations: the expert's own
+        assert (obs[751:900, 31] - label[750:899, 0]).abs().mean() > 1e-3  # the iteration: its steer plus noise
+    if preset == "smile":  # two students mixed by Eq. 4 without the expert: the newest weighs more
+        assert int(stages[-1]["transitions"]) == 900
+        with pytest.raises(ValueError, match="mixture of students"):
+            Student.load(run / "student.pt")
+        policy = load_policy(run / "student.pt")
+        assert len(policy.mixture.members) == 2
+        assert policy.mixture.weights.tolist() == pytest.approx(smile_weights(2, 0.2, expert=False))
+        summary = evaluate(tmp_path / "eval", port, "policy=checkpoint", f"checkpoint={run / 'student.pt'}")
+        assert summary["ticks"] == 100
+        return
     model = Student.load(run / "student.pt")
     assert sum(p.numel() for p in model.parameters()) == 108_674
     assert "validation loss" in out.stdout

@@ -3,7 +3,7 @@ loop each belongs to.
 
     OFF_POLICY  sac, residual_sac        (racer.training.off_policy)
     ON_POLICY   ppo                      (racer.training.on_policy)
-    IMITATION   bc, dagger, da_rb        (racer.training.imitation)
+    IMITATION   bc, dagger, da_rb, dart, smile   (racer.training.imitation)
 
 :data:`LOSSES` holds each option's defaults, as ``conf/loss/NAME`` composes them (``racer.conf`` registers
 them); ``+exp=NAME`` presets start from these.
@@ -18,7 +18,7 @@ from racer.losses.bc import check_pass_value, check_traffic_values
 
 OFF_POLICY = ("sac", "residual_sac")
 ON_POLICY = ("ppo",)
-IMITATION = ("bc", "dagger", "da_rb")
+IMITATION = ("bc", "dagger", "da_rb", "dart", "smile")
 
 
 @dataclass
@@ -59,12 +59,13 @@ KEEP = ("best", "last")
 
 @dataclass
 class ImitationConfig:
-    """``loss=bc|dagger|da_rb``: distilling the teacher (see ``racer.training.imitation``).
+    """``loss=bc|dagger|da_rb|dart|smile``: distilling the teacher (see ``racer.training.imitation``).
 
     Attributes:
         demo_steps: teacher transitions recorded first (seed 004: 5e5).
-        iterations: DAgger iterations after BC (0 for bc).
-        steps_per_iter: learner steps per iteration (seed 004: 1e5).
+        iterations: DAgger (DA-RB, DART, SMILe) iterations after BC (0 for bc).
+        steps_per_iter: steps per iteration (seed 004: 1e5), driven by the learner (by the noisy expert for dart,
+            by the mixture for smile).
         mix: the teacher acts with probability ``mix ** iteration``.
         alpha, criterion: DA-RB keeps states above ``alpha`` times the maximum of
             the criterion (``brake`` or ``all``).
@@ -78,10 +79,19 @@ class ImitationConfig:
             the car leaves the expert's line a little and the label stays the expert's clean action, so the
             student sees how the expert recovers); 0: the expert drives its own line.
         expert_noise_ticks: ticks each draw of that noise is held (1: a new draw every tick; 25: half a second,
-            which moves the car off the line further than white noise of the same sigma).
+            which moves the car off the line further than white noise of the same sigma); also DART's fitted
+            noise's (``loss=dart``).
+        triangular: peak of seed 000's triangular steering perturbations on the expert's executed steer
+            (:class:`racer.training.perturb.TriangularSteer`; each peak drawn in [triangular / 2, triangular],
+            either side); 0: none.
+        triangular_ticks: ticks each triangular perturbation lasts (rising to its peak at the half).
+        triangular_every: mean ticks between triangular perturbations (one starts with probability 1 / this on
+            a tick without one).
         lead_in: m; each learner rollout's episode begins with the expert driving until the car has raced a
             distance drawn uniformly in ``[0, lead_in]`` (:class:`racer.training.lead_in.LeadIn`), so the learner
             takes over along the lap and in the pack; 0: the learner drives from the grid.
+        smile_alpha: ``loss=smile``: the newest student's share of SMILe's mixture (seed 000's Eq. 4, 0.2 as
+            there; :func:`racer.models.smile_weights`).
         mirror: also train on every labelled state's mirror image (:mod:`racer.transforms.mirror`: the track
             reflected left to right, the steer label negated), which doubles each fit's data; needs
             ``transforms.lap_clock=false``.
@@ -111,7 +121,11 @@ class ImitationConfig:
     traffic_range: float = 20.0
     expert_noise: float = 0.0
     expert_noise_ticks: int = 1
+    triangular: float = 0.0
+    triangular_ticks: int = 50
+    triangular_every: int = 500
     lead_in: float = 0.0
+    smile_alpha: float = 0.2
     mirror: bool = False
     pass_weight: float = 0.0
     keep: str = "best"
@@ -126,10 +140,20 @@ class ImitationConfig:
         if self.expert_noise_ticks < 1:
             raise ValueError(f"loss.expert_noise_ticks={self.expert_noise_ticks}: give the ticks a noise draw is held, "
                              ">= 1")  # fmt: skip
+        if not 0.0 <= self.triangular <= 2.0:
+            raise ValueError(f"loss.triangular={self.triangular}: give the peak steer offset of the triangular "
+                             "perturbations, 0 (off) to 2")  # fmt: skip
+        if self.triangular_ticks < 2 or self.triangular_every < 1:
+            raise ValueError(f"loss.triangular_ticks={self.triangular_ticks}, loss.triangular_every="
+                             f"{self.triangular_every}: give a perturbation's length >= 2 ticks and the mean gap "
+                             "between them >= 1 tick")  # fmt: skip
         if self.lead_in < 0:
             raise ValueError(f"loss.lead_in={self.lead_in}: give the metres the expert may drive before the learner "
                              "takes over, >= 0 (0: from the grid)")  # fmt: skip
         check_pass_value(self.pass_weight)
+        if not 0.0 < self.smile_alpha <= 1.0:
+            raise ValueError(f"loss.smile_alpha={self.smile_alpha}: give the newest student's share of SMILe's "
+                             "mixture, in (0, 1] (seed 000: 0.2)")  # fmt: skip
 
 
 @dataclass
@@ -166,5 +190,7 @@ LOSSES = {
     "bc": ImitationConfig(),
     "dagger": ImitationConfig(name="dagger", iterations=5, steps_per_iter=20_000),
     "da_rb": ImitationConfig(name="da_rb", iterations=5, steps_per_iter=20_000),
+    "dart": ImitationConfig(name="dart", iterations=5, steps_per_iter=20_000),
+    "smile": ImitationConfig(name="smile", iterations=5, steps_per_iter=20_000),
     "ppo": PPOConfig(),
 }

@@ -46,6 +46,8 @@ HIDDEN = (256, 256, 128)
 #: A pass decision's classes, index = side + 1: 0 passing on the right, 1 no pass, 2 passing on the left
 #: (:attr:`racer.teacher.traffic.Traffic.pass_side`).
 PASS_SIDES = 3
+MIXTURE_FORMAT = "racer.mixture/1"  # racer.models.mixture's checkpoint
+WRITTEN_BY = "give a student.pt written by racer.train +exp=bc|dagger|da_rb|dart|smile (or Student.save)"
 
 
 def mlp(in_dim: int, out_dim: int, hidden: tuple[int, ...] = HIDDEN) -> nn.Sequential:
@@ -165,6 +167,12 @@ class Student(nn.Module):
     def save(self, path: str | Path) -> None:
         """Write the checkpoint atomically (a temporary file, fsynced, renamed into place). A widened student
         (:meth:`to_stage2`) is saved as a plain one of its input size (the same function up to float rounding)."""
+        with atomic_path(Path(path)) as tmp:
+            torch.save(self.payload(), tmp)
+
+    def payload(self) -> dict:
+        """The checkpoint's contents (the module docstring's format): what :meth:`save` writes and
+        :meth:`from_payload` reads."""
         state = {f"net.{k}": v for k, v in self._plain_state_dict().items()}
         payload = {
             "format": FORMAT, "obs_dim": self.obs_dim, "hidden": list(self.hidden), "state_dict": state,
@@ -177,8 +185,7 @@ class Student(nn.Module):
             weights = {k: v for k, v in head.state_dict().items() if k != "delta"}
             payload |= {"format": RESIDUAL_FORMAT, "residual": {"hidden": list(head.hidden),
                                                                 "delta": head.delta.tolist(), "state_dict": weights}}  # fmt: skip
-        with atomic_path(Path(path)) as tmp:
-            torch.save(payload, tmp)
+        return payload
 
     @classmethod
     def load(cls, path: str | Path) -> Student:
@@ -189,29 +196,23 @@ class Student(nn.Module):
             ValueError: the file is damaged or not a racer student checkpoint (the message names it).
         """
         path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"no student checkpoint at {path}")
-        damaged = (f"{path} is damaged or not a racer student checkpoint; give a student.pt written by "
-                   "racer.train +exp=bc|dagger|da_rb (or Student.save)")  # fmt: skip
-        try:
-            listed = path.name in read_manifest(path.parent)["files"]
-        except FileNotFoundError:  # not in an atomic_dir folder: nothing to check it against
-            listed = False
-        if listed:
-            verify_dir(path.parent, only=[path.name])
-        with warnings.catch_warnings(record=True) as caught:  # (a garbage file's warnings would only confuse)
-            warnings.simplefilter("always")
-            try:
-                payload = torch.load(path, map_location="cpu", weights_only=True)
-            except (PermissionError, IsADirectoryError):
-                raise
-            except Exception as e:  # noqa: BLE001  (torch's own message advises the unsafe weights_only=False)
-                raise ValueError(f"{damaged} (torch.load(weights_only=True) failed: {type(e).__name__})") from None
-        for w in caught:
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-        if not isinstance(payload, dict) or payload.get("format") not in (FORMAT, RESIDUAL_FORMAT):
+        payload = read_checkpoint(path)
+        if payload.get("format") == MIXTURE_FORMAT:
+            raise ValueError(f"{path} is a mixture of students (loss=smile), not one student: race it with "
+                             "policy=checkpoint (racer.models.load_policy); it cannot be a residual base")  # fmt: skip
+        if payload.get("format") not in (FORMAT, RESIDUAL_FORMAT):
             raise ValueError(f"{path} is not a racer student checkpoint (expected format {FORMAT!r} or "
                              f"{RESIDUAL_FORMAT!r})")  # fmt: skip
+        return cls.from_payload(payload, path)
+
+    @classmethod
+    def from_payload(cls, payload: dict, path: str | Path = "the checkpoint") -> Student:
+        """The student of a :meth:`payload` (``path`` names it in errors), in eval mode.
+
+        Raises:
+            ValueError: the contents do not fit the format.
+        """
+        damaged = f"{path} is damaged or not a racer student checkpoint; {WRITTEN_BY}"
         try:
             layout = ObservationLayout.of_size(payload["obs_dim"], tuple(payload.get("preview", ())),
                                                payload.get("lap_clock", True), payload.get("opponent_encoding", "linear"),
@@ -227,6 +228,38 @@ class Student(nn.Module):
         except (KeyError, TypeError, ValueError, RuntimeError) as e:
             raise ValueError(f"{damaged} (its contents do not fit the format {FORMAT!r}: {type(e).__name__})") from e
         return model.eval()
+
+
+def read_checkpoint(path: Path) -> dict:
+    """A student (or mixture) checkpoint's dict, read with ``weights_only=True``; in a folder written by
+    :func:`racer.atomic.atomic_dir` its manifest entry is checked first.
+
+    Raises:
+        FileNotFoundError: no file at ``path``.
+        ValueError: the file is damaged, or not a dict with a ``format`` (the message names it).
+    """
+    if not path.is_file():
+        raise FileNotFoundError(f"no student checkpoint at {path}")
+    damaged = f"{path} is damaged or not a racer student checkpoint; {WRITTEN_BY}"
+    try:
+        listed = path.name in read_manifest(path.parent)["files"]
+    except FileNotFoundError:  # not in an atomic_dir folder: nothing to check it against
+        listed = False
+    if listed:
+        verify_dir(path.parent, only=[path.name])
+    with warnings.catch_warnings(record=True) as caught:  # (a garbage file's warnings would only confuse)
+        warnings.simplefilter("always")
+        try:
+            payload = torch.load(path, map_location="cpu", weights_only=True)
+        except (PermissionError, IsADirectoryError):
+            raise
+        except Exception as e:  # noqa: BLE001  (torch's own message advises the unsafe weights_only=False)
+            raise ValueError(f"{damaged} (torch.load(weights_only=True) failed: {type(e).__name__})") from None
+    for w in caught:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    if not isinstance(payload, dict) or "format" not in payload:
+        raise ValueError(f"{path} is not a racer student checkpoint (expected a dict with a 'format')")
+    return payload
 
 
 def branch_action(actions: torch.Tensor, branch: torch.Tensor) -> torch.Tensor:

@@ -133,21 +133,21 @@ class TrainConfig:
         eval_max_ticks: tick limit of an evaluation (and distillation) lap.
         select_races: in traffic (opponents in the race), races from the last grid slot
             (:func:`racer.evaluation.races.selection_races`) that choose the run's kept policy instead of
-            one lap: bc / dagger / da_rb race them after every stage, sac / residual_sac at every
+            one lap: bc / dagger / da_rb / dart / smile race them after every stage, sac / residual_sac at every
             evaluation (``best_policy.pt``); most finished, then positions gained against damage, then race
             time (:func:`racer.evaluation.races.selection_key`); each
             lap within ``eval_max_ticks``. 0: off.
         select_noise: sigma of N(0, sigma) on the steer over each selection race's start
             (``transforms.start_noise``), which makes the races from one slot distinct.
         base: residual_sac's frozen base (a student checkpoint); None = build one.
-        expert: bc / dagger / da_rb: who labels the states: ``teacher`` (the analytic teacher) or ``planner``
+        expert: bc / dagger / da_rb / dart / smile: who labels the states: ``teacher`` (the analytic teacher) or ``planner``
             (the planning teacher on each track's model).
-        teacher_params: bc / dagger / da_rb: the expert's parameter file (None: the teacher's hand-set
+        teacher_params: bc / dagger / da_rb / dart / smile: the expert's parameter file (None: the teacher's hand-set
             parameters, the planner's shipped ones).
         traffic: expert=planner: its rules among other cars (racer.teacher.traffic.TrafficRules; group
             ``traffic``: racing, the default, or cautious).
         tracks: the run's tracks (``race.category``; empty: ``race.track`` alone), one TORCS each on ports
-            ``env.port + i``. bc / dagger / da_rb: every stage drives its steps split evenly over them and laps
+            ``env.port + i``. bc / dagger / da_rb / dart / smile: every stage drives its steps split evenly over them and laps
             each. sac / residual_sac: episodes take the tracks in turn, every evaluation laps each and
             ``best_policy.pt`` is the best mean lap (residual_sac's automatic base is distilled on all of them).
         track_cache: the folder of track models (the planner's and a track preview's; None:

@@ -16,6 +16,22 @@ dagger  bc first (the aggregate is seeded with teacher demonstrations over the
 da_rb   as dagger, but only DA-RB's critical states of each iteration
         (criterion above ``alpha`` times its maximum) join, and they stay in a
         replay buffer across iterations.
+dart    bc first, then ``iterations`` of: the expert drives ``steps_per_iter``
+        steps with N(0, Sigma) added to its actions (each draw held
+        ``loss.expert_noise_ticks`` ticks), its clean actions the labels; the
+        data joins the aggregate, the student retrains, and Sigma becomes the
+        covariance of the retrained student's errors on those states (DART,
+        :mod:`racer.training.perturb`; the first from the demonstrations).
+smile   SMILe (seed 000, Ross and Bagnell's Algorithm 4.1): bc's student is
+        the first; then ``iterations`` of: the mixture of Eq. 4
+        (:func:`racer.models.smile_weights`, ``loss.smile_alpha``) drives
+        ``steps_per_iter`` steps, the expert or one of the students chosen
+        afresh each tick, the expert labels the states, and a new student
+        (freshly initialised) is trained on those states alone and joins the
+        mixture. A stage's policy is the mixture of its students without the
+        expert (:class:`racer.models.Mixture`), which laps, races and is saved.
+Wherever the expert's action is executed, ``loss.expert_noise`` and
+``loss.triangular`` perturb it (:meth:`ImitationTrainer.perturbations`).
 Every stage trains with :class:`racer.losses.DAggerLoss` (one per track, each
 with its expert, all on the one student): ``drive`` labels each visited state through its ``relabel`` and
 ``fit`` minimises its Eq. 7 on the aggregate, which on labelled data is
@@ -31,9 +47,11 @@ stages are kept by those races instead: most finished, then least mean damage,
 then the best mean position (:func:`_better`). ``loss.keep=last`` keeps the
 final stage instead.
 
-Writes ``student.pt`` (the kept stage's student; the base for residual_sac),
+Writes ``student.pt`` (the kept stage's student, for smile its mixture; a student is the base for
+residual_sac),
 ``stages/STAGE.pt`` (every stage's student, e.g. ``stages/dagger_3.pt``),
-``distill.csv`` (one row per stage, ``kept`` = 1 on the kept one),
+``distill.csv`` (one row per stage, ``kept`` = 1 on the kept one; for dart the standard deviations of the
+noise its states were driven with, ``noise_steer`` and ``noise_accel_brake``),
 ``selection/STAGE/`` (the selection races' files, with ``select_races``),
 ``dataset/`` (the aggregate, memmap) and, after every stage, ``stage/`` (the
 student, the best so far, the aggregate, the rows and the random states,
@@ -42,6 +60,7 @@ atomic): ``resume=RUN`` goes on after the last finished stage.
 
 from __future__ import annotations
 
+import copy
 import random
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -55,11 +74,12 @@ from racer.atomic import atomic_dir, verify_dir, write_csv
 from racer.envs import RaceConfig
 from racer.envs.step import advance
 from racer.laps import LapResult, drive, env_steps
-from racer.evaluation.races import selection_key, selection_races
+from racer.evaluation.races import race_seed, selection_key, selection_races
 from racer.training.lead_in import LeadIn
+from racer.training.perturb import FittedNoise, SteerNoise, TriangularSteer, fit_covariance
 from racer.keys import ACTION, DONE, EXPERT_PASS, LEARNER_ACTION, NEXT, OBSERVATION
 from racer.losses import DAggerLoss, critical_states
-from racer.models import Student, StudentPolicy
+from racer.models import Mixture, MixturePolicy, Student, StudentPolicy, smile_weights
 from racer.teacher import Teacher
 from racer.teacher.planner import Planner
 from racer.teacher.practice import practise
@@ -71,7 +91,7 @@ from racer.training.resolve import expert_params
 from racer.task import make_env
 from racer.transforms.mirror import mirror_labels
 
-MODES = ("bc", "dagger", "da_rb")
+MODES = ("bc", "dagger", "da_rb", "dart", "smile")
 STAGE = "stage"  # the last finished stage of a run: what resume= goes on from
 
 
@@ -93,6 +113,8 @@ class ImitationTrainer:
         self.rows: list[dict] = []  # one per stage, as in distill.csv
         self.best_row: int | None = None  # the stage whose student is kept
         self.best_state: dict | None = None
+        self.covariance: torch.Tensor | None = None  # loss=dart: the noise of the next iteration (refit_noise)
+        self.members: list[dict] = []  # loss=smile: every iteration's student (state dicts, oldest first)
 
     def _course(self, race, port: int) -> Course:
         """The env (its own TORCS on ``port``) and the expert's loss for one of the run's races."""
@@ -125,26 +147,40 @@ class ImitationTrainer:
 
     # -- data ----------------------------------------------------------------
 
-    def drive(self, steps: int, learner: bool, teacher_prob: float, desc: str, iteration: int = 0) -> TensorDict:
+    def perturbations(self, iteration: int) -> list:
+        """The perturbations of the expert's executed actions that the config asks for
+        (:mod:`racer.training.perturb`): ``loss.expert_noise`` and ``loss.triangular``, the latter's draws seeded
+        by the run's seed and ``iteration``."""
+        s = self.s.loss
+        out = []
+        if s.expert_noise:
+            out.append(SteerNoise(s.expert_noise, s.expert_noise_ticks))
+        if s.triangular:
+            out.append(TriangularSteer(s.triangular, s.triangular_ticks, s.triangular_every,
+                                       seed=f"{self.s.seed}/{iteration}"))  # fmt: skip
+        return out
+
+    def drive(self, steps: int, learner: bool, teacher_prob: float, desc: str, iteration: int = 0,
+              extra: tuple = (), policy=None) -> TensorDict:  # fmt: skip
         """Drive ``steps`` steps, split evenly over the courses (each restarting after its episodes); label
         every state with the course's expert's action (its loss's ``relabel`` on the step's td, once: the
         label is also what the expert would execute).
 
         The executed action is the expert's (``learner=False``, during an episode's lead-in of up to
         ``loss.lead_in`` m, its distances drawn by a generator seeded by the run's seed and ``iteration``, or
-        with probability ``teacher_prob``; its steer with N(0, ``loss.expert_noise``) added, each draw held for
-        ``loss.expert_noise_ticks`` ticks) or the student's. Returns
+        with probability ``teacher_prob``; perturbed by :meth:`perturbations` and then by ``extra``, e.g. DART's
+        :class:`racer.training.perturb.FittedNoise`) or the learner's (``policy``; None: the student). Returns
         ``observation`` (``(steps, obs)``), ``action`` (expert labels), ``learner_action`` and ``expert_pass``
         (``(steps,)``: the side of the pass the expert had under way as it labelled the state,
         :func:`racer.teacher.traffic.pass_side`).
         """
-        policy = StudentPolicy(self.student)
-        sigma, hold = self.s.loss.expert_noise, self.s.loss.expert_noise_ticks
-        noise, tick = 0.0, 0
+        policy = policy or StudentPolicy(self.student)
+        perturb = self.perturbations(iteration) + list(extra)
         obs, labels, mine, sides = [], [], [], []
         shares = [steps // len(self.courses) + (i < steps % len(self.courses)) for i in range(len(self.courses))]
         bar = tqdm(total=steps, desc=desc, unit="step", leave=False)
         lead = LeadIn(0.0, self.s.loss.lead_in if learner else 0.0, seed=f"{self.s.seed}/{iteration}")
+        tick = 0
         for course, share in zip(self.courses, shares):
             env = course.env
             td = env.reset()
@@ -154,10 +190,9 @@ class ImitationTrainer:
                 sides.append(pass_side(course.loss.expert))
                 own = policy(td.clone())[ACTION] if learner else label
                 executed = label if (not learner or lead.leading(td) or random.random() < teacher_prob) else own
-                if sigma and executed is label:
-                    noise = random.gauss(0.0, sigma) if tick % hold == 0 else noise
-                    executed = label.clone()
-                    executed[..., 0] = (executed[..., 0] + noise).clamp(-1.0, 1.0)
+                if executed is label:
+                    for p in perturb:
+                        executed = p(executed, tick)
                 tick += 1
                 obs.append(td[OBSERVATION])
                 labels.append(label)
@@ -200,7 +235,7 @@ class ImitationTrainer:
             with torch.no_grad():
                 v = loss(val)["loss_dagger"].item()
             if v < best - 1e-6:
-                best, best_state, bad = v, {k: t.clone() for k, t in self.student.state_dict().items()}, 0
+                best, best_state, bad = v, self.snapshot_student(), 0
             else:
                 bad += 1
                 if bad >= s.loss.patience:
@@ -208,10 +243,43 @@ class ImitationTrainer:
         self.student.load_state_dict(best_state)
         return best
 
+    # -- the stage's policy ----------------------------------------------------------
+
+    def snapshot_student(self) -> dict:
+        """A copy of the student's state dict."""
+        return {k: t.clone() for k, t in self.student.state_dict().items()}
+
+    def snapshot(self) -> dict:
+        """The stage's network(s) as tensors (what ``best_state`` keeps): the student's state dict, or for smile
+        ``{"members": [state dict, ...]}``."""
+        if self.s.loss.name == "smile":
+            return {"members": [dict(m) for m in self.members]}
+        return self.snapshot_student()
+
+    def model(self, snapshot: dict | None = None) -> Student | Mixture:
+        """The network of ``snapshot`` (None: the stage's now): the student, or for smile the mixture of every
+        iteration's student without the expert (:func:`racer.models.smile_weights`, renormalised)."""
+        if self.s.loss.name != "smile":
+            if snapshot is not None:
+                self.student.load_state_dict(snapshot)
+            return self.student
+        states = self.members if snapshot is None else snapshot["members"]
+        members = []
+        for state in states:
+            member = copy.deepcopy(self.student)
+            member.load_state_dict(state)
+            members.append(member.eval())
+        return Mixture(members, smile_weights(len(members), self.s.loss.smile_alpha, expert=False))
+
+    def stage_policy(self) -> StudentPolicy | MixturePolicy:
+        """:meth:`model` as the policy that laps and races the stage."""
+        model = self.model()
+        return MixturePolicy(model) if isinstance(model, Mixture) else StudentPolicy(model)
+
     def closed_loop_laps(self) -> list[LapResult]:
-        """One deterministic standing-start attempt at a lap of the student on each course (at most
-        ``eval_max_ticks`` ticks each)."""
-        policy = StudentPolicy(self.student)
+        """One standing-start attempt at a lap of :meth:`stage_policy` on each course (at most ``eval_max_ticks``
+        ticks each); deterministic but for smile's mixture, which draws a member each tick."""
+        policy = self.stage_policy()
         return [drive(env_steps(c.env, policy), laps=1, max_ticks=self.s.eval_max_ticks) for c in self.courses]
 
     def selection_races(self, stage: str) -> dict:
@@ -226,7 +294,7 @@ class ImitationTrainer:
         for c in self.courses:
             out = self.run_dir / "selection" / _file_name(stage) / (c.race.track if len(self.courses) > 1 else "")
             config = replace(s.env, race=c.race, port=s.env.port + len(self.courses))
-            results.append(selection_races(StudentPolicy(self.student), config, s.transforms, out, s.select_races,
+            results.append(selection_races(self.stage_policy(), config, s.transforms, out, s.select_races,
                                            s.select_noise, s.eval_max_ticks, track=c.model))  # fmt: skip
         n = len(results)
         times = [r["race_time"] for r in results]
@@ -251,13 +319,16 @@ class ImitationTrainer:
             for course, lap, attempt in zip(self.courses, laps, attempts):
                 row[f"lap_time/{course.race.track}"] = lap if lap else ""
                 row[f"distance/{course.race.track}"] = round(attempt.distance, 1)
+        if self.s.loss.name == "dart":  # the noise this stage's new states were driven with (none for bc)
+            sd = self.covariance.diagonal().sqrt().tolist() if self.covariance is not None else [0.0, 0.0]
+            row["noise_steer"], row["noise_accel_brake"] = round(sd[0], 4), round(sd[1], 4)
         if self.s.select_races:
             row.update(self.selection_races(stage))
-        self.student.save(self.run_dir / "stages" / f"{_file_name(stage)}.pt")
+        self.model().save(self.run_dir / "stages" / f"{_file_name(stage)}.pt")
         row["kept"] = 0
         if self.best_row is None or self.s.loss.keep == "last" or _better(row, self.rows[self.best_row], self.traffic):
             self.best_row = len(self.rows)
-            self.best_state = {k: t.clone() for k, t in self.student.state_dict().items()}
+            self.best_state = self.snapshot()
         self.rows.append(row)
         for i, r in enumerate(self.rows):
             r["kept"] = int(i == self.best_row)
@@ -274,6 +345,17 @@ class ImitationTrainer:
         # every row's columns (a resumed run may add some); rewritten whole (and atomically) each stage
         write_csv(self.run_dir / "distill.csv", self.rows, columns)
 
+    def refit_noise(self, data: TensorDict) -> None:
+        """``loss=dart``: the next iteration's noise covariance, :func:`racer.training.perturb.fit_covariance` of
+        the retrained student's actions against the labels on ``data`` (the states the expert just drove);
+        printed as the two actions' standard deviations. Other modes: nothing."""
+        if self.s.loss.name != "dart":
+            return
+        with torch.no_grad():
+            self.covariance = fit_covariance(self.student.eval()(data[OBSERVATION]), data[ACTION])
+        sd = self.covariance.diagonal().sqrt().tolist()
+        print(f"DART noise for the next iteration: sd {sd[0]:.4f} steer, {sd[1]:.4f} accel-brake")
+
     # -- stages ------------------------------------------------------------------
 
     def save_stage(self, iteration: int, aggregate: TensorDict) -> None:
@@ -281,7 +363,8 @@ class ImitationTrainer:
         with atomic_dir(self.run_dir / STAGE) as tmp:
             torch.save(
                 {"iteration": iteration, "student": self.student.state_dict(), "best_state": self.best_state,
-                 "best_row": self.best_row, "rows": self.rows, "rng": rng_state(),
+                 "best_row": self.best_row, "rows": self.rows, "rng": rng_state(), "covariance": self.covariance,
+                 "members": self.members,
                  "grids": [c.env.base_env.grid_rng_state() for c in self.courses]},
                 tmp / "state.pt",
             )  # fmt: skip
@@ -296,6 +379,8 @@ class ImitationTrainer:
         state = load_file(folder / "state.pt", "start the run anew (without resume=)")
         self.student.load_state_dict(state["student"])
         self.best_state, self.best_row, self.rows = state["best_state"], state["best_row"], state["rows"]
+        self.covariance = state.get("covariance")  # (stages of older runs have neither: not DART, not SMILe)
+        self.members = state.get("members", [])
         set_rng_state(state["rng"])
         for course, grid in zip(self.courses, state.get("grids", [])):  # (stages of older runs have none)
             course.env.base_env.set_grid_rng_state(grid)
@@ -315,22 +400,43 @@ class ImitationTrainer:
                 done, aggregate = self.load_stage()
             else:
                 aggregate = self.drive(s.demo_steps, learner=False, teacher_prob=1.0, desc="teacher demonstrations")
-                self.record("bc", len(aggregate), self.fit(aggregate))
+                loss = self.fit(aggregate)
+                if s.name == "smile":
+                    self.members = [self.snapshot_student()]
+                self.record("bc", len(aggregate), loss)
+                self.refit_noise(aggregate)
                 self.save_stage(0, aggregate)
                 done = 0
             for it in range(done + 1, s.iterations + 1 if s.name != "bc" else 1):
-                visited = self.drive(s.steps_per_iter, learner=True, teacher_prob=s.mix**it, desc=f"iteration {it}",
-                                     iteration=it)  # fmt: skip
+                if s.name == "dart":  # the expert drives, with noise fitted to the learner's errors so far
+                    noise = FittedNoise(self.covariance, s.expert_noise_ticks, seed=race_seed(self.s.seed, it))
+                    visited = self.drive(s.steps_per_iter, learner=False, teacher_prob=1.0, desc=f"iteration {it}",
+                                         iteration=it, extra=(noise,))  # fmt: skip
+                elif s.name == "smile":  # the mixture of Eq. 4 drives: the expert or one of the students, each tick
+                    expert_share = smile_weights(len(self.members), s.smile_alpha)[0]
+                    visited = self.drive(s.steps_per_iter, learner=True, teacher_prob=expert_share,
+                                         desc=f"iteration {it}", iteration=it, policy=self.stage_policy())  # fmt: skip
+                else:
+                    visited = self.drive(s.steps_per_iter, learner=True, teacher_prob=s.mix**it, desc=f"iteration {it}",
+                                         iteration=it)  # fmt: skip
                 if s.name == "da_rb":
                     keep = critical_states(visited[LEARNER_ACTION], visited[ACTION], s.alpha, s.criterion)
                     visited = visited[keep]
                 if EXPERT_PASS not in aggregate.keys():  # a resumed aggregate of an earlier racer
                     visited = visited.exclude(EXPERT_PASS)
                 aggregate = torch.cat([aggregate, visited]) if len(visited) else aggregate
-                self.record(f"{s.name} {it}", len(aggregate), self.fit(aggregate))
+                if s.name == "smile":  # a new student, trained on the states its predecessors visited alone
+                    for layer in self.student.modules():
+                        if hasattr(layer, "reset_parameters"):
+                            layer.reset_parameters()
+                    loss = self.fit(visited)
+                    self.members.append(self.snapshot_student())
+                else:
+                    loss = self.fit(aggregate)
+                self.record(f"{s.name} {it}", len(aggregate), loss)
+                self.refit_noise(visited)
                 self.save_stage(it, aggregate)
-            self.student.load_state_dict(self.best_state)
-            self.student.save(self.run_dir / "student.pt")
+            self.model(self.best_state).save(self.run_dir / "student.pt")
             with atomic_dir(self.run_dir / "dataset") as tmp:
                 aggregate.memmap_(tmp)
         finally:
