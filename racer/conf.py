@@ -100,7 +100,9 @@ class EvaluateConfig:
             several racer cars (``+race=inferno5``, ``race.opponents=[...]``), else the time trial of ``race.laps``.
         rivals: student checkpoints (files) or racer.train run folders driving racer's other cars, head to head
             (``race.racers`` becomes 1 + their number); with none and ``race.racers > 1`` the policy races itself.
-        seed: the random grid's seed (``env.random_grid=true``).
+        seed: the random grid's seed (``env.random_grid=true``) and each race's torch seed
+            (:func:`racer.evaluation.races.race_seed`); a time trial seeds torch with it (its high-level commands'
+            schedule, ``transforms.commands``, and a SMILe mixture's draws).
         traffic: policy=planner: its rules among other cars (racer.teacher.traffic.TrafficRules; group
             ``traffic``: racing, the default, or cautious).
     """

@@ -243,6 +243,7 @@ def main(dcfg: DictConfig) -> dict:
                                      cfg.planner.rebuild)[0]  # fmt: skip
         env = replace(env, track_length=model.length)
         print(f"env.attach={env.attach}: the track's length, {model.length:.1f} m, from the track model {model.name}")
+    torch.manual_seed(cfg.seed)  # a schedule of commands and a mixture's draws repeat with the seed
     summary = run_laps(
         policy, env, transforms, out_dir, laps=cfg.race.laps, telemetry_format=cfg.telemetry.format,
         plots=cfg.telemetry.plots, reference=Path(cfg.reference) if cfg.reference else None, label=label,

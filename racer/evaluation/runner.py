@@ -30,6 +30,7 @@ from racer.evaluation.report import corner_table, find_corners, plot_lap, plot_m
 from racer.evaluation.telemetry import TelemetryRecorder, check_format, read_rows, write_rows
 from racer.task import make_env
 from racer.transforms import TransformsConfig
+from racer.transforms.command import command_success, find_command_transform
 
 Policy = Callable[[TensorDictBase], TensorDictBase]
 
@@ -53,7 +54,8 @@ def run_laps(
     The attempt ends at its laps or at the env's end predicates (``env_config.termination``,
     whose ``max_ticks`` is the tick limit). With ``track`` (a :class:`racer.track.TrackModel`) the lap is also
     drawn on the track map (``map.png``) and a track preview reads it; ``extra`` entries are added to the
-    summary."""
+    summary. With ``transforms.commands`` the summary's ``commands`` holds each high-level command's success
+    (:func:`racer.transforms.command.command_success`)."""
     check_format(telemetry_format)
     env = make_env(env_config, transforms, track=track)
     env.transform.eval()  # deterministic: no previous-steer noise
@@ -71,6 +73,8 @@ def run_laps(
     try:
         result = drive(env_steps(env, policy), laps, on_tick=on_tick)
         track_length = env.base_env.track_length
+        commanded = find_command_transform(env)
+        commands = command_success(commanded.scores()) if commanded is not None else None
     finally:
         gc.enable()
         env.close()
@@ -78,6 +82,11 @@ def run_laps(
         echo(_stale_note(result.stale_ticks, env_config.timeout_us))
     summary = _write(recorder, result, Path(out_dir), env_config, transforms, track_length, telemetry_format, plots,
                      reference, label, track)  # fmt: skip
+    if commands is not None:
+        echo("commands: " + ", ".join(f"{name} {c['success']:.3f} over {c['segments']} segment(s)"
+                                      if c["success"] is not None else f"{name} not scored"
+                                      for name, c in commands.items()))  # fmt: skip
+    extra = {**(extra or {}), **({"commands": commands} if commands is not None else {})}
     if extra:
         summary.update(extra)
         write_json(Path(out_dir) / "summary.json", summary)

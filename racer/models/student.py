@@ -216,7 +216,7 @@ class Student(nn.Module):
         try:
             layout = ObservationLayout.of_size(payload["obs_dim"], tuple(payload.get("preview", ())),
                                                payload.get("lap_clock", True), payload.get("opponent_encoding", "linear"),
-                                               payload.get("opponent_motion", False))  # fmt: skip
+                                               payload.get("opponent_motion", False), payload.get("commands", False))  # fmt: skip
             residual = None
             if payload["format"] == RESIDUAL_FORMAT:
                 spec = payload["residual"]

@@ -29,7 +29,14 @@ Tracking, at the car's ``distFromStart`` s and speed v (m/s):
   brake in proportion to the excess beyond ``brake_margin``;
 - traffic (:mod:`racer.teacher.traffic`): with a car in its path ahead, the line
   to follow moves beside it on the side with room and the speed is capped to
-  follow it; with none in range the plan alone drives.
+  follow it; with none in range the plan alone drives;
+- a high-level command (``"high_level_command"``, :mod:`racer.transforms.command`):
+  keep_left and keep_right drive a line of their own, the minimum-curvature line
+  within the command's band (narrowed by :data:`BAND_MARGIN`) with
+  its own speed profile (:meth:`Planner.line`); follow_line, or no command,
+  the racing line. When the command changes, the line moves from the old one
+  to the new one linearly over :data:`TRANSITION` m raced, at the lower of
+  the two lines' speeds.
 
 Parameters are few (:data:`PLANNER_SPACE`: default, low, high), in the flat
 JSON format of the teacher's parameter files: the car's limits as shares of
@@ -45,7 +52,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +61,7 @@ from tensordict import TensorDictBase
 
 from racer.atomic import write_json
 from racer.keys import SCR
+from racer.transforms.command import BANDS, COMMANDS, HIGH_LEVEL_COMMAND
 from racer.track.car import CarModel
 from racer.track.model import TrackModel
 from racer.protocol import OPPONENT_RANGE
@@ -93,6 +101,25 @@ FIELDS = ("speedX", "angle", "trackPos", "distFromStart", "distRaced", "opponent
 PASS_CURVATURE = 1.0 / 250.0  # 1/m: the line's curvature below which it may leave the line to pass ...
 PASS_TIME = 2.0  # s: ... over this much travel ahead (at least PASS_PREVIEW m)
 PASS_PREVIEW = 50.0  # m
+#: Of trackPos: a commanded line keeps this far inside its band's edge towards the axis, and the second this far
+#: inside its edge towards the track's edge (a car running wide there leaves the track).
+BAND_MARGIN = (0.05, 0.15)
+TRANSITION = 100.0  # m raced over which a new command's line takes over from the last one's
+#: A commanded line's speed profile assumes these shares of the racing line's grip (and downforce) and of its
+#: acceleration: a line held inside a band runs nearer an edge, where practice has not slowed the plan.
+BAND_GRIP, BAND_ACCEL = 0.85, 0.6
+
+
+@dataclass(frozen=True)
+class Line:
+    """A planned line: its offset from the axis (m, positive left), curvature (1/m), the steps to the next
+    sample (m), the speed profile (m/s) and the offset's slope (d offset / ds), each one value per model sample."""
+
+    offset: np.ndarray
+    curvature: np.ndarray
+    steps: np.ndarray
+    speed: np.ndarray
+    slope: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -177,6 +204,8 @@ class Planner:
         self.model, self.car, self.params = model, car, params or PlannerParams()
         p = self.params
         self.limits = p.limits(car)
+        self.band_limits = replace(self.limits, grip=BAND_GRIP * self.limits.grip,
+                                   downforce=BAND_GRIP * self.limits.downforce, accel=BAND_ACCEL * self.limits.accel)
         self.offset = racing_line(model, margin=p.margin, aggressiveness=p.aggressiveness)
         self.curvature, self.steps = line_curvature(model, self.offset)
         self.scale = np.ones(len(self.offset))
@@ -184,6 +213,8 @@ class Planner:
         self.slope = (np.roll(self.offset, -1) - np.roll(self.offset, 1)) / (2 * model.step)  # d offset / ds
         self._lock = p.steer_scale * car.steer_gain * p.wheelbase  # rad of delta at full command
         self.traffic = Traffic(traffic)
+        self._lines: dict[str, Line] = {}  # the commanded lines planned so far (line())
+        self._command, self._previous, self._switched = "follow_line", None, 0.0  # m raced at the last change
         self._raced = math.inf  # m, distRaced a tick before: lower now is a new episode
         #: the warm-up that built ``model`` for this run (ticks, wall times, file), or None when it was cached
         self.warmup: dict | None = None
@@ -209,6 +240,30 @@ class Planner:
         """Plan the speeds with ``scale`` on each sample's cornering limit (v^2; 1: the grip's own)."""
         self.scale = np.asarray(scale, dtype=np.float64).copy()
         self.speed = speed_profile(self.curvature, self.steps, self.limits, self.scale)
+        for name, ln in self._lines.items():
+            self._lines[name] = Line(ln.offset, ln.curvature, ln.steps,
+                                     speed_profile(ln.curvature, ln.steps, self.band_limits, self.scale), ln.slope)  # fmt: skip
+
+    def line(self, command: str = "follow_line") -> Line:
+        """The line a high-level command drives (:data:`racer.transforms.command.COMMANDS`): the racing line for
+        follow_line; for a band, the minimum-curvature line within it less :data:`BAND_MARGIN` (and
+        the parameters' margin from the edges), with its speed profile under :attr:`band_limits` and the
+        racing line's scale; planned on first use."""
+        if command == "follow_line":
+            return Line(self.offset, self.curvature, self.steps, self.speed, self.slope)
+        if command not in BANDS:
+            raise ValueError(f"high-level command {command!r}: the planner drives {COMMANDS}")
+        if command not in self._lines:
+            low, high = BANDS[command]
+            inner, outer = BAND_MARGIN
+            band = (low + inner, high - outer) if low >= 0 else (low + outer, high - inner)
+            p, m = self.params, self.model
+            offset = racing_line(m, margin=p.margin, aggressiveness=p.aggressiveness, band=band)
+            curvature, steps = line_curvature(m, offset)
+            slope = (np.roll(offset, -1) - np.roll(offset, 1)) / (2 * m.step)
+            self._lines[command] = Line(offset, curvature, steps,
+                                        speed_profile(curvature, steps, self.band_limits, self.scale), slope)  # fmt: skip
+        return self._lines[command]
 
     def line_error(self, s: float, track_pos: float) -> float:
         """m the car at ``distFromStart`` s and ``trackPos`` is left of the planned line."""
@@ -243,8 +298,26 @@ class Planner:
         n = len(table)
         return float(table[i % n] * (1 - f) + table[(i + 1) % n] * f)
 
-    def act(self, scr: Mapping[str, np.ndarray]) -> np.ndarray:
-        """(steer, accel-brake) float32 ``(2,)`` for one car's raw fields (NumPy arrays)."""
+    def _plan_at(self, s: float, ahead: float) -> tuple[float, float, float, float]:
+        """The line to drive at ``s`` (m from the start; ``ahead`` the lookahead point): its offset (m), slope,
+        curvature at ``ahead`` (1/m) and speed there (m/s), of the current command's line, or within
+        :data:`TRANSITION` m raced of a change the blend of the last one's into it (the slope with the blend's
+        own, the lower speed)."""
+        new = self.line(self._command)
+        values = (self._at(new.offset, s), self._at(new.slope, s), self._at(new.curvature, ahead),
+                  self._at(new.speed, ahead))  # fmt: skip
+        w = (self._raced - self._switched) / TRANSITION if self._previous is not None else 1.0
+        if not 0.0 <= w < 1.0:
+            return values
+        old = self.line(self._previous)
+        before = (self._at(old.offset, s), self._at(old.slope, s), self._at(old.curvature, ahead),
+                  self._at(old.speed, ahead))  # fmt: skip
+        offset, slope, curvature = (b + w * (a - b) for a, b in zip(values[:3], before[:3]))
+        return offset, slope + (values[0] - before[0]) / TRANSITION, curvature, min(values[3], before[3])
+
+    def act(self, scr: Mapping[str, np.ndarray], command: str = "follow_line") -> np.ndarray:
+        """(steer, accel-brake) float32 ``(2,)`` for one car's raw fields (NumPy arrays), driving the line of
+        ``command`` (:meth:`line`)."""
         p = self.params
         s = float(scr["distFromStart"][0])
         v = max(float(scr["speedX"][0]) / 3.6, 0.0)
@@ -257,24 +330,27 @@ class Planner:
         if raced is not None:
             if float(raced[0]) < self._raced - 0.5:  # further back than a tick's reversing: a new episode
                 self.traffic.reset()  # nothing of the last episode's traffic carries over
+                self._command, self._previous = command, None
             self._raced = float(raced[0])
+        if command != self._command:
+            self._command, self._previous, self._switched = command, self._command, self._raced
+        offset, slope, curvature, speed = self._plan_at(s, ahead)
         opponents = scr.get("opponents")
         if opponents is not None and opponents.min() < OPPONENT_RANGE:
             bend = self.next_bend(s) if self.traffic.rules.pass_inside else 0  # only that rule reads it
-            line, cap = self.traffic.update(opponents, v, d, half, self.straight_ahead(s, v), self._at(self.offset, s),
-                                            bend)  # fmt: skip
+            line, cap = self.traffic.update(opponents, v, d, half, self.straight_ahead(s, v), offset, bend)
         if line is None:
-            line = self._at(self.offset, s)
+            line = offset
         delta = (
             angle
-            + math.atan(self._at(self.slope, s))
+            + math.atan(slope)
             + max(min(math.atan(p.k_lat * (line - d) / max(v, 5.0)), p.max_correction), -p.max_correction)
-            + math.atan(p.wheelbase * self._at(self.curvature, ahead))
+            + math.atan(p.wheelbase * curvature)
         )
         limits = self.limits
         bound = math.atan(p.wheelbase * limits.grip * (G + limits.downforce * v * v) / max(v * v, 1.0)) + p.max_slip
         steer = min(max(max(min(delta, bound), -bound) / self._lock, -1.0), 1.0)
-        target = self._at(self.speed, ahead)
+        target = speed
         gap = (target if cap is None else min(target, cap)) - v
         if gap > 0:
             ab = min(gap * p.throttle_gain, 1.0) * (1.0 - p.corner_throttle_cut * abs(steer))
@@ -285,4 +361,6 @@ class Planner:
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
         if td.batch_dims:
             raise ValueError(f"the planner drives one car; got a TensorDict of batch size {tuple(td.batch_size)}")
-        return td.set(ACTION, torch.from_numpy(self.act(numpy_fields(td.get(SCR), FIELDS))))
+        onehot = td.get(HIGH_LEVEL_COMMAND, None)
+        command = COMMANDS[int(onehot.argmax())] if onehot is not None else "follow_line"
+        return td.set(ACTION, torch.from_numpy(self.act(numpy_fields(td.get(SCR), FIELDS), command)))

@@ -49,9 +49,12 @@ class CarLimits:
     brake: float = 0.9
 
 
-def racing_line(model: TrackModel, margin: float = 1.5, aggressiveness: float = 1.0) -> np.ndarray:
+def racing_line(model: TrackModel, margin: float = 1.5, aggressiveness: float = 1.0,
+                band: tuple[float, float] = (-1.0, 1.0)) -> np.ndarray:  # fmt: skip
     """m, the line's offset from the axis at each sample (positive to the left): minimum curvature within
-    ``width / 2 - margin`` of the axis, times ``aggressiveness`` (0: the centre line)."""
+    ``width / 2 - margin`` of the axis and within ``band`` (``trackPos`` (low, high): -1 the right edge, +1 the
+    left), pulled towards the middle of those bounds by ``aggressiveness`` (1: none; 0: the middle, the centre
+    line for the whole band). Where the bounds leave no room, the line runs at their middle."""
     x, y = model.centre_line()
     theta = model.step_heading()
     nx, ny = -np.sin(theta), np.cos(theta)  # left normals
@@ -64,7 +67,10 @@ def racing_line(model: TrackModel, margin: float = 1.5, aggressiveness: float = 
     a = sparse.vstack([d @ sparse.diags(nx), d @ sparse.diags(ny)]).tocsr()
     b = -np.concatenate([d @ x, d @ y])
     half = np.maximum(model.width / 2 - margin, 0.0)
-    return aggressiveness * _bounded_least_squares(a, b, -half, half)
+    low, high = np.maximum(band[0] * model.width / 2, -half), np.minimum(band[1] * model.width / 2, half)
+    middle = (low + high) / 2
+    low, high = np.minimum(low, middle), np.maximum(high, middle)  # no room: both at the middle
+    return middle + aggressiveness * (_bounded_least_squares(a, b, low, high) - middle)
 
 
 def _bounded_least_squares(a: sparse.csr_matrix, b: np.ndarray, low: np.ndarray, high: np.ndarray,

@@ -25,7 +25,10 @@ cannot tell them apart by where and when it is on the lap, and must read the
 track from its sensors (and the track preview). The vector is a function of
 one env output alone: the transform keeps no state. After it (stage 2,
 ``opponent_motion=True``) :class:`racer.transforms.opponent_motion.OpponentMotion`
-may append the sectors' closing speeds, and then a track preview its values.
+may append the sectors' closing speeds, then a track preview its values and last
+the one-hot high-level command (``commands=True``:
+:class:`racer.transforms.command.CommandTransform`, one value per command of
+:data:`racer.transforms.command.COMMANDS`).
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ from torchrl.envs.transforms import Transform
 
 from racer.keys import OBSERVATION, SCR, SENT, TRACK_LENGTH
 from racer.protocol import DEFAULT_ANGLES, OPPONENT_RANGE, SENSORS
+from racer.transforms.command import COMMANDS
 from racer.transforms.preview import check_preview
 
 PREV_STEER_INDEX = 31
@@ -98,8 +102,9 @@ class ObservationLayout:
     run's configuration and an evaluation share.
 
     In order: Table 1's ``stage`` (1: 32 values, 2: 68 with the opponent sectors), the sectors' closing speeds
-    (36, stage 2 with ``opponent_motion``: :class:`racer.transforms.opponent_motion.OpponentMotion`) and one
-    curvature per ``preview`` distance (m ahead: :class:`racer.transforms.preview.TrackPreview`). ``lap_clock``
+    (36, stage 2 with ``opponent_motion``: :class:`racer.transforms.opponent_motion.OpponentMotion`), one
+    curvature per ``preview`` distance (m ahead: :class:`racer.transforms.preview.TrackPreview`) and, with
+    ``commands``, the high-level command one-hot (3: :class:`racer.transforms.command.CommandTransform`). ``lap_clock``
     False writes 0 at indices 29 and 30; ``opponent_encoding`` is how stage 2 carries the sectors' distances
     (:func:`encode_opponents`). A bad value raises ValueError naming it.
     """
@@ -109,6 +114,7 @@ class ObservationLayout:
     lap_clock: bool = True
     opponent_encoding: str = "linear"
     opponent_motion: bool = False
+    commands: bool = False
 
     def __post_init__(self) -> None:
         if self.stage not in SIZES:
@@ -117,30 +123,37 @@ class ObservationLayout:
         object.__setattr__(self, "lap_clock", bool(self.lap_clock))
         check_opponent_encoding(self.opponent_encoding)
         object.__setattr__(self, "opponent_motion", check_opponent_motion(self.stage, self.opponent_motion))
+        object.__setattr__(self, "commands", bool(self.commands))
 
     @classmethod
     def of_size(cls, size: int, preview=(), lap_clock: bool = True, opponent_encoding: str = "linear",
-                opponent_motion: bool = False) -> ObservationLayout:  # fmt: skip
+                opponent_motion: bool = False, commands: bool = False) -> ObservationLayout:  # fmt: skip
         """The layout of ``size`` values with these settings (its stage found from the size, as a checkpoint
         stores it); ValueError when no stage fits."""
         for stage in SIZES:
             if stage == 2 or not opponent_motion:
-                layout = cls(stage, preview, lap_clock, opponent_encoding, opponent_motion)
+                layout = cls(stage, preview, lap_clock, opponent_encoding, opponent_motion, commands)
                 if layout.size == size:
                     return layout
-        motion = " and the opponents' motion" if opponent_motion else ""
+        motion = (" and the opponents' motion" if opponent_motion else "") + (" and commands" if commands else "")
         raise ValueError(f"{size} inputs with a {len(tuple(preview))}-value preview{motion} read no stage of Table 1 "
                          f"({SIZES})")  # fmt: skip
 
     @property
     def size(self) -> int:
         """Values of the observation."""
-        return SIZES[self.stage] + MOTION_COLUMNS * self.opponent_motion + len(self.preview)
+        return SIZES[self.stage] + MOTION_COLUMNS * self.opponent_motion + len(self.preview) + self.command_size
+
+    @property
+    def command_size(self) -> int:
+        """Values of the high-level command at the end of the observation (0 without commands)."""
+        return len(COMMANDS) if self.commands else 0
 
     def to_dict(self) -> dict:
         """The settings as plain values (``preview`` a list), as checkpoints and summaries store them."""
         return {"stage": self.stage, "preview": list(self.preview), "lap_clock": self.lap_clock,
-                "opponent_encoding": self.opponent_encoding, "opponent_motion": self.opponent_motion}  # fmt: skip
+                "opponent_encoding": self.opponent_encoding, "opponent_motion": self.opponent_motion,
+                "commands": self.commands}  # fmt: skip
 
     def widened(self, opponent_encoding: str = "linear") -> ObservationLayout:
         """This stage-1 layout at stage 2 (the opponent sectors under ``opponent_encoding``)."""
@@ -155,7 +168,8 @@ class ObservationLayout:
             names += [f"opponents[{i}]" for i in range(36)]
         if self.opponent_motion:
             names += [f"closing[{i}]" for i in range(MOTION_COLUMNS)]
-        return names + [f"preview[{d:g} m]" for d in self.preview]
+        return names + [f"preview[{d:g} m]" for d in self.preview] + [f"command[{c}]" for c in COMMANDS][
+            : self.command_size]
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """``(low, high)`` of every value (float32 arrays, the order of :meth:`names`), from the SCR fields' ranges
@@ -179,8 +193,8 @@ class ObservationLayout:
         if self.opponent_motion:
             low += [-1.0] * MOTION_COLUMNS
             high += [1.0] * MOTION_COLUMNS
-        low += [-math.inf] * len(self.preview)
-        high += [math.inf] * len(self.preview)
+        low += [-math.inf] * len(self.preview) + [0.0] * self.command_size
+        high += [math.inf] * len(self.preview) + [1.0] * self.command_size
         return np.asarray(low, dtype=np.float32), np.asarray(high, dtype=np.float32)
 
 

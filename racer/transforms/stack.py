@@ -9,7 +9,7 @@ applied on the way in), the optional ConstantSpeed (seed 003's steering task: a
 1-dim action, the pedals hold a speed), then on the way
 out ObservationVector, the optional OpponentMotion (stage 2: the opponent
 sectors' closing speeds), the optional TrackPreview (the track model's curvature
-ahead), PrevSteerNoise (training mode only), optional VecNorm on the
+ahead), the optional CommandTransform (the high-level command), PrevSteerNoise (training mode only), optional VecNorm on the
 observation, optional reward scaling and clipping, and EpisodeStats (with the
 race's totals under stage 2). Every
 path that drives the car (collection, training, evaluation, scoring) builds
@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 from torchrl.envs.transforms import Compose, RewardClipping, RewardScaling, VecNormV2
 
 from racer.transforms.aids import AidsConfig, DrivingAids
+from racer.transforms.command import CommandTransform, check_segment
 from racer.transforms.episode_stats import EpisodeStats
 from racer.transforms.observation import OBSERVATION, ObservationLayout, ObservationVector
 from racer.transforms.opponent_motion import OpponentMotion
@@ -58,6 +59,11 @@ class TransformsConfig:
         start_noise: sigma of N(0, sigma) on the command's steer over each episode's first
             ``start_noise_ticks`` ticks (:class:`racer.transforms.steer_task.StartNoise`); 0 disables.
         start_noise_ticks: ticks (50 a second) the start noise lasts.
+        commands: append the high-level command of seeds 001/002's conditional imitation to the observation
+            (:class:`racer.transforms.command.CommandTransform`: follow_line, keep_left, keep_right by segments
+            of the lap), and write it as ``"high_level_command"``.
+        command_segment: (low, high) m each command lasts, drawn uniformly.
+        command_settle: m at the start of each command's segment left out of its score.
     """
 
     aids: AidsConfig | tuple[AidsConfig, ...] = field(default_factory=AidsConfig)
@@ -74,6 +80,9 @@ class TransformsConfig:
     constant_speed: float | None = None
     start_noise: float = 0.0
     start_noise_ticks: int = 150
+    commands: bool = False
+    command_segment: list[float] = field(default_factory=lambda: [200.0, 500.0])
+    command_settle: float = 100.0
 
     def __post_init__(self) -> None:
         if self.reward_clip is not None and self.reward_clip <= 0:
@@ -81,18 +90,23 @@ class TransformsConfig:
         if self.reward_scale <= 0:
             raise ValueError(f"reward_scale={self.reward_scale} must be positive")
         self.preview = list(self.observation.preview)  # checked, as floats
+        self.command_segment = list(check_segment(self.command_segment))
+        if self.command_settle < 0:
+            raise ValueError(f"transforms.command_settle={self.command_settle}: give the metres of each command's "
+                             "segment left unscored, >= 0")  # fmt: skip
 
     @property
     def observation(self) -> ObservationLayout:
         """The layout of ``"observation"`` under these settings (stage, preview, lap clock, opponents' encoding and
         motion); ValueError naming a bad one."""
         return ObservationLayout(self.stage, tuple(self.preview), self.lap_clock, self.opponent_encoding,
-                                 self.opponent_motion)  # fmt: skip
+                                 self.opponent_motion, self.commands)  # fmt: skip
 
     def with_observation(self, layout: ObservationLayout) -> TransformsConfig:
         """These settings with ``layout``'s observation (the one a student or a run's policy learnt from)."""
         return replace(self, stage=layout.stage, preview=list(layout.preview), lap_clock=layout.lap_clock,
-                       opponent_encoding=layout.opponent_encoding, opponent_motion=layout.opponent_motion)  # fmt: skip
+                       opponent_encoding=layout.opponent_encoding, opponent_motion=layout.opponent_motion,
+                       commands=layout.commands)  # fmt: skip
 
     @property
     def action_size(self) -> int:
@@ -116,6 +130,8 @@ def build_transforms(cfg: TransformsConfig | None = None, track=None) -> Compose
             raise ValueError(f"transforms.preview={cfg.preview} needs the track's model: build the env with make_env "
                              "(it loads or builds the model), or pass track=TrackModel")  # fmt: skip
         parts.append(TrackPreview(track, cfg.preview))
+    if cfg.commands:
+        parts.append(CommandTransform(cfg.command_segment, cfg.command_settle))
     parts.append(PrevSteerNoise(cfg.steer_noise))
     if cfg.vecnorm:
         parts.append(VecNormV2(in_keys=[OBSERVATION], decay=cfg.vecnorm_decay, reduce_batch_dims=True))
