@@ -1,10 +1,12 @@
 # python -m racer.train +exp=NAME [group=option] [key=value ...]
 # The schema is racer.training.config.TrainConfig (registered by racer.conf): every key below and on the
 # command line is one of its fields, so a typo is an error naming the key. Groups: loss (sac, residual_sac, ppo,
-# bc, dagger, da_rb), collector (per_step, between_episodes, ray), logger (csv, wandb); presets in exp/.
+# bc, dagger, da_rb, dart, smile), model (mlp, cil_branched, cil_early, cil_late), collector (per_step,
+# between_episodes, ray), logger (csv, wandb); presets in exp/.
 defaults:
   - train_schema
   - loss: sac
+  - model: mlp
   - collector: per_step
   - logger: csv
   - loss@base_build.loss: dagger   # residual_sac's automatic base: the dagger option with a smaller budget

@@ -6,7 +6,8 @@
   (:class:`EvaluateConfig`), ``tune_schema`` (:class:`TuneConfig`) and ``league_schema``
   (:class:`LeagueConfig`): the first entry of ``conf/train.yaml``, ``conf/evaluate.yaml``,
   ``conf/tune.yaml`` and ``conf/league.yaml``'s defaults;
-- the options of the groups ``loss`` (sac, residual_sac, ppo, bc, dagger, da_rb, dart, smile), ``collector``
+- the options of the groups ``loss`` (sac, residual_sac, ppo, bc, dagger, da_rb, dart, smile), ``model`` (mlp,
+  cil_branched, cil_early, cil_late), ``collector``
   (per_step, between_episodes, ray) and ``logger`` (csv, wandb).
 
 Every node is typed, so an unknown key is an error that names it, and
@@ -27,6 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 from racer.envs import LEAGUE_TIMEOUT_US, RaceConfig, TerminationConfig
 from racer.teacher.traffic import TrafficRules
 from racer.losses.config import LOSSES
+from racer.models.config import MODELS
 from racer.training.collection import CollectorConfig
 from racer.training.config import EnvSettings, TrainConfig, TransformsSettings
 from racer.training.logging import LoggerConfig
@@ -229,6 +231,8 @@ def register() -> None:
     cs.store(group="collector", name="per_step", node=CollectorConfig())
     cs.store(group="collector", name="between_episodes", node=CollectorConfig(schedule="between_episodes", update_threads=0))
     cs.store(group="collector", name="ray", node=CollectorConfig(schedule="ray"))
+    for name, model in MODELS.items():
+        cs.store(group="model", name=name, node=model)
     cs.store(group="logger", name="csv", node=LoggerConfig())
     cs.store(group="logger", name="wandb", node=LoggerConfig(backend="wandb"))
 

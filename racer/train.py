@@ -12,7 +12,7 @@
     python -m racer.train resume=RUN loss=dagger loss.iterations=6     # more DAgger iterations for a finished run
 
 Presets (``conf/exp/``): ``sac``, ``residual_sac``, ``ppo``, ``ppo_steer``, ``bc``, ``dagger``, ``da_rb``,
-``dart``, ``smile`` (the last five distil the teacher, or with ``expert=planner`` the planning teacher on each of
+``dart``, ``smile``, ``dagger_cil`` (conditional, ``model=cil_branched|cil_early|cil_late``) (the last six distil the teacher, or with ``expert=planner`` the planning teacher on each of
 ``tracks``, into ``student.pt``: a student, the base of residual_sac, or for smile a mixture of students). The configuration is
 :class:`racer.training.config.TrainConfig` (nodes race, env, transforms, model, loss, collector, replay,
 logger; groups loss, collector, logger). Each run writes into its

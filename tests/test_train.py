@@ -472,3 +472,22 @@ def test_the_traffic_distillation_preset_smoke(tmp_path, port):
     student = Student.load(run / "student.pt")
     assert student.branched
     assert student.observation == ObservationLayout(2, (25, 50, 100, 150, 200), opponent_encoding="log")
+
+
+def test_the_conditional_imitation_preset_smoke(tmp_path, port):
+    """+exp=dagger_cil: the planner executes the commands it labels (its demonstrations hold every command, in
+    the observation's last three values), a branched student learns them with its speed head, and racer.evaluate
+    races it through the same commands and scores each."""
+    run = tmp_path / "cil"
+    train(run, port, "+exp=dagger_cil", "practice=0", f"track_cache={tmp_path / 'tracks'}", "loss.demo_steps=1500",
+          "loss.epochs=2", "loss.iterations=1", "loss.steps_per_iter=300", "eval_max_ticks=300",
+          "transforms.command_segment=[100,150]", timeout=400)  # fmt: skip
+    obs = TensorDict.load_memmap(run / "dataset")["observation"]
+    assert obs.shape == (1800, 35) and set(obs[:, -3:].argmax(-1).tolist()) == {0, 1, 2}
+    assert (obs[:, -3:].sum(-1) == 1).all()
+    student = Student.load(run / "student.pt")
+    assert student.conditional == "branched" and student.observation.commands
+    summary = evaluate(tmp_path / "eval", port, "policy=checkpoint", f"checkpoint={run / 'student.pt'}",
+                       "env.termination.max_ticks=600", "transforms.command_segment=[100,150]",
+                       f"planner.cache={tmp_path / 'tracks'}")  # fmt: skip
+    assert summary["observation"]["commands"] and set(summary["commands"]) == {"follow_line", "keep_left", "keep_right"}

@@ -26,6 +26,7 @@ from torch import nn
 from torchrl.objectives import LossModule
 
 from racer.keys import ACTION, OBSERVATION
+from racer.models.conditional import SPEED_INDEX
 from racer.models.student import branch_action
 from racer.transforms.observation import SIZES, opponent_distance
 from racer.transforms.steer_noise import perturb_prev_steer
@@ -59,6 +60,16 @@ def check_traffic_values(traffic_weight: float, traffic_range: float = TRAFFIC_R
         raise ValueError(f"traffic_weight={traffic_weight}: the weight of states near other cars is >= 0")
 
 
+def check_speed_weight(student: nn.Module | None, speed_weight: float) -> None:
+    """Refuse a speed weight outside [0, 1), and one > 0 for a student without a speed head (None: the
+    config's check, before any student exists)."""
+    if not 0.0 <= speed_weight < 1.0:
+        raise ValueError(f"speed_weight={speed_weight}: give the speed head's share of the loss, in [0, 1)")
+    if student is not None and speed_weight > 0 and getattr(student, "conditional", None) is None:
+        raise ValueError(f"speed_weight={speed_weight}: the student has no speed head; give a conditional one "
+                         "(model=cil_branched|cil_early|cil_late) or speed_weight=0")  # fmt: skip
+
+
 def check_pass_value(pass_weight: float) -> None:
     """Refuse a negative weight of the pass decisions' cross-entropy (the check that needs no student: a
     config's, before any car drives)."""
@@ -90,6 +101,7 @@ def corner_weighted_loss(
     *,
     pass_side: torch.Tensor | None = None,
     pass_weight: float = 0.0,
+    speed_weight: float = 0.0,
 ) -> torch.Tensor:
     """Eq. 7, the scalar mean_i (1 + k |a_i^steer|) * (1 + k_t c_i) * || f(s_i) - a_i ||^2.
 
@@ -104,6 +116,9 @@ def corner_weighted_loss(
     (:meth:`racer.models.Student.heads`): f(s_i) is the action of the label's decision, and each state adds
     ``pass_weight * (1 + k_t c_i) * CE(logits_i, decision_i)``, the decision's cross-entropy weighted as near
     other cars.
+    ``speed_weight`` (w) > 0 trains a conditional student's speed head too (:meth:`racer.models.Student.speed`),
+    seed 001's Eq. 2 with Eq. 7 as its action term: each state's loss is ``(1 - w) * Eq. 7 + w * |v^_i - v_i|``,
+    ``v_i`` the observation's speedX (index 19).
     """
     if steer_noise > 0:
         observation = perturb_prev_steer(observation, steer_noise)
@@ -119,6 +134,9 @@ def corner_weighted_loss(
         per_state = weight * (branch_action(actions, decision) - target).pow(2).sum(-1)
         per_state = per_state + pass_weight * near * F.cross_entropy(logits.flatten(0, -2), decision.flatten(),
                                                                      reduction="none").reshape(decision.shape)
+    if speed_weight > 0:
+        speed_error = (student.speed(observation) - observation[..., SPEED_INDEX]).abs()
+        per_state = (1.0 - speed_weight) * per_state + speed_weight * speed_error
     if mask is None:
         return per_state.mean()
     return torch.where(mask, per_state, torch.zeros_like(per_state)).sum() / mask.sum().clamp(min=1)

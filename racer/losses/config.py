@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from racer.losses.bc import check_pass_value, check_traffic_values
+from racer.losses.bc import check_pass_value, check_speed_weight, check_traffic_values
 
 OFF_POLICY = ("sac", "residual_sac")
 ON_POLICY = ("ppo",)
@@ -90,6 +90,8 @@ class ImitationConfig:
         lead_in: m; each learner rollout's episode begins with the expert driving until the car has raced a
             distance drawn uniformly in ``[0, lead_in]`` (:class:`racer.training.lead_in.LeadIn`), so the learner
             takes over along the lap and in the pack; 0: the learner drives from the grid.
+        speed_weight: a conditional student's (``model=cil_*``) speed head's share of each state's loss (seed
+            001's Eq. 2: :func:`racer.losses.bc.corner_weighted_loss`); a plain student has no speed head.
         smile_alpha: ``loss=smile``: the newest student's share of SMILe's mixture (seed 000's Eq. 4, 0.2 as
             there; :func:`racer.models.smile_weights`).
         mirror: also train on every labelled state's mirror image (:mod:`racer.transforms.mirror`: the track
@@ -126,6 +128,7 @@ class ImitationConfig:
     triangular_every: int = 500
     lead_in: float = 0.0
     smile_alpha: float = 0.2
+    speed_weight: float = 0.05
     mirror: bool = False
     pass_weight: float = 0.0
     keep: str = "best"
@@ -151,6 +154,7 @@ class ImitationConfig:
             raise ValueError(f"loss.lead_in={self.lead_in}: give the metres the expert may drive before the learner "
                              "takes over, >= 0 (0: from the grid)")  # fmt: skip
         check_pass_value(self.pass_weight)
+        check_speed_weight(None, self.speed_weight)
         if not 0.0 < self.smile_alpha <= 1.0:
             raise ValueError(f"loss.smile_alpha={self.smile_alpha}: give the newest student's share of SMILe's "
                              "mixture, in (0, 1] (seed 000: 0.2)")  # fmt: skip

@@ -28,8 +28,8 @@ from torchrl.envs.utils import set_exploration_type
 from torchrl.objectives import LossModule
 
 from racer.keys import ACTION, EXPERT_PASS, LEARNER_ACTION, OBSERVATION
-from racer.losses.bc import (TRAFFIC_RANGE, check_pass_value, check_traffic_weight, corner_weighted_loss,
-                             student_encoding)
+from racer.losses.bc import (TRAFFIC_RANGE, check_pass_value, check_speed_weight, check_traffic_weight,
+                             corner_weighted_loss, student_encoding)
 
 CRITERIA = ("brake", "all")
 
@@ -105,6 +105,8 @@ class DAggerLoss(LossModule):
         pass_weight: > 0 trains a branched student (``Student(branched=True)``) on the expert's pass decisions
             as well: the label's decision picks the head regressed, and its cross-entropy joins with this weight
             (:func:`racer.losses.bc.corner_weighted_loss`); 0: a one-head student, no decisions read.
+        speed_weight: > 0 trains a conditional student's speed head with this share of each state's loss (seed
+            001's Eq. 2; :func:`racer.losses.bc.corner_weighted_loss`); 0: none.
 
     Keys in (names settable with :meth:`set_keys`):
         ``"observation"`` (``batch + (obs_dim,)``, the policy's normalised vector);
@@ -148,10 +150,12 @@ class DAggerLoss(LossModule):
         traffic_weight: float = 0.0,
         traffic_range: float = TRAFFIC_RANGE,
         pass_weight: float = 0.0,
+        speed_weight: float = 0.0,
     ) -> None:
         super().__init__()
         check_traffic_weight(student, traffic_weight, traffic_range)
         check_pass_weight(student, pass_weight)
+        check_speed_weight(student, speed_weight)
         if critical_alpha is not None:
             _check_alpha(critical_alpha)
             _check_criterion(criterion)
@@ -163,6 +167,7 @@ class DAggerLoss(LossModule):
         self.criterion = criterion
         self.traffic_weight, self.traffic_range = traffic_weight, traffic_range
         self.pass_weight = pass_weight
+        self.speed_weight = speed_weight
 
     def relabel(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Write the expert's action for every state of ``tensordict`` under the label key (in place); returns it.
@@ -209,6 +214,6 @@ class DAggerLoss(LossModule):
         noise = self.steer_noise if self.training else 0.0
         out["loss_dagger"] = corner_weighted_loss(self.student, obs, target, self.corner_weight, noise, mask,
                                                   self.traffic_weight, student_encoding(self.student),
-                                                  self.traffic_range, pass_side=side,
-                                                  pass_weight=self.pass_weight)  # fmt: skip
+                                                  self.traffic_range, pass_side=side, pass_weight=self.pass_weight,
+                                                  speed_weight=self.speed_weight)  # fmt: skip
         return TensorDict(out, batch_size=[])

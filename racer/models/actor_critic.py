@@ -19,7 +19,7 @@ from torchrl.data import Bounded
 from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
 
 from racer.keys import ACTION, OBSERVATION
-from racer.models.student import HIDDEN, mlp, trunk
+from racer.models.layers import HIDDEN, mlp, trunk
 
 ACTION_DIM = 2
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0

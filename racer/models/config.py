@@ -1,15 +1,29 @@
-"""The ``model`` node: the networks' shape (:mod:`racer.models.actor_critic`, :mod:`racer.models.ppo`)."""
+"""The ``model`` group: the networks' shape (:mod:`racer.models.actor_critic`, :mod:`racer.models.ppo`) and a
+distilled student's kind; its options are :data:`MODELS`."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 
 @dataclass
 class ModelConfig:
     """Actor and critics: hidden layer widths, LayerNorm after every hidden layer (seed 004, Table 4);
     ``distribution``: ppo's action head (:data:`racer.models.ppo.DISTRIBUTIONS`: normal, tanh_normal,
-    truncated_normal, beta)."""
+    truncated_normal, beta); ``conditional``: a distilled student's conditional network
+    (:data:`racer.models.conditional.CONDITIONALS`: branched, early, late; needs ``transforms.commands=true``),
+    None the plain MLP."""
 
     hidden: tuple[int, ...] = (256, 256, 128)
     distribution: str = "beta"
+    conditional: Optional[str] = None
+
+
+#: The ``model`` group's options: ``mlp`` (the default) and seeds 001/002's conditional networks.
+MODELS = {
+    "mlp": ModelConfig(),
+    "cil_branched": ModelConfig(conditional="branched"),
+    "cil_early": ModelConfig(conditional="early"),
+    "cil_late": ModelConfig(conditional="late"),
+}

@@ -40,7 +40,7 @@ from torchrl.data import Bounded
 from torchrl.modules import IndependentNormal, ProbabilisticActor, TanhNormal, TruncatedNormal, ValueOperator
 
 from racer.keys import ACTION, OBSERVATION
-from racer.models.student import HIDDEN, mlp
+from racer.models.layers import HIDDEN, mlp
 
 __all__ = ["DISTRIBUTIONS", "IntervalBeta", "ParamHead", "make_ppo_actor", "make_value"]
 

@@ -9,15 +9,16 @@ SAC run on it, so the whole deterministic policy, base + delta * tanh(mu(s)), is
 
 A checkpoint is a ``torch.save`` of ``{"format": "racer.student/1", "obs_dim": int,
 "hidden": [int, ...], "state_dict": {...}, "aids": {...} | None, "preview": [m, ...], "lap_clock": bool,
-"opponent_encoding": str, "opponent_motion": bool}``, with a residual ``"format": "racer.student/2"`` and
-``"residual": {"hidden": [int, ...], "delta": [steer, accel-brake], "state_dict": {...}}``, and a branched
-student's (one head per pass decision: :attr:`Student.branched`) ``"branched": True``;
+"opponent_encoding": str, "opponent_motion": bool, "commands": bool}``, with a residual ``"format":
+"racer.student/2"`` and ``"residual": {"hidden": [int, ...], "delta": [steer, accel-brake], "state_dict":
+{...}}``, a branched student's (one head per pass decision: :attr:`Student.branched`) ``"branched": True``
+and a conditional one's ``"conditional": "branched" | "early" | "late"``;
 loaded with ``weights_only=True``. ``aids`` holds the driving aids' settings the student
 was trained through (an ``AidsConfig`` as a dict); ``preview``, ``lap_clock``,
-``opponent_encoding`` and ``opponent_motion`` are its observation's layout
+``opponent_encoding``, ``opponent_motion`` and ``commands`` are its observation's layout
 (:class:`racer.transforms.observation.ObservationLayout`, the run's
 ``transforms.*``; its stage is the one ``obs_dim`` fits; a checkpoint without
-them reads no preview, the lap clock, ``"linear"`` and no motion): evaluation and residual training
+them reads no preview, the lap clock, ``"linear"``, no motion and no command): evaluation and residual training
 drive it through the same ones. It is written atomically (fsynced, renamed
 into place); in a folder written by :func:`racer.atomic.atomic_dir`
 (a cached base) its manifest entry is checked on loading. A damaged or
@@ -36,36 +37,19 @@ from torch import nn
 
 from racer.atomic import atomic_path, read_manifest, verify_dir
 from racer.keys import ACTION, OBSERVATION
+from racer.models.conditional import ConditionalNet
 from racer.models.expand import WidenedLinear, widen_inputs
+from racer.models.layers import HIDDEN, mlp, trunk
 from racer.transforms.aids import AidsConfig
 from racer.transforms.observation import ObservationLayout
 
 FORMAT = "racer.student/1"
 RESIDUAL_FORMAT = "racer.student/2"  # a student with a residual head
-HIDDEN = (256, 256, 128)
 #: A pass decision's classes, index = side + 1: 0 passing on the right, 1 no pass, 2 passing on the left
 #: (:attr:`racer.teacher.traffic.Traffic.pass_side`).
 PASS_SIDES = 3
 MIXTURE_FORMAT = "racer.mixture/1"  # racer.models.mixture's checkpoint
 WRITTEN_BY = "give a student.pt written by racer.train +exp=bc|dagger|da_rb|dart|smile (or Student.save)"
-
-
-def mlp(in_dim: int, out_dim: int, hidden: tuple[int, ...] = HIDDEN) -> nn.Sequential:
-    """Linear layers with LayerNorm and ReLU after each hidden one; no output activation."""
-    layers: list[nn.Module] = []
-    for width in hidden:
-        layers += [nn.Linear(in_dim, width), nn.LayerNorm(width), nn.ReLU()]
-        in_dim = width
-    layers.append(nn.Linear(in_dim, out_dim))
-    return nn.Sequential(*layers)
-
-
-def trunk(in_dim: int, hidden: tuple[int, ...] = HIDDEN) -> nn.Sequential:
-    """:func:`mlp` to ``hidden[-1]`` features with LayerNorm and ReLU on its output too: the SAC actor's trunk."""
-    net = mlp(in_dim, hidden[-1], hidden[:-1])
-    net.append(nn.LayerNorm(hidden[-1]))
-    net.append(nn.ReLU())
-    return net
 
 
 class ResidualHead(nn.Module):
@@ -97,18 +81,31 @@ class Student(nn.Module):
     (:meth:`heads`); the action is the one of the decision it rates highest. Trained on an expert's pass
     decisions (``loss.pass_weight``), each head learns one way of driving behind a car (following, passing
     left, passing right) instead of their average.
+
+    ``conditional``: one of :data:`racer.models.conditional.CONDITIONALS` (``branched``, ``early``, ``late``):
+    the network is a :class:`racer.models.conditional.ConditionalNet` on an observation that ends with the
+    high-level command (``observation.commands``), with a speed head (:meth:`speed`); None: the plain MLP.
     """
 
     def __init__(self, observation: ObservationLayout | None = None, hidden: tuple[int, ...] = HIDDEN,
                  aids: dict | None = None, residual: ResidualHead | None = None,
-                 branched: bool = False) -> None:  # fmt: skip
+                 branched: bool = False, conditional: str | None = None) -> None:  # fmt: skip
         super().__init__()
         self.observation = observation or ObservationLayout()
         self.hidden = tuple(hidden)
         self.aids = aids
         self.branched = branched
-        # branched: each pass decision's logit and its 2-value action
-        self.net = mlp(self.observation.size, PASS_SIDES * (1 + 2) if branched else 2, self.hidden)
+        self.conditional = conditional
+        if conditional is not None:
+            if branched:
+                raise ValueError("a student is branched by pass decisions (loss.pass_weight) or conditional on a "
+                                 "high-level command (model=cil_*), not both")  # fmt: skip
+            if not self.observation.commands:
+                raise ValueError(f"a conditional student ({conditional}) reads the high-level command at the end of "
+                                 "its observation: set transforms.commands=true")  # fmt: skip
+            self.net = ConditionalNet(conditional, self.observation.size, self.observation.command_size, self.hidden)
+        else:  # branched: each pass decision's logit and its 2-value action
+            self.net = mlp(self.observation.size, PASS_SIDES * (1 + 2) if branched else 2, self.hidden)
         self.residual = residual
 
     @property
@@ -126,6 +123,12 @@ class Student(nn.Module):
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         return self.decide(observation)[0]
+
+    def speed(self, observation: torch.Tensor) -> torch.Tensor:
+        """A conditional student's predicted speed (km/h / 300), ``batch`` (:meth:`ConditionalNet.speed`)."""
+        if self.conditional is None:
+            raise ValueError("this student has no speed head; speed() is for a conditional one (model=cil_*)")
+        return self.net.speed(observation)
 
     def decide(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The action (``batch + (2,)``) and the pass decision it drives by (int64 ``batch``: +1 left, -1 right,
@@ -151,6 +154,8 @@ class Student(nn.Module):
         if self.residual is not None:
             raise ValueError("this student carries a residual head, which is not widened: widen its base, or train "
                              "the residual at stage 2")  # fmt: skip
+        if self.conditional is not None:
+            raise ValueError("a conditional student is not widened to stage 2: train it at stage 2")
         out = copy.deepcopy(self)
         widen_inputs(out.net)
         out.observation = self.observation.widened(opponent_encoding)
@@ -158,7 +163,7 @@ class Student(nn.Module):
 
     def _plain_state_dict(self) -> dict:
         """The state dict of a plain :func:`mlp` (a widened first layer merged into one Linear)."""
-        if not isinstance(self.net[0], WidenedLinear):
+        if not isinstance(self.net, nn.Sequential) or not isinstance(self.net[0], WidenedLinear):
             return self.net.state_dict()
         net = copy.deepcopy(self.net)
         net[0] = net[0].merged()
@@ -180,6 +185,8 @@ class Student(nn.Module):
         }  # fmt: skip
         if self.branched:
             payload["branched"] = True
+        if self.conditional is not None:
+            payload["conditional"] = self.conditional
         if self.residual is not None:
             head = self.residual
             weights = {k: v for k, v in head.state_dict().items() if k != "delta"}
@@ -222,7 +229,8 @@ class Student(nn.Module):
                 spec = payload["residual"]
                 residual = ResidualHead(layout.size, tuple(spec["hidden"]), tuple(spec["delta"]))
                 residual.load_state_dict({**spec["state_dict"], "delta": residual.delta})
-            model = cls(layout, tuple(payload["hidden"]), payload.get("aids"), branched=payload.get("branched", False))
+            model = cls(layout, tuple(payload["hidden"]), payload.get("aids"), branched=payload.get("branched", False),
+                        conditional=payload.get("conditional"))
             model.net.load_state_dict({k.removeprefix("net."): v for k, v in payload["state_dict"].items()})
             model.residual = residual
         except (KeyError, TypeError, ValueError, RuntimeError) as e:

@@ -104,7 +104,8 @@ class ImitationTrainer:
             raise ValueError(f"loss={s.loss.name!r}: the imitation trainer runs {MODES}")
         self.run_dir = Path(run_dir)
         t = s.transforms
-        self.student = Student(t.observation, aids=t.aids.to_dict(), branched=s.loss.pass_weight > 0)
+        self.student = Student(t.observation, aids=t.aids.to_dict(), branched=s.loss.pass_weight > 0,
+                               conditional=s.model.conditional)  # fmt: skip
         races = s.races or (s.env.race,)
         self.traffic = any(race.opponents for race in races)  # stages are then kept by damage first (_better)
         self.courses = [self._course(race, s.env.port + i) for i, race in enumerate(races)]
@@ -137,7 +138,8 @@ class ImitationTrainer:
         env.transform.eval()  # stored observations carry no noise; the loss perturbs each batch
         loss = DAggerLoss(self.student, expert, corner_weight=s.loss.corner_weight, steer_noise=s.transforms.steer_noise,
                           traffic_weight=s.loss.traffic_weight, traffic_range=s.loss.traffic_range,
-                          pass_weight=s.loss.pass_weight)  # fmt: skip
+                          pass_weight=s.loss.pass_weight,
+                          speed_weight=s.loss.speed_weight if s.model.conditional else 0.0)  # fmt: skip
         return Course(race, env, loss, model)
 
     @property

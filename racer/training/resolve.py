@@ -11,6 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from racer.models.conditional import CONDITIONALS
 from racer.models.ppo import DISTRIBUTIONS
 from racer.losses.config import IMITATION, OFF_POLICY, ON_POLICY, PPOConfig
 from racer.teacher import TeacherParams
@@ -74,6 +75,7 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         raise ValueError(f"tracks={list(cfg.tracks)}: {loss.name} over several tracks drives them here in turn; "
                          "use collector=per_step or between_episodes and select_races=0")  # fmt: skip
     _check_selection(cfg, loss.name)
+    _check_model(cfg, loss)
     env = env_config(cfg.env, cfg.race)
     aids, base, demo, params, observation = None, None, None, None, None
     transforms = cfg.transforms
@@ -137,6 +139,27 @@ def _check_ray(collector: CollectorConfig, loss: str) -> None:
         raise ValueError(f"collector.num_workers={collector.num_workers}: give at least one Ray worker")
     if collector.frames_per_batch < 1:
         raise ValueError(f"collector.frames_per_batch={collector.frames_per_batch}: give a positive number of steps")
+
+
+def _check_model(cfg: TrainConfig, loss) -> None:
+    """A conditional student (``model=cil_*``) is distilled, reads the command and is not also branched by
+    pass decisions."""
+    if cfg.model.conditional is not None:
+        if cfg.model.conditional not in CONDITIONALS:
+            raise ValueError(f"model.conditional={cfg.model.conditional!r}: choose one of {CONDITIONALS} "
+                             "(model=cil_branched|cil_early|cil_late)")  # fmt: skip
+        if loss.name not in IMITATION:
+            raise ValueError(f"model.conditional={cfg.model.conditional}: conditional networks are distilled "
+                             f"students (loss {IMITATION}); {loss.name} trains its own networks")  # fmt: skip
+        if not cfg.transforms.commands:
+            raise ValueError(f"model.conditional={cfg.model.conditional} reads the high-level command: set "
+                             "transforms.commands=true")  # fmt: skip
+        if cfg.expert != "planner":
+            raise ValueError(f"model.conditional={cfg.model.conditional} learns each command from an expert that "
+                             f"executes it: set expert=planner (now {cfg.expert})")  # fmt: skip
+        if getattr(loss, "pass_weight", 0) > 0:
+            raise ValueError(f"model.conditional={cfg.model.conditional} with loss.pass_weight={loss.pass_weight}: "
+                             "a student is branched by the command or by pass decisions, not both")  # fmt: skip
 
 
 def _check_ppo(loss: PPOConfig, cfg: TrainConfig) -> None:

@@ -9,6 +9,7 @@ A track driven mirrored turns every left-hander into a right-hander. Under the r
     opponent sectors        reversed (stage 2: sector i, [-180 + 10 i, -180 + 10 (i + 1)) degrees, becomes 35 - i),
                             their closing speeds with them
     preview                 curvature negated
+    high-level command      keep_left and keep_right swapped
     action                  steer negated, accel-brake unchanged
 
 and the rest (speedX, rpm, gear, the lap clock) stays. :func:`mirror_observation` applies it to any
@@ -24,6 +25,7 @@ import torch
 from tensordict import TensorDictBase
 
 from racer.keys import ACTION, EXPERT_PASS, LEARNER_ACTION, OBSERVATION
+from racer.transforms.command import COMMANDS
 from racer.transforms.observation import BEAMS, MOTION_COLUMNS, PREV_STEER_INDEX, SIZES, ObservationLayout
 
 _NEGATED = (20, 21, 22, PREV_STEER_INDEX)  # speedY, angle, trackPos, previous steer
@@ -44,8 +46,12 @@ def mirror_indices(layout: ObservationLayout) -> tuple[torch.Tensor, torch.Tenso
     for width in [SIZES[2] - SIZES[1]] * (layout.stage == 2) + [MOTION_COLUMNS] * layout.opponent_motion:
         index[first : first + width] = reversed(range(first, first + width))
         first += width
-    for i in range(layout.size - len(layout.preview), layout.size):
+    end = layout.size - layout.command_size  # the preview, then the command
+    for i in range(end - len(layout.preview), end):
         sign[i] = -1.0
+    if layout.commands:  # keep_left and keep_right trade places
+        left, right = end + COMMANDS.index("keep_left"), end + COMMANDS.index("keep_right")
+        index[left], index[right] = right, left
     return torch.tensor(index), torch.tensor(sign)
 
 
