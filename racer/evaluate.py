@@ -73,7 +73,7 @@ def make_policy(cfg: EvaluateConfig, echo=print):
     """The policy named by ``cfg.policy`` (each brings its ``aids`` and observation ``stage``; None: any)."""
     if cfg.policy == "planner":
         from racer.teacher.planner import Planner, PlannerParams
-        from racer.teacher.practice import practise
+        from racer.teacher.practice import practise, practise_commands
         from racer.warmup import track_and_car
 
         params = PlannerParams.named(cfg.planner.params)
@@ -94,6 +94,10 @@ def make_policy(cfg: EvaluateConfig, echo=print):
             planner.practice = done.summary()
             laps = ", ".join(f"{r.first_lap:.3f} s" if r.first_lap else r.outcome for r in done.laps)
             echo(f"practice: {len(done.laps)} lap(s) in {done.wall_s:.1f} s ({laps}); spots {[len(x) for x in done.spots]}")
+            if cfg.transforms.commands:  # each commanded line is practised as the racing line was
+                bands = practise_commands(planner, cfg.race, cfg.env.port, cfg.planner.practice,
+                                          cfg.planner.practice_slide, echo)  # fmt: skip
+                planner.practice["commands"] = {c: p.summary() for c, p in bands.items()}
         return planner
     if cfg.policy == "teacher":
         from racer.teacher import Teacher, TeacherParams

@@ -82,11 +82,13 @@ def test_the_layout_carries_the_command_and_a_bad_setting_is_named():
 def test_the_planner_holds_each_commanded_band_on_a_real_lap(tmp_path, port):
     out = tmp_path / "lap"
     cmd = [sys.executable, "-m", "racer.evaluate", f"hydra.run.dir={out}", f"env.port={port}", "env.timeout_us=0",
-           "policy=planner", "planner.practice=0", "transforms.commands=true", "telemetry.plots=false"]  # fmt: skip
+           "policy=planner", "planner.practice=1", "transforms.commands=true", "telemetry.plots=false"]  # fmt: skip
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["outcome"] == "complete" and summary["observation"]["commands"] is True
+    practised = summary["practice"]["commands"]  # each banded line practised as the racing line is
+    assert set(practised) == {"keep_left", "keep_right"} and all(p["laps"] == 1 for p in practised.values())
     for name in COMMANDS:
         got = summary["commands"][name]
         assert got["segments"] >= 2 and got["left_track"] == 0 and got["success"] >= 0.9, (name, got)

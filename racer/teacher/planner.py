@@ -113,13 +113,15 @@ BAND_GRIP, BAND_ACCEL = 0.85, 0.6
 @dataclass(frozen=True)
 class Line:
     """A planned line: its offset from the axis (m, positive left), curvature (1/m), the steps to the next
-    sample (m), the speed profile (m/s) and the offset's slope (d offset / ds), each one value per model sample."""
+    sample (m), the speed profile (m/s), the offset's slope (d offset / ds) and the scale practice set on its
+    cornering limit, each one value per model sample."""
 
     offset: np.ndarray
     curvature: np.ndarray
     steps: np.ndarray
     speed: np.ndarray
     slope: np.ndarray
+    scale: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -226,31 +228,38 @@ class Planner:
         """The parameters' aids with the car model's gearbox, shifting up at ``upshift`` of its rev limit."""
         return self.car.aids(self.params.aids(), upshift=self.params.upshift)
 
-    def slow_down(self, spots, factor: float = 0.9, before: float = 60.0, after: float = 20.0) -> None:
-        """Lower the cornering limit (v^2 times ``factor``) from ``before`` m ahead of each of ``spots`` (m along
-        the lap, where the car ran wide) to ``after`` m past it, and plan the speeds again."""
+    def slow_down(self, spots, factor: float = 0.9, before: float = 60.0, after: float = 20.0,
+                  command: str = "follow_line") -> None:  # fmt: skip
+        """Lower the cornering limit (v^2 times ``factor``) of ``command``'s line (:meth:`line`) from ``before`` m
+        ahead of each of ``spots`` (m along the lap, where the car ran wide) to ``after`` m past it, and plan its
+        speeds again."""
         m = self.model
-        scale = self.scale.copy()
+        scale = self.line(command).scale.copy()
         for spot in spots:
             reach = ((m.s - spot + before) % m.length) <= before + after
             scale[reach] *= factor
-        self.set_scale(scale)
+        self.set_scale(scale, command)
 
-    def set_scale(self, scale: np.ndarray) -> None:
-        """Plan the speeds with ``scale`` on each sample's cornering limit (v^2; 1: the grip's own)."""
-        self.scale = np.asarray(scale, dtype=np.float64).copy()
-        self.speed = speed_profile(self.curvature, self.steps, self.limits, self.scale)
-        for name, ln in self._lines.items():
-            self._lines[name] = Line(ln.offset, ln.curvature, ln.steps,
-                                     speed_profile(ln.curvature, ln.steps, self.band_limits, self.scale), ln.slope)  # fmt: skip
+    def set_scale(self, scale: np.ndarray, command: str = "follow_line") -> None:
+        """Plan the speeds of ``command``'s line with ``scale`` on each sample's cornering limit (v^2; 1: the
+        grip's own)."""
+        scale = np.asarray(scale, dtype=np.float64).copy()
+        if command == "follow_line":
+            self.scale = scale
+            self.speed = speed_profile(self.curvature, self.steps, self.limits, self.scale)
+            return
+        ln = self.line(command)
+        self._lines[command] = Line(ln.offset, ln.curvature, ln.steps,
+                                    speed_profile(ln.curvature, ln.steps, self.band_limits, scale), ln.slope, scale)  # fmt: skip
 
     def line(self, command: str = "follow_line") -> Line:
         """The line a high-level command drives (:data:`racer.transforms.command.COMMANDS`): the racing line for
         follow_line; for a band, the minimum-curvature line within it less :data:`BAND_MARGIN` (and
-        the parameters' margin from the edges), with its speed profile under :attr:`band_limits` and the
-        racing line's scale; planned on first use."""
+        the parameters' margin from the edges), with its speed profile under :attr:`band_limits` and a scale of
+        its own (1 until practice of that command slows it: :func:`racer.teacher.practice.practise`); planned
+        on first use."""
         if command == "follow_line":
-            return Line(self.offset, self.curvature, self.steps, self.speed, self.slope)
+            return Line(self.offset, self.curvature, self.steps, self.speed, self.slope, self.scale)
         if command not in BANDS:
             raise ValueError(f"high-level command {command!r}: the planner drives {COMMANDS}")
         if command not in self._lines:
@@ -261,13 +270,14 @@ class Planner:
             offset = racing_line(m, margin=p.margin, aggressiveness=p.aggressiveness, band=band)
             curvature, steps = line_curvature(m, offset)
             slope = (np.roll(offset, -1) - np.roll(offset, 1)) / (2 * m.step)
-            self._lines[command] = Line(offset, curvature, steps,
-                                        speed_profile(curvature, steps, self.band_limits, self.scale), slope)  # fmt: skip
+            ones = np.ones(len(offset))
+            self._lines[command] = Line(offset, curvature, steps, speed_profile(curvature, steps, self.band_limits, ones),
+                                        slope, ones)  # fmt: skip
         return self._lines[command]
 
-    def line_error(self, s: float, track_pos: float) -> float:
-        """m the car at ``distFromStart`` s and ``trackPos`` is left of the planned line."""
-        return track_pos * self._at(self.model.width, s) / 2 - self._at(self.offset, s)
+    def line_error(self, s: float, track_pos: float, command: str = "follow_line") -> float:
+        """m the car at ``distFromStart`` s and ``trackPos`` is left of ``command``'s planned line."""
+        return track_pos * self._at(self.model.width, s) / 2 - self._at(self.line(command).offset, s)
 
     def straight_ahead(self, s: float, v: float) -> bool:
         """True when the line is straighter than :data:`PASS_CURVATURE` from ``s`` over :data:`PASS_TIME` s of

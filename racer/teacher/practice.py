@@ -17,11 +17,14 @@ practice stops at the first lap without spots or after ``laps`` laps, and the
 planner keeps the plan of the best lap: of the complete laps that never left
 the track, the one with the least damage and then the fastest; without one,
 the last (slowest) plan. Laps are deterministic on a synchronous server, so the
-scored race then drives that lap again.
+scored race then drives that lap again. ``command`` practises the line of a
+high-level command instead (:meth:`racer.teacher.planner.Planner.line`), each
+line with a scale of its own; :func:`practise_commands` practises every banded one.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -33,8 +36,9 @@ from racer import protocol
 from racer.envs.torcs_lane import TorcsLane
 from racer.laps import LapResult, Step, attempt_race, drive, lane_commands, lane_steps
 from racer.teacher.planner import FIELDS, Planner
+from racer.transforms.command import COMMANDS
 
-__all__ = ["Practice", "check_practice_slide", "practise", "trouble_spots"]
+__all__ = ["Practice", "check_practice_slide", "practise", "practise_commands", "trouble_spots"]
 
 _S, _POS, _RACED, _VX, _VY = (protocol.SENSOR_SLICES[name].start
                               for name in ("distFromStart", "trackPos", "distRaced", "speedX", "speedY"))
@@ -91,12 +95,14 @@ def _starts(dist_from_start: np.ndarray, hit: np.ndarray) -> list[float]:
 
 
 def practise(planner: Planner, race: RaceConfig, port: int, laps: int, edge: float = 0.9,
-             max_error: float = 1.5, factor: float = 0.9, hard_factor: float = 0.8, max_slide: float = 0.0) -> Practice:  # fmt: skip
+             max_error: float = 1.5, factor: float = 0.9, hard_factor: float = 0.8, max_slide: float = 0.0,
+             command: str = "follow_line") -> Practice:  # fmt: skip
     """Up to ``laps`` practice laps of ``planner``, each a fresh race of ``race`` on ``port`` (its car alone on
     the track: :meth:`racer.envs.RaceConfig.alone`), slowing the
     planner down around each lap's spots (:meth:`Planner.slow_down`: ``hard_factor`` on v^2 where the car left
     the track, took damage or stopped, ``factor`` where it strayed or, with ``max_slide`` > 0, slid more than
-    that many degrees)."""
+    that many degrees). ``command``: the high-level command held the whole lap, whose line is practised
+    (:meth:`Planner.line`; follow_line: the racing line)."""
     check_practice_slide(max_slide)
     lenient = TerminationConfig(off_track_pos=1.0, off_track_ticks=OFF_TRACK_TICKS, max_ticks=MAX_TICKS)
     config = TorcsEnvConfig(race=attempt_race(replace(race.alone(), laps=1)), port=port, termination=lenient)
@@ -110,7 +116,7 @@ def practise(planner: Planner, race: RaceConfig, port: int, laps: int, edge: flo
             flat = step.data.obs
             s, pos = float(flat[_S]), float(flat[_POS])
             launched = flat[_RACED] > LAUNCH
-            error = planner.line_error(s, pos) if launched else 0.0
+            error = planner.line_error(s, pos, command) if launched else 0.0
             slide = 0.0
             if launched and max_slide:  # only read when slides count
                 slide = math.degrees(math.atan2(float(flat[_VY]), max(float(flat[_VX]), 1e-3)))
@@ -118,7 +124,8 @@ def practise(planner: Planner, race: RaceConfig, port: int, laps: int, edge: flo
 
         lane = TorcsLane(config, port, rewards=False)
         try:
-            result = drive(lane_steps(lane, lane_commands(planner.act, planner.aids, FIELDS)), laps=1, on_tick=record)
+            act = functools.partial(planner.act, command=command)
+            result = drive(lane_steps(lane, lane_commands(act, planner.aids, FIELDS)), laps=1, on_tick=record)
         finally:
             lane.close()
         s, pos, error, damage, slide = (np.asarray(c) for c in zip(*ticks)) if ticks else (np.empty(0),) * 5
@@ -128,13 +135,28 @@ def practise(planner: Planner, race: RaceConfig, port: int, laps: int, edge: flo
         off = bool(len(pos)) and float(np.abs(pos).max()) > 1.0
         rank = (not result.complete, off, result.damage, result.first_lap or 0.0)
         if best is None or rank < best[0]:
-            best = (rank, planner.scale.copy(), len(out.laps) - 1)
+            best = (rank, planner.line(command).scale.copy(), len(out.laps) - 1)
         if not hard and not soft:
             break
-        planner.slow_down(hard, hard_factor)
-        planner.slow_down(soft, factor)
+        planner.slow_down(hard, hard_factor, command=command)
+        planner.slow_down(soft, factor, command=command)
     if best is not None and not best[0][0] and not best[0][1]:  # a lap on the track: drive its plan again
-        planner.set_scale(best[1])
+        planner.set_scale(best[1], command)
         out.kept = best[2]
     out.wall_s = time.perf_counter() - t0
+    return out
+
+
+def practise_commands(planner: Planner, race: RaceConfig, port: int, laps: int, max_slide: float = 0.0,
+                      echo=print) -> dict[str, Practice]:  # fmt: skip
+    """:func:`practise` each banded high-level command's line (keep_left, keep_right: the command held for the
+    whole lap), up to ``laps`` laps each, so each line's speeds are slowed where it ran wide; ``echo`` gets one
+    line per command. Returns each command's :class:`Practice`."""
+    out = {}
+    for command in COMMANDS:
+        if command == "follow_line":
+            continue
+        done = out[command] = practise(planner, race, port, laps, max_slide=max_slide, command=command)
+        times = ", ".join(f"{r.first_lap:.3f} s" if r.first_lap else r.outcome for r in done.laps)
+        echo(f"practice of {command}: {len(done.laps)} lap(s) in {done.wall_s:.1f} s ({times})")
     return out

@@ -82,7 +82,7 @@ from racer.losses import DAggerLoss, critical_states
 from racer.models import Mixture, MixturePolicy, Student, StudentPolicy, smile_weights
 from racer.teacher import Teacher
 from racer.teacher.planner import Planner
-from racer.teacher.practice import practise
+from racer.teacher.practice import practise, practise_commands
 from racer.teacher.traffic import pass_side
 from racer.track import TrackModel
 from racer.warmup import track_and_car, track_model
@@ -132,6 +132,8 @@ class ImitationTrainer:
             laps = [r.first_lap for r in done.laps if r.first_lap]
             print(f"{race.track}: the planner practised {len(done.laps)} lap(s) in {done.wall_s:.1f} s"
                   + (f", fastest {min(laps):.3f} s" if laps else ", none complete"))  # fmt: skip
+            if s.transforms.commands:  # and each commanded line, so it executes every command
+                practise_commands(expert, race, port, s.practice, s.practice_slide)
         else:
             expert = Teacher(params)
         env = make_env(replace(s.env, race=race, port=port), s.transforms, track=model)
