@@ -483,7 +483,7 @@ def test_the_conditional_imitation_preset_smoke(tmp_path, port):
           "loss.epochs=2", "loss.iterations=1", "loss.steps_per_iter=300", "eval_max_ticks=300",
           "transforms.command_segment=[100,150]", timeout=400)  # fmt: skip
     obs = TensorDict.load_memmap(run / "dataset")["observation"]
-    assert obs.shape == (1800, 35) and set(obs[:, -3:].argmax(-1).tolist()) == {0, 1, 2}
+    assert obs.shape == (1800, 32 + 7 + 3) and set(obs[:, -3:].argmax(-1).tolist()) == {0, 1, 2}  # the preview, then the command
     assert (obs[:, -3:].sum(-1) == 1).all()
     student = Student.load(run / "student.pt")
     assert student.conditional == "branched" and student.observation.commands

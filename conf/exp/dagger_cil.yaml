@@ -13,3 +13,4 @@ expert: planner
 transforms:
   commands: true
   lap_clock: false
+  preview: [10, 25, 50, 75, 100, 150, 200]   # the track model's curvature ahead, as the main job's base reads it
