@@ -179,8 +179,8 @@ def shared_layout(policies: list, labels: list[str], transforms, settings):
         if p.observation is not None and p.observation != layout:
             raise ValueError(f"{labels[i]} reads the observation {p.observation.to_dict()}, another car "
                              f"{layout.to_dict()}: the cars of one race share the observation; race policies trained "
-                             "with the same transforms.stage, preview, lap_clock, opponent_encoding and "
-                             "opponent_motion")  # fmt: skip
+                             "with the same transforms.stage, preview, lap_clock, opponent_encoding, "
+                             "opponent_motion and commands")  # fmt: skip
     transforms = transforms.with_observation(layout)
     if any(p.aids != policy.aids for p in policies):
         own = [transforms.aids] + [settings.resolve(p.aids).aids for p in policies[1:]]
