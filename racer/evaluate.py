@@ -92,8 +92,8 @@ def make_policy(cfg: EvaluateConfig, echo=print):
         if cfg.planner.practice:
             done = practise(planner, cfg.race, cfg.env.port, cfg.planner.practice, max_slide=cfg.planner.practice_slide)
             planner.practice = done.summary()
-            laps = ", ".join(f"{r.first_lap:.3f} s" if r.first_lap else r.outcome for r in done.laps)
-            echo(f"practice: {len(done.laps)} lap(s) in {done.wall_s:.1f} s ({laps}); spots {[len(x) for x in done.spots]}")
+            echo(f"practice: {len(done.laps)} lap(s) in {done.wall_s:.1f} s ({done.lap_list()}); spots "
+                 f"{[len(x) for x in done.spots]}")  # fmt: skip
             if cfg.transforms.commands:  # each commanded line is practised as the racing line was
                 bands = practise_commands(planner, cfg.race, cfg.env.port, cfg.planner.practice,
                                           cfg.planner.practice_slide, echo)  # fmt: skip
@@ -105,8 +105,8 @@ def make_policy(cfg: EvaluateConfig, echo=print):
         return Teacher(TeacherParams.load(cfg.teacher.params) if cfg.teacher.params else TeacherParams())
     if cfg.policy == "checkpoint":
         if not cfg.checkpoint:
-            raise ValueError("policy=checkpoint needs checkpoint=PATH (a student checkpoint, see racer.models.Student, or a "
-                             "SMILe mixture, racer.models.Mixture)")
+            raise ValueError("policy=checkpoint needs checkpoint=PATH (a student checkpoint, see "
+                             "racer.models.Student, or a SMILe mixture, racer.models.Mixture)")
         from racer.models import load_policy
 
         return load_policy(cfg.checkpoint)

@@ -80,7 +80,7 @@ class Mixture:
         try:
             members = [Student.from_payload(p, path) for p in payload["members"]]
             return cls(members, list(payload["weights"]))
-        except (KeyError, TypeError) as e:
+        except (KeyError, TypeError, AttributeError) as e:  # (AttributeError: a member that is no dict)
             raise ValueError(f"{path} is damaged or not a racer mixture checkpoint (its contents do not fit "
                              f"{MIXTURE_FORMAT!r}: {type(e).__name__})") from e
 
@@ -117,7 +117,7 @@ def load_policy(path: str | Path) -> StudentPolicy | MixturePolicy:
     payload = read_checkpoint(path)
     if payload.get("format") == MIXTURE_FORMAT:
         return MixturePolicy(Mixture.from_payload(payload, path))
-    return StudentPolicy(Student.load(path))
+    return StudentPolicy(Student.from_payload(payload, path))
 
 
 __all__ = ["Mixture", "MixturePolicy", "load_policy", "smile_weights"]

@@ -203,22 +203,21 @@ class Student(nn.Module):
             ValueError: the file is damaged or not a racer student checkpoint (the message names it).
         """
         path = Path(path)
-        payload = read_checkpoint(path)
-        if payload.get("format") == MIXTURE_FORMAT:
-            raise ValueError(f"{path} is a mixture of students (loss=smile), not one student: race it with "
-                             "policy=checkpoint (racer.models.load_policy); it cannot be a residual base")  # fmt: skip
-        if payload.get("format") not in (FORMAT, RESIDUAL_FORMAT):
-            raise ValueError(f"{path} is not a racer student checkpoint (expected format {FORMAT!r} or "
-                             f"{RESIDUAL_FORMAT!r})")  # fmt: skip
-        return cls.from_payload(payload, path)
+        return cls.from_payload(read_checkpoint(path), path)
 
     @classmethod
     def from_payload(cls, payload: dict, path: str | Path = "the checkpoint") -> Student:
         """The student of a :meth:`payload` (``path`` names it in errors), in eval mode.
 
         Raises:
-            ValueError: the contents do not fit the format.
+            ValueError: a mixture's payload, another format, or contents that do not fit the format.
         """
+        if payload.get("format") == MIXTURE_FORMAT:
+            raise ValueError(f"{path} is a mixture of students (loss=smile), not one student: race it with "
+                             "policy=checkpoint (racer.models.load_policy); it cannot be a residual base")  # fmt: skip
+        if payload.get("format") not in (FORMAT, RESIDUAL_FORMAT):
+            raise ValueError(f"{path} is not a racer student checkpoint (expected format {FORMAT!r} or "
+                             f"{RESIDUAL_FORMAT!r})")  # fmt: skip
         damaged = f"{path} is damaged or not a racer student checkpoint; {WRITTEN_BY}"
         try:
             layout = ObservationLayout.of_size(payload["obs_dim"], tuple(payload.get("preview", ())),

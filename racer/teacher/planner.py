@@ -110,6 +110,11 @@ TRANSITION = 100.0  # m raced over which a new command's line takes over from th
 BAND_GRIP, BAND_ACCEL = 0.85, 0.6
 
 
+def _slope(offset: np.ndarray, step: float) -> np.ndarray:
+    """d offset / ds of a closed line sampled every ``step`` m (central differences)."""
+    return (np.roll(offset, -1) - np.roll(offset, 1)) / (2 * step)
+
+
 @dataclass(frozen=True)
 class Line:
     """A planned line: its offset from the axis (m, positive left), curvature (1/m), the steps to the next
@@ -212,7 +217,7 @@ class Planner:
         self.curvature, self.steps = line_curvature(model, self.offset)
         self.scale = np.ones(len(self.offset))
         self.speed = speed_profile(self.curvature, self.steps, self.limits)
-        self.slope = (np.roll(self.offset, -1) - np.roll(self.offset, 1)) / (2 * model.step)  # d offset / ds
+        self.slope = _slope(self.offset, model.step)
         self._lock = p.steer_scale * car.steer_gain * p.wheelbase  # rad of delta at full command
         self.traffic = Traffic(traffic)
         self._lines: dict[str, Line] = {}  # the commanded lines planned so far (line())
@@ -249,8 +254,8 @@ class Planner:
             self.speed = speed_profile(self.curvature, self.steps, self.limits, self.scale)
             return
         ln = self.line(command)
-        self._lines[command] = Line(ln.offset, ln.curvature, ln.steps,
-                                    speed_profile(ln.curvature, ln.steps, self.band_limits, scale), ln.slope, scale)  # fmt: skip
+        speed = speed_profile(ln.curvature, ln.steps, self.band_limits, scale)
+        self._lines[command] = Line(ln.offset, ln.curvature, ln.steps, speed, ln.slope, scale)
 
     def line(self, command: str = "follow_line") -> Line:
         """The line a high-level command drives (:data:`racer.transforms.command.COMMANDS`): the racing line for
@@ -269,10 +274,10 @@ class Planner:
             p, m = self.params, self.model
             offset = racing_line(m, margin=p.margin, aggressiveness=p.aggressiveness, band=band)
             curvature, steps = line_curvature(m, offset)
-            slope = (np.roll(offset, -1) - np.roll(offset, 1)) / (2 * m.step)
+            slope = _slope(offset, m.step)
             ones = np.ones(len(offset))
-            self._lines[command] = Line(offset, curvature, steps, speed_profile(curvature, steps, self.band_limits, ones),
-                                        slope, ones)  # fmt: skip
+            speed = speed_profile(curvature, steps, self.band_limits, ones)
+            self._lines[command] = Line(offset, curvature, steps, speed, slope, ones)
         return self._lines[command]
 
     def line_error(self, s: float, track_pos: float, command: str = "follow_line") -> float:

@@ -57,6 +57,10 @@ class Practice:
     kept: int | None = None
     wall_s: float = 0.0
 
+    def lap_list(self) -> str:
+        """Each lap's time (s) or outcome, comma-separated, for a progress line."""
+        return ", ".join(f"{r.first_lap:.3f} s" if r.first_lap else r.outcome for r in self.laps)
+
     def summary(self) -> dict:
         """For a run's summary: laps, their spots and outcomes, the wall time."""
         return {"laps": len(self.laps), "outcomes": [r.outcome for r in self.laps], "lap_times": [r.first_lap for r in self.laps],
@@ -157,6 +161,5 @@ def practise_commands(planner: Planner, race: RaceConfig, port: int, laps: int, 
         if command == "follow_line":
             continue
         done = out[command] = practise(planner, race, port, laps, max_slide=max_slide, command=command)
-        times = ", ".join(f"{r.first_lap:.3f} s" if r.first_lap else r.outcome for r in done.laps)
-        echo(f"practice of {command}: {len(done.laps)} lap(s) in {done.wall_s:.1f} s ({times})")
+        echo(f"practice of {command}: {len(done.laps)} lap(s) in {done.wall_s:.1f} s ({done.lap_list()})")
     return out

@@ -142,8 +142,11 @@ def _check_ray(collector: CollectorConfig, loss: str) -> None:
 
 
 def _check_model(cfg: TrainConfig, loss) -> None:
-    """A conditional student (``model=cil_*``) is distilled, reads the command and is not also branched by
-    pass decisions."""
+    """A distillation with high-level commands learns them from the planner, which executes them; a conditional
+    student (``model=cil_*``) is distilled, reads the command and is not also branched by pass decisions."""
+    if cfg.transforms.commands and loss.name in IMITATION and cfg.expert != "planner":
+        raise ValueError(f"transforms.commands=true: a student learns each command from an expert that executes "
+                         f"it: set expert=planner (now {cfg.expert})")  # fmt: skip
     if cfg.model.conditional is not None:
         if cfg.model.conditional not in CONDITIONALS:
             raise ValueError(f"model.conditional={cfg.model.conditional!r}: choose one of {CONDITIONALS} "
@@ -154,9 +157,6 @@ def _check_model(cfg: TrainConfig, loss) -> None:
         if not cfg.transforms.commands:
             raise ValueError(f"model.conditional={cfg.model.conditional} reads the high-level command: set "
                              "transforms.commands=true")  # fmt: skip
-        if cfg.expert != "planner":
-            raise ValueError(f"model.conditional={cfg.model.conditional} learns each command from an expert that "
-                             f"executes it: set expert=planner (now {cfg.expert})")  # fmt: skip
         if getattr(loss, "pass_weight", 0) > 0:
             raise ValueError(f"model.conditional={cfg.model.conditional} with loss.pass_weight={loss.pass_weight}: "
                              "a student is branched by the command or by pass decisions, not both")  # fmt: skip

@@ -19,6 +19,7 @@ left the track (``|trackPos| > 1``). :func:`command_success` averages them per c
 
 from __future__ import annotations
 
+import bisect
 import random
 from dataclasses import dataclass, field
 
@@ -79,7 +80,7 @@ class CommandSchedule:
         distance = max(float(distance), 0.0)
         while not self.ends or distance >= self.ends[-1]:
             self._extend()
-        return next(k for k, end in enumerate(self.ends) if distance < end)
+        return bisect.bisect_right(self.ends, distance)
 
     def index_at(self, distance: float) -> int:
         """The command's index at ``distance`` m raced."""
@@ -137,12 +138,12 @@ class CommandTransform(Transform):
         self.finished: list[SegmentScore] = []  # the scores of ended episodes
 
     def _new_episode(self, i: int) -> None:
-        seed = int(torch.randint(0, 2**31 - 1, ()).item())
+        car = _Car(CommandSchedule(COMMANDS, self.segment, int(torch.randint(0, 2**31 - 1, ()).item())))
         if i < len(self.cars):
             self.finished += self.cars[i].scores
-            self.cars[i] = _Car(CommandSchedule(COMMANDS, self.segment, seed))
+            self.cars[i] = car
         else:
-            self.cars.append(_Car(CommandSchedule(COMMANDS, self.segment, seed)))
+            self.cars.append(car)
 
     def _write(self, out: TensorDictBase) -> TensorDictBase:
         raced = out.get((SCR, "distRaced")).reshape(-1)

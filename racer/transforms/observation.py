@@ -168,8 +168,8 @@ class ObservationLayout:
             names += [f"opponents[{i}]" for i in range(36)]
         if self.opponent_motion:
             names += [f"closing[{i}]" for i in range(MOTION_COLUMNS)]
-        return names + [f"preview[{d:g} m]" for d in self.preview] + [f"command[{c}]" for c in COMMANDS][
-            : self.command_size]
+        names += [f"preview[{d:g} m]" for d in self.preview]
+        return names + [f"command[{c}]" for c in COMMANDS if self.commands]
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """``(low, high)`` of every value (float32 arrays, the order of :meth:`names`), from the SCR fields' ranges
