@@ -85,7 +85,7 @@ def make_policy(cfg: EvaluateConfig, echo=print):
             echo(f"track model: {model.name} ({model.length:.1f} m) from a warm-up lap of {warmup.ticks} ticks: "
                  f"{warmup.drive_s:.1f} s driving, {warmup.fit_s:.2f} s fitting; saved to {warmup.path}")  # fmt: skip
         echo(f"car model: {car.car}, {car.top_gear} gears, rev limit {car.rev_limit:.0f} rpm, {car.driven} wheels driven")
-        planner = Planner(model, car, params, cfg.traffic)
+        planner = Planner(model, car, params, cfg.traffic, cfg.transforms.command_set)
         planner.warmup = None if warmup is None else {"ticks": warmup.ticks, "drive_s": warmup.drive_s,
                                                       "fit_s": warmup.fit_s, "model": str(warmup.path)}  # fmt: skip
         echo(f"planned lap (flying, on the model): {planner.planned_lap_time():.2f} s")

@@ -242,7 +242,7 @@ def test_a_student_of_the_opponents_motion_keeps_it(tmp_path):
     assert transforms.opponent_motion and transforms.observation.size == 104
     Student(ObservationLayout(stage=2, opponent_encoding="log")).save(tmp_path / "still.pt")
     Student().save(tmp_path / "stage1.pt")
-    motion = "'opponent_motion': False, 'commands': False}, another car .*'opponent_motion': True, 'commands': False}"
+    motion = "'opponent_motion': False, 'commands': ''}, another car .*'opponent_motion': True, 'commands': ''}"
     with pytest.raises(ValueError, match=motion):
         race_field(EvaluateConfig(rivals=[str(tmp_path / "still.pt")]), mine, "mine", transforms)
     with pytest.raises(ValueError, match="not to one with the opponents' motion"):

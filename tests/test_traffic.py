@@ -128,3 +128,46 @@ def test_the_cautious_rules_turn_the_three_passing_rules_off():
 def test_a_negative_rule_is_refused_by_name():
     with pytest.raises(ValueError, match=r"traffic\.gap=-1"):
         TrafficRules(gap=-1.0)
+
+
+def test_a_commanded_side_is_the_only_one_passed_on():
+    # squarely behind a car 20 m ahead, 1.7 m right of us (more room on its left); side=-1 passes right of it
+    other = -20.0 * np.sin(np.radians(5.0))
+    rules = Traffic().rules
+    assert Traffic().update(sectors(s18=20.0), 50.0, 0.0, 7.0)[0] == pytest.approx(other + rules.clearance)
+    traffic = Traffic()
+    line, cap = traffic.update(sectors(s18=20.0), 50.0, 0.0, 7.0, side=-1)
+    assert line == pytest.approx(other - rules.clearance) and cap is not None and traffic.pass_side == -1
+    # no room on the right (4.6 m beside our right edge's reach): it follows instead of taking the left
+    line, cap = Traffic().update(sectors(s18=20.0), 50.0, -4.0, 7.0, side=-1)
+    assert line is None and cap is not None  # the cap of a car in the way (none on a free road)
+    # a pass under way on the left is given up when the command asks for the right and there is no room there
+    traffic = Traffic()
+    traffic.update(sectors(s18=20.0), 50.0, -4.0, 7.0)
+    assert traffic.pass_side == 1
+    line, _ = traffic.update(sectors(s18=19.6), 50.0, -4.0, 7.0, side=-1)
+    assert line is None and traffic.pass_side == 0
+
+
+def test_a_commanded_pass_rides_out_a_bend_that_shows_for_a_few_ticks():
+    from racer.teacher.traffic import COMMANDED_BEND_TICKS
+
+    traffic = Traffic()
+    traffic.update(sectors(s18=20.0), 50.0, 0.0, 7.0, side=-1)
+    distance = 20.0
+    for _ in range(COMMANDED_BEND_TICKS):  # the plan bends ahead: the pass runs on
+        distance -= 0.2
+        assert traffic.update(sectors(s18=distance), 50.0, 0.0, 7.0, passing=False, side=-1)[0] is not None
+    assert traffic.update(sectors(s18=distance - 0.2), 50.0, 0.0, 7.0, passing=False, side=-1)[0] is None
+    plain = Traffic()  # without a commanded side the first tick of a bend gives it up
+    plain.update(sectors(s18=20.0), 50.0, 0.0, 7.0)
+    assert plain.update(sectors(s18=19.8), 50.0, 0.0, 7.0, passing=False)[0] is None
+
+
+def test_hold_passes_nobody_and_follows_a_car_beside_the_path():
+    # 15 m at bearing 15 degrees right: 3.9 m aside, in the corridor but not in the way
+    assert Traffic().update(sectors(s19=15.0), 50.0, 0.0, 6.0) == (None, None)
+    line, cap = Traffic().update(sectors(s19=15.0), 50.0, 0.0, 6.0, hold=True)
+    assert line is None and cap is not None and cap < 50.0
+    line, cap = Traffic().update(sectors(s18=20.0), 50.0, 0.0, 7.0, hold=True)  # squarely ahead: no pass
+    assert line is None and cap is not None

@@ -13,6 +13,9 @@ index order) through the transform stack, race after race, and writes into
 
 With ``experts``, races.json also holds ``expert_gap`` per policy (:func:`expert_gap`): how far its actions
 were from the expert's, by how near the nearest other car was.
+With ``transforms.commands``, races.json holds ``commands`` per policy: each high-level command's success over
+its cars' segments (:func:`racer.transforms.command.command_success`; with ``transforms.command_set=traffic``
+the passes on the commanded side and the segments held without one).
 
 A car's race ends when it has driven ``race.laps`` laps (its finishing
 position is its ``racePos`` on that tick) or when its episode ends: a car out of
@@ -48,6 +51,7 @@ from racer.keys import ACTION, CONTACT, END_REASON, EXPERT_ACTION, EXPERT_PASS, 
 from racer.task import make_env
 from racer.teacher.traffic import pass_side
 from racer.transforms import TransformsConfig
+from racer.transforms.command import command_success, describe_success, find_command_transform
 
 Policy = Callable[[TensorDictBase], TensorDictBase]
 SAMPLE_TICKS = 50  # one position sample a second for the plot
@@ -238,6 +242,7 @@ def run_races(
                 f"{c.policy} P{c.start} -> P{c.position}{'' if c.finished else ' (' + c.end_reason + ')'}, "
                 f"best {c.best_lap or 0:.3f} s, {c.contacts} contact(s), damage {c.damage:.0f}" for c in cars
             ))  # fmt: skip
+        commanded = find_command_transform(env)
     finally:
         env.close()
     out_dir = Path(out_dir)
@@ -250,6 +255,12 @@ def run_races(
                "totals": summarise(rows), "cars": [asdict(r) for r in rows], "standings": standings}  # fmt: skip
     if experts is not None:
         summary["expert_gap"] = {label: expert_gap(np.concatenate(g)) for label, g in gaps.items()}
+    if commanded is not None:
+        summary["commands"] = {label: command_success([s for car, name in enumerate(labels) if name == label
+                                                       for s in commanded.scores(car)], commanded.names)
+                               for label in dict.fromkeys(labels)}  # fmt: skip
+        for label, success in summary["commands"].items():
+            echo(f"commands ({label}): {describe_success(success)}")
     write_json(out_dir / "races.json", summary)
     return summary
 

@@ -30,7 +30,7 @@ from racer.evaluation.report import corner_table, find_corners, plot_lap, plot_m
 from racer.evaluation.telemetry import TelemetryRecorder, check_format, read_rows, write_rows
 from racer.task import make_env
 from racer.transforms import TransformsConfig
-from racer.transforms.command import command_success, find_command_transform
+from racer.transforms.command import command_success, describe_success, find_command_transform
 
 Policy = Callable[[TensorDictBase], TensorDictBase]
 
@@ -74,7 +74,7 @@ def run_laps(
         result = drive(env_steps(env, policy), laps, on_tick=on_tick)
         track_length = env.base_env.track_length
         commanded = find_command_transform(env)
-        commands = command_success(commanded.scores()) if commanded is not None else None
+        commands = command_success(commanded.scores(), commanded.names) if commanded is not None else None
     finally:
         gc.enable()
         env.close()
@@ -83,9 +83,7 @@ def run_laps(
     summary = _write(recorder, result, Path(out_dir), env_config, transforms, track_length, telemetry_format, plots,
                      reference, label, track)  # fmt: skip
     if commands is not None:
-        echo("commands: " + ", ".join(f"{name} {c['success']:.3f} over {c['segments']} segment(s)"
-                                      if c["success"] is not None else f"{name} not scored"
-                                      for name, c in commands.items()))  # fmt: skip
+        echo(f"commands: {describe_success(commands)}")
     extra = {**(extra or {}), **({"commands": commands} if commands is not None else {})}
     if extra:
         summary.update(extra)

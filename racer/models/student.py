@@ -9,7 +9,7 @@ SAC run on it, so the whole deterministic policy, base + delta * tanh(mu(s)), is
 
 A checkpoint is a ``torch.save`` of ``{"format": "racer.student/1", "obs_dim": int,
 "hidden": [int, ...], "state_dict": {...}, "aids": {...} | None, "preview": [m, ...], "lap_clock": bool,
-"opponent_encoding": str, "opponent_motion": bool, "commands": bool}``, with a residual ``"format":
+"opponent_encoding": str, "opponent_motion": bool, "commands": str}``, with a residual ``"format":
 "racer.student/2"`` and ``"residual": {"hidden": [int, ...], "delta": [steer, accel-brake], "state_dict":
 {...}}``, a branched student's (one head per pass decision: :attr:`Student.branched`) ``"branched": True``
 and a conditional one's ``"conditional": "branched" | "early" | "late"``;

@@ -36,7 +36,11 @@ Tracking, at the car's ``distFromStart`` s and speed v (m/s):
   its own speed profile (:meth:`Planner.line`); follow_line, or no command,
   the racing line. When the command changes, the line moves from the old one
   to the new one linearly over :data:`TRANSITION` m raced, at the lower of
-  the two lines' speeds.
+  the two lines' speeds. The traffic commands drive the racing line:
+  pass_left and pass_right pass a car in the way on that side only (it is
+  followed where that side has no room; its line is approached at most
+  :data:`COMMANDED_SHIFT` m at a time), hold passes none and follows
+  every car ahead near its path.
 
 Parameters are few (:data:`PLANNER_SPACE`: default, low, high), in the flat
 JSON format of the teacher's parameter files: the car's limits as shares of
@@ -61,7 +65,8 @@ from tensordict import TensorDictBase
 
 from racer.atomic import write_json
 from racer.keys import SCR
-from racer.transforms.command import BANDS, COMMANDS, HIGH_LEVEL_COMMAND
+from racer.transforms.command import (BANDS, COMMANDS, HIGH_LEVEL_COMMAND, PASS_SIDES, TRAFFIC_COMMANDS,
+                                      check_command_set)  # fmt: skip
 from racer.track.car import CarModel
 from racer.track.model import TrackModel
 from racer.protocol import OPPONENT_RANGE
@@ -105,6 +110,9 @@ PASS_PREVIEW = 50.0  # m
 #: inside its edge towards the track's edge (a car running wide there leaves the track).
 BAND_MARGIN = (0.05, 0.15)
 TRANSITION = 100.0  # m raced over which a new command's line takes over from the last one's
+#: m: the most the line of a pass on a commanded side (pass_left, pass_right) is taken to be from the car; its
+#: lateral error is clipped to this, so the car moves across at about ``k_lat`` times this, in m/s.
+COMMANDED_SHIFT = 1.0
 #: A commanded line's speed profile assumes these shares of the racing line's grip (and downforce) and of its
 #: acceleration: a line held inside a band runs nearer an edge, where practice has not slowed the plan.
 BAND_GRIP, BAND_ACCEL = 0.85, 0.6
@@ -193,7 +201,9 @@ class PlannerParams:
 class Planner:
     """The planning teacher on one track model; a policy ``td -> td`` writing ``"action"``, or :meth:`act` on
     NumPy fields. Reads ``("scr", NAME)`` for :data:`FIELDS`. Called every tick of an episode in order (its
-    :attr:`traffic` estimates the closing speed of the car ahead from one tick to the next).
+    :attr:`traffic` estimates the closing speed of the car ahead from one tick to the next). A
+    ``"high_level_command"`` one-hot is read as a command of ``command_set``
+    (:data:`racer.transforms.command.COMMAND_SETS`).
 
     Attributes:
         offset: m, the planned line's offset from the axis at each model sample (positive left).
@@ -207,8 +217,9 @@ class Planner:
     observation = None  # reads raw fields only
 
     def __init__(self, model: TrackModel, car: CarModel, params: PlannerParams | None = None,
-                 traffic: TrafficRules | None = None) -> None:  # fmt: skip
+                 traffic: TrafficRules | None = None, command_set: str = "road") -> None:  # fmt: skip
         self.model, self.car, self.params = model, car, params or PlannerParams()
+        self.command_names = check_command_set(command_set)
         p = self.params
         self.limits = p.limits(car)
         self.band_limits = replace(self.limits, grip=BAND_GRIP * self.limits.grip,
@@ -266,7 +277,7 @@ class Planner:
         if command == "follow_line":
             return Line(self.offset, self.curvature, self.steps, self.speed, self.slope, self.scale)
         if command not in BANDS:
-            raise ValueError(f"high-level command {command!r}: the planner drives {COMMANDS}")
+            raise ValueError(f"high-level command {command!r}: the planner plans a line for each of {COMMANDS}")
         if command not in self._lines:
             low, high = BANDS[command]
             inner, outer = BAND_MARGIN
@@ -332,7 +343,9 @@ class Planner:
 
     def act(self, scr: Mapping[str, np.ndarray], command: str = "follow_line") -> np.ndarray:
         """(steer, accel-brake) float32 ``(2,)`` for one car's raw fields (NumPy arrays), driving the line of
-        ``command`` (:meth:`line`)."""
+        ``command`` (:meth:`line`; a traffic command: the racing line, passing as it says)."""
+        side, hold = PASS_SIDES.get(command, 0), command == "hold"
+        command = "follow_line" if command in TRAFFIC_COMMANDS else command
         p = self.params
         s = float(scr["distFromStart"][0])
         v = max(float(scr["speedX"][0]) / 3.6, 0.0)
@@ -353,9 +366,12 @@ class Planner:
         opponents = scr.get("opponents")
         if opponents is not None and opponents.min() < OPPONENT_RANGE:
             bend = self.next_bend(s) if self.traffic.rules.pass_inside else 0  # only that rule reads it
-            line, cap = self.traffic.update(opponents, v, d, half, self.straight_ahead(s, v), offset, bend)
+            line, cap = self.traffic.update(opponents, v, d, half, self.straight_ahead(s, v), offset, bend, side,
+                                            hold)  # fmt: skip
         if line is None:
             line = offset
+        elif side:  # a commanded side's line may lie across the track: approach it a little at a time
+            line = d + max(min(line - d, COMMANDED_SHIFT), -COMMANDED_SHIFT)
         delta = (
             angle
             + math.atan(slope)
@@ -377,5 +393,5 @@ class Planner:
         if td.batch_dims:
             raise ValueError(f"the planner drives one car; got a TensorDict of batch size {tuple(td.batch_size)}")
         onehot = td.get(HIGH_LEVEL_COMMAND, None)
-        command = COMMANDS[int(onehot.argmax())] if onehot is not None else "follow_line"
+        command = self.command_names[int(onehot.argmax())] if onehot is not None else "follow_line"
         return td.set(ACTION, torch.from_numpy(self.act(numpy_fields(td.get(SCR), FIELDS), command)))

@@ -36,7 +36,7 @@ from racer import protocol
 from racer.envs.torcs_lane import TorcsLane
 from racer.laps import LapResult, Step, attempt_race, drive, lane_commands, lane_steps
 from racer.teacher.planner import FIELDS, Planner
-from racer.transforms.command import COMMANDS
+from racer.transforms.command import BANDS
 
 __all__ = ["Practice", "check_practice_slide", "practise", "practise_commands", "trouble_spots"]
 
@@ -153,12 +153,13 @@ def practise(planner: Planner, race: RaceConfig, port: int, laps: int, edge: flo
 
 def practise_commands(planner: Planner, race: RaceConfig, port: int, laps: int, max_slide: float = 0.0,
                       echo=print) -> dict[str, Practice]:  # fmt: skip
-    """:func:`practise` each banded high-level command's line (keep_left, keep_right: the command held for the
-    whole lap), up to ``laps`` laps each, so each line's speeds are slowed where it ran wide; ``echo`` gets one
-    line per command. Returns each command's :class:`Practice`."""
+    """:func:`practise` the line of each banded high-level command the planner executes (keep_left,
+    keep_right of its ``command_names``: the command held for the whole lap), up to ``laps`` laps each, so each
+    line's speeds are slowed where it ran wide; ``echo`` gets one line per command. Returns each command's
+    :class:`Practice` (none for the traffic commands, which drive the racing line)."""
     out = {}
-    for command in COMMANDS:
-        if command == "follow_line":
+    for command in planner.command_names:
+        if command not in BANDS or command == "follow_line":
             continue
         done = out[command] = practise(planner, race, port, laps, max_slide=max_slide, command=command)
         echo(f"practice of {command}: {len(done.laps)} lap(s) in {done.wall_s:.1f} s ({done.lap_list()})")

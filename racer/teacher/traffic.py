@@ -22,7 +22,12 @@ while ``x`` moves less than ``jump`` m a tick).
   to tell 3 m aside from in the path). When that side has no room, or its
   line runs within ``pass_others`` m of another car along the way, the other
   side is taken, and when neither is free, the planner follows. A pass is
-  given up where the plan bends while the other car is still ahead.
+  given up where the plan bends while the other car is still ahead. A side
+  the caller sets (``side``: a pass command) is the only one taken: without
+  room there the planner follows, a pass under way on the other side is
+  given up while the other car is still ahead, and a bend gives a pass up
+  once it has shown for :data:`COMMANDED_BEND_TICKS` ticks in a row. With ``hold`` no pass starts
+  and every car ahead in the corridor is followed.
 - **Alongside** (a car within ``gap`` m fore or aft): the line (a pass's, or
   the plan's) is moved away from it until it is ``alongside`` m from its
   centre on our side, as far as the track allows; a line that far already is
@@ -51,6 +56,9 @@ from racer.protocol import OPPONENT_RANGE, TICK_SECONDS
 _BEARING = np.radians(np.arange(36) * 10.0 + 5.0 - 180.0)  # each sector's middle, + to the right of ahead
 _COS, _SIN = np.cos(_BEARING), np.sin(_BEARING)
 _HALF_SECTOR = np.sin(np.radians(5.0))  # m across per m ahead: half a sector's width, the bearing's uncertainty
+#: Ticks a pass on a commanded side runs on while the plan ahead bends before it is given up: its line may lie
+#: across the track from the plan, and a bend at the edge of the look ahead shows one tick and not the next.
+COMMANDED_BEND_TICKS = 10
 
 
 @dataclass
@@ -115,6 +123,7 @@ class Traffic:
         self._side = 0  # +1 passing on the left, -1 on the right, 0 none chosen
         self._pass: float | None = None  # m, the line of a pass under way (offset from the axis)
         self._pass_x = 0.0  # m, how far ahead the car being passed is
+        self._bent = 0  # ticks in a row of a pass under way with the plan ahead bending
 
     @property
     def pass_side(self) -> int:
@@ -122,7 +131,8 @@ class Traffic:
         return self._side if self._pass is not None else 0
 
     def update(self, opponents: np.ndarray, v: float, d: float, half_width: float, passing: bool = True,
-               plan: float | None = None, bend: int = 0) -> tuple[float | None, float | None]:  # fmt: skip
+               plan: float | None = None, bend: int = 0, side: int = 0,
+               hold: bool = False) -> tuple[float | None, float | None]:  # fmt: skip
         """``(line, speed cap)`` for this tick: the offset from the axis to follow (m, + left; None: the plan's
         line) and the highest speed allowed (m/s; None: the plan's).
 
@@ -132,13 +142,17 @@ class Traffic:
                 (False in corners: then the car follows, and a pass under way is given up while the other car is
                 still ahead). plan: m, the plan's line here (offset from the axis; None: ours, ``d``).
             bend: the side of the plan's next bend (+1 left, -1 right, 0 none), for ``pass_inside``.
+            side: the only side to pass on (+1 left, -1 right; 0: the side the rules choose).
+            hold: pass no car: a pass under way is given up while its car is still ahead, and the nearest car
+                ahead in the corridor is followed whether it blocks the path or not.
         """
         r = self.rules
+        passing = passing and not hold
         x, y = opponents * _COS, opponents * _SIN
         around = (opponents < OPPONENT_RANGE) & (x > -r.gap) & (x < r.look)
         seen = around & (np.abs(y) < r.corridor)
         reach = half_width - r.edge
-        line = self._passing(x, y, around, passing, reach)
+        line = self._passing(x, y, around, passing, reach, side)
         if not seen.any():
             if line is None:
                 self.reset()
@@ -154,7 +168,7 @@ class Traffic:
             return line, None
         passed = np.abs(x - self._pass_x) < r.jump if self._pass is not None else np.zeros(len(x), bool)
         near = ~passed & (x < r.gap + r.near) & (np.abs(y) < r.width + r.near_margin)  # a swerve would hit
-        blocks = ahead & ((np.abs(y) < r.width) | near)
+        blocks = ahead if hold else ahead & ((np.abs(y) < r.width) | near)
         i = int(np.argmin(np.where(blocks if blocks.any() else ahead, x, np.inf)))  # the nearest car in the way
         xb, yb = float(x[i]), float(y[i])
         if self._x is not None and abs(self._x - xb) < r.jump:
@@ -171,7 +185,9 @@ class Traffic:
         cap = max(other_v + r.follow_gain * (xb - r.gap - r.headway * other_v), 0.0)
         if passing and line is None and self._pass is None:
             other = d - yb
-            if not self._side:  # already offset from it: stay on that side; else the side with more room
+            if side:  # the side asked for, or none
+                self._side = side
+            elif not self._side:  # already offset from it: stay on that side; else the side with more room
                 room = 1 if reach - other >= other + reach else -1
                 if r.pass_inside and bend and abs(yb) - xb * _HALF_SECTOR <= r.width / 2:
                     self._side = bend  # it may be squarely ahead: the next bend's inside
@@ -180,16 +196,18 @@ class Traffic:
             free = around & (np.arange(len(x)) != i) & (x < xb + r.gap)  # the other cars beside the way past
             others = d - y[free]  # their offsets from the axis
             line = self._beside(other, self._side, reach, others)
-            if line is None:  # no room on that side: the other, if it has room
+            if line is None and not side:  # no room on that side: the other, if it has room
                 line = self._beside(other, -self._side, reach, others)
                 self._side = -self._side if line is not None else self._side
             self._pass, self._pass_x = line, xb
         return line, cap
 
-    def _passing(self, x: np.ndarray, y: np.ndarray, around: np.ndarray, passing: bool, reach: float) -> float | None:
+    def _passing(self, x: np.ndarray, y: np.ndarray, around: np.ndarray, passing: bool, reach: float,
+                 side: int = 0) -> float | None:  # fmt: skip
         """The line of a pass under way, while the car being passed (followed by its distance ahead from tick
         to tick, at any side within ``pass_window`` m) is not yet ``gap`` m behind; None when no pass runs or it
-        ended (passed, lost sight, no room, or a corner with the car still ahead)."""
+        ended (passed, lost sight, no room, or, with the car still ahead, a corner or a ``side`` other than the
+        pass's)."""
         r = self.rules
         if self._pass is None:
             return None
@@ -199,7 +217,9 @@ class Traffic:
             return None
         i = int(np.argmin(np.where(tracked, np.abs(x - self._pass_x), np.inf)))
         self._pass_x = float(x[i])
-        if not passing and self._pass_x > 0.0:
+        self._bent = 0 if passing else self._bent + 1
+        bent = self._bent > (COMMANDED_BEND_TICKS if side else 0)
+        if (bent or side and side != self._side) and self._pass_x > 0.0:
             self._pass = None
             return None
         return self._pass

@@ -127,7 +127,7 @@ class ImitationTrainer:
             model, _ = track_model(race, port, s.track_cache)
         params = expert_params(s.expert, s.teacher_params)
         if s.expert == "planner":
-            expert = Planner(model, car, params, s.traffic)
+            expert = Planner(model, car, params, s.traffic, s.transforms.command_set)
             done = practise(expert, race, port, s.practice, max_slide=s.practice_slide)
             laps = [r.first_lap for r in done.laps if r.first_lap]
             print(f"{race.track}: the planner practised {len(done.laps)} lap(s) in {done.wall_s:.1f} s"

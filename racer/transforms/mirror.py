@@ -9,7 +9,7 @@ A track driven mirrored turns every left-hander into a right-hander. Under the r
     opponent sectors        reversed (stage 2: sector i, [-180 + 10 i, -180 + 10 (i + 1)) degrees, becomes 35 - i),
                             their closing speeds with them
     preview                 curvature negated
-    high-level command      keep_left and keep_right swapped
+    high-level command      keep_left and keep_right swapped, pass_left and pass_right
     action                  steer negated, accel-brake unchanged
 
 and the rest (speedX, rpm, gear, the lap clock) stays. :func:`mirror_observation` applies it to any
@@ -25,7 +25,7 @@ import torch
 from tensordict import TensorDictBase
 
 from racer.keys import ACTION, EXPERT_PASS, LEARNER_ACTION, OBSERVATION
-from racer.transforms.command import COMMANDS
+from racer.transforms.command import MIRRORED
 from racer.transforms.observation import BEAMS, MOTION_COLUMNS, PREV_STEER_INDEX, SIZES, ObservationLayout
 
 _NEGATED = (20, 21, 22, PREV_STEER_INDEX)  # speedY, angle, trackPos, previous steer
@@ -49,9 +49,9 @@ def mirror_indices(layout: ObservationLayout) -> tuple[torch.Tensor, torch.Tenso
     end = layout.size - layout.command_size  # the preview, then the command
     for i in range(end - len(layout.preview), end):
         sign[i] = -1.0
-    if layout.commands:  # keep_left and keep_right trade places
-        left, right = end + COMMANDS.index("keep_left"), end + COMMANDS.index("keep_right")
-        index[left], index[right] = right, left
+    names = layout.command_names  # the left and right commands trade places
+    for k, name in enumerate(names):
+        index[end + k] = end + names.index(MIRRORED.get(name, name))
     return torch.tensor(index), torch.tensor(sign)
 
 

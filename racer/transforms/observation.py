@@ -44,7 +44,7 @@ from torchrl.envs.transforms import Transform
 
 from racer.keys import OBSERVATION, SCR, SENT, TRACK_LENGTH
 from racer.protocol import DEFAULT_ANGLES, OPPONENT_RANGE, SENSORS
-from racer.transforms.command import COMMANDS
+from racer.transforms.command import COMMAND_SETS, check_command_set
 from racer.transforms.preview import check_preview
 
 PREV_STEER_INDEX = 31
@@ -89,6 +89,17 @@ def opponent_distance(values: torch.Tensor, encoding: str = "linear") -> torch.T
     return torch.expm1((1.0 - values) * _LOG_RANGE)
 
 
+def check_layout_commands(commands) -> str:
+    """A layout's command set: ``""`` (False or None: none), a key of
+    :data:`racer.transforms.command.COMMAND_SETS`, or True for ``"road"`` (older checkpoints)."""
+    if commands is True:
+        return "road"
+    if not commands:
+        return ""
+    check_command_set(commands)
+    return str(commands)
+
+
 def check_opponent_motion(stage: int, opponent_motion: bool) -> bool:
     if opponent_motion and stage != 2:
         raise ValueError(f"opponent_motion=true at stage {stage}: the opponent sectors' motion needs their "
@@ -104,7 +115,9 @@ class ObservationLayout:
     In order: Table 1's ``stage`` (1: 32 values, 2: 68 with the opponent sectors), the sectors' closing speeds
     (36, stage 2 with ``opponent_motion``: :class:`racer.transforms.opponent_motion.OpponentMotion`), one
     curvature per ``preview`` distance (m ahead: :class:`racer.transforms.preview.TrackPreview`) and, with
-    ``commands``, the high-level command one-hot (3: :class:`racer.transforms.command.CommandTransform`). ``lap_clock``
+    ``commands`` (a set of :data:`racer.transforms.command.COMMAND_SETS`, ``""`` for none), the high-level command's
+    one-hot (3: :class:`racer.transforms.command.CommandTransform`; True, as older checkpoints store it, reads as
+    ``"road"``). ``lap_clock``
     False writes 0 at indices 29 and 30; ``opponent_encoding`` is how stage 2 carries the sectors' distances
     (:func:`encode_opponents`). A bad value raises ValueError naming it.
     """
@@ -114,7 +127,7 @@ class ObservationLayout:
     lap_clock: bool = True
     opponent_encoding: str = "linear"
     opponent_motion: bool = False
-    commands: bool = False
+    commands: str = ""
 
     def __post_init__(self) -> None:
         if self.stage not in SIZES:
@@ -123,11 +136,11 @@ class ObservationLayout:
         object.__setattr__(self, "lap_clock", bool(self.lap_clock))
         check_opponent_encoding(self.opponent_encoding)
         object.__setattr__(self, "opponent_motion", check_opponent_motion(self.stage, self.opponent_motion))
-        object.__setattr__(self, "commands", bool(self.commands))
+        object.__setattr__(self, "commands", check_layout_commands(self.commands))
 
     @classmethod
     def of_size(cls, size: int, preview=(), lap_clock: bool = True, opponent_encoding: str = "linear",
-                opponent_motion: bool = False, commands: bool = False) -> ObservationLayout:  # fmt: skip
+                opponent_motion: bool = False, commands: str = "") -> ObservationLayout:  # fmt: skip
         """The layout of ``size`` values with these settings (its stage found from the size, as a checkpoint
         stores it); ValueError when no stage fits."""
         for stage in SIZES:
@@ -135,7 +148,7 @@ class ObservationLayout:
                 layout = cls(stage, preview, lap_clock, opponent_encoding, opponent_motion, commands)
                 if layout.size == size:
                     return layout
-        motion = (" and the opponents' motion" if opponent_motion else "") + (" and commands" if commands else "")
+        motion = (" and the opponents' motion" if opponent_motion else "") + (f" and {commands} commands" if commands else "")
         raise ValueError(f"{size} inputs with a {len(tuple(preview))}-value preview{motion} read no stage of Table 1 "
                          f"({SIZES})")  # fmt: skip
 
@@ -147,7 +160,12 @@ class ObservationLayout:
     @property
     def command_size(self) -> int:
         """Values of the high-level command at the end of the observation (0 without commands)."""
-        return len(COMMANDS) if self.commands else 0
+        return len(self.command_names)
+
+    @property
+    def command_names(self) -> tuple[str, ...]:
+        """The high-level commands of the observation's one-hot, in order (none without commands)."""
+        return COMMAND_SETS[self.commands] if self.commands else ()
 
     def to_dict(self) -> dict:
         """The settings as plain values (``preview`` a list), as checkpoints and summaries store them."""
@@ -169,7 +187,7 @@ class ObservationLayout:
         if self.opponent_motion:
             names += [f"closing[{i}]" for i in range(MOTION_COLUMNS)]
         names += [f"preview[{d:g} m]" for d in self.preview]
-        return names + [f"command[{c}]" for c in COMMANDS if self.commands]
+        return names + [f"command[{c}]" for c in self.command_names]
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """``(low, high)`` of every value (float32 arrays, the order of :meth:`names`), from the SCR fields' ranges

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field, replace
 from torchrl.envs.transforms import Compose, RewardClipping, RewardScaling, VecNormV2
 
 from racer.transforms.aids import AidsConfig, DrivingAids
-from racer.transforms.command import CommandTransform, check_segment
+from racer.transforms.command import CommandTransform, check_command_set, check_segment
 from racer.transforms.episode_stats import EpisodeStats
 from racer.transforms.observation import OBSERVATION, ObservationLayout, ObservationVector
 from racer.transforms.opponent_motion import OpponentMotion
@@ -60,8 +60,10 @@ class TransformsConfig:
             ``start_noise_ticks`` ticks (:class:`racer.transforms.steer_task.StartNoise`); 0 disables.
         start_noise_ticks: ticks (50 a second) the start noise lasts.
         commands: append the high-level command of seeds 001/002's conditional imitation to the observation
-            (:class:`racer.transforms.command.CommandTransform`: follow_line, keep_left, keep_right by segments
-            of the lap), and write it as ``"high_level_command"``.
+            (:class:`racer.transforms.command.CommandTransform`: ``command_set``'s commands by segments of the
+            lap), and write it as ``"high_level_command"``.
+        command_set: ``"road"`` (follow_line, keep_left, keep_right) or ``"traffic"`` (pass_left, pass_right,
+            hold): :data:`racer.transforms.command.COMMAND_SETS`.
         command_segment: (low, high) m each command lasts, drawn uniformly.
         command_settle: m at the start of each command's segment left out of its score.
     """
@@ -81,6 +83,7 @@ class TransformsConfig:
     start_noise: float = 0.0
     start_noise_ticks: int = 150
     commands: bool = False
+    command_set: str = "road"
     command_segment: list[float] = field(default_factory=lambda: [200.0, 500.0])
     command_settle: float = 100.0
 
@@ -91,6 +94,7 @@ class TransformsConfig:
             raise ValueError(f"reward_scale={self.reward_scale} must be positive")
         self.preview = list(self.observation.preview)  # checked, as floats
         self.command_segment = list(check_segment(self.command_segment))
+        check_command_set(self.command_set)
         if self.command_settle < 0:
             raise ValueError(f"transforms.command_settle={self.command_settle}: give the metres of each command's "
                              "segment left unscored, >= 0")  # fmt: skip
@@ -100,13 +104,13 @@ class TransformsConfig:
         """The layout of ``"observation"`` under these settings (stage, preview, lap clock, opponents' encoding and
         motion); ValueError naming a bad one."""
         return ObservationLayout(self.stage, tuple(self.preview), self.lap_clock, self.opponent_encoding,
-                                 self.opponent_motion, self.commands)  # fmt: skip
+                                 self.opponent_motion, self.command_set if self.commands else "")  # fmt: skip
 
     def with_observation(self, layout: ObservationLayout) -> TransformsConfig:
         """These settings with ``layout``'s observation (the one a student or a run's policy learnt from)."""
         return replace(self, stage=layout.stage, preview=list(layout.preview), lap_clock=layout.lap_clock,
                        opponent_encoding=layout.opponent_encoding, opponent_motion=layout.opponent_motion,
-                       commands=layout.commands)  # fmt: skip
+                       commands=bool(layout.commands), command_set=layout.commands or self.command_set)  # fmt: skip
 
     @property
     def action_size(self) -> int:
@@ -131,7 +135,7 @@ def build_transforms(cfg: TransformsConfig | None = None, track=None) -> Compose
                              "(it loads or builds the model), or pass track=TrackModel")  # fmt: skip
         parts.append(TrackPreview(track, cfg.preview))
     if cfg.commands:
-        parts.append(CommandTransform(cfg.command_segment, cfg.command_settle))
+        parts.append(CommandTransform(cfg.command_segment, cfg.command_settle, cfg.command_set))
     parts.append(PrevSteerNoise(cfg.steer_noise))
     if cfg.vecnorm:
         parts.append(VecNormV2(in_keys=[OBSERVATION], decay=cfg.vecnorm_decay, reduce_batch_dims=True))
