@@ -491,3 +491,25 @@ def test_the_conditional_imitation_preset_smoke(tmp_path, port):
                        "env.termination.max_ticks=600", "transforms.command_segment=[100,150]",
                        f"planner.cache={tmp_path / 'tracks'}")  # fmt: skip
     assert summary["observation"]["commands"] and set(summary["commands"]) == {"follow_line", "keep_left", "keep_right"}
+
+
+def test_the_conditional_traffic_preset_smoke(tmp_path, port):
+    """+exp=dagger_cil_traffic: the planner labels pass_left / pass_right / hold among five robots, a branched
+    stage-2 student learns them, and a race of racer.evaluate scores each traffic command."""
+    run = tmp_path / "cil_traffic"
+    train(run, port, "+exp=dagger_cil_traffic", "practice=1", f"track_cache={tmp_path / 'tracks'}",
+          "loss.demo_steps=900", "loss.epochs=2", "loss.iterations=1", "loss.steps_per_iter=300", "eval_max_ticks=300",
+          "select_races=1", "transforms.command_segment=[50,80]", "transforms.command_settle=10", timeout=400)  # fmt: skip
+    obs = TensorDict.load_memmap(run / "dataset")["observation"]
+    assert obs.shape[-1] == 68 + 5 + 3 and len(set(obs[:, -3:].argmax(-1).tolist())) >= 2
+    student = Student.load(run / "student.pt")
+    assert student.conditional == "branched" and student.observation.commands == "traffic"
+    out = tmp_path / "race"
+    cmd = [sys.executable, "-m", "racer.evaluate", f"hydra.run.dir={out}", f"env.port={port}", "env.timeout_us=0",
+           "+race=inferno5", "races=1", "env.termination.max_ticks=600", "policy=checkpoint",
+           f"checkpoint={run / 'student.pt'}", "transforms.command_segment=[50,80]"]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=200)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    (commands,) = json.loads((out / "races.json").read_text())["commands"].values()  # the one policy's
+    assert set(commands) == {"pass_left", "pass_right", "hold"} and all("passes" in c for c in commands.values())
+    assert "): pass_left" in proc.stdout
