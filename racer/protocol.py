@@ -69,6 +69,9 @@ SENSORS: dict[str, SensorField] = {
 
 #: m, what the ``opponents`` sectors read with nobody in range (the sensor's reach).
 OPPONENT_RANGE: float = SENSORS["opponents"].high
+#: rad, the middle of each ``opponents`` sector's bearing (sector i spans [-180 + 10 i, -180 + 10 (i + 1)) degrees
+#: from straight ahead, + to the right): a car at distance r in sector i is r cos(b) ahead and r sin(b) to the right.
+OPPONENT_BEARINGS: tuple[float, ...] = tuple(math.radians(10.0 * i + 5.0 - 180.0) for i in range(SENSORS["opponents"].count))
 
 #: Value count of each sensor field, in message order.
 SENSOR_FIELDS: dict[str, int] = {name: f.count for name, f in SENSORS.items()}

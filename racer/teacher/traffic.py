@@ -51,9 +51,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from racer.protocol import OPPONENT_RANGE, TICK_SECONDS
+from racer.protocol import OPPONENT_BEARINGS, OPPONENT_RANGE, TICK_SECONDS
 
-_BEARING = np.radians(np.arange(36) * 10.0 + 5.0 - 180.0)  # each sector's middle, + to the right of ahead
+_BEARING = np.array(OPPONENT_BEARINGS)
 _COS, _SIN = np.cos(_BEARING), np.sin(_BEARING)
 _HALF_SECTOR = np.sin(np.radians(5.0))  # m across per m ahead: half a sector's width, the bearing's uncertainty
 #: Ticks a pass on a commanded side runs on while the plan ahead bends before it is given up: its line may lie

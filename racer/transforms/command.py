@@ -44,7 +44,7 @@ from torchrl.data import Composite, OneHot, Unbounded
 from torchrl.envs.transforms import Transform
 
 from racer.keys import OBSERVATION, SCR
-from racer.protocol import OPPONENT_RANGE
+from racer.protocol import OPPONENT_BEARINGS, OPPONENT_RANGE
 
 __all__ = ["BANDS", "COMMANDS", "COMMAND_SETS", "HIGH_LEVEL_COMMAND", "MIRRORED", "PASS_SIDES", "TRAFFIC_AHEAD",
            "TRAFFIC_COMMANDS", "CommandSchedule", "CommandTransform", "SegmentScore", "check_command_set",
@@ -62,7 +62,7 @@ PASS_SIDES = {"pass_left": 1, "pass_right": -1}
 #: Each command's mirror image (left and right swapped); a command not named is its own.
 MIRRORED = {"keep_left": "keep_right", "keep_right": "keep_left", "pass_left": "pass_right", "pass_right": "pass_left"}
 TRAFFIC_AHEAD = 50.0  # m: a car this near ahead (within 30 degrees of straight ahead) is traffic to hold behind
-_BEARING = np.radians(np.arange(36) * 10.0 + 5.0 - 180.0)  # each opponent sector's middle, + to the right
+_BEARING = np.array(OPPONENT_BEARINGS)
 _AHEAD = np.abs(_BEARING) < np.radians(30.0)
 
 
