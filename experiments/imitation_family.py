@@ -4,7 +4,9 @@ triangular perturbations, each distilling the planner.
     python experiments/imitation_family.py                                  # 5 seeds, 3 tracks
     python experiments/imitation_family.py --seeds 0 1 --tracks corkscrew --iterations 2 --steps-per-iter 3000
 
-Every run is ``python -m racer.train +exp=METHOD expert=planner race.track=TRACK seed=S`` with one budget:
+Every run is ``python -m racer.train +exp=METHOD expert=planner race.track=TRACK seed=S`` with one budget and
+the main job's base's observation (``transforms.preview``, ``--preview``; without it no student of a 20,000-step
+budget lapped corkscrew):
 the same teacher demonstrations (``--demo-steps``), then ``--iterations`` of ``--steps-per-iter`` steps
 (``triangular`` is ``+exp=bc loss.triangular=A``: its demonstrations alone, with seed 000's perturbations).
 Each run's last stage drives one closed-loop standing-start lap (its ``distill.csv``).
@@ -22,6 +24,7 @@ from pathlib import Path
 from common import Job, arguments, mean_std, number, publish, read_csv, run_jobs, save_plot, write_comparison, write_table
 
 from racer.stats import proportion_ci
+from racer.training.config import BASE_PREVIEW
 
 METHODS = ("bc", "dagger", "da_rb", "smile", "dart", "triangular")
 
@@ -30,9 +33,10 @@ def job(method: str, track: str, seed: int, args) -> Job:
     preset = "bc" if method == "triangular" else method
     extra = (f"loss.triangular={args.triangular}",) if method == "triangular" else (
         f"loss.iterations={args.iterations}", f"loss.steps_per_iter={args.steps_per_iter}")  # fmt: skip
+    preview = ",".join(f"{d:g}" for d in args.preview)
     return Job(f"{method}-{track}-seed{seed}", "racer.train", (
         f"+exp={preset}", "expert=planner", f"race.track={track}", f"seed={seed}", f"practice={args.practice}",
-        f"loss.demo_steps={args.demo_steps}", f"loss.epochs={args.epochs}", *extra,
+        f"loss.demo_steps={args.demo_steps}", f"loss.epochs={args.epochs}", f"transforms.preview=[{preview}]", *extra,
     ))  # fmt: skip
 
 
@@ -84,6 +88,8 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--practice", type=int, default=4, help="the planner's practice laps before it teaches")
     parser.add_argument("--triangular", type=float, default=0.3, help="peak steer of the triangular perturbations")
+    parser.add_argument("--preview", type=float, nargs="*", default=list(BASE_PREVIEW),
+                        help="m ahead of the track preview every student reads (the main job's base's; none: Table 1 alone)")
     args = parser.parse_args()
     out = args.out.resolve()
     jobs = {(m, t): [job(m, t, seed, args) for seed in args.seeds] for m in METHODS for t in args.tracks}
