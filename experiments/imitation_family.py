@@ -5,9 +5,9 @@ triangular perturbations, each distilling the planner.
     python experiments/imitation_family.py --seeds 0 1 --tracks corkscrew --iterations 2 --steps-per-iter 3000
 
 Every run is ``python -m racer.train +exp=METHOD expert=planner race.track=TRACK seed=S`` with one budget and
-the main job's base's observation (``transforms.preview``, ``--preview``; without it no student of a 20,000-step
-budget lapped corkscrew):
-the same teacher demonstrations (``--demo-steps``), then ``--iterations`` of ``--steps-per-iter`` steps
+the main job's base's observation (``transforms.preview``, ``--preview``) and budget: the same teacher
+demonstrations (``--demo-steps``, 40,000), then ``--iterations`` of ``--steps-per-iter`` steps (2 of 10,000;
+on corkscrew no student of 20,000 demonstrations and 2 of 5,000 lapped, with or without the preview)
 (``triangular`` is ``+exp=bc loss.triangular=A``: its demonstrations alone, with seed 000's perturbations).
 Each run's last stage drives one closed-loop standing-start lap (its ``distill.csv``).
 
@@ -82,9 +82,9 @@ def main() -> None:
     parser = arguments(__doc__, "imitation_family", 3651)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--tracks", type=lambda s: s.split(","), default=["corkscrew", "alpine-1", "e-track-2"])
-    parser.add_argument("--demo-steps", type=int, default=20_000)
-    parser.add_argument("--iterations", type=int, default=3)
-    parser.add_argument("--steps-per-iter", type=int, default=5_000)
+    parser.add_argument("--demo-steps", type=int, default=40_000)  # the main job's base's budget (base_build)
+    parser.add_argument("--iterations", type=int, default=2)
+    parser.add_argument("--steps-per-iter", type=int, default=10_000)
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--practice", type=int, default=4, help="the planner's practice laps before it teaches")
     parser.add_argument("--triangular", type=float, default=0.3, help="peak steer of the triangular perturbations")
