@@ -416,7 +416,7 @@ def test_dagger_from_the_planner_on_two_tracks_with_a_track_preview(tmp_path, po
                        "race.track=street-1", f"planner.cache={cache}")  # fmt: skip
     assert summary["ticks"] == 100 and summary["observation"] == {"stage": 1, "preview": [20.0, 50.0, 100.0], "lap_clock": False,
                                                                    "opponent_encoding": "linear", "opponent_motion": False,
-                                                                   "commands": False}
+                                                                   "commands": ""}
     residual = tmp_path / "residual"  # over both tracks: episodes take them in turn, evaluations lap each
     train(residual, port, "+exp=residual_sac", "loss.compile=false", f"base={run / 'student.pt'}", f"loss.demo={run / 'dataset'}",
           f"track_cache={cache}", "tracks=[corkscrew,street-1]", "total_steps=300", "collector.warmup_steps=100",
