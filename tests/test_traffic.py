@@ -158,7 +158,13 @@ def test_a_commanded_pass_rides_out_a_bend_that_shows_for_a_few_ticks():
     for _ in range(COMMANDED_BEND_TICKS):  # the plan bends ahead: the pass runs on
         distance -= 0.2
         assert traffic.update(sectors(s18=distance), 50.0, 0.0, 7.0, passing=False, side=-1)[0] is not None
-    assert traffic.update(sectors(s18=distance - 0.2), 50.0, 0.0, 7.0, passing=False, side=-1)[0] is None
+    distance -= 0.2
+    assert traffic.update(sectors(s18=distance), 50.0, 0.0, 7.0, passing=False, side=-1)[0] is None
+    distance -= 0.2  # the road straightens: a new pass starts, and rides out the next bend as long
+    assert traffic.update(sectors(s18=distance), 50.0, 0.0, 7.0, side=-1)[0] is not None
+    for _ in range(COMMANDED_BEND_TICKS):
+        distance -= 0.2
+        assert traffic.update(sectors(s18=distance), 50.0, 0.0, 7.0, passing=False, side=-1)[0] is not None
     plain = Traffic()  # without a commanded side the first tick of a bend gives it up
     plain.update(sectors(s18=20.0), 50.0, 0.0, 7.0)
     assert plain.update(sectors(s18=19.8), 50.0, 0.0, 7.0, passing=False)[0] is None

@@ -199,7 +199,7 @@ class Traffic:
             if line is None and not side:  # no room on that side: the other, if it has room
                 line = self._beside(other, -self._side, reach, others)
                 self._side = -self._side if line is not None else self._side
-            self._pass, self._pass_x = line, xb
+            self._pass, self._pass_x, self._bent = line, xb, 0
         return line, cap
 
     def _passing(self, x: np.ndarray, y: np.ndarray, around: np.ndarray, passing: bool, reach: float,
