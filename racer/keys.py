@@ -8,6 +8,9 @@ the constants, not literals.
 """
 
 SCR = "scr"
+CAMERA = "camera"  # a rendering instance's frames: (CAMERA, RGB) uint8 [H, W, 3], (CAMERA, DEPTH) float32 [H, W, 1]
+RGB = "rgb"
+DEPTH = "depth"
 ACTION = "action"  # the policy's (steer, accel-brake) in [-1, 1]^2
 OBSERVATION = "observation"  # the policy's input vector (seed 004, Table 1)
 COMMAND = "command"

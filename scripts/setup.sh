@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One-command setup of racer on Debian/Ubuntu:
 #   1. Debian packages: torcs, torcs-data (1.3.7), libplib-dev, g++, dpkg-dev,
-#      postgresql (the tests start a throwaway server of it for racer.tune's shared storage)
+#      postgresql (the tests start a throwaway server of it for racer.tune's shared storage),
+#      xvfb and xdotool (rendering instances, env.camera: TORCS's windowed race on a private X server)
 #   2. racer's scr_server robot, built from native/ against Debian's torcs
 #      headers (native/build.sh; the source package is fetched once and cached)
 #   3. the Python package in .venv (torch pinned to the 2.13.0 CPU build)
@@ -18,7 +19,7 @@ as_root() {
     fi
 }
 
-packages=(torcs torcs-data libplib-dev g++ dpkg-dev python3-venv postgresql)
+packages=(torcs torcs-data libplib-dev g++ dpkg-dev python3-venv postgresql xvfb xdotool)
 missing=()
 for p in "${packages[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

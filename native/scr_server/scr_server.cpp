@@ -18,6 +18,9 @@
 //   RACER_SCR_EXTRA_FIELDS  1 appends x, y (m), roll, pitch, yaw (rad) and
 //                         speedGlobalX, speedGlobalY (m/s) after focus, as
 //                         some server builds do (default 0: standard fields only)
+//   RACER_SCR_FRAMES      path of a frame file: render every tick and write
+//                         its frame there before its message (camera.h; only
+//                         in a race started through TORCS's menus)
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <poll.h>
@@ -39,6 +42,7 @@
 #include <tgf.h>
 #include <track.h>
 
+#include "camera.h"
 #include "rays.h"
 #include "wire.h"
 
@@ -429,6 +433,7 @@ void recall_peer(int index) {
 }
 
 double g_tick_time = -1e30;  // s->currentTime of the tick exchanged last (drive, exchange_tick)
+unsigned long long g_frame_seq = 0;  // ticks of this race with a frame (camera.h), 1 = the first
 const tSituation* g_situation = nullptr;  // the race's situation (drive)
 bool g_standings_logged = false;  // this race's standings are in the log (log_standings)
 
@@ -436,6 +441,7 @@ void log_standings();
 
 void new_race(int index, tCarElt* car, tSituation*) {
     g_tick_time = -1e30;
+    g_frame_seq = 0;
     g_situation = nullptr;
     g_standings_logged = false;
     Driver& d = g_drivers[index];
@@ -447,6 +453,8 @@ void new_race(int index, tCarElt* car, tSituation*) {
     d.extra_fields = env_long("RACER_SCR_EXTRA_FIELDS", 0) == 1;
     pin_client(index);
     recall_peer(index);
+    scr::camera_open();
+    scr::camera_new_race();
     open_socket(index);
     identify(index);
 }
@@ -457,6 +465,7 @@ void new_race(int index, tCarElt* car, tSituation*) {
 // message a tick and answers it, as the protocol has it; its clients can
 // simulate side by side instead of in turn.
 void exchange_tick(tSituation* s) {
+    if (scr::camera_on()) scr::camera_capture(s, ++g_frame_seq);  // the frame is in place before the message
     for (Driver& d : g_drivers) {
         if (d.car == nullptr || d.restarting) continue;
         std::string m = sensor_message(d, d.car, s);
@@ -515,6 +524,7 @@ void log_standings() {
 
 void shutdown_driver(int index) {
     log_standings();
+    scr::camera_end_race();
     Driver& d = g_drivers[index];
     if (!d.restarting) {
         static const char kShutdown[] = "***shutdown***";

@@ -17,7 +17,7 @@ restarts them all (a partial reset is an error). With ``retire=True`` a car
 whose own episode ended is parked instead while the others race on
 (:class:`TorcsEnvConfig`).
 
-Keys (every leaf has shape ``batch + (n,)``):
+Keys (every leaf but the camera's has shape ``batch + (n,)``):
 
 Observation
     ``("scr", NAME)``      raw SCR sensor fields, float32, one per entry of
@@ -29,6 +29,14 @@ Observation
                            command during this step (always 0 when synchronous).
     ``"lap_time"``         float32 (1): seconds of the lap completed at this
                            step, 0 otherwise.
+    ``("camera", "rgb")``  with ``camera=CameraConfig(...)`` only: uint8
+                           ``batch + (H, W, 3)``, the rendered frame of the
+                           tick the SCR fields report, top row first;
+                           ``("camera", "depth")`` float32 ``batch + (H, W, 1)``
+                           window depth in [0, 1] with ``depth=True``
+                           (:mod:`racer.envs.torcs.camera`; TorchRL's
+                           ``ToTensorImage``, ``Resize``, ``GrayScale`` and
+                           ``CatFrames`` take these keys).
 Per-episode totals (laps, best lap, stale ticks, return) come from the
 :class:`racer.transforms.EpisodeStats` transform.
 Action (the SCR command)
@@ -67,7 +75,9 @@ from racer.envs.torcs.client import ScrClient, ServerLost
 from racer.envs.torcs.instance import TorcsCrashed, TorcsInstance
 from racer.envs.torcs_lane import Tick, TorcsEnvConfig, TorcsLane
 from racer.envs.reward import TERMS
-from racer.keys import CONTACT, COMMAND, END_REASON, LAP_TIME, REWARD_TERMS, SCR, SENT, STALE_TICKS, TRACK_LENGTH
+from racer.keys import (
+    CAMERA, CONTACT, COMMAND, DEPTH, END_REASON, LAP_TIME, REWARD_TERMS, RGB, SCR, SENT, STALE_TICKS, TRACK_LENGTH,
+)  # fmt: skip
 
 __all__ = ["COMMAND_FIELDS", "TorcsEnv", "TorcsEnvConfig", "commands_from", "scr_fields"]
 
@@ -225,6 +235,12 @@ class TorcsEnv(EnvBase):
             },
             shape=b,
         )
+        camera = self.config.camera
+        if camera is not None:
+            frames = {RGB: Bounded(0, 255, shape=b + (*camera.shape, 3), dtype=torch.uint8)}
+            if camera.depth:
+                frames[DEPTH] = Bounded(0.0, 1.0, shape=b + (*camera.shape, 1), dtype=torch.float32)
+            self.observation_spec[CAMERA] = Composite(frames, shape=b)
         command = Composite(
             accel=leaf(Bounded, 1, torch.float32, 0.0, 1.0),
             brake=leaf(Bounded, 1, torch.float32, 0.0, 1.0),
@@ -343,7 +359,18 @@ class TorcsEnv(EnvBase):
         }
         if with_reward:
             out["reward"] = floats[..., 1:2]
+        if self.config.camera is not None:
+            out[CAMERA] = self._frames(b)
         return TensorDict._new_unsafe(out, batch_size=b)
+
+    def _frames(self, b: torch.Size) -> TensorDict:
+        """The lanes' current frames as the ``"camera"`` entry."""
+        pick = (lambda k: torch.from_numpy(self.lanes[0].frame[k])) if not b else (
+            lambda k: torch.from_numpy(np.stack([lane.frame[k] for lane in self.lanes])))  # fmt: skip
+        frames = {RGB: pick(0)}
+        if self.config.camera.depth:
+            frames[DEPTH] = pick(1)
+        return TensorDict._new_unsafe(frames, batch_size=b)
 
     def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
         """Skip EnvBase's per-step completion of missing done keys and reward reshapes.

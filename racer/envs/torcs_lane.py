@@ -21,6 +21,7 @@ from racer.envs.reward import (
 from racer.envs.termination import EndReason, TerminationConfig, TerminationTracker
 from racer import protocol
 from racer.envs.torcs.attached import AttachedServer
+from racer.envs.torcs.camera import CameraConfig
 from racer.envs.torcs.client import RaceOver, ScrClient, ServerLost
 from racer.envs.torcs.instance import SYNC, TorcsCrashed, TorcsInstance
 from racer.envs.torcs.race_file import RaceConfig
@@ -72,6 +73,8 @@ class TorcsEnvConfig:
             drives the race it runs, one car; ``port``, ``timeout_us`` and ``bind`` are then the server's business.
             None: racer starts its own TORCS.
         track_length: m, the track's length where the server does not report it (``attach``); None: its report.
+        camera: render every tick and observe it (``("camera", "rgb")``, :mod:`racer.envs.torcs.camera`): each
+            instance runs TORCS's windowed race under its own Xvfb. None: the console race, no frames.
         retire: with ``race.racers > 1``, a car whose own episode ended (off the track, reversed, damage,
             stuck) is retired: parked (:data:`PARKED`) where it stopped, its rows done with its own end reason
             and no reward, while the other cars race on; the episode ends once every car's has (or the race
@@ -93,6 +96,7 @@ class TorcsEnvConfig:
     random_grid: bool = False
     attach: Optional[str] = None
     track_length: Optional[float] = None
+    camera: Optional[CameraConfig] = None
     retire: bool = False
 
     def validate(self) -> None:
@@ -104,6 +108,13 @@ class TorcsEnvConfig:
                     f"env.attach={self.attach}: racer drives one car on a server it did not start, in the race that "
                     "server runs; leave random_grid, race.racers and race.opponents at their defaults"
                 )
+        if self.camera is not None:
+            if self.attach is not None or self.race.racers > 1:
+                raise ValueError(
+                    "env.camera renders the race of a TORCS racer starts, one of racer's cars in it: leave env.attach "
+                    "and race.racers unset with a camera"
+                )
+            self.camera.validate()
         if self.track_length is not None and not self.track_length > 0:
             raise ValueError(f"env.track_length={self.track_length}: give the track's length in m (or leave it unset)")
         if self.on_crash not in ("raise", "restart"):
@@ -169,12 +180,15 @@ class TorcsLane:
             instance = AttachedServer.parse(config.attach, config.race)
             self.port = instance.port
         self.instance = instance or TorcsInstance(
-            race=config.race, port=port, timeout_us=config.timeout_us, bind=config.bind
+            race=config.race, port=port, timeout_us=config.timeout_us, bind=config.bind, camera=config.camera
         )
         self.rng = np.random.default_rng()  # the random grid's draws (TorcsEnv.set_seed seeds it)
         self.client: ScrClient | None = None
         self.tracker = TerminationTracker(config.termination)
         self.obs = np.zeros(protocol.SENSOR_SIZE)
+        #: The frame of the tick in :attr:`obs` (RGB, depth or None), with a camera; None without.
+        self.frame: tuple[np.ndarray, np.ndarray | None] | None = None
+        self._tick = 0  # the race's ticks received (1 = its first message): the robot's frame numbers
         self.track_length: float | None = None
         self._in_race = False
         self._sent = _NO_COMMAND
@@ -209,12 +223,19 @@ class TorcsLane:
         self._in_race = True
         self.tracker.reset()
         self.obs = flat.copy()
+        self._tick = 1
+        self._read_frame()
         self._sent = _NO_COMMAND
         self._prev_steer = 0.0
         self._contact = False
         if self.track_length is None:
             self.track_length = self.config.track_length or self.instance.track_length()
         return self.obs
+
+    def _read_frame(self) -> None:
+        """The frame of tick :attr:`_tick`, into :attr:`frame` (a rendering instance's; nothing otherwise)."""
+        if self.instance.frames is not None:
+            self.frame = self.instance.frames.read(self._tick)
 
     def open_client(self) -> ScrClient:
         """This lane's SCR client (made at the first call)."""
@@ -229,15 +250,17 @@ class TorcsLane:
         """Identify to a freshly started TORCS; raises :class:`TorcsCrashed` (with the log) when it does not
         answer."""
         try:  # a TORCS that exits while we wait (a port another program took, a bad race) is reported at once
-            return self.client.identify(deadline=10.0, alive=self._alive)
+            return self.client.identify(deadline=self.instance.race_load_s, alive=self._alive, first=self._first_wait)
         except ServerLost as e:
             self.instance.check_health()  # a precise error when TORCS died (busy port, bad race)
             raise TorcsCrashed(f"{e}; TORCS log {self.instance.log_path}:\n{self.instance.log_tail()}") from None
 
     def _alive(self) -> None:
-        """Raise :class:`PortBusy` or :class:`TorcsCrashed` (with the log) when the TORCS process has exited."""
+        """Raise :class:`PortBusy` or :class:`TorcsCrashed` (with the log) when the TORCS process has exited;
+        else nudge the instance on towards its race."""
         if not self.instance.running:
             self.instance.check_health()
+        self.instance.nudge()
 
     def _connect(self) -> np.ndarray:
         """Start (or restart) TORCS and identify; returns the first sensor vector."""
@@ -252,9 +275,17 @@ class TorcsLane:
         """The next race of the running TORCS: ask for a restart when a race runs, else identify to the
         race that waits. Raises :class:`ServerLost` when TORCS does not answer (it ran out of races, or
         died)."""
+        nudge, first = self.instance.nudge, self._first_wait
         if self._in_race:
-            return self.client.restart()
-        return self.client.identify(deadline=2.0)
+            return self.client.restart(self.instance.race_load_s, alive=nudge, first=first)
+        waiting = 2.0 if self.instance.frames is None else self.instance.race_load_s
+        return self.client.identify(deadline=waiting, alive=nudge, first=first)
+
+    @property
+    def _first_wait(self) -> float | None:
+        """s from identification to the race's first message: a rendering instance loads its car models
+        between them (None: the client's ``server_timeout``)."""
+        return None if self.instance.frames is None else self.instance.race_load_s
 
     def _new_race(self) -> np.ndarray:
         if self.client is None or not self.instance.running:
@@ -295,6 +326,8 @@ class TorcsLane:
                 ) from None
             return Tick(prev, EndReason.SERVER_LOST, sent=self._sent)
         cur = flat.copy()
+        self._tick += 1 + self.client.stale_ticks - self._stale_before
+        self._read_frame()
         lap_time = None
         if cur[_F["curLapTime"]][0] < prev[_F["curLapTime"]][0] and cur[_F["lastLapTime"]][0] > 0:
             lap_time = float(cur[_F["lastLapTime"]][0])

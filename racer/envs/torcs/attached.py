@@ -15,7 +15,7 @@ from __future__ import annotations
 import ipaddress
 from dataclasses import dataclass, field
 
-from racer.envs.torcs.instance import TorcsCrashed, check_port
+from racer.envs.torcs.instance import RACE_LOAD_S, TorcsCrashed, check_port
 from racer.envs.torcs.race_file import RaceConfig
 
 
@@ -36,6 +36,8 @@ class AttachedServer:
     race: RaceConfig = field(default_factory=RaceConfig)
     client: object = None
     starts: int = 0
+    frames: None = None  # racer reads no frames of a server it did not start
+    race_load_s: float = RACE_LOAD_S
 
     @classmethod
     def parse(cls, address: str, race: RaceConfig | None = None) -> "AttachedServer":
@@ -78,6 +80,9 @@ class AttachedServer:
             "deadline (it ends its race instead, like racer's own robot, or it has stopped). Start its next race by "
             "hand and run again, or leave env.attach unset to let racer start its own TORCS"
         )
+
+    def nudge(self) -> None:
+        """Nothing to press: the server's race is the other side's to start."""
 
     def check_health(self) -> None:
         """Nothing to check from here: the client's deadlines find a server that stopped answering."""

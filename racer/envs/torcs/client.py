@@ -117,11 +117,14 @@ class ScrClient:
 
     # -- protocol ------------------------------------------------------------
 
-    def identify(self, deadline: float = 10.0, alive: Callable[[], None] | None = None) -> np.ndarray:
+    def identify(self, deadline: float = 10.0, alive: Callable[[], None] | None = None,
+                 first: float | None = None) -> np.ndarray:  # fmt: skip
         """Identify, retrying every ``identify_interval`` s, and return the first sensor vector.
 
         ``alive``, called before each try, may raise to end the wait at once (a server process that died).
-        Raises :class:`ServerLost` when no server answers within ``deadline`` seconds.
+        Raises :class:`ServerLost` when no server answers within ``deadline`` seconds, or when the first
+        sensor message does not follow within ``first`` s (default ``server_timeout``; a rendering TORCS loads
+        its car models between the two).
         """
         end = time.monotonic() + deadline
         self.stale_ticks = 0
@@ -140,7 +143,7 @@ class ScrClient:
                     f"no SCR server answered on {self.address[0]}:{self.address[1]} within {deadline:.1f} s; "
                     "is TORCS running with scr_server on this port?"
                 )
-        return self._next_sensors(time.monotonic() + self.server_timeout)
+        return self._next_sensors(time.monotonic() + (self.server_timeout if first is None else first))
 
     def exchange(self, cmd: Command) -> np.ndarray:
         """Send ``cmd`` and return the newest sensor vector: :meth:`send_command` then :meth:`receive`."""
@@ -174,8 +177,10 @@ class ScrClient:
         """
         return self._next_sensors(time.monotonic() + self.server_timeout)
 
-    def restart(self, deadline: float = 10.0) -> np.ndarray:
-        """Ask for a restart (meta 1), wait for the new race and identify again.
+    def restart(self, deadline: float = 10.0, alive: Callable[[], None] | None = None,
+                first: float | None = None) -> np.ndarray:  # fmt: skip
+        """Ask for a restart (meta 1), wait for the new race and identify again (``alive``, ``first`` as
+        :meth:`identify`'s).
 
         Returns the first sensor vector of the new race.
         """
@@ -193,7 +198,7 @@ class ScrClient:
             if data.startswith(b"("):
                 # A message sent before the server read our restart: answer it again.
                 self._send(protocol.format_command(Command(meta=1)))
-        return self.identify(deadline)
+        return self.identify(deadline, alive, first)
 
     def _next_sensors(self, end: float) -> np.ndarray:
         while True:

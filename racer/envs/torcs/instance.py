@@ -9,15 +9,18 @@ is ever stopped by name.
 Restarts: the race file lists ``RaceConfig.races`` identical races, one used
 by each restart; when the list runs out TORCS exits and
 :meth:`TorcsInstance.restart_process` starts a fresh process.
+
+Rendering instances (``camera=CameraConfig(...)``, :mod:`racer.envs.torcs.camera`) run TORCS's windowed race
+under their own Xvfb instead, started through the menus; the robot writes every tick's frame into the
+instance's :attr:`TorcsInstance.frames`. While the lane waits for a race it calls :meth:`TorcsInstance.nudge`,
+which presses Return on the display (through the menus at the start, past the results between races).
 """
 
 from __future__ import annotations
 
-import ctypes
 import os
 import re
 import shutil
-import signal
 import socket
 import subprocess
 import tempfile
@@ -26,11 +29,19 @@ import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from racer.envs.torcs.paths import TorcsPaths, torcs_paths
+from racer.envs.torcs.camera import (
+    CameraConfig, FrameFile, MenuKeys, VirtualDisplay, missing_programs, sweep_stale_frame_files, write_gui_home,
+)  # fmt: skip
+from racer.envs.torcs.processes import die_with_parent, process_exists, stop_group
+from racer.envs.torcs.paths import SETUP_HINT, TorcsNotInstalled, TorcsPaths, torcs_paths
 from racer.envs.torcs.race_file import RaceConfig, race_xml, robot_xml
 
 SYNC = 0
 """Reply timeout meaning: the server waits for every reply (no stale ticks)."""
+RACE_LOAD_S = 10.0
+"""s a console race takes at most to load its track and cars and wait for the client."""
+RENDERED_RACE_LOAD_S = 40.0
+"""s a rendering instance takes at most from its start (menus, track and car models) to the race."""
 LEAGUE_TIMEOUT_US = 10_000
 """The standard server's reply timeout, 10 ms of wall time."""
 
@@ -79,40 +90,10 @@ def sweep_stale_workdirs(root: Path | None = None) -> list[Path]:
             pid = int((folder / OWNER_FILE).read_text())
         except (OSError, ValueError):
             continue
-        if not _process_exists(pid):
+        if not process_exists(pid):
             shutil.rmtree(folder, ignore_errors=True)
             removed.append(folder)
     return removed
-
-
-def _process_exists(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)  # signal 0: no signal, only the check
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's process
-        pass
-    return True
-
-
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
-    """Have the kernel send SIGTERM to TORCS when the process that started it dies."""
-    PR_SET_PDEATHSIG = 1
-    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-
-
-def _stop_group(proc: subprocess.Popen, grace: float = 2.0) -> None:
-    """SIGTERM the process group led by ``proc``, SIGKILL after ``grace`` s, and reap it."""
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGTERM)
-            proc.wait(timeout=grace)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-        except ProcessLookupError:
-            pass
-    proc.wait()
 
 
 def port_is_free(port: int, host: str = "127.0.0.1") -> bool:
@@ -185,6 +166,8 @@ class TorcsInstance:
             socket's own address), or a list of them, one for each of the
             race's racer cars in index order; None lets the first client to
             identify be the one (another may take over after 5 s of its silence).
+        camera: render every tick (a rendering instance, one of racer's cars
+            alone in its race); None: the console race.
     """
 
     race: RaceConfig = field(default_factory=RaceConfig)
@@ -194,12 +177,24 @@ class TorcsInstance:
     workdir: Path | None = None
     extra_fields: bool = False
     client: tuple[str, int] | list[tuple[str, int]] | None = None
+    camera: CameraConfig | None = None
     paths: TorcsPaths = field(default_factory=torcs_paths)
 
     def __post_init__(self) -> None:
         check_port(self.port, self.race.racers)
         self.paths.check()
         self.race.validate(self.paths)
+        if self.camera is not None:
+            self.camera.validate()
+            if self.race.racers > 1:
+                raise ValueError(f"race.racers={self.race.racers} with env.camera: a rendering instance shows one "
+                                 "car's view; race one of racer's cars (with opponents) per instance")  # fmt: skip
+            missing = missing_programs()
+            if missing:
+                raise TorcsNotInstalled(f"env.camera needs {', '.join(missing)}; {SETUP_HINT}")
+        self.frames: FrameFile | None = None
+        self._display: VirtualDisplay | None = None
+        self._keys: MenuKeys | None = None
         self._own_workdir = self.workdir is None
         if self._own_workdir:
             sweep_stale_workdirs()
@@ -216,13 +211,24 @@ class TorcsInstance:
     def log_path(self) -> Path:
         return self.workdir / "torcs.log"
 
-    def _write_files(self) -> Path:
+    @property
+    def race_load_s(self) -> float:
+        """s a race takes at most to come up for its client (a rendering instance's are longer)."""
+        return RENDERED_RACE_LOAD_S if self.camera is not None else RACE_LOAD_S
+
+    def _write_files(self) -> Path | None:
+        """The TORCS home's files; returns the race file of a console race (None: a rendering instance's race
+        is the home's first race manager)."""
         home = self.workdir / "home"
         local = home / ".torcs"
         (local / "config").mkdir(parents=True, exist_ok=True)
         (local / "drivers" / "scr_server").mkdir(parents=True, exist_ok=True)
         shutil.copyfile(self.paths.datadir / "config" / "raceengine.xml", local / "config" / "raceengine.xml")
         (local / "drivers" / "scr_server" / "scr_server.xml").write_text(robot_xml(self.race.car))
+        if self.camera is not None:
+            driver = f"scr_server {self.race.driver_index + 1}"
+            write_gui_home(self.paths.datadir, local, race_xml(self.race, rendered=True), self.camera, driver)
+            return None
         race_file = self.workdir / "racer.xml"
         race_file.write_text(race_xml(self.race))
         return race_file
@@ -249,6 +255,8 @@ class TorcsInstance:
                 )
         race_file = self._write_files()
         env = dict(os.environ)
+        if self.camera is not None:
+            env.update(self._start_display())
         env.update(
             HOME=str(self.workdir / "home"),
             LD_LIBRARY_PATH=str(self.paths.libdir / "lib"),
@@ -264,8 +272,9 @@ class TorcsInstance:
             "-l", str(local),
             "-L", str(self.paths.overlay),
             "-D", str(self.paths.datadir),
-            "-r", str(race_file),
         ]  # fmt: skip
+        if race_file is not None:
+            argv += ["-r", str(race_file)]
         self._log = open(self.log_path, "ab")
         self._proc = subprocess.Popen(
             argv,
@@ -275,10 +284,28 @@ class TorcsInstance:
             stdout=self._log,
             stderr=subprocess.STDOUT,
             start_new_session=True,  # its own process group, stopped as a group
-            preexec_fn=_die_with_parent,
+            preexec_fn=die_with_parent,
         )
-        self._finalizer = weakref.finalize(self, _stop_group, self._proc)
+        self._finalizer = weakref.finalize(self, stop_group, self._proc)
         self.starts += 1
+
+    def _start_display(self) -> dict[str, str]:
+        """Start this instance's X server (and make its frame file, once); the environment TORCS needs."""
+        if self.frames is None:
+            sweep_stale_frame_files()
+            self.frames = FrameFile.create(self.camera)
+        if self._display is not None:  # the last process's, when TORCS died alone
+            self._display.stop()
+        self._display = VirtualDisplay(self.camera.width, self.camera.height, self.workdir / "xvfb.log")
+        display = self._display.start()
+        self._keys = MenuKeys(display)
+        return {"DISPLAY": display, "RACER_SCR_FRAMES": str(self.frames.path)}
+
+    def nudge(self) -> None:
+        """While a client waits for the race: a rendering instance presses Return (menus, results between
+        races; at most every :attr:`MenuKeys.interval` s); a console instance has nothing to do."""
+        if self._keys is not None:
+            self._keys.press()
 
     def _client_setting(self) -> str:
         """RACER_SCR_CLIENT: ``ADDRESS:PORT`` for every index, or one entry per index 0-9 (empty: not pinned)."""
@@ -295,6 +322,9 @@ class TorcsInstance:
         """Raise :class:`TorcsCrashed` (with the log tail) when the process has exited."""
         if self._proc is None:
             raise TorcsCrashed("TORCS was never started; call start() first")
+        if self._display is not None and not self._display.running:
+            raise TorcsCrashed(f"the X server of this rendering instance exited; its log {self._display.log}:\n"
+                               + self._display.log.read_text(errors="replace")[-1500:])  # fmt: skip
         code = self._proc.poll()
         if code is not None:
             tail = self.log_tail()
@@ -366,7 +396,10 @@ class TorcsInstance:
         proc, self._proc = self._proc, None
         if proc is not None:
             self._finalizer.detach()
-            _stop_group(proc, grace)
+            stop_group(proc, grace)
+        if self._display is not None:
+            self._display.stop()
+            self._display = self._keys = None
         if self._log is not None:
             self._log.close()
             self._log = None
@@ -380,8 +413,11 @@ class TorcsInstance:
         self.start()
 
     def close(self) -> None:
-        """Stop TORCS and remove the temporary work folder (kept when given by the caller)."""
+        """Stop TORCS, remove the frame file and the temporary work folder (kept when given by the caller)."""
         self.stop()
+        if self.frames is not None:
+            self.frames.close()
+            self.frames = None
         if self._own_workdir and self.workdir is not None:
             shutil.rmtree(self.workdir, ignore_errors=True)
 

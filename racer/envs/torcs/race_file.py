@@ -166,10 +166,13 @@ class RaceConfig:
                     raise ValueError(f"opponent {o.module} {o.index}: {o.module} has driver indices {indices}")
 
 
-def race_xml(cfg: RaceConfig) -> str:
-    """The TORCS race file for ``cfg``: ``cfg.races`` entries of one session (practice or race)."""
+def race_xml(cfg: RaceConfig, rendered: bool = False) -> str:
+    """The TORCS race file for ``cfg``: ``cfg.races`` entries of one session (practice or race). ``rendered``:
+    the race manager of a rendering instance (:mod:`racer.envs.torcs.camera`): first in TORCS's menu, its
+    races displayed."""
     drivers = cfg.drivers()
     session = cfg.session.capitalize()
+    display = "normal" if rendered else "results only"
     races = "\n".join(
         f'    <section name="{i}"><attstr name="name" val="{session}"/></section>' for i in range(1, cfg.races + 1)
     )
@@ -184,7 +187,7 @@ def race_xml(cfg: RaceConfig) -> str:
   <section name="Header">
     <attstr name="name" val="racer"/>
     <attstr name="description" val="racer {cfg.session}"/>
-    <attnum name="priority" val="100"/>
+    <attnum name="priority" val="{1 if rendered else 100}"/>
   </section>
   <section name="Tracks">
     <attnum name="maximum number" val="1"/>
@@ -201,7 +204,7 @@ def race_xml(cfg: RaceConfig) -> str:
     <attstr name="type" val="{cfg.session}"/>
     <attstr name="starting order" val="drivers list"/>
     <attstr name="restart" val="yes"/>
-    <attstr name="display mode" val="results only"/>
+    <attstr name="display mode" val="{display}"/>
     <attstr name="display results" val="no"/>
     <attnum name="fuel consumption factor" val="{cfg.fuel_factor}"/>
     <attnum name="damage factor" val="{cfg.damage_factor}"/>

@@ -1,0 +1,40 @@
+"""Processes racer starts (TORCS, Xvfb): each in its own process group, checked and stopped by its own PID,
+never by name."""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+
+
+def process_exists(pid: int) -> bool:
+    """True while a process ``pid`` exists (this user's or another's)."""
+    try:
+        os.kill(pid, 0)  # signal 0: no signal, only the check
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        pass
+    return True
+
+
+def die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    """Have the kernel send SIGTERM to TORCS when the process that started it dies."""
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def stop_group(proc: subprocess.Popen, grace: float = 2.0) -> None:
+    """SIGTERM the process group led by ``proc``, SIGKILL after ``grace`` s, and reap it."""
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)
+            proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        except ProcessLookupError:
+            pass
+    proc.wait()
