@@ -157,3 +157,64 @@ def test_a_killed_x_server_is_a_clear_error_by_default(port):
             _until_done(env, td)
     finally:
         env.close()
+
+
+def test_grad_cam_of_a_known_cnn_is_its_hand_computed_map():
+    from racer.explain.camera import column_weights, grad_cam, spatial_deviance, track_column
+
+    torch.manual_seed(0)
+    conv = torch.nn.Conv2d(3, 2, 3, bias=False)
+    weights = torch.tensor([1.5, -0.5])  # y = sum_k w_k * sum_ij A_ij^k: dy/dA^k = w_k everywhere
+
+    def f(x):
+        return (conv(x).sum(dim=(-2, -1)) * weights).sum(-1, keepdim=True)
+
+    images = torch.rand(2, 3, 6, 6)
+    maps = grad_cam(f, conv, images)
+    with torch.no_grad():
+        a = conv(images)  # (2, 2, 4, 4); alpha_k = mean_ij w_k = w_k
+        hand = torch.relu((weights[None, :, None, None] * a).sum(1, keepdim=True))
+    hand = torch.nn.functional.interpolate(hand, size=(6, 6), mode="bilinear", align_corners=False)[:, 0]
+    torch.testing.assert_close(maps, hand)
+    w = column_weights(np.ones((1, 4, 5)))
+    assert np.allclose(w, 0.2) and spatial_deviance(w, np.array([2.0])) == pytest.approx(1.2)  # (2+1+0+1+2)/5
+    assert track_column(0.0, 64, 48, 40.0) == pytest.approx(31.5)  # straight ahead: the middle
+    assert track_column(0.2, 64, 48, 40.0) < 31.5 < track_column(-0.2, 64, 48, 40.0)  # the track to the left
+
+
+def test_seed_003s_cnn_has_table_1s_shapes_and_takes_any_batch():
+    from racer.models.cnn import CnnEncoder
+
+    enc = CnnEncoder((3, 50, 50))
+    x = torch.rand(4, 2, 3, 50, 50)
+    assert enc(x).shape == (4, 2, 512)
+    shapes = []
+    h = x.reshape(-1, 3, 50, 50)
+    for m in enc.convs:
+        h = m(h)
+        if isinstance(m, torch.nn.Conv2d):
+            shapes.append(tuple(h.shape[1:]))
+    assert shapes == [(32, 22, 22), (64, 10, 10), (64, 8, 8)]
+    with pytest.raises(ValueError, match="at least 22 pixels"):
+        CnnEncoder((3, 20, 50))
+    with pytest.raises(ValueError, match="model.cnn_norm='layer'"):
+        CnnEncoder((3, 50, 50), norm="layer")
+
+
+@pytest.mark.torcs
+def test_torchrls_image_transforms_compose_on_the_camera_key(port):
+    # Resize and GrayScale call torchvision, which has no CPU build for torch 2.13 on this machine's index
+    from torchrl.envs import CatFrames, Compose, ToTensorImage, TransformedEnv
+    from torchrl.envs.utils import check_env_specs
+
+    pixels = [("camera", "rgb")]
+    env = TransformedEnv(TorcsEnv(port=port, camera=CameraConfig(width=32, height=24)),
+                         Compose(ToTensorImage(in_keys=pixels), CatFrames(4, dim=-3, in_keys=pixels)))  # fmt: skip
+    try:
+        check_env_specs(env)
+        td = env.rollout(5, lambda td: td.update(command(accel=0.5)))
+    finally:
+        env.close()
+    frames = td["next", "camera", "rgb"]
+    assert frames.shape == (5, 12, 24, 32) and frames.dtype == torch.float32
+    assert 0.0 <= frames.min() <= frames.max() <= 1.0 and frames.std() > 0.02

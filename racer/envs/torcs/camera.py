@@ -42,23 +42,25 @@ RENDER_PROGRAMS = {"Xvfb": "xvfb", "xdotool": "xdotool"}
 @dataclass(frozen=True)
 class View:
     """One of TORCS's scene cameras: ``head`` is its list (F2, F3, ...), ``camera`` its place in the list;
-    ``settle`` renders before a race's first frame let a view that follows the car's heading smoothly (10 % of
-    the way a render) turn from its start towards the car (60: within 0.2 % of the turn)."""
+    ``fovy`` its vertical field of view (deg, TORCS's default for it); ``settle`` renders before a race's first
+    frame let a view that follows the car's heading smoothly (10 % of the way a render) turn from its start
+    towards the car (60: within 0.2 % of the turn)."""
 
     head: int
     camera: int
     text: str
+    fovy: float
     settle: int = 0
 
 
 #: The views a rendering instance can show, by name (TORCS's F2 and F3 camera lists).
 VIEWS = {
-    "chase": View(0, 0, "behind the car, 6 m back and 2 m up, turning after it smoothly", 60),
-    "chase_far": View(0, 1, "behind the car, 10 m back, turning after it smoothly", 60),
-    "bonnet": View(0, 2, "on the bonnet, fixed to the car; the car's nose in view"),
-    "cockpit": View(0, 3, "the driver's eyes, moving with the car"),
-    "road": View(0, 4, "the bonnet view without the car: road and scenery only"),
-    "chase_high": View(1, 0, "behind the car, 20 m back, turning after it smoothly", 60),
+    "chase": View(0, 0, "behind the car, 6 m back and 2 m up, turning after it smoothly", 40.0, 60),
+    "chase_far": View(0, 1, "behind the car, 10 m back, turning after it smoothly", 40.0, 60),
+    "bonnet": View(0, 2, "on the bonnet, fixed to the car; the car's nose in view", 67.5),
+    "cockpit": View(0, 3, "the driver's eyes, moving with the car", 67.5),
+    "road": View(0, 4, "the bonnet view without the car: road and scenery only", 67.5),
+    "chase_high": View(1, 0, "behind the car, 20 m back, turning after it smoothly", 40.0, 60),
 }
 
 MIN_SIZE, MAX_SIZE = 16, 1024  # pixels, either side of a frame

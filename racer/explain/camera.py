@@ -1,0 +1,103 @@
+"""Grad-CAM on camera frames and seed 003's weighted spatial deviance over the image's columns.
+
+    maps = grad_cam(f, encoder.last_conv, images, component=0)   # (n, H, W), >= 0: where the action looked
+    w = column_weights(maps)                                      # (n, W), each frame's summing to 1
+    ref = track_column(angle, width=W, height=H, fovy=VIEWS["chase"].fovy)   # (n,) px: the track's heading
+    dev = spatial_deviance(w, ref)                                # (n,) px: sum_j w_j |j - j_ref|
+    write_strip("gradcam.png", images, maps)                      # frames over their heatmaps, side by side
+
+:func:`grad_cam` is Captum's LayerGradCam on the given convolution: the action component's gradients averaged
+over each feature map's positions weight the maps (``alpha_k = mean_ij dy/dA_ij^k``), their weighted sum through
+a ReLU is the map (seed 003, Eq. 5), upsampled bilinearly to the image. Seed 003 measures the deviance of the
+heatmap from an obstacle's column; on a racing track the feature that matters for the steer is where the track
+heads, so the reference column is the track axis's direction in the image: the SCR ``angle`` (the track's
+direction relative to the car's heading, rad, positive to the left) through a pinhole camera of the view's
+vertical field of view. A chase view looks along the car's smoothed heading, so the column is the direction
+the car points within a few degrees.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from racer.atomic import atomic_path
+
+__all__ = ["column_weights", "grad_cam", "spatial_deviance", "track_column", "write_strip"]
+
+
+def grad_cam(f: Callable[[torch.Tensor], torch.Tensor], layer: nn.Module, images: torch.Tensor, component: int = 0,
+             batch_size: int = 64) -> torch.Tensor:  # fmt: skip
+    """Grad-CAM maps ``(n, H, W)`` (ReLU'd, at the images' size) of action ``component`` of ``f`` (images
+    ``(n, C, H, W)`` -> actions ``(n, act_dim)``) on ``layer``'s output."""
+    from captum.attr import LayerAttribution, LayerGradCam
+
+    if images.ndim != 4:
+        raise ValueError(f"images must be (frames, channels, height, width); got shape {tuple(images.shape)}")
+
+    def forward(x: torch.Tensor) -> torch.Tensor:
+        out = f(x)
+        if not 0 <= component < out.shape[-1]:
+            raise ValueError(f"component={component}: the policy's action has {out.shape[-1]} values")
+        return out[:, component]
+
+    cam = LayerGradCam(forward, layer)
+    maps = []
+    for chunk in images.detach().to(torch.float32).split(batch_size):
+        with torch.enable_grad():
+            a = cam.attribute(chunk, relu_attributions=True)
+        maps.append(LayerAttribution.interpolate(a.detach(), tuple(images.shape[-2:]), "bilinear")[:, 0])
+    return torch.cat(maps).clamp_min(0.0)
+
+
+def column_weights(maps: torch.Tensor | np.ndarray) -> np.ndarray:
+    """``(n, W)``: each map's activation summed over its rows and normalised to 1 (NaN where a map is all 0)."""
+    cols = np.asarray(maps, dtype=np.float64).sum(axis=1)
+    total = cols.sum(axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(total > 0, cols / total, np.nan)
+
+
+def track_column(angle: np.ndarray | float, width: int, height: int, fovy: float) -> np.ndarray:
+    """px: the column (0 = left edge, fractional) where a direction ``angle`` rad to the left of the camera's
+    axis falls in a ``width`` x ``height`` pinhole image of vertical field of view ``fovy`` deg; clipped to the
+    image."""
+    focal = (height / 2) / math.tan(math.radians(fovy) / 2)  # px, square pixels
+    col = width / 2 - focal * np.tan(np.clip(np.asarray(angle, dtype=np.float64), -1.5, 1.5)) - 0.5
+    return np.clip(col, 0.0, width - 1.0)
+
+
+def spatial_deviance(weights: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """``(n,)`` px: seed 003's weighted spatial deviance on columns, ``sum_j w_j |j - j_ref|``."""
+    w = np.asarray(weights, dtype=np.float64)
+    cols = np.arange(w.shape[1], dtype=np.float64)
+    return np.sum(w * np.abs(cols[None, :] - np.asarray(reference, dtype=np.float64)[:, None]), axis=1)
+
+
+def write_strip(path: Path, images: torch.Tensor, maps: torch.Tensor, columns: np.ndarray | None = None,
+                scale: int = 3) -> Path:  # fmt: skip
+    """A PNG of the frames (``(n, 3, H, W)`` in [0, 1]) in a row over the same frames with their heatmaps
+    (``(n, H, W)``) laid on in red, ``scale`` times enlarged; ``columns`` (n,) marks each frame's reference
+    column in green. Returns the path."""
+    from PIL import Image
+
+    imgs = images.detach().clamp(0, 1).permute(0, 2, 3, 1).cpu().numpy()
+    heat = maps.detach().cpu().numpy()
+    peak = heat.reshape(len(heat), -1).max(axis=1).clip(min=1e-12)[:, None, None]
+    heat = heat / peak
+    over = imgs * 0.5
+    over[..., 0] = np.clip(over[..., 0] + heat, 0, 1)
+    if columns is not None:
+        for k, c in enumerate(np.round(columns).astype(int)):
+            over[k, :, c] = (0.0, 1.0, 0.0)
+    rows = np.concatenate([np.concatenate(list(imgs), axis=1), np.concatenate(list(over), axis=1)], axis=0)
+    picture = Image.fromarray((rows * 255).astype(np.uint8))
+    picture = picture.resize((picture.width * scale, picture.height * scale), Image.NEAREST)
+    with atomic_path(Path(path)) as tmp:
+        picture.save(tmp, format="PNG")
+    return Path(path)
