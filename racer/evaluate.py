@@ -242,6 +242,9 @@ def main(dcfg: DictConfig) -> dict:
     if cfg.racing:
         return _race(cfg, policy, label, transforms, track, out_dir)
     env = env_config(cfg.env, attempt_race(cfg.race))
+    if getattr(policy, "camera", None) is not None:  # a camera policy: its frames, rendered as it trained
+        env = replace(env, camera=policy.camera)
+        transforms = replace(transforms, image=True, image_frames=policy.image_frames)
     if env.attach and env.track_length is None:  # the server does not report it: the track model's
         model = track or track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed,
                                      cfg.planner.rebuild)[0]  # fmt: skip

@@ -218,3 +218,23 @@ def test_torchrls_image_transforms_compose_on_the_camera_key(port):
     frames = td["next", "camera", "rgb"]
     assert frames.shape == (5, 12, 24, 32) and frames.dtype == torch.float32
     assert 0.0 <= frames.min() <= frames.max() <= 1.0 and frames.std() > 0.02
+
+
+@pytest.mark.torcs
+def test_the_camera_ppo_preset_trains_on_frames_and_its_weights_drive_evaluate(tmp_path, port):
+    import subprocess
+    import sys
+
+    from test_ppo import evaluate, rows, train
+
+    run = tmp_path / "ppo_camera"
+    train(run, port, "+exp=ppo_steer_camera", "env.camera.width=32", "env.camera.height=32", "total_steps=512",
+          "loss.frames_per_batch=256", "loss.epochs=1", "eval_every=0")  # fmt: skip
+    assert [int(r["env_steps"]) for r in rows(run / "metrics.csv")] == [256, 512]
+    state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)
+    assert state["loss"]["actor_network_params.module.0.module.trunk.convs.0.weight"].shape == (32, 3, 8, 8)
+    summary = evaluate(tmp_path / "eval", port, run)
+    assert summary["top_speed"] > 20.0  # the run's pedals and its frames: it drove off the grid
+    bad = subprocess.run([sys.executable, "-m", "racer.train", f"hydra.run.dir={tmp_path / 'bad'}", "+exp=ppo_steer",
+                          "transforms.image=true"], capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert bad.returncode != 0 and "transforms.image=true reads the camera's frame: give env.camera" in bad.stderr

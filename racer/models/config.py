@@ -13,11 +13,13 @@ class ModelConfig:
     ``distribution``: ppo's action head (:data:`racer.models.ppo.DISTRIBUTIONS`: normal, tanh_normal,
     truncated_normal, beta); ``conditional``: a distilled student's conditional network
     (:data:`racer.models.conditional.CONDITIONALS`: branched, early, late; needs ``transforms.commands=true``),
-    None the plain MLP."""
+    None the plain MLP; ``cnn_norm``: the normalisation of a camera policy's CNN (:data:`racer.models.cnn.NORMS`,
+    ``transforms.image=true``)."""
 
     hidden: tuple[int, ...] = (256, 256, 128)
     distribution: str = "beta"
     conditional: Optional[str] = None
+    cnn_norm: str = "group"
 
 
 #: The ``model`` group's options: ``mlp`` (the default) and seeds 001/002's conditional networks.

@@ -3,7 +3,8 @@
     actor = make_ppo_actor(obs_dim=32, act_dim=1, distribution="beta")
     value = make_value(obs_dim=32)
 
-Keys: the actor reads ``"observation"`` (``batch + (obs_dim,)``) and writes its
+Keys: the actor reads ``"observation"`` (``batch + (obs_dim,)``), or a camera policy (``image_shape`` given)
+``"image"`` (``batch + image_shape``, seed 003's CNN of :mod:`racer.models.cnn`), and writes its
 distribution's two parameters, ``"action"`` (``batch + (act_dim,)``) and
 ``"action_log_prob"`` (``batch``, summed over the action's dimensions); the
 value network writes ``"state_value"`` (``batch + (1,)``).
@@ -39,8 +40,9 @@ from torch import nn
 from torchrl.data import Bounded
 from torchrl.modules import IndependentNormal, ProbabilisticActor, TanhNormal, TruncatedNormal, ValueOperator
 
-from racer.keys import ACTION, OBSERVATION
-from racer.models.layers import HIDDEN, mlp
+from racer.keys import ACTION, IMAGE, OBSERVATION
+from racer.models.cnn import CnnEncoder
+from racer.models.layers import HIDDEN, mlp, trunk
 
 __all__ = ["DISTRIBUTIONS", "IntervalBeta", "ParamHead", "make_ppo_actor", "make_value"]
 
@@ -120,18 +122,20 @@ DISTRIBUTIONS: dict[str, tuple[type, dict, tuple[str, str]]] = {
 
 
 class ParamHead(nn.Module):
-    """Trunk -> two parameters per action dimension: (mean, std = exp(clamped log-std)) for the Gaussian
-    family, (softplus + 1, softplus + 1) for beta."""
+    """Body -> two parameters per action dimension: (mean, std = exp(clamped log-std)) for the Gaussian
+    family, (softplus + 1, softplus + 1) for beta. The body is an MLP trunk on the observation (LayerNorm and
+    ReLU on its ``hidden[-1]`` outputs), or with ``image_shape`` seed 003's CNN (its 512 features straight into
+    the output layer, as the seed has it)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, distribution: str, hidden: tuple[int, ...] = HIDDEN) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, distribution: str, hidden: tuple[int, ...] = HIDDEN,
+                 image_shape: tuple[int, int, int] | None = None, cnn_norm: str = "group") -> None:  # fmt: skip
         super().__init__()
         if distribution not in DISTRIBUTIONS:
             raise ValueError(f"model.distribution={distribution!r}: choose one of {sorted(DISTRIBUTIONS)}")
         self.beta = distribution == "beta"
-        self.trunk = mlp(obs_dim, hidden[-1], hidden[:-1])
-        self.trunk.append(nn.LayerNorm(hidden[-1]))
-        self.trunk.append(nn.ReLU())
-        self.out = nn.Linear(hidden[-1], 2 * act_dim)
+        self.trunk = trunk(obs_dim, hidden) if image_shape is None else CnnEncoder(image_shape, norm=cnn_norm)
+        width = hidden[-1] if image_shape is None else self.trunk.features
+        self.out = nn.Linear(width, 2 * act_dim)
         nn.init.orthogonal_(self.out.weight, gain=0.01)  # a near-constant first policy: centred, std 1
         nn.init.zeros_(self.out.bias)
 
@@ -142,14 +146,14 @@ class ParamHead(nn.Module):
         return a, b.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
 
 
-def make_ppo_actor(obs_dim: int = 32, act_dim: int = 2, distribution: str = "beta",
-                   hidden: tuple[int, ...] = HIDDEN) -> ProbabilisticActor:  # fmt: skip
-    """PPO's actor: ``"observation"`` -> :data:`DISTRIBUTIONS` ``[distribution]`` -> ``"action"`` and its
-    log-prob (``"action_log_prob"``)."""
-    head = ParamHead(obs_dim, act_dim, distribution, hidden)
+def make_ppo_actor(obs_dim: int = 32, act_dim: int = 2, distribution: str = "beta", hidden: tuple[int, ...] = HIDDEN,
+                   image_shape: tuple[int, int, int] | None = None, cnn_norm: str = "group") -> ProbabilisticActor:  # fmt: skip
+    """PPO's actor: ``"observation"`` (or with ``image_shape`` ``"image"``) -> :data:`DISTRIBUTIONS`
+    ``[distribution]`` -> ``"action"`` and its log-prob (``"action_log_prob"``)."""
+    head = ParamHead(obs_dim, act_dim, distribution, hidden, image_shape, cnn_norm)
     cls, kwargs, keys = DISTRIBUTIONS[distribution]
     return ProbabilisticActor(
-        TensorDictModule(head, in_keys=[OBSERVATION], out_keys=list(keys)),
+        TensorDictModule(head, in_keys=[OBSERVATION if image_shape is None else IMAGE], out_keys=list(keys)),
         in_keys=list(keys),
         out_keys=[ACTION],
         spec=Bounded(-1.0, 1.0, shape=(act_dim,)),
@@ -159,6 +163,11 @@ def make_ppo_actor(obs_dim: int = 32, act_dim: int = 2, distribution: str = "bet
     )
 
 
-def make_value(obs_dim: int = 32, hidden: tuple[int, ...] = HIDDEN) -> ValueOperator:
-    """The state-value network ``"observation"`` -> ``"state_value"`` (``batch + (1,)``)."""
-    return ValueOperator(mlp(obs_dim, 1, hidden), in_keys=[OBSERVATION])
+def make_value(obs_dim: int = 32, hidden: tuple[int, ...] = HIDDEN, image_shape: tuple[int, int, int] | None = None,
+               cnn_norm: str = "group") -> ValueOperator:  # fmt: skip
+    """The state-value network ``"observation"`` -> ``"state_value"`` (``batch + (1,)``); with ``image_shape``
+    ``"image"`` through its own CNN (:mod:`racer.models.cnn`) and one linear layer."""
+    if image_shape is None:
+        return ValueOperator(mlp(obs_dim, 1, hidden), in_keys=[OBSERVATION])
+    encoder = CnnEncoder(image_shape, norm=cnn_norm)
+    return ValueOperator(nn.Sequential(encoder, nn.Linear(encoder.features, 1)), in_keys=[IMAGE])

@@ -69,11 +69,13 @@ def load_base(path, stage: int, opponent_encoding: str = "linear") -> Student:
 
 def build_ppo(s) -> tuple[ProbabilisticActor, ClipPPOLoss]:
     """PPO's actor (:func:`racer.models.ppo.make_ppo_actor`) and its ClipPPOLoss with the value network
-    (squared-error value loss; the entropy is computed, and weighted by ``loss.entropy_coeff``)."""
-    obs_dim, p = s.transforms.observation.size, s.loss
-    actor = make_ppo_actor(obs_dim, s.transforms.action_size, s.model.distribution, s.model.hidden)
+    (squared-error value loss; the entropy is computed, and weighted by ``loss.entropy_coeff``); on the camera's
+    image with ``transforms.image``."""
+    obs_dim, p, m = s.transforms.observation.size, s.loss, s.model
+    image = s.transforms.image_shape(s.env.camera)
+    actor = make_ppo_actor(obs_dim, s.transforms.action_size, m.distribution, m.hidden, image, m.cnn_norm)
     loss = ClipPPOLoss(
-        actor, make_value(obs_dim, s.model.hidden), clip_epsilon=p.clip_epsilon, entropy_bonus=True,
+        actor, make_value(obs_dim, m.hidden, image, m.cnn_norm), clip_epsilon=p.clip_epsilon, entropy_bonus=True,
         entropy_coeff=p.entropy_coeff, critic_coeff=p.critic_coeff, loss_critic_type="l2",
         normalize_advantage=p.normalize_advantage,
     )  # fmt: skip

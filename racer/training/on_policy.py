@@ -38,7 +38,7 @@ from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
 from racer.laps import drive, env_steps
-from racer.keys import ACTION, DONE, END_REASON, EPISODE, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
+from racer.keys import ACTION, DONE, END_REASON, EPISODE, IMAGE, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
 from racer.training.builders import build_ppo
 from racer.training.checkpoint import load_checkpoint, save_best_policy, save_checkpoint
 from racer.training.logging import MetricsLogger
@@ -69,6 +69,7 @@ class PPOTrainer:
         self.env.set_seed(s.seed)  # random_grid's draws (env i: seed + i)
         self.env.transform.train()
         self.actor, self.loss = build_ppo(s)
+        self.keep = KEEP + ((IMAGE, (NEXT, IMAGE)) if s.transforms.image else ())  # what a batch holds
         self.value = self.loss.critic_network
         p = s.loss
         self.gae = GAE(gamma=p.gamma, lmbda=p.lmbda, value_network=self.value, average_gae=False)
@@ -90,7 +91,7 @@ class PPOTrainer:
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
             for _ in range(self.s.loss.frames_per_batch // self.envs):
                 td, root = self.env.step_and_maybe_reset(self.actor(td))
-                steps.append(td.select(*KEEP).clone())
+                steps.append(td.select(*self.keep).clone())
                 self._bookkeep(td[NEXT], returns)
                 td = root
         return torch.stack(steps, dim=1), td, returns

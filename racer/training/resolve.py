@@ -11,6 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from racer.models.cnn import MIN_SIDE, NORMS
 from racer.models.conditional import CONDITIONALS
 from racer.models.ppo import DISTRIBUTIONS
 from racer.losses.config import IMITATION, OFF_POLICY, ON_POLICY, PPOConfig
@@ -58,6 +59,7 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
     if cfg.collector.envs < 1 or (cfg.collector.envs > 1 and loss.name not in ON_POLICY):
         raise ValueError(f"collector.envs={cfg.collector.envs}: ppo collects from 1 or more TORCS instances; "
                          f"{loss.name} drives one (collector.envs=1)")  # fmt: skip
+    _check_camera(cfg, loss.name)
     if loss.name in ON_POLICY:
         _check_ppo(loss, cfg)
     elif cfg.transforms.constant_speed is not None:
@@ -160,6 +162,24 @@ def _check_model(cfg: TrainConfig, loss) -> None:
         if getattr(loss, "pass_weight", 0) > 0:
             raise ValueError(f"model.conditional={cfg.model.conditional} with loss.pass_weight={loss.pass_weight}: "
                              "a student is branched by the command or by pass decisions, not both")  # fmt: skip
+
+
+def _check_camera(cfg: TrainConfig, loss_name: str) -> None:
+    """A policy on the camera's image needs the camera, and is PPO's (seed 003's task)."""
+    if not cfg.transforms.image:
+        return
+    if cfg.env.camera is None:
+        raise ValueError("transforms.image=true reads the camera's frame: give env.camera (e.g. "
+                         "env.camera={width:64,height:64}), or +exp=ppo_steer_camera")  # fmt: skip
+    if loss_name not in ON_POLICY:
+        raise ValueError(f"transforms.image=true: {loss_name}'s networks read the observation vector; camera "
+                         f"policies train with {ON_POLICY} (+exp=ppo_steer_camera)")  # fmt: skip
+    if cfg.model.cnn_norm not in NORMS:
+        raise ValueError(f"model.cnn_norm={cfg.model.cnn_norm!r}: choose one of {NORMS}")
+    shape = cfg.transforms.image_frames * 3, cfg.env.camera.height, cfg.env.camera.width
+    if min(shape[1:]) < MIN_SIDE:
+        raise ValueError(f"env.camera={cfg.env.camera.width}x{cfg.env.camera.height}: seed 003's CNN needs each side "
+                         f">= {MIN_SIDE} pixels")  # fmt: skip
 
 
 def _check_ppo(loss: PPOConfig, cfg: TrainConfig) -> None:

@@ -9,7 +9,8 @@ applied on the way in), the optional ConstantSpeed (seed 003's steering task: a
 1-dim action, the pedals hold a speed), then on the way
 out ObservationVector, the optional OpponentMotion (stage 2: the opponent
 sectors' closing speeds), the optional TrackPreview (the track model's curvature
-ahead), the optional CommandTransform (the high-level command), PrevSteerNoise (training mode only), optional VecNorm on the
+ahead), the optional CommandTransform (the high-level command), the optional camera image (ToTensorImage and
+CatFrames on the camera's frame), PrevSteerNoise (training mode only), optional VecNorm on the
 observation, optional reward scaling and clipping, and EpisodeStats (with the
 race's totals under stage 2). Every
 path that drives the car (collection, training, evaluation, scoring) builds
@@ -20,7 +21,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from torchrl.envs.transforms import Compose, RewardClipping, RewardScaling, VecNormV2
+from torchrl.envs.transforms import CatFrames, Compose, RewardClipping, RewardScaling, ToTensorImage, VecNormV2
+
+from racer.keys import CAMERA, IMAGE, RGB
 
 from racer.transforms.aids import AidsConfig, DrivingAids
 from racer.transforms.command import CommandTransform, check_command_set, check_segment
@@ -66,6 +69,10 @@ class TransformsConfig:
             hold): :data:`racer.transforms.command.COMMAND_SETS`.
         command_segment: (low, high) m each command lasts, drawn uniformly.
         command_settle: m at the start of each command's segment left out of its score.
+        image: write the camera's frame (``env.camera``) as the policy's ``"image"``: float32 ``(3, H, W)`` in
+            [0, 1] (TorchRL's ToTensorImage), the policy's input in place of ``"observation"``'s vector.
+        image_frames: stack this many last frames in ``"image"`` (TorchRL's CatFrames: ``3 x image_frames``
+            channels, the oldest first); 1: the frame alone.
     """
 
     aids: AidsConfig | tuple[AidsConfig, ...] = field(default_factory=AidsConfig)
@@ -86,8 +93,12 @@ class TransformsConfig:
     command_set: str = "road"
     command_segment: list[float] = field(default_factory=lambda: [200.0, 500.0])
     command_settle: float = 100.0
+    image: bool = False
+    image_frames: int = 1
 
     def __post_init__(self) -> None:
+        if self.image_frames < 1:
+            raise ValueError(f"transforms.image_frames={self.image_frames}: give the frames to stack, >= 1")
         if self.reward_clip is not None and self.reward_clip <= 0:
             raise ValueError(f"reward_clip={self.reward_clip}: give a positive bound or None to switch clipping off")
         if self.reward_scale <= 0:
@@ -111,6 +122,11 @@ class TransformsConfig:
         return replace(self, stage=layout.stage, preview=list(layout.preview), lap_clock=layout.lap_clock,
                        opponent_encoding=layout.opponent_encoding, opponent_motion=layout.opponent_motion,
                        commands=bool(layout.commands), command_set=layout.commands or self.command_set)  # fmt: skip
+
+    def image_shape(self, camera) -> tuple[int, int, int] | None:
+        """(channels, height, width) of ``"image"`` from the env's ``camera`` (a
+        :class:`racer.envs.torcs.camera.CameraConfig`); None without ``image``."""
+        return (3 * self.image_frames, camera.height, camera.width) if self.image else None
 
     @property
     def action_size(self) -> int:
@@ -136,6 +152,10 @@ def build_transforms(cfg: TransformsConfig | None = None, track=None) -> Compose
         parts.append(TrackPreview(track, cfg.preview))
     if cfg.commands:
         parts.append(CommandTransform(cfg.command_segment, cfg.command_settle, cfg.command_set))
+    if cfg.image:
+        parts.append(ToTensorImage(in_keys=[(CAMERA, RGB)], out_keys=[IMAGE]))
+        if cfg.image_frames > 1:
+            parts.append(CatFrames(cfg.image_frames, dim=-3, in_keys=[IMAGE]))
     parts.append(PrevSteerNoise(cfg.steer_noise))
     if cfg.vecnorm:
         parts.append(VecNormV2(in_keys=[OBSERVATION], decay=cfg.vecnorm_decay, reduce_batch_dims=True))

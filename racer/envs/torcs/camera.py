@@ -66,7 +66,7 @@ VIEWS = {
 MIN_SIZE, MAX_SIZE = 16, 1024  # pixels, either side of a frame
 
 
-@dataclass(frozen=True)
+@dataclass
 class CameraConfig:
     """What a rendering instance renders.
 
