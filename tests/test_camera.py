@@ -1,6 +1,7 @@
 """Camera frames: the frame file and the TORCS home on hand-made data, and rendering instances on real TORCS
 under Xvfb (frames of their own tick, deterministic, the console race's physics, depth, recovery)."""
 
+import json
 import os
 import signal
 import struct
@@ -235,6 +236,16 @@ def test_the_camera_ppo_preset_trains_on_frames_and_its_weights_drive_evaluate(t
     assert state["loss"]["actor_network_params.module.0.module.trunk.convs.0.weight"].shape == (32, 3, 8, 8)
     summary = evaluate(tmp_path / "eval", port, run)
     assert summary["top_speed"] > 20.0  # the run's pedals and its frames: it drove off the grid
+    out = tmp_path / "explain"
+    explained = subprocess.run([sys.executable, "-m", "racer.explain", f"hydra.run.dir={out}", f"env.port={port}",
+                                "policy=run", f"run={run}", "max_ticks=60", "strip=4"],
+                               capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert explained.returncode == 0, explained.stdout[-2000:] + explained.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["method"] == "grad_cam" and summary["ticks"] == 60 and summary["deviance"]["frames"] > 0
+    assert len(summary["strip_ticks"]) == 4 and (out / "gradcam.png").stat().st_size > 1000
+    rows_ = (out / "gradcam.csv").read_text().splitlines()
+    assert len(rows_) == 61 and rows_[0].split(",")[:5] == ["tick", "distFromStart", "action", "track_column", "deviance"]
     bad = subprocess.run([sys.executable, "-m", "racer.train", f"hydra.run.dir={tmp_path / 'bad'}", "+exp=ppo_steer",
                           "transforms.image=true"], capture_output=True, text=True, timeout=120)  # fmt: skip
     assert bad.returncode != 0 and "transforms.image=true reads the camera's frame: give env.camera" in bad.stderr

@@ -17,6 +17,15 @@ aids and observation, as racer.evaluate does), then attributes action
     deviance.png       the deviance's distribution
     summary.json       policy, method, component, ticks, the deviance's median and quartiles, the outcome
 
+A camera policy (a ``+exp=ppo_steer_camera`` run) is explained on its frames instead, by Grad-CAM on its CNN's
+last convolution (:mod:`racer.explain.camera`; ``method`` is not used):
+
+    gradcam.csv        per tick: distFromStart, the action, the track's column (px), the weighted spatial deviance
+                       (px) and the heatmap's column weights
+    gradcam.png        ``strip`` frames evenly along the recorded attempt over their heatmaps (red), the track's
+                       column marked (green)
+    deviance.png, summary.json   as above, in pixels
+
 The track map needs the track's model (``planner.cache``, else a warm-up lap
 builds it). The schema is :class:`ExplainConfig`.
 """
@@ -54,6 +63,7 @@ class ExplainConfig(EvaluateConfig):
         frame: m along the lap of the frame whose bars are drawn (None: the tick of the largest |action|).
         n_steps: integrated gradients' steps from the baseline (zeros) to the input.
         max_ticks: the recorded attempt's tick limit.
+        strip: frames in a camera policy's ``gradcam.png``.
     """
 
     policy: str = "checkpoint"
@@ -62,6 +72,7 @@ class ExplainConfig(EvaluateConfig):
     frame: Optional[float] = None
     n_steps: int = 32
     max_ticks: int = 12_000
+    strip: int = 8
 
 
 register()
@@ -70,20 +81,25 @@ ConfigStore.instance().store(name="explain_schema", node=ExplainConfig)
 
 def record_lap(policy, cfg: ExplainConfig):
     """One attempt at a lap of ``policy``: (LapResult, observations ``(T, obs_dim)``, actions ``(T, A)``,
-    distFromStart ``(T,)``, the raw range finders ``(T, 19)``, the track model or None)."""
+    distFromStart ``(T,)``, the raw range finders ``(T, 19)``, the track model or None, and for a camera policy
+    its images ``(T, C, H, W)`` and the SCR ``angle`` ``(T,)``, rad (else None, None))."""
     from racer.evaluation import attempt_race
     from racer.laps import drive, env_steps
-    from racer.keys import ACTION, OBSERVATION, SCR
+    from racer.keys import ACTION, IMAGE, OBSERVATION, SCR
     from racer.warmup import track_model
     from racer.training.config import env_config
     from racer.task import make_env
 
     transforms = cfg.transforms.resolve(policy.aids)
     transforms = replace(transforms.with_observation(policy.observation), steer_noise=0.0)
+    env_cfg = replace(cfg.env, timeout_us=0)
+    camera = getattr(policy, "camera", None)
+    if camera is not None:
+        env_cfg = replace(env_cfg, camera=camera)
+        transforms = replace(transforms, image=True, image_frames=policy.image_frames)
     model, _ = track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed, cfg.planner.rebuild)
-    env = make_env(env_config(replace(cfg.env, timeout_us=0), attempt_race(replace(cfg.race, laps=1))), transforms,
-                   track=model)  # fmt: skip
-    obs, act, s, beams = [], [], [], []
+    env = make_env(env_config(env_cfg, attempt_race(replace(cfg.race, laps=1))), transforms, track=model)
+    obs, act, s, beams, images, angles = [], [], [], [], [], []
 
     def on_tick(step) -> None:  # the state each action was chosen in: the step's root
         td = step.data
@@ -91,12 +107,16 @@ def record_lap(policy, cfg: ExplainConfig):
         act.append(td.get(ACTION).clone())
         beams.append(td.get((SCR, "track")).numpy().astype(np.float64).reshape(-1))
         s.append(float(td.get((SCR, "distFromStart")).reshape(-1)[0]))
+        if camera is not None:
+            images.append(td.get(IMAGE).clone())
+            angles.append(float(td.get((SCR, "angle")).reshape(-1)[0]))
 
     try:
         result = drive(env_steps(env, policy), laps=1, max_ticks=cfg.max_ticks, on_tick=on_tick)
     finally:
         env.close()
-    return result, torch.stack(obs), torch.stack(act), np.asarray(s), np.stack(beams), model
+    frames = (torch.stack(images), np.asarray(angles)) if camera is not None else (None, None)
+    return result, torch.stack(obs), torch.stack(act), np.asarray(s), np.stack(beams), model, *frames
 
 
 def _csv(header: list[str], rows) -> str:
@@ -123,7 +143,9 @@ def main(dcfg: DictConfig) -> dict:
         raise ValueError(f"method={cfg.method!r}: choose one of {METHODS}")
     torch.set_num_threads(cfg.threads)
     policy = make_policy(cfg)
-    result, obs, act, s, beams, model = record_lap(policy, cfg)
+    result, obs, act, s, beams, model, images, angles = record_lap(policy, cfg)
+    if images is not None:
+        return explain_frames(policy, cfg, out, result, s, images, angles)
     f = action_function(policy)
     width = f(obs[:1]).shape[-1]
     if not 0 <= cfg.component < width:
@@ -150,6 +172,43 @@ def main(dcfg: DictConfig) -> dict:
                "deviance": {"q25": q[0], "median": q[1], "q75": q[2], "frames": int(len(finite))}}  # fmt: skip
     write_text(out / "summary.json", json.dumps(summary, indent=2))
     print(f"deviance median {q[1]} deg over {len(finite)} frames; files in {out}")
+    return summary
+
+
+def explain_frames(policy, cfg: ExplainConfig, out: Path, result, s: np.ndarray, images: torch.Tensor,
+                   angles: np.ndarray) -> dict:  # fmt: skip
+    """A camera policy's Grad-CAM over its recorded frames (the module docstring's files)."""
+    from racer.envs.torcs.camera import VIEWS
+    from racer.explain.camera import column_weights, grad_cam, image_function, spatial_deviance, track_column
+    from racer.explain.camera import write_strip
+    from racer.explain.plots import deviance_plot
+
+    f, layer = image_function(policy)
+    width = f(images[:1]).shape[-1]
+    if not 0 <= cfg.component < width:
+        raise ValueError(f"component={cfg.component}: the policy's network acts {width} value(s); give 0 .. {width - 1}")
+    print(f"recorded {len(images)} frames ({result.outcome}); Grad-CAM of action {cfg.component}")
+    maps = grad_cam(f, layer, images, cfg.component)
+    action = torch.cat([f(chunk).detach()[:, cfg.component] for chunk in images.split(256)]).numpy()
+    h, w = images.shape[-2:]
+    ref = track_column(angles, w, h, VIEWS[policy.camera.view].fovy)
+    weights = column_weights(maps)
+    dev = spatial_deviance(weights, ref)
+    write_text(out / "gradcam.csv", _csv(["tick", "distFromStart", "action", "track_column", "deviance",
+                                          *(f"w{j}" for j in range(w))],
+                                         ([i, s[i], action[i], ref[i], dev[i], *weights[i]] for i in range(len(dev)))))  # fmt: skip
+    picks = np.linspace(0, len(images) - 1, min(cfg.strip, len(images))).round().astype(int)
+    last = images[picks][:, -3:]  # the newest frame of each stack
+    write_strip(out / "gradcam.png", last, maps[picks], ref[picks])
+    label = {"checkpoint": f"checkpoint {cfg.checkpoint}", "run": f"run {cfg.run}"}[cfg.policy]
+    deviance_plot(dev, out / "deviance.png", f"{label}: weighted spatial deviance (px) over {np.isfinite(dev).sum()} frames")
+    finite = dev[np.isfinite(dev)]
+    q = np.percentile(finite, [25, 50, 75]).tolist() if len(finite) else [None] * 3
+    summary = {"policy": label, "method": "grad_cam", "component": cfg.component, "ticks": len(images),
+               "outcome": result.outcome, "lap_time": result.first_lap, "strip_ticks": picks.tolist(),
+               "deviance": {"q25": q[0], "median": q[1], "q75": q[2], "frames": int(len(finite)), "unit": "px"}}  # fmt: skip
+    write_text(out / "summary.json", json.dumps(summary, indent=2))
+    print(f"weighted spatial deviance median {q[1]} px over {len(finite)} frames; files in {out}")
     return summary
 
 

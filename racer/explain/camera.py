@@ -28,7 +28,28 @@ from torch import nn
 
 from racer.atomic import atomic_path
 
-__all__ = ["column_weights", "grad_cam", "spatial_deviance", "track_column", "write_strip"]
+__all__ = ["column_weights", "grad_cam", "image_function", "spatial_deviance", "track_column", "write_strip"]
+
+
+def image_function(policy) -> tuple[Callable[[torch.Tensor], torch.Tensor], nn.Module]:
+    """The differentiable map ``images (n, C, H, W) -> action (n, act_dim)`` of a camera policy (a
+    :class:`racer.training.run_policy.RunPolicy` of a camera run, or its actor) and its CNN's last convolution."""
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from racer.keys import ACTION, IMAGE
+    from racer.models.cnn import CnnEncoder
+
+    actor = getattr(policy, "actor", policy)
+    encoder = next((m for m in actor.modules() if isinstance(m, CnnEncoder)), None)
+    if encoder is None:
+        raise ValueError("the policy has no CNN: Grad-CAM on frames explains a camera policy (+exp=ppo_steer_camera)")
+
+    def f(images: torch.Tensor) -> torch.Tensor:
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            return actor(TensorDict({IMAGE: images}, batch_size=images.shape[:1]))[ACTION]
+
+    return f, encoder.last_conv
 
 
 def grad_cam(f: Callable[[torch.Tensor], torch.Tensor], layer: nn.Module, images: torch.Tensor, component: int = 0,
