@@ -40,7 +40,7 @@ from racer.protocol import DEFAULT_ANGLES
 from racer.keys import ACTION, OBSERVATION
 from racer.transforms.observation import BEAMS
 
-__all__ = ["METHODS", "action_function", "attribute", "beam_weights", "reference_angles", "weighted_deviance"]
+__all__ = ["METHODS", "action_function", "attribute", "beam_weights", "component_of", "reference_angles", "weighted_deviance"]
 
 METHODS = ("integrated_gradients", "saliency")
 ANGLES = np.asarray(DEFAULT_ANGLES, dtype=np.float64)  # deg, negative to the left (SCR convention)
@@ -86,12 +86,7 @@ def attribute(f: Callable[[torch.Tensor], torch.Tensor], observations: torch.Ten
     obs = observations.detach().to(torch.float32)
     if obs.ndim != 2:
         raise ValueError(f"observations must be (frames, obs_dim); got shape {tuple(obs.shape)}")
-
-    def forward(x: torch.Tensor) -> torch.Tensor:
-        out = f(x)
-        if not 0 <= component < out.shape[-1]:
-            raise ValueError(f"component={component}: the policy's action has {out.shape[-1]} values")
-        return out[:, component]
+    forward = component_of(f, component)
 
     out = []
     for chunk in obs.split(batch_size):
@@ -103,6 +98,18 @@ def attribute(f: Callable[[torch.Tensor], torch.Tensor], observations: torch.Ten
                 base = torch.zeros_like(chunk) if baseline is None else baseline.expand_as(chunk).to(chunk.dtype)
                 out.append(IntegratedGradients(forward).attribute(chunk, baselines=base, n_steps=n_steps).detach())
     return torch.cat(out)
+
+
+def component_of(f: Callable[[torch.Tensor], torch.Tensor], component: int) -> Callable[[torch.Tensor], torch.Tensor]:
+    """``x -> f(x)[:, component]``, with a ValueError naming a component the action does not have."""
+
+    def forward(x: torch.Tensor) -> torch.Tensor:
+        out = f(x)
+        if not 0 <= component < out.shape[-1]:
+            raise ValueError(f"component={component}: the policy's action has {out.shape[-1]} values")
+        return out[:, component]
+
+    return forward
 
 
 def beam_weights(attributions: torch.Tensor | np.ndarray) -> np.ndarray:

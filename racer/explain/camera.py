@@ -58,16 +58,11 @@ def grad_cam(f: Callable[[torch.Tensor], torch.Tensor], layer: nn.Module, images
     ``(n, C, H, W)`` -> actions ``(n, act_dim)``) on ``layer``'s output."""
     from captum.attr import LayerAttribution, LayerGradCam
 
+    from racer.explain import component_of
+
     if images.ndim != 4:
         raise ValueError(f"images must be (frames, channels, height, width); got shape {tuple(images.shape)}")
-
-    def forward(x: torch.Tensor) -> torch.Tensor:
-        out = f(x)
-        if not 0 <= component < out.shape[-1]:
-            raise ValueError(f"component={component}: the policy's action has {out.shape[-1]} values")
-        return out[:, component]
-
-    cam = LayerGradCam(forward, layer)
+    cam = LayerGradCam(component_of(f, component), layer)
     maps = []
     for chunk in images.detach().to(torch.float32).split(batch_size):
         with torch.enable_grad():

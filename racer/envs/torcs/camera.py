@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from racer.envs.torcs.processes import process_exists, stop_group
+from racer.envs.torcs.processes import OwnProcess, process_exists, stop_group
 
 #: Debian packages a rendering instance needs, and the programs of them racer runs.
 RENDER_PACKAGES = ("xvfb", "xdotool")
@@ -199,7 +199,7 @@ def sweep_stale_frame_files(folder: Path = FRAMES_DIR) -> list[Path]:
     return removed
 
 
-class VirtualDisplay:
+class VirtualDisplay(OwnProcess):
     """A private X server (Xvfb) of one screen ``width`` x ``height``, on a display number it picks itself.
 
     :meth:`start` returns once the server accepts clients; :meth:`stop` ends it by its own process group.
@@ -211,14 +211,6 @@ class VirtualDisplay:
         self.width, self.height, self.log = width, height, Path(log)
         self._proc: subprocess.Popen | None = None
         self.display: str | None = None
-
-    @property
-    def running(self) -> bool:
-        return self._proc is not None and self._proc.poll() is None
-
-    @property
-    def pid(self) -> int | None:
-        return self._proc.pid if self._proc is not None else None
 
     def start(self) -> str:
         """Start Xvfb; returns its display name (``":N"``)."""

@@ -32,7 +32,7 @@ from pathlib import Path
 from racer.envs.torcs.camera import (
     CameraConfig, FrameFile, MenuKeys, VirtualDisplay, missing_programs, sweep_stale_frame_files, write_gui_home,
 )  # fmt: skip
-from racer.envs.torcs.processes import die_with_parent, process_exists, stop_group
+from racer.envs.torcs.processes import OwnProcess, die_with_parent, process_exists, stop_group
 from racer.envs.torcs.paths import SETUP_HINT, TorcsNotInstalled, TorcsPaths, torcs_paths
 from racer.envs.torcs.race_file import RaceConfig, race_xml, robot_xml
 
@@ -146,7 +146,7 @@ _RACE_OR_IGNORED = re.compile(
 
 
 @dataclass
-class TorcsInstance:
+class TorcsInstance(OwnProcess):
     """A headless TORCS process serving one SCR driver on ``port``.
 
     Args:
@@ -234,14 +234,6 @@ class TorcsInstance:
         return race_file
 
     # -- process -------------------------------------------------------------
-
-    @property
-    def running(self) -> bool:
-        return self._proc is not None and self._proc.poll() is None
-
-    @property
-    def pid(self) -> int | None:
-        return self._proc.pid if self._proc is not None else None
 
     def start(self) -> None:
         """Start TORCS; returns once the process runs (the robot then waits for a client)."""

@@ -9,6 +9,20 @@ import signal
 import subprocess
 
 
+class OwnProcess:
+    """The one process an object started (``self._proc``, a Popen or None): whether it runs, and its PID."""
+
+    _proc: subprocess.Popen | None = None
+
+    @property
+    def running(self) -> bool:
+        return self._proc is not None and self._proc.poll() is None
+
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid if self._proc is not None else None
+
+
 def process_exists(pid: int) -> bool:
     """True while a process ``pid`` exists (this user's or another's)."""
     try:
