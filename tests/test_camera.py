@@ -136,14 +136,22 @@ def _until_done(env, td, limit=400):
 
 
 @pytest.mark.torcs
-def test_a_killed_x_server_ends_the_episode_and_the_next_reset_renders_again(port):
+@pytest.mark.parametrize("victim", ["xvfb", "torcs"])
+def test_a_killed_x_server_or_torcs_ends_the_episode_and_the_next_reset_renders_again(port, victim):
+    from racer.envs.torcs.processes import process_exists
+
     env = TorcsEnv(port=port, camera=CameraConfig(width=48, height=32), on_crash="restart")
     try:
         td = env.reset()
-        os.kill(env.instance._display.pid, signal.SIGKILL)  # TORCS dies at its next display update
+        display = env.instance._display.pid
+        if victim == "xvfb":
+            os.kill(display, signal.SIGKILL)  # TORCS dies at its next display update
+        else:
+            os.killpg(env.instance.pid, signal.SIGKILL)
         assert _until_done(env, td) == EndReason.SERVER_LOST
         td = env.reset()
         assert td["camera", "rgb"].float().std() > 10 and env.instance.starts == 2
+        assert env.instance._display.pid != display and not process_exists(display)  # the old X server is gone
     finally:
         env.close()
 
