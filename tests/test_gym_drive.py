@@ -70,10 +70,12 @@ def test_stage_2_and_keyword_errors(port):
 
 def test_sb3_sac_learns_on_real_torcs(port, tmp_path):
     from stable_baselines3 import SAC
+    from stable_baselines3.common.logger import configure
 
     env = gym.make("racer/TorcsDrive-v0", port=port, timeout_us=0)
     try:
         model = SAC("MlpPolicy", env, learning_starts=100, batch_size=64, train_freq=1, seed=0, device="cpu")
+        model.set_logger(configure(str(tmp_path / "sb3"), []))  # SB3's default makes a folder in /tmp per run
         model.learn(total_timesteps=400)
         assert model.num_timesteps == 400 and model._n_updates >= 250
         stored = model.replay_buffer.observations[: model.replay_buffer.pos, 0]
