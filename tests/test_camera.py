@@ -69,6 +69,15 @@ def test_the_rendering_home_puts_racer_first_with_a_bare_view(tmp_path):
     assert (tmp_path / "config" / "raceman" / "quickrace.xml").is_file()  # TORCS lists the data folder's names
 
 
+def test_a_missing_x_server_names_its_debian_package(monkeypatch):
+    from racer.envs.torcs import camera
+    from racer.envs.torcs.paths import TorcsNotInstalled
+
+    monkeypatch.setattr(camera.shutil, "which", lambda program: None if program == "Xvfb" else "/usr/bin/" + program)
+    with pytest.raises(TorcsNotInstalled, match=r"env.camera needs Xvfb \(Debian package xvfb\); run `bash scripts/setup.sh`"):
+        TorcsEnv(camera=CameraConfig())
+
+
 def test_a_camera_with_several_racer_cars_is_refused():
     with pytest.raises(ValueError, match="race.racers"):
         TorcsEnv(camera=CameraConfig(), race=RaceConfig(racers=2))
