@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from racer.envs.torcs.processes import OwnProcess, process_exists, stop_group
+from racer.envs.torcs.processes import OwnProcess, die_with_parent, process_exists, stop_group
 
 #: Debian packages a rendering instance needs, and the programs of them racer runs.
 RENDER_PACKAGES = ("xvfb", "xdotool")
@@ -202,7 +202,8 @@ def sweep_stale_frame_files(folder: Path = FRAMES_DIR) -> list[Path]:
 class VirtualDisplay(OwnProcess):
     """A private X server (Xvfb) of one screen ``width`` x ``height``, on a display number it picks itself.
 
-    :meth:`start` returns once the server accepts clients; :meth:`stop` ends it by its own process group.
+    :meth:`start` returns once the server accepts clients; :meth:`stop` ends it by its own process group (and
+    the kernel ends it when the process that started it dies).
     """
 
     START_TIMEOUT = 10.0  # s
@@ -221,7 +222,8 @@ class VirtualDisplay(OwnProcess):
                 "-nolisten", "tcp", "-noreset"]  # fmt: skip
         with open(self.log, "ab") as log:
             self._proc = subprocess.Popen(argv, pass_fds=(write,), stdin=subprocess.DEVNULL, stdout=log,
-                                          stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
+                                          stderr=subprocess.STDOUT, start_new_session=True,
+                                          preexec_fn=die_with_parent)  # fmt: skip
         os.close(write)
         number = b""
         deadline = time.monotonic() + self.START_TIMEOUT

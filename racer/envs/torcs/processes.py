@@ -35,7 +35,7 @@ def process_exists(pid: int) -> bool:
 
 
 def die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
-    """Have the kernel send SIGTERM to TORCS when the process that started it dies."""
+    """Have the kernel send SIGTERM to this child (TORCS, Xvfb) when the process that started it dies."""
     PR_SET_PDEATHSIG = 1
     ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
