@@ -34,8 +34,7 @@ import numpy as np
 
 from racer.envs.torcs.processes import OwnProcess, die_with_parent, process_exists, stop_group
 
-#: Debian packages a rendering instance needs, and the programs of them racer runs.
-RENDER_PACKAGES = ("xvfb", "xdotool")
+#: The programs a rendering instance runs, each with its Debian package (scripts/setup.sh installs them).
 RENDER_PROGRAMS = {"Xvfb": "xvfb", "xdotool": "xdotool"}
 
 
