@@ -48,6 +48,7 @@ using ScrGetSize = void (*)(int*, int*, int*, int*);
 struct Camera {
     bool on = false;
     unsigned char* map = nullptr;
+    std::size_t map_bytes = 0;
     FileHeader header{};
     std::size_t slot_bytes = 0, depth_offset = 0;  // bytes of a slot; of a slot's start to its depth
     tRmInfo** info = nullptr;
@@ -101,6 +102,7 @@ void camera_open() {
     close(fd);
     if (map == MAP_FAILED) fail("cannot map the frame file ", path);
     c.map = static_cast<unsigned char*>(map);
+    c.map_bytes = static_cast<std::size_t>(st.st_size);
     std::memcpy(&c.header, c.map, sizeof c.header);
     const FileHeader& h = c.header;
     if (std::memcmp(h.magic, kMagic, sizeof kMagic) != 0 || h.version != kVersion)
@@ -138,6 +140,8 @@ void camera_end_race() {
     if (!c.on) return;
     tRmInfo* info = *c.info;
     if (info != nullptr && info->_reGraphicItf.refresh == engine_refresh) info->_reGraphicItf.refresh = c.render;
+    munmap(c.map, c.map_bytes);  // the next race's robot maps the file again
+    c = Camera();
 }
 
 void camera_capture(Situation* s, unsigned long long seq) {

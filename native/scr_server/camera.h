@@ -34,8 +34,9 @@ struct Situation;
 
 namespace scr {
 
-// Map RACER_SCR_FRAMES once per process (no-op when unset or mapped).
-// Exits with a message in the log when the file or the window is unusable.
+// Map RACER_SCR_FRAMES at a race's start (TORCS loads the robot afresh for
+// every race; no-op when unset or mapped). Exits with a message in the log
+// when the file or the window is unusable.
 void camera_open();
 
 // True when frames are on.
@@ -45,7 +46,7 @@ bool camera_on();
 void camera_new_race();
 
 // At each race's end: give the engine its own refresh back (TORCS unloads the
-// robot between races, the stand-in with it).
+// robot between races, the stand-in with it) and unmap the file.
 void camera_end_race();
 
 // Render the scene of `s` and write it as tick `seq`'s frame.
