@@ -220,6 +220,16 @@ def _race(cfg: EvaluateConfig, policy, label: str, transforms, track, out_dir: P
     return summary
 
 
+def camera_inputs(policy, env, transforms):
+    """``env`` (a TorcsEnvConfig) and ``transforms`` with a camera policy's frames, rendered as it trained: its
+    ``env.camera`` and its image stack (``transforms.image``, ``image_frames``); a policy without a camera leaves
+    both as they are."""
+    camera = getattr(policy, "camera", None)
+    if camera is None:
+        return env, transforms
+    return replace(env, camera=camera), replace(transforms, image=True, image_frames=policy.image_frames)
+
+
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
 @exit_on_error
 def main(dcfg: DictConfig) -> dict:
@@ -242,9 +252,7 @@ def main(dcfg: DictConfig) -> dict:
     if cfg.racing:
         return _race(cfg, policy, label, transforms, track, out_dir)
     env = env_config(cfg.env, attempt_race(cfg.race))
-    if getattr(policy, "camera", None) is not None:  # a camera policy: its frames, rendered as it trained
-        env = replace(env, camera=policy.camera)
-        transforms = replace(transforms, image=True, image_frames=policy.image_frames)
+    env, transforms = camera_inputs(policy, env, transforms)
     if env.attach and env.track_length is None:  # the server does not report it: the track model's
         model = track or track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed,
                                      cfg.planner.rebuild)[0]  # fmt: skip

@@ -35,8 +35,9 @@ Observation
                            ``("camera", "depth")`` float32 ``batch + (H, W, 1)``
                            window depth in [0, 1] with ``depth=True``
                            (:mod:`racer.envs.torcs.camera`; TorchRL's
-                           ``ToTensorImage``, ``Resize``, ``GrayScale`` and
-                           ``CatFrames`` take these keys).
+                           ``ToTensorImage`` and ``CatFrames`` take these
+                           keys, ``Resize`` and ``GrayScale`` too where
+                           torchvision is installed).
 Per-episode totals (laps, best lap, stale ticks, return) come from the
 :class:`racer.transforms.EpisodeStats` transform.
 Action (the SCR command)
@@ -365,8 +366,9 @@ class TorcsEnv(EnvBase):
 
     def _frames(self, b: torch.Size) -> TensorDict:
         """The lanes' current frames as the ``"camera"`` entry."""
-        pick = (lambda k: torch.from_numpy(self.lanes[0].frame[k])) if not b else (
-            lambda k: torch.from_numpy(np.stack([lane.frame[k] for lane in self.lanes])))  # fmt: skip
+        def pick(k: int) -> torch.Tensor:  # 0: RGB, 1: depth
+            return torch.from_numpy(np.stack([lane.frame[k] for lane in self.lanes]) if b else self.lanes[0].frame[k])
+
         frames = {RGB: pick(0)}
         if self.config.camera.depth:
             frames[DEPTH] = pick(1)

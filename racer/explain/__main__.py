@@ -83,6 +83,7 @@ def record_lap(policy, cfg: ExplainConfig):
     """One attempt at a lap of ``policy``: (LapResult, observations ``(T, obs_dim)``, actions ``(T, A)``,
     distFromStart ``(T,)``, the raw range finders ``(T, 19)``, the track model or None, and for a camera policy
     its images ``(T, C, H, W)`` and the SCR ``angle`` ``(T,)``, rad (else None, None))."""
+    from racer.evaluate import camera_inputs
     from racer.evaluation import attempt_race
     from racer.laps import drive, env_steps
     from racer.keys import ACTION, IMAGE, OBSERVATION, SCR
@@ -92,11 +93,8 @@ def record_lap(policy, cfg: ExplainConfig):
 
     transforms = cfg.transforms.resolve(policy.aids)
     transforms = replace(transforms.with_observation(policy.observation), steer_noise=0.0)
-    env_cfg = replace(cfg.env, timeout_us=0)
+    env_cfg, transforms = camera_inputs(policy, replace(cfg.env, timeout_us=0), transforms)
     camera = getattr(policy, "camera", None)
-    if camera is not None:
-        env_cfg = replace(env_cfg, camera=camera)
-        transforms = replace(transforms, image=True, image_frames=policy.image_frames)
     model, _ = track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed, cfg.planner.rebuild)
     env = make_env(env_config(env_cfg, attempt_race(replace(cfg.race, laps=1))), transforms, track=model)
     obs, act, s, beams, images, angles = [], [], [], [], [], []
@@ -147,9 +145,7 @@ def main(dcfg: DictConfig) -> dict:
     if images is not None:
         return explain_frames(policy, cfg, out, result, s, images, angles)
     f = action_function(policy)
-    width = f(obs[:1]).shape[-1]
-    if not 0 <= cfg.component < width:
-        raise ValueError(f"component={cfg.component}: the policy's network acts {width} value(s); give 0 .. {width - 1}")
+    _check_component(f, obs[:1], cfg.component)
     print(f"recorded {len(obs)} ticks ({result.outcome}); attributing action {cfg.component} by {cfg.method}")
     attr = attribute(f, obs, cfg.component, cfg.method, n_steps=cfg.n_steps).numpy()
     names = policy.observation.names()
@@ -160,19 +156,37 @@ def main(dcfg: DictConfig) -> dict:
     dev = weighted_deviance(beam_weights(attr), ref)
     write_text(out / "deviance.csv", _csv(["tick", "distFromStart", "reference_angle", "deviance"],
                ([i, s[i], ref[i], dev[i]] for i in range(len(dev)))))  # fmt: skip
-    label = {"checkpoint": f"checkpoint {cfg.checkpoint}", "run": f"run {cfg.run}"}[cfg.policy]
+    label = _label(cfg)
     beam_map(s, beam_weights(attr), dev, out / "beams.png", model, f"{cfg.method}, action {cfg.component}: {label}")
     tick = int(np.argmin(np.abs(s - cfg.frame))) if cfg.frame is not None else int(np.argmax(np.abs(action)))
     frame_bars(names, attr[tick], out / "frame.png", f"tick {tick} at {s[tick]:.0f} m, action {action[tick]:+.3f}")
     deviance_plot(dev, out / "deviance.png", f"{label}: weighted beam deviance over {np.isfinite(dev).sum()} frames")
-    finite = dev[np.isfinite(dev)]
-    q = np.percentile(finite, [25, 50, 75]).tolist() if len(finite) else [None] * 3
+    stats = _deviance_stats(dev)
     summary = {"policy": label, "method": cfg.method, "component": cfg.component, "ticks": len(obs),
                "outcome": result.outcome, "lap_time": result.first_lap, "frame": {"tick": tick, "distFromStart": s[tick]},
-               "deviance": {"q25": q[0], "median": q[1], "q75": q[2], "frames": int(len(finite))}}  # fmt: skip
+               "deviance": stats}  # fmt: skip
     write_text(out / "summary.json", json.dumps(summary, indent=2))
-    print(f"deviance median {q[1]} deg over {len(finite)} frames; files in {out}")
+    print(f"deviance median {stats['median']} deg over {stats['frames']} frames; files in {out}")
     return summary
+
+
+def _label(cfg: ExplainConfig) -> str:
+    """The policy as the summary and the plots name it."""
+    return {"checkpoint": f"checkpoint {cfg.checkpoint}", "run": f"run {cfg.run}"}[cfg.policy]
+
+
+def _check_component(f, sample: torch.Tensor, component: int) -> None:
+    """ValueError naming a ``component`` that ``f``'s action (on one ``sample``) does not have."""
+    width = f(sample).shape[-1]
+    if not 0 <= component < width:
+        raise ValueError(f"component={component}: the policy's network acts {width} value(s); give 0 .. {width - 1}")
+
+
+def _deviance_stats(dev: np.ndarray) -> dict:
+    """The quartiles of the finite deviances and their count (None quartiles without any)."""
+    finite = dev[np.isfinite(dev)]
+    q = np.percentile(finite, [25, 50, 75]).tolist() if len(finite) else [None] * 3
+    return {"q25": q[0], "median": q[1], "q75": q[2], "frames": int(len(finite))}
 
 
 def explain_frames(policy, cfg: ExplainConfig, out: Path, result, s: np.ndarray, images: torch.Tensor,
@@ -184,9 +198,7 @@ def explain_frames(policy, cfg: ExplainConfig, out: Path, result, s: np.ndarray,
     from racer.explain.plots import deviance_plot
 
     f, layer = image_function(policy)
-    width = f(images[:1]).shape[-1]
-    if not 0 <= cfg.component < width:
-        raise ValueError(f"component={cfg.component}: the policy's network acts {width} value(s); give 0 .. {width - 1}")
+    _check_component(f, images[:1], cfg.component)
     print(f"recorded {len(images)} frames ({result.outcome}); Grad-CAM of action {cfg.component}")
     maps = grad_cam(f, layer, images, cfg.component)
     action = torch.cat([f(chunk).detach()[:, cfg.component] for chunk in images.split(256)]).numpy()
@@ -200,15 +212,14 @@ def explain_frames(policy, cfg: ExplainConfig, out: Path, result, s: np.ndarray,
     picks = np.linspace(0, len(images) - 1, min(cfg.strip, len(images))).round().astype(int)
     last = images[picks][:, -3:]  # the newest frame of each stack
     write_strip(out / "gradcam.png", last, maps[picks], ref[picks])
-    label = {"checkpoint": f"checkpoint {cfg.checkpoint}", "run": f"run {cfg.run}"}[cfg.policy]
+    label = _label(cfg)
     deviance_plot(dev, out / "deviance.png", f"{label}: weighted spatial deviance (px) over {np.isfinite(dev).sum()} frames")
-    finite = dev[np.isfinite(dev)]
-    q = np.percentile(finite, [25, 50, 75]).tolist() if len(finite) else [None] * 3
+    stats = _deviance_stats(dev)
     summary = {"policy": label, "method": "grad_cam", "component": cfg.component, "ticks": len(images),
                "outcome": result.outcome, "lap_time": result.first_lap, "strip_ticks": picks.tolist(),
-               "deviance": {"q25": q[0], "median": q[1], "q75": q[2], "frames": int(len(finite)), "unit": "px"}}  # fmt: skip
+               "deviance": {**stats, "unit": "px"}}  # fmt: skip
     write_text(out / "summary.json", json.dumps(summary, indent=2))
-    print(f"weighted spatial deviance median {q[1]} px over {len(finite)} frames; files in {out}")
+    print(f"weighted spatial deviance median {stats['median']} px over {stats['frames']} frames; files in {out}")
     return summary
 
 

@@ -54,7 +54,8 @@ class CnnEncoder(nn.Module):
         super().__init__()
         if norm not in NORMS:
             raise ValueError(f"model.cnn_norm={norm!r}: choose one of {NORMS}")
-        c, h, w = (int(v) for v in in_shape)
+        self.in_shape = tuple(int(v) for v in in_shape)
+        c, h, w = self.in_shape
         layers: list[nn.Module] = []
         for out, kernel, stride in CONVS:
             layers += [nn.Conv2d(c, out, kernel, stride), _norm(norm, out, True), nn.ReLU()]
@@ -62,7 +63,6 @@ class CnnEncoder(nn.Module):
             if h < 1 or w < 1:
                 raise ValueError(f"an image of {tuple(in_shape)} is too small for seed 003's CNN: give each side at "
                                  f"least {MIN_SIDE} pixels (transforms.image=[H, W])")  # fmt: skip
-        self.in_shape = (int(in_shape[0]), int(in_shape[1]), int(in_shape[2]))
         self.convs = nn.Sequential(*layers)
         self.head = nn.Sequential(nn.Flatten(), nn.Linear(c * h * w, features), _norm(norm, features, False), nn.ReLU())
         self.features = features

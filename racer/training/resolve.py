@@ -176,8 +176,7 @@ def _check_camera(cfg: TrainConfig, loss_name: str) -> None:
                          f"policies train with {ON_POLICY} (+exp=ppo_steer_camera)")  # fmt: skip
     if cfg.model.cnn_norm not in NORMS:
         raise ValueError(f"model.cnn_norm={cfg.model.cnn_norm!r}: choose one of {NORMS}")
-    shape = cfg.transforms.image_frames * 3, cfg.env.camera.height, cfg.env.camera.width
-    if min(shape[1:]) < MIN_SIDE:
+    if min(cfg.env.camera.height, cfg.env.camera.width) < MIN_SIDE:
         raise ValueError(f"env.camera={cfg.env.camera.width}x{cfg.env.camera.height}: seed 003's CNN needs each side "
                          f">= {MIN_SIDE} pixels")  # fmt: skip
 

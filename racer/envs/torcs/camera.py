@@ -117,6 +117,13 @@ def _round64(n: int) -> int:
     return (n + 63) // 64 * 64
 
 
+def _slot_layout(camera: CameraConfig) -> tuple[int, int]:
+    """Bytes from a slot's start to its depth, and of a whole slot (camera.h's layout)."""
+    h, w = camera.shape
+    depth_at = _SLOT_HEADER + _round64(h * w * 3)
+    return depth_at, depth_at + (_round64(h * w * 4) if camera.depth else 0)
+
+
 class FrameFile:
     """The shared frame file of one rendering instance (layout: ``native/scr_server/camera.h``).
 
@@ -128,8 +135,7 @@ class FrameFile:
         self.path, self.camera, self.slots = Path(path), camera, slots
         h, w = camera.shape
         self._rgb_bytes = h * w * 3
-        self._depth_at = _SLOT_HEADER + _round64(self._rgb_bytes)
-        self._slot = self._depth_at + (_round64(h * w * 4) if camera.depth else 0)
+        self._depth_at, self._slot = _slot_layout(camera)
         fd = os.open(self.path, os.O_RDWR)
         try:
             self._map = mmap.mmap(fd, _HEADER + self._slot * slots)
@@ -144,11 +150,9 @@ class FrameFile:
         fd, name = tempfile.mkstemp(prefix=f"{FRAMES_PREFIX}{os.getpid()}-", dir=folder)
         settle = VIEWS[camera.view].settle
         header = _MAGIC + struct.pack("<6I", _VERSION, camera.width, camera.height, int(camera.depth), slots, settle)
-        h, w = camera.shape
-        slot = _SLOT_HEADER + _round64(h * w * 3) + (_round64(h * w * 4) if camera.depth else 0)
         with os.fdopen(fd, "wb") as f:
             f.write(header.ljust(_HEADER, b"\0"))
-            f.truncate(_HEADER + slot * slots)
+            f.truncate(_HEADER + _slot_layout(camera)[1] * slots)
         return cls(Path(name), camera, slots)
 
     def read(self, seq: int) -> tuple[np.ndarray, np.ndarray | None]:
