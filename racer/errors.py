@@ -1,7 +1,8 @@
 """From library exceptions to exit messages, for the ``python -m`` entry points only.
 
 Library code raises ordinary exceptions (``ValueError``, ``FileNotFoundError``,
-``KeyError``, racer's own ``TorcsCrashed`` / ``PortBusy`` / ``WarmupFailed`` / ``DiskFull``); an entry point
+``KeyError``, racer's own ``TorcsCrashed`` / ``PortBusy`` / ``TorcsNotInstalled`` / ``WarmupFailed`` /
+``DiskFull``, and a rendering instance's ``DisplayFailed`` / ``FrameMismatch``); an entry point
 wrapped in :func:`exit_on_error` prints the message, without a traceback, and
 exits with status 2; :func:`run` gives Hydra's own configuration errors the same status. ``RACER_TRACEBACK=1`` keeps the traceback. SIGTERM (a
 scheduler's stop, ``timeout``, ``kill``) becomes ``SystemExit(143)`` in the
@@ -20,11 +21,14 @@ import sys
 import threading
 
 from racer.atomic import DiskFull
+from racer.envs.torcs.camera import DisplayFailed, FrameMismatch
 from racer.envs.torcs.instance import PortBusy, TorcsCrashed
+from racer.envs.torcs.paths import TorcsNotInstalled
 from racer.warmup.lap import WarmupFailed
 
 #: What a user can fix from the message alone.
-USER_ERRORS = (ValueError, FileNotFoundError, KeyError, PortBusy, TorcsCrashed, WarmupFailed, DiskFull)
+USER_ERRORS = (ValueError, FileNotFoundError, KeyError, PortBusy, TorcsCrashed, TorcsNotInstalled, DisplayFailed,
+               FrameMismatch, WarmupFailed, DiskFull)  # fmt: skip
 
 
 _started = False  # an entry point's own main has begun (Hydra composed its configuration)

@@ -20,3 +20,15 @@ def test_a_plus_key_the_schema_lacks_is_refused_with_the_close_name():
     proc = entry("racer.train", "+total_step=10", "+env.prot=3")
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert "total_step (did you mean total_steps?)" in proc.stderr and "env.prot (did you mean env.port?)" in proc.stderr
+
+
+def test_a_camera_run_without_xvfb_is_one_error_line_naming_the_packages(tmp_path):
+    import os
+    from pathlib import Path
+
+    venv_bin = str(Path(sys.executable).parent)  # Xvfb and xdotool live in /usr/bin, not beside the interpreter
+    proc = subprocess.run([sys.executable, "-m", "racer.train", f"hydra.run.dir={tmp_path}", "+exp=ppo_steer_camera"],
+                          capture_output=True, text=True, timeout=120, env=dict(os.environ, PATH=venv_bin))  # fmt: skip
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1].startswith("error: env.camera needs Xvfb (Debian package xvfb)")

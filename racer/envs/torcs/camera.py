@@ -102,6 +102,10 @@ def missing_programs() -> list[str]:
             if shutil.which(program) is None]  # fmt: skip
 
 
+class DisplayFailed(RuntimeError):
+    """A rendering instance's X server did not start; the message carries its log."""
+
+
 class FrameMismatch(RuntimeError):
     """The frame file holds no whole frame of the tick asked for: the robot wrote another tick there (or none)."""
 
@@ -245,7 +249,8 @@ class VirtualDisplay(OwnProcess):
         if not number.strip().isdigit():
             self.stop()
             tail = self.log.read_text(errors="replace")[-1500:] if self.log.exists() else ""
-            raise RuntimeError(f"Xvfb did not start within {self.START_TIMEOUT:.0f} s (log {self.log}):\n{tail}")
+            raise DisplayFailed(f"Xvfb did not start within {self.START_TIMEOUT:.0f} s (log {self.log}); check that "
+                                f"`Xvfb -displayfd 1` runs on this machine:\n{tail}")  # fmt: skip
         self.display = f":{int(number)}"
         return self.display
 
