@@ -222,12 +222,16 @@ def _race(cfg: EvaluateConfig, policy, label: str, transforms, track, out_dir: P
 
 def camera_inputs(policy, env, transforms):
     """``env`` (a TorcsEnvConfig) and ``transforms`` with a camera policy's frames, rendered as it trained: its
-    ``env.camera`` and its image stack (``transforms.image``, ``image_frames``); a policy without a camera leaves
-    both as they are."""
+    ``env.camera``, and for a policy on ``"image"`` (a camera PPO run, :class:`racer.training.run_policy.RunPolicy`)
+    its image stack (``transforms.image``, ``image_frames``; a camera student reads the frames themselves); a
+    policy without a camera leaves both as they are."""
     camera = getattr(policy, "camera", None)
     if camera is None:
         return env, transforms
-    return replace(env, camera=camera), replace(transforms, image=True, image_frames=policy.image_frames)
+    frames = getattr(policy, "image_frames", None)
+    if frames is not None:
+        transforms = replace(transforms, image=True, image_frames=frames)
+    return replace(env, camera=camera), transforms
 
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")

@@ -8,8 +8,8 @@ with the traffic factor ``1 + k_t c_i`` racer's own addition for stage 2
 and ``r`` the ``traffic_range`` (:data:`TRAFFIC_RANGE`, 20 m, unless set), so the rare states close to other cars
 weigh up to ``1 + k_t`` times as much as a car alone.
 
-Keys: ``"observation"`` (``batch + (obs_dim,)``) and the teacher's
-``"action"`` (``batch + (2,)``). In training mode each batch's observations
+Keys: ``"observation"`` (``batch + (obs_dim,)``), a camera student's frames (its ``in_keys``: ``("camera",
+"rgb")``, ``("camera", "depth")``) and the teacher's ``"action"`` (``batch + (2,)``). In training mode each batch's observations
 pass through :func:`racer.transforms.perturb_prev_steer` first, the code the
 environment's :class:`racer.transforms.PrevSteerNoise` uses, so the dataset and the environment cannot drift apart.
 Output: ``"loss_bc"`` (scalar). :func:`corner_weighted_loss` is the math,
@@ -27,7 +27,7 @@ from torchrl.objectives import LossModule
 
 from racer.keys import ACTION, OBSERVATION
 from racer.models.conditional import SPEED_INDEX
-from racer.models.student import branch_action
+from racer.models.student import branch_action, frame_keys
 from racer.transforms.observation import SIZES, opponent_distance
 from racer.transforms.steer_noise import perturb_prev_steer
 
@@ -102,6 +102,7 @@ def corner_weighted_loss(
     pass_side: torch.Tensor | None = None,
     pass_weight: float = 0.0,
     speed_weight: float = 0.0,
+    frames: tuple[torch.Tensor, ...] = (),
 ) -> torch.Tensor:
     """Eq. 7, the scalar mean_i (1 + k |a_i^steer|) * (1 + k_t c_i) * || f(s_i) - a_i ||^2.
 
@@ -119,6 +120,8 @@ def corner_weighted_loss(
     ``speed_weight`` (w) > 0 trains a conditional student's speed head too (:meth:`racer.models.Student.speed`),
     seed 001's Eq. 2 with Eq. 7 as its action term: each state's loss is ``(1 - w) * Eq. 7 + w * |v^_i - v_i|``,
     ``v_i`` the observation's speedX (index 19).
+    ``frames`` are what a camera student (:class:`racer.models.CameraStudent`) reads besides the observation,
+    in its ``in_keys``' order: f(s_i) is then ``student(observation, *frames)``.
     """
     if steer_noise > 0:
         observation = perturb_prev_steer(observation, steer_noise)
@@ -127,7 +130,7 @@ def corner_weighted_loss(
         near = 1.0 + traffic_weight * traffic_closeness(observation, opponent_encoding, traffic_range)
     weight = (1.0 + corner_weight * target[..., 0].abs()) * near
     if pass_side is None:
-        per_state = weight * (student(observation) - target).pow(2).sum(-1)
+        per_state = weight * (student(observation, *frames) - target).pow(2).sum(-1)
     else:
         decision = pass_side.long().reshape(target.shape[:-1]) + 1
         logits, actions = student.heads(observation)
@@ -167,5 +170,6 @@ class BCLoss(LossModule):
         loss = corner_weighted_loss(
             self.student, tensordict.get(OBSERVATION), tensordict.get(ACTION), self.corner_weight, noise, None,
             self.traffic_weight, student_encoding(self.student), self.traffic_range,
+            frames=tuple(tensordict.get(k) for k in frame_keys(self.student)),
         )
         return TensorDict({"loss_bc": loss}, batch_size=[])

@@ -30,6 +30,7 @@ from torchrl.objectives import LossModule
 from racer.keys import ACTION, EXPERT_PASS, LEARNER_ACTION, OBSERVATION
 from racer.losses.bc import (TRAFFIC_RANGE, check_pass_value, check_speed_weight, check_traffic_weight,
                              corner_weighted_loss, student_encoding)
+from racer.models.student import frame_keys
 
 CRITERIA = ("brake", "all")
 
@@ -109,7 +110,8 @@ class DAggerLoss(LossModule):
             001's Eq. 2; :func:`racer.losses.bc.corner_weighted_loss`); 0: none.
 
     Keys in (names settable with :meth:`set_keys`):
-        ``"observation"`` (``batch + (obs_dim,)``, the policy's normalised vector);
+        ``"observation"`` (``batch + (obs_dim,)``, the policy's normalised vector), and for a camera student
+        (:class:`racer.models.CameraStudent`) its frames, ``("camera", "rgb")`` and ``("camera", "depth")``;
         ``"action"``, the expert's label (``batch + (2,)``, steer and accel-brake in [-1, 1]):
         when absent, :meth:`relabel` writes it into the input td first, from whatever the expert
         reads (raw SCR fields in the server's units: m, km/h, rad), so a label is computed once;
@@ -196,12 +198,13 @@ class DAggerLoss(LossModule):
         if tensordict.get(keys.action, None) is None:
             self.relabel(tensordict)
         obs, target = tensordict.get(keys.observation), tensordict.get(keys.action)
+        frames = tuple(tensordict.get(k) for k in frame_keys(self.student))
         mask, out = None, {}
         if self.critical_alpha is not None:
             learner = tensordict.get(keys.learner_action, None)
             if learner is None:
                 with torch.no_grad():
-                    learner = self.student(obs)
+                    learner = self.student(obs, *frames)
             mask = critical_states(learner, target, self.critical_alpha, self.criterion)
             out["critical_fraction"] = mask.float().mean()
         side = None
@@ -215,5 +218,5 @@ class DAggerLoss(LossModule):
         out["loss_dagger"] = corner_weighted_loss(self.student, obs, target, self.corner_weight, noise, mask,
                                                   self.traffic_weight, student_encoding(self.student),
                                                   self.traffic_range, pass_side=side, pass_weight=self.pass_weight,
-                                                  speed_weight=self.speed_weight)  # fmt: skip
+                                                  speed_weight=self.speed_weight, frames=frames)  # fmt: skip
         return TensorDict(out, batch_size=[])

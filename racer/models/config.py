@@ -14,18 +14,24 @@ class ModelConfig:
     truncated_normal, beta); ``conditional``: a distilled student's conditional network
     (:data:`racer.models.conditional.CONDITIONALS`: branched, early, late; needs ``transforms.commands=true``),
     None the plain MLP; ``cnn_norm``: the normalisation of a camera policy's CNN (:data:`racer.models.cnn.NORMS`,
-    ``transforms.image=true``)."""
+    ``transforms.image=true``, or a camera student's); ``camera_vector``: a distilled student of the camera's
+    frames (:class:`racer.models.CameraStudent`, needs ``env.camera``) and what it reads of the observation vector
+    besides them (:data:`racer.models.camera_student.CAMERA_VECTORS`: speed, observation, none), None a student
+    of the vector alone."""
 
     hidden: tuple[int, ...] = (256, 256, 128)
     distribution: str = "beta"
     conditional: Optional[str] = None
     cnn_norm: str = "group"
+    camera_vector: Optional[str] = None
 
 
-#: The ``model`` group's options: ``mlp`` (the default) and seeds 001/002's conditional networks.
+#: The ``model`` group's options: ``mlp`` (the default), seeds 001/002's conditional networks and the camera
+#: student (frames and the measured speed, seed 001's CILRS inputs).
 MODELS = {
     "mlp": ModelConfig(),
     "cil_branched": ModelConfig(conditional="branched"),
     "cil_early": ModelConfig(conditional="early"),
     "cil_late": ModelConfig(conditional="late"),
+    "camera": ModelConfig(camera_vector="speed"),
 }

@@ -24,7 +24,8 @@ from tensordict import TensorDictBase
 
 from racer.atomic import atomic_path
 from racer.keys import ACTION, OBSERVATION
-from racer.models.student import MIXTURE_FORMAT, Student, StudentPolicy, read_checkpoint
+from racer.models.camera_student import CameraStudent
+from racer.models.student import CAMERA_FORMAT, MIXTURE_FORMAT, Student, StudentPolicy, read_checkpoint
 from racer.transforms.aids import AidsConfig
 
 
@@ -106,8 +107,8 @@ class MixturePolicy:
 
 
 def load_policy(path: str | Path) -> StudentPolicy | MixturePolicy:
-    """The policy of a student checkpoint (:class:`racer.models.StudentPolicy`) or of a SMILe mixture's
-    (:class:`MixturePolicy`).
+    """The policy of a student checkpoint (:class:`racer.models.StudentPolicy`; a camera student's too,
+    :class:`racer.models.CameraStudent`) or of a SMILe mixture's (:class:`MixturePolicy`).
 
     Raises:
         FileNotFoundError: no file at ``path``.
@@ -117,6 +118,8 @@ def load_policy(path: str | Path) -> StudentPolicy | MixturePolicy:
     payload = read_checkpoint(path)
     if payload.get("format") == MIXTURE_FORMAT:
         return MixturePolicy(Mixture.from_payload(payload, path))
+    if payload.get("format") == CAMERA_FORMAT:
+        return StudentPolicy(CameraStudent.from_payload(payload, path))
     return StudentPolicy(Student.from_payload(payload, path))
 
 

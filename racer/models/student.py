@@ -49,6 +49,7 @@ RESIDUAL_FORMAT = "racer.student/2"  # a student with a residual head
 #: (:attr:`racer.teacher.traffic.Traffic.pass_side`).
 PASS_SIDES = 3
 MIXTURE_FORMAT = "racer.mixture/1"  # racer.models.mixture's checkpoint
+CAMERA_FORMAT = "racer.camera_student/1"  # racer.models.camera_student's checkpoint
 WRITTEN_BY = "give a student.pt written by racer.train +exp=bc|dagger|da_rb|dart|smile (or Student.save)"
 
 
@@ -86,6 +87,8 @@ class Student(nn.Module):
     the network is a :class:`racer.models.conditional.ConditionalNet` on an observation that ends with the
     high-level command (``observation.commands``), with a speed head (:meth:`speed`); None: the plain MLP.
     """
+
+    in_keys = [OBSERVATION]  # what forward() and decide() take, in order (a CameraStudent's also its frames)
 
     def __init__(self, observation: ObservationLayout | None = None, hidden: tuple[int, ...] = HIDDEN,
                  aids: dict | None = None, residual: ResidualHead | None = None,
@@ -215,6 +218,9 @@ class Student(nn.Module):
         if payload.get("format") == MIXTURE_FORMAT:
             raise ValueError(f"{path} is a mixture of students (loss=smile), not one student: race it with "
                              "policy=checkpoint (racer.models.load_policy); it cannot be a residual base")  # fmt: skip
+        if payload.get("format") == CAMERA_FORMAT:
+            raise ValueError(f"{path} is a camera student (racer.models.CameraStudent): race it with "
+                             "policy=checkpoint (racer.models.load_policy); it cannot be a residual base")  # fmt: skip
         if payload.get("format") not in (FORMAT, RESIDUAL_FORMAT):
             raise ValueError(f"{path} is not a racer student checkpoint (expected format {FORMAT!r} or "
                              f"{RESIDUAL_FORMAT!r})")  # fmt: skip
@@ -276,10 +282,19 @@ def branch_action(actions: torch.Tensor, branch: torch.Tensor) -> torch.Tensor:
     return actions.gather(-2, index).squeeze(-2)
 
 
-class StudentPolicy:
-    """A :class:`Student` as a policy: reads ``"observation"``, writes ``"action"``, no gradients.
+def frame_keys(model: nn.Module) -> list:
+    """The td entries a student reads besides ``"observation"``, in the order its ``forward`` takes them: a
+    :class:`racer.models.CameraStudent`'s frames; none for a :class:`Student` or a plain module."""
+    return list(getattr(model, "in_keys", [OBSERVATION]))[1:]
 
-    ``aids`` are the driving aids it was trained through, ``observation`` the layout of what it reads;
+
+class StudentPolicy:
+    """A :class:`Student` (or :class:`racer.models.CameraStudent`) as a policy: reads its ``in_keys``
+    (``"observation"``, a camera student's frames too), writes ``"action"``, no gradients.
+
+    ``aids`` are the driving aids it was trained through, ``observation`` the layout of what it reads, ``camera``
+    a camera student's frames (:class:`racer.envs.torcs.camera.CameraConfig`, what evaluation renders; None
+    for a student of the vector);
     ``pass_side`` a branched student's pass decision at its last call (:meth:`Student.decide`; None for a
     student with one action head), which race telemetry records as ``"policy_pass"``.
     """
@@ -288,11 +303,12 @@ class StudentPolicy:
         self.model = model.eval()
         self.aids = AidsConfig.from_dict(model.aids)
         self.observation = model.observation
+        self.camera = getattr(model, "camera", None)
         self.pass_side: torch.Tensor | None = None
 
     @torch.no_grad()
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
-        action, side = self.model.decide(td.get(OBSERVATION))
+        action, side = self.model.decide(*(td.get(k) for k in self.model.in_keys))
         if self.model.branched:
             self.pass_side = side
         return td.set(ACTION, action)

@@ -79,7 +79,8 @@ from racer.training.lead_in import LeadIn
 from racer.training.perturb import FittedNoise, SteerNoise, TriangularSteer, fit_covariance
 from racer.keys import ACTION, DONE, EXPERT_PASS, LEARNER_ACTION, NEXT, OBSERVATION
 from racer.losses import DAggerLoss, critical_states
-from racer.models import Mixture, MixturePolicy, Student, StudentPolicy, smile_weights
+from racer.models import CameraStudent, Mixture, MixturePolicy, Student, StudentPolicy, smile_weights
+from racer.models.student import frame_keys
 from racer.teacher import Teacher
 from racer.teacher.planner import Planner
 from racer.teacher.practice import practise, practise_commands
@@ -104,8 +105,12 @@ class ImitationTrainer:
             raise ValueError(f"loss={s.loss.name!r}: the imitation trainer runs {MODES}")
         self.run_dir = Path(run_dir)
         t = s.transforms
-        self.student = Student(t.observation, aids=t.aids.to_dict(), branched=s.loss.pass_weight > 0,
-                               conditional=s.model.conditional)  # fmt: skip
+        if s.model.camera_vector is not None:  # a student of the frames every course renders (env.camera)
+            self.student = CameraStudent(s.env.camera, s.model.camera_vector, t.observation, t.aids.to_dict(),
+                                         s.model.cnn_norm)  # fmt: skip
+        else:
+            self.student = Student(t.observation, aids=t.aids.to_dict(), branched=s.loss.pass_weight > 0,
+                                   conditional=s.model.conditional)  # fmt: skip
         races = s.races or (s.env.race,)
         self.traffic = any(race.opponents for race in races)  # stages are then kept by damage first (_better)
         self.courses = [self._course(race, s.env.port + i) for i, race in enumerate(races)]
@@ -176,11 +181,13 @@ class ImitationTrainer:
         :class:`racer.training.perturb.FittedNoise`) or the learner's (``policy``; None: the student). Returns
         ``observation`` (``(steps, obs)``), ``action`` (expert labels), ``learner_action`` and ``expert_pass``
         (``(steps,)``: the side of the pass the expert had under way as it labelled the state,
-        :func:`racer.teacher.traffic.pass_side`).
+        :func:`racer.teacher.traffic.pass_side`), and for a camera student the frames it reads (``("camera",
+        "rgb")`` uint8 ``(steps, H, W, 3)``, with depth ``("camera", "depth")``).
         """
         policy = policy or StudentPolicy(self.student)
         perturb = self.perturbations(iteration) + list(extra)
         obs, labels, mine, sides = [], [], [], []
+        frames = {key: [] for key in frame_keys(self.student)}
         shares = [steps // len(self.courses) + (i < steps % len(self.courses)) for i in range(len(self.courses))]
         bar = tqdm(total=steps, desc=desc, unit="step", leave=False)
         lead = LeadIn(0.0, self.s.loss.lead_in if learner else 0.0, seed=f"{self.s.seed}/{iteration}")
@@ -199,6 +206,8 @@ class ImitationTrainer:
                         executed = p(executed, tick)
                 tick += 1
                 obs.append(td[OBSERVATION])
+                for key, seen in frames.items():
+                    seen.append(td[key])
                 labels.append(label)
                 mine.append(own)
                 td = env.step(td.set(ACTION, executed))
@@ -209,10 +218,13 @@ class ImitationTrainer:
                     td = advance(td)
                 bar.update()
         bar.close()
-        return TensorDict(
+        data = TensorDict(
             observation=torch.stack(obs), action=torch.stack(labels), learner_action=torch.stack(mine),
             expert_pass=torch.tensor(sides, dtype=torch.int64), batch_size=[steps],
         )  # fmt: skip
+        for key, seen in frames.items():
+            data.set(key, torch.stack(seen))
+        return data
 
     # -- training --------------------------------------------------------------
 
@@ -236,8 +248,7 @@ class ImitationTrainer:
                 loss(train[idx])["loss_dagger"].backward()
                 opt.step()
             loss.eval()
-            with torch.no_grad():
-                v = loss(val)["loss_dagger"].item()
+            v = self.validation_loss(val)
             if v < best - 1e-6:
                 best, best_state, bad = v, self.snapshot_student(), 0
             else:
@@ -246,6 +257,19 @@ class ImitationTrainer:
                     break
         self.student.load_state_dict(best_state)
         return best
+
+    def validation_loss(self, val: TensorDict) -> float:
+        """The loss (eval mode, no gradients) on ``val``: at once for a student of the vector, for a camera
+        student as the mean over chunks of ``loss.batch_size`` states (the CNN's activations of a whole
+        validation set would not fit in memory), weighted by their sizes."""
+        with torch.no_grad():
+            total = sum(self.loss(part)["loss_dagger"].item() * len(part) for part in val.split(self.chunk(len(val))))
+        return total / len(val)
+
+    def chunk(self, n: int) -> int:
+        """States per forward pass without gradients over ``n`` states: all ``n`` for a student of the vector,
+        ``loss.batch_size`` for a camera student."""
+        return self.s.loss.batch_size if frame_keys(self.student) else n
 
     # -- the stage's policy ----------------------------------------------------------
 
@@ -355,8 +379,11 @@ class ImitationTrainer:
         printed as the two actions' standard deviations. Other modes: nothing."""
         if self.s.loss.name != "dart":
             return
+        student = self.student.eval()
+        keys = student.in_keys
         with torch.no_grad():
-            self.covariance = fit_covariance(self.student.eval()(data[OBSERVATION]), data[ACTION])
+            actions = torch.cat([student(*(part[k] for k in keys)) for part in data.split(self.chunk(len(data)))])
+        self.covariance = fit_covariance(actions, data[ACTION])
         sd = self.covariance.diagonal().sqrt().tolist()
         print(f"DART noise for the next iteration: sd {sd[0]:.4f} steer, {sd[1]:.4f} accel-brake")
 

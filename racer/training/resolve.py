@@ -11,6 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from racer.models.camera_student import CAMERA_VECTORS
 from racer.models.cnn import MIN_SIDE, NORMS
 from racer.models.conditional import CONDITIONALS
 from racer.models.ppo import DISTRIBUTIONS
@@ -165,20 +166,48 @@ def _check_model(cfg: TrainConfig, loss) -> None:
 
 
 def _check_camera(cfg: TrainConfig, loss_name: str) -> None:
-    """A policy on the camera's image needs the camera, and is PPO's (seed 003's task)."""
-    if not cfg.transforms.image:
+    """A policy on the camera's image needs the camera, and is PPO's (seed 003's task); a camera student
+    (``model.camera_vector``) needs the camera too, and is distilled by bc, dagger, da_rb or dart. Either's CNN
+    needs its norm and frames of at least :data:`MIN_SIDE` pixels a side."""
+    if cfg.model.camera_vector is not None:
+        _check_camera_student(cfg, loss_name)
+    elif cfg.transforms.image:
+        if cfg.env.camera is None:
+            raise ValueError("transforms.image=true reads the camera's frame: give env.camera (e.g. "
+                             "env.camera={width:64,height:64}), or +exp=ppo_steer_camera")  # fmt: skip
+        if loss_name not in ON_POLICY:
+            raise ValueError(f"transforms.image=true: {loss_name}'s networks read the observation vector; camera "
+                             f"policies train with {ON_POLICY} (+exp=ppo_steer_camera; a camera student of "
+                             "the planner: +exp=dagger_camera)")  # fmt: skip
+    else:
         return
-    if cfg.env.camera is None:
-        raise ValueError("transforms.image=true reads the camera's frame: give env.camera (e.g. "
-                         "env.camera={width:64,height:64}), or +exp=ppo_steer_camera")  # fmt: skip
-    if loss_name not in ON_POLICY:
-        raise ValueError(f"transforms.image=true: {loss_name}'s networks read the observation vector; camera "
-                         f"policies train with {ON_POLICY} (+exp=ppo_steer_camera)")  # fmt: skip
     if cfg.model.cnn_norm not in NORMS:
         raise ValueError(f"model.cnn_norm={cfg.model.cnn_norm!r}: choose one of {NORMS}")
     if min(cfg.env.camera.height, cfg.env.camera.width) < MIN_SIDE:
         raise ValueError(f"env.camera={cfg.env.camera.width}x{cfg.env.camera.height}: seed 003's CNN needs each side "
                          f">= {MIN_SIDE} pixels")  # fmt: skip
+
+
+def _check_camera_student(cfg: TrainConfig, loss_name: str) -> None:
+    vector = cfg.model.camera_vector
+    if vector not in CAMERA_VECTORS:
+        raise ValueError(f"model.camera_vector={vector!r}: choose one of {CAMERA_VECTORS}")
+    if cfg.env.camera is None:
+        raise ValueError("model=camera distils a student of the camera's frames: give env.camera (e.g. "
+                         "env.camera={width:50,height:50,view:chase_high}), or +exp=dagger_camera")  # fmt: skip
+    distillers = tuple(m for m in IMITATION if m != "smile")
+    if loss_name not in distillers:
+        raise ValueError(f"model=camera is a distilled student: train it with loss {distillers} (+exp=dagger_camera); "
+                         f"{loss_name} trains its own networks (a camera policy of ppo: +exp=ppo_steer_camera)")  # fmt: skip
+    if cfg.transforms.image:
+        raise ValueError("model=camera reads the camera's frames itself; leave transforms.image=false (the image key "
+                         "is ppo's camera input)")  # fmt: skip
+    if cfg.model.conditional is not None:
+        raise ValueError(f"model.conditional={cfg.model.conditional} with model.camera_vector={vector}: a student is "
+                         "conditional on the command or a camera student, not both")  # fmt: skip
+    if getattr(cfg.loss, "mirror", False):
+        raise ValueError("loss.mirror=true mirrors the observation vector, not the camera's frames; set "
+                         "loss.mirror=false for model=camera")  # fmt: skip
 
 
 def _check_ppo(loss: PPOConfig, cfg: TrainConfig) -> None:

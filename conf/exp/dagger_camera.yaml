@@ -1,0 +1,25 @@
+# @package _global_
+# A camera student of the planner (issue 38; seed 001's CILRS inputs): DAgger distils the planner into
+# racer.models.CameraStudent, which reads the rendered frame (seed 003's CNN) and the measured speed.
+#   python -m racer.train +exp=dagger_camera race.track=corkscrew seed=0
+#   python -m racer.train +exp=dagger_camera model.camera_vector=observation   # the frame and the whole SCR vector
+#   python -m racer.train +exp=dagger_camera env.camera.depth=true             # RGBD, seed 001's early fusion
+#   python -m racer.evaluate policy=checkpoint checkpoint=<run>/student.pt     # renders the frames it learnt from
+# Each TORCS instance renders under its own Xvfb (racer.envs.torcs.camera): about 0.05 of a console race's speed.
+defaults:
+  - override /loss: dagger
+  - override /model: camera
+expert: planner
+env:
+  camera:
+    width: 50
+    height: 50
+    view: chase_high         # 20 m behind the car: the road ahead and the car's place on it
+loss:
+  demo_steps: 40000          # the main job's base budget (base_build): 40k demonstrations, 2 x 10k learner steps
+  iterations: 2
+  steps_per_iter: 10000
+  epochs: 15
+  patience: 5
+  batch_size: 256
+threads: 2                   # the CNN's fits; TORCS waits while they run
