@@ -278,14 +278,14 @@ class TorcsLane:
         nudge, first = self.instance.nudge, self._first_wait
         if self._in_race:
             return self.client.restart(self.instance.race_load_s, alive=nudge, first=first)
-        waiting = 2.0 if self.instance.frames is None else self.instance.race_load_s
+        waiting = self.instance.race_load_s if self.instance.renders else 2.0
         return self.client.identify(deadline=waiting, alive=nudge, first=first)
 
     @property
     def _first_wait(self) -> float | None:
         """s from identification to the race's first message: a rendering instance loads its car models
         between them (None: the client's ``server_timeout``)."""
-        return None if self.instance.frames is None else self.instance.race_load_s
+        return self.instance.race_load_s if self.instance.renders else None
 
     def _new_race(self) -> np.ndarray:
         if self.client is None or not self.instance.running:

@@ -141,9 +141,7 @@ class CameraStudent(nn.Module):
             layout = ObservationLayout.of_size(payload["obs_dim"], tuple(payload.get("preview", ())),
                                                payload.get("lap_clock", True), payload.get("opponent_encoding", "linear"),
                                                payload.get("opponent_motion", False), payload.get("commands", False))  # fmt: skip
-            camera = CameraConfig(**payload["camera"])
-            camera.validate()
-            model = cls(camera, payload["vector"], layout, payload.get("aids"), payload["cnn_norm"])
+            model = cls(CameraConfig.from_dict(payload["camera"]), payload["vector"], layout, payload.get("aids"), payload["cnn_norm"])
             model.load_state_dict(payload["state_dict"])
         except (KeyError, TypeError, ValueError, RuntimeError) as e:
             raise ValueError(f"{path} is damaged or not a racer camera student checkpoint (its contents do not fit "

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, Optional, get_type_hints
 
 from racer.envs import RaceConfig, TorcsEnvConfig
+from racer.envs.torcs.camera import CameraConfig
 from racer.losses.config import ImitationConfig
 from racer.models.config import ModelConfig
 from racer.teacher.traffic import TrafficRules
@@ -44,10 +45,19 @@ def _field_default(f):
     return field(default=f.default) if f.default is not MISSING else field(default_factory=f.default_factory)
 
 
+def _env_post_init(self) -> None:
+    if isinstance(self.camera, dict):
+        self.camera = CameraConfig.from_dict(self.camera)
+
+
 #: The ``env`` node: every field of :class:`TorcsEnvConfig` but ``race`` (the ``race`` node is the one race).
+#: ``camera`` is an untyped node made a :class:`CameraConfig` when the node becomes an object: OmegaConf 2.3
+#: cannot merge a command line's ``env.camera={width:64,height:64}`` into a None of a dataclass type.
 EnvSettings = make_dataclass(
     "EnvSettings",
-    [(f.name, get_type_hints(TorcsEnvConfig)[f.name], _field_default(f)) for f in fields(TorcsEnvConfig) if f.name != "race"],
+    [(f.name, Any if f.name == "camera" else get_type_hints(TorcsEnvConfig)[f.name], _field_default(f))
+     for f in fields(TorcsEnvConfig) if f.name != "race"],
+    namespace={"__post_init__": _env_post_init},
 )
 
 

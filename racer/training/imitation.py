@@ -37,6 +37,9 @@ with its expert, all on the one student): ``drive`` labels each visited state th
 ``fit`` minimises its Eq. 7 on the aggregate, which on labelled data is
 BCLoss's value. DA-RB's selection stays here (which states join the
 aggregate), so the loss itself weighs every aggregated state.
+A camera student (``model=camera``, :class:`racer.models.CameraStudent`) learns the same way from the frames
+each course renders (``env.camera``): ``drive`` stores them beside the observations (uint8, as the env gives
+them) and the loss feeds them to the student.
 Each stage's student is the best validation loss of its fit; the run keeps the
 stage whose closed-loop laps were fastest (summed over the tracks; without a
 lap on each, the one that drove furthest; with opponents, the least damaged of
@@ -241,7 +244,8 @@ class ImitationTrainer:
         loss = self.loss  # every state of data carries its label: the expert is not called again
         opt = torch.optim.Adam(self.student.parameters(), lr=s.loss.lr)
         best, best_state, bad = float("inf"), None, 0
-        for _ in range(s.loss.epochs):
+        bar = tqdm(range(s.loss.epochs), desc=f"fitting on {n} states", unit="epoch", leave=False)
+        for _ in bar:
             loss.train()
             for idx in torch.randperm(len(train)).split(s.loss.batch_size):
                 opt.zero_grad()
@@ -249,12 +253,14 @@ class ImitationTrainer:
                 opt.step()
             loss.eval()
             v = self.validation_loss(val)
+            bar.set_postfix(validation=f"{v:.5f}")
             if v < best - 1e-6:
                 best, best_state, bad = v, self.snapshot_student(), 0
             else:
                 bad += 1
                 if bad >= s.loss.patience:
                     break
+        bar.close()
         self.student.load_state_dict(best_state)
         return best
 

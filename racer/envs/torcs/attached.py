@@ -37,6 +37,7 @@ class AttachedServer:
     client: object = None
     starts: int = 0
     frames: None = None  # racer reads no frames of a server it did not start
+    renders: bool = False
     race_load_s: float = RACE_LOAD_S
 
     @classmethod

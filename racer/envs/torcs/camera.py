@@ -27,12 +27,12 @@ import struct
 import subprocess
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
 
-from racer.envs.torcs.processes import OwnProcess, die_with_parent, process_exists, stop_group
+from racer.envs.torcs.processes import OwnProcess, die_with_parent, stop_group, sweep_orphans
 
 #: The programs a rendering instance runs, each with its Debian package (scripts/setup.sh installs them).
 RENDER_PROGRAMS = {"Xvfb": "xvfb", "xdotool": "xdotool"}
@@ -80,6 +80,18 @@ class CameraConfig:
     height: int = 120
     view: str = "chase"
     depth: bool = False
+
+    @classmethod
+    def from_dict(cls, values: dict) -> CameraConfig:
+        """The camera of a config node's values (``env.camera={width:64,height:64}``), checked by
+        :meth:`validate`; an unknown key is a ValueError naming the known ones."""
+        known = [f.name for f in fields(cls)]
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise ValueError(f"env.camera: unknown setting(s) {unknown}; known: {known}")
+        camera = cls(**values)
+        camera.validate()
+        return camera
 
     def validate(self) -> None:
         """Raise ValueError naming a bad value and the accepted ones."""
@@ -194,16 +206,8 @@ class FrameFile:
 
 def sweep_stale_frame_files(folder: Path = FRAMES_DIR) -> list[Path]:
     """Remove the frame files whose creating process is gone (a run killed by SIGKILL leaves its own)."""
-    removed = []
-    for path in folder.glob(f"{FRAMES_PREFIX}*"):
-        try:
-            pid = int(path.name[len(FRAMES_PREFIX):].split("-")[0])
-        except ValueError:
-            continue
-        if not process_exists(pid):
-            path.unlink(missing_ok=True)
-            removed.append(path)
-    return removed
+    return sweep_orphans(folder.glob(f"{FRAMES_PREFIX}*"), lambda path: int(path.name[len(FRAMES_PREFIX):].split("-")[0]),
+                         lambda path: path.unlink(missing_ok=True))  # fmt: skip
 
 
 class VirtualDisplay(OwnProcess):

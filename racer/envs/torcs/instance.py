@@ -32,7 +32,7 @@ from pathlib import Path
 from racer.envs.torcs.camera import (
     CameraConfig, FrameFile, MenuKeys, VirtualDisplay, missing_programs, sweep_stale_frame_files, write_gui_home,
 )  # fmt: skip
-from racer.envs.torcs.processes import OwnProcess, die_with_parent, process_exists, stop_group
+from racer.envs.torcs.processes import OwnProcess, die_with_parent, stop_group, sweep_orphans
 from racer.envs.torcs.paths import SETUP_HINT, TorcsNotInstalled, TorcsPaths, torcs_paths
 from racer.envs.torcs.race_file import RaceConfig, race_xml, robot_xml
 
@@ -84,16 +84,9 @@ def sweep_stale_workdirs(root: Path | None = None) -> list[Path]:
     """Remove the temporary work folders (under ``root``, default the system's temporary folder) whose owner
     process is gone: a run killed by SIGKILL cannot remove its own. Folders without an owner file (being made
     now, or not racer's) stay. Returns the removed folders."""
-    removed = []
-    for folder in Path(root or tempfile.gettempdir()).glob(f"{WORKDIR_PREFIX}*"):
-        try:
-            pid = int((folder / OWNER_FILE).read_text())
-        except (OSError, ValueError):
-            continue
-        if not process_exists(pid):
-            shutil.rmtree(folder, ignore_errors=True)
-            removed.append(folder)
-    return removed
+    return sweep_orphans(Path(root or tempfile.gettempdir()).glob(f"{WORKDIR_PREFIX}*"),
+                         lambda folder: int((folder / OWNER_FILE).read_text()),
+                         lambda folder: shutil.rmtree(folder, ignore_errors=True))  # fmt: skip
 
 
 def port_is_free(port: int, host: str = "127.0.0.1") -> bool:
@@ -212,9 +205,14 @@ class TorcsInstance(OwnProcess):
         return self.workdir / "torcs.log"
 
     @property
+    def renders(self) -> bool:
+        """True for a rendering instance (``camera`` given): its races come up through the menus, slower."""
+        return self.camera is not None
+
+    @property
     def race_load_s(self) -> float:
         """s a race takes at most to come up for its client (a rendering instance's are longer)."""
-        return RENDERED_RACE_LOAD_S if self.camera is not None else RACE_LOAD_S
+        return RENDERED_RACE_LOAD_S if self.renders else RACE_LOAD_S
 
     def _write_files(self) -> Path | None:
         """The TORCS home's files; returns the race file of a console race (None: a rendering instance's race

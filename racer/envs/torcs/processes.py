@@ -7,6 +7,8 @@ import ctypes
 import os
 import signal
 import subprocess
+from collections.abc import Callable, Iterable
+from pathlib import Path
 
 
 class OwnProcess:
@@ -52,3 +54,19 @@ def stop_group(proc: subprocess.Popen, grace: float = 2.0) -> None:
         except ProcessLookupError:
             pass
     proc.wait()
+
+
+def sweep_orphans(paths: Iterable[Path], owner: Callable[[Path], int], remove: Callable[[Path], None]) -> list[Path]:
+    """``remove`` each of ``paths`` whose owner process is gone (a run killed by SIGKILL cannot clean up after
+    itself); ``owner(path)`` is its owner's PID, or raises OSError or ValueError where none can be read (the path
+    stays). Returns the removed paths."""
+    removed = []
+    for path in paths:
+        try:
+            pid = owner(path)
+        except (OSError, ValueError):
+            continue
+        if not process_exists(pid):
+            remove(path)
+            removed.append(path)
+    return removed
