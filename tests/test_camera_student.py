@@ -110,7 +110,6 @@ def test_the_losses_regress_a_camera_students_action_on_its_frames():
     (("+exp=dagger", "model=camera"), "give env.camera"),
     (("+exp=smile", "model=camera", "env.camera={width:32,height:32}"), "train it with loss ('bc', 'dagger'"),
     (("+exp=sac", "model=camera", "env.camera={width:32,height:32}"), "is a distilled student"),
-    (("+exp=dagger_camera", "loss.mirror=true", "transforms.lap_clock=false"), "loss.mirror=true mirrors"),
     (("+exp=dagger_camera", "transforms.image=true"), "leave transforms.image=false"),
     (("+exp=dagger_camera", "model.camera_vector=lidar"), "model.camera_vector='lidar'"),
     (("+exp=dagger_camera", "env.camera.width=20"), "needs each side >= 22"),

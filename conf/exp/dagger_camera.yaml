@@ -19,7 +19,12 @@ loss:
   demo_steps: 40000          # the main job's base budget (base_build): 40k demonstrations, 2 x 10k learner steps
   iterations: 2
   steps_per_iter: 10000
-  epochs: 15
-  patience: 5
+  mirror: true               # each frame also flipped left to right with its steer negated: a student of the
+                             # frames alone learnt the places by their scenery (its steer on a flipped frame
+                             # uncorrelated with its steer on the frame), not the road's shape
+  epochs: 10
+  patience: 3
   batch_size: 256
+transforms:
+  lap_clock: false           # a mirror image keeps its place on the lap (loss.mirror)
 threads: 2                   # the CNN's fits; TORCS waits while they run

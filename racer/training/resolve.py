@@ -205,9 +205,6 @@ def _check_camera_student(cfg: TrainConfig, loss_name: str) -> None:
     if cfg.model.conditional is not None:
         raise ValueError(f"model.conditional={cfg.model.conditional} with model.camera_vector={vector}: a student is "
                          "conditional on the command or a camera student, not both")  # fmt: skip
-    if getattr(cfg.loss, "mirror", False):
-        raise ValueError("loss.mirror=true mirrors the observation vector, not the camera's frames; set "
-                         "loss.mirror=false for model=camera")  # fmt: skip
 
 
 def _check_ppo(loss: PPOConfig, cfg: TrainConfig) -> None:

@@ -11,6 +11,7 @@ A track driven mirrored turns every left-hander into a right-hander. Under the r
     preview                 curvature negated
     high-level command      keep_left and keep_right swapped, pass_left and pass_right
     action                  steer negated, accel-brake unchanged
+    camera frames           flipped left to right (a camera student's ("camera", "rgb") and ("camera", "depth"))
 
 and the rest (speedX, rpm, gear, the lap clock) stays. :func:`mirror_observation` applies it to any
 :class:`racer.transforms.ObservationLayout`'s vector, batched; a distillation with ``loss.mirror=true`` adds
@@ -24,11 +25,12 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-from racer.keys import ACTION, EXPERT_PASS, LEARNER_ACTION, OBSERVATION
+from racer.keys import ACTION, CAMERA, DEPTH, EXPERT_PASS, LEARNER_ACTION, OBSERVATION, RGB
 from racer.transforms.command import MIRRORED
 from racer.transforms.observation import BEAMS, MOTION_COLUMNS, PREV_STEER_INDEX, SIZES, ObservationLayout
 
 _NEGATED = (20, 21, 22, PREV_STEER_INDEX)  # speedY, angle, trackPos, previous steer
+FRAME_KEYS = ((CAMERA, RGB), (CAMERA, DEPTH))
 _WHEELS = {25: 26, 26: 25, 27: 28, 28: 27}  # wheelSpinVel FL, FR, RL, RR
 
 
@@ -70,9 +72,10 @@ def mirror_action(action: torch.Tensor) -> torch.Tensor:
 
 
 def mirror_labels(data: TensorDictBase, layout: ObservationLayout) -> TensorDictBase:
-    """A distillation's labelled states (``observation``, ``action`` and, where present, ``learner_action`` and
-    the expert's pass side ``expert_pass``, whose left and right swap) mirrored: a new TensorDict of the same
-    batch size."""
+    """A distillation's labelled states (``observation``, ``action`` and, where present, ``learner_action``, the
+    expert's pass side ``expert_pass``, whose left and right swap, and a camera student's frames
+    ``("camera", "rgb")`` and ``("camera", "depth")``, flipped left to right) mirrored: a new TensorDict of the
+    same batch size."""
     out = data.clone()
     out.set(OBSERVATION, mirror_observation(data.get(OBSERVATION), layout))
     for key in (ACTION, LEARNER_ACTION):
@@ -80,4 +83,7 @@ def mirror_labels(data: TensorDictBase, layout: ObservationLayout) -> TensorDict
             out.set(key, mirror_action(data.get(key)))
     if EXPERT_PASS in data.keys():
         out.set(EXPERT_PASS, -data.get(EXPERT_PASS))
+    for key in FRAME_KEYS:  # a camera student's frames, batch + (H, W, C): columns right to left
+        if key in data.keys(include_nested=True):
+            out.set(key, data.get(key).flip(-2))
     return out
