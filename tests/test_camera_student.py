@@ -106,6 +106,19 @@ def test_the_losses_regress_a_camera_students_action_on_its_frames():
     assert student.encoder.last_conv.weight.grad.abs().sum() > 0  # the CNN learns, not only the speed branch
 
 
+def test_a_mirrored_state_flips_its_frames_left_to_right_and_negates_the_steer():
+    from racer.transforms.mirror import mirror_labels
+    from racer.transforms.observation import ObservationLayout
+
+    td = _batch(camera=CameraConfig(**{**CAMERA.__dict__, "depth": True}))
+    mirrored = mirror_labels(td, ObservationLayout(lap_clock=False))
+    for key in (("camera", "rgb"), ("camera", "depth")):
+        assert torch.equal(mirrored[key][:, :, 0], td[key][:, :, -1])  # the left column is the right one
+        assert torch.equal(mirrored[key].flip(-2), td[key])
+    assert torch.equal(mirrored["action"], td["action"] * torch.tensor([-1.0, 1.0]))
+    assert settings("+exp=dagger_camera").loss.mirror  # the preset trains on both
+
+
 @pytest.mark.parametrize("overrides, message", [
     (("+exp=dagger", "model=camera"), "give env.camera"),
     (("+exp=smile", "model=camera", "env.camera={width:32,height:32}"), "train it with loss ('bc', 'dagger'"),
