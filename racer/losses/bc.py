@@ -27,7 +27,7 @@ from torchrl.objectives import LossModule
 
 from racer.keys import ACTION, OBSERVATION
 from racer.models.conditional import SPEED_INDEX
-from racer.models.student import branch_action, frame_keys
+from racer.models.student import branch_action, student_inputs
 from racer.transforms.observation import SIZES, opponent_distance
 from racer.transforms.steer_noise import perturb_prev_steer
 
@@ -170,6 +170,6 @@ class BCLoss(LossModule):
         loss = corner_weighted_loss(
             self.student, tensordict.get(OBSERVATION), tensordict.get(ACTION), self.corner_weight, noise, None,
             self.traffic_weight, student_encoding(self.student), self.traffic_range,
-            frames=tuple(tensordict.get(k) for k in frame_keys(self.student)),
+            frames=student_inputs(self.student, tensordict)[1:],
         )
         return TensorDict({"loss_bc": loss}, batch_size=[])

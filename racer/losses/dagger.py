@@ -30,7 +30,7 @@ from torchrl.objectives import LossModule
 from racer.keys import ACTION, EXPERT_PASS, LEARNER_ACTION, OBSERVATION
 from racer.losses.bc import (TRAFFIC_RANGE, check_pass_value, check_speed_weight, check_traffic_weight,
                              corner_weighted_loss, student_encoding)
-from racer.models.student import frame_keys
+from racer.models.student import student_inputs
 
 CRITERIA = ("brake", "all")
 
@@ -198,7 +198,7 @@ class DAggerLoss(LossModule):
         if tensordict.get(keys.action, None) is None:
             self.relabel(tensordict)
         obs, target = tensordict.get(keys.observation), tensordict.get(keys.action)
-        frames = tuple(tensordict.get(k) for k in frame_keys(self.student))
+        frames = student_inputs(self.student, tensordict)[1:]
         mask, out = None, {}
         if self.critical_alpha is not None:
             learner = tensordict.get(keys.learner_action, None)

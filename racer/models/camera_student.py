@@ -32,6 +32,7 @@ from racer.models.cnn import CnnEncoder
 from racer.models.conditional import SPEED_INDEX
 from racer.models.layers import mlp
 from racer.models.student import CAMERA_FORMAT as FORMAT
+from racer.models.student import layout_fields, payload_layout
 from racer.transforms.observation import ObservationLayout
 
 #: What a camera student reads of the observation vector besides its frames (``model.camera_vector``).
@@ -125,8 +126,7 @@ class CameraStudent(nn.Module):
         c = self.camera
         return {"format": FORMAT, "camera": {"width": c.width, "height": c.height, "view": c.view, "depth": c.depth},
                 "vector": self.vector, "cnn_norm": self.cnn_norm, "obs_dim": self.obs_dim, "aids": self.aids,
-                "state_dict": self.state_dict(),
-                **{k: v for k, v in self.observation.to_dict().items() if k != "stage"}}  # fmt: skip
+                "state_dict": self.state_dict(), **layout_fields(self.observation)}  # fmt: skip
 
     @classmethod
     def from_payload(cls, payload: dict, path: str | Path = "the checkpoint") -> CameraStudent:
@@ -138,10 +138,8 @@ class CameraStudent(nn.Module):
         if payload.get("format") != FORMAT:
             raise ValueError(f"{path} is not a racer camera student checkpoint (expected format {FORMAT!r})")
         try:
-            layout = ObservationLayout.of_size(payload["obs_dim"], tuple(payload.get("preview", ())),
-                                               payload.get("lap_clock", True), payload.get("opponent_encoding", "linear"),
-                                               payload.get("opponent_motion", False), payload.get("commands", False))  # fmt: skip
-            model = cls(CameraConfig.from_dict(payload["camera"]), payload["vector"], layout, payload.get("aids"), payload["cnn_norm"])
+            model = cls(CameraConfig.from_dict(payload["camera"]), payload["vector"], payload_layout(payload),
+                        payload.get("aids"), payload["cnn_norm"])  # fmt: skip
             model.load_state_dict(payload["state_dict"])
         except (KeyError, TypeError, ValueError, RuntimeError) as e:
             raise ValueError(f"{path} is damaged or not a racer camera student checkpoint (its contents do not fit "

@@ -184,7 +184,7 @@ class Student(nn.Module):
         state = {f"net.{k}": v for k, v in self._plain_state_dict().items()}
         payload = {
             "format": FORMAT, "obs_dim": self.obs_dim, "hidden": list(self.hidden), "state_dict": state,
-            "aids": self.aids, **{k: v for k, v in self.observation.to_dict().items() if k != "stage"},
+            "aids": self.aids, **layout_fields(self.observation),
         }  # fmt: skip
         if self.branched:
             payload["branched"] = True
@@ -226,9 +226,7 @@ class Student(nn.Module):
                              f"{RESIDUAL_FORMAT!r})")  # fmt: skip
         damaged = f"{path} is damaged or not a racer student checkpoint; {WRITTEN_BY}"
         try:
-            layout = ObservationLayout.of_size(payload["obs_dim"], tuple(payload.get("preview", ())),
-                                               payload.get("lap_clock", True), payload.get("opponent_encoding", "linear"),
-                                               payload.get("opponent_motion", False), payload.get("commands", False))  # fmt: skip
+            layout = payload_layout(payload)
             residual = None
             if payload["format"] == RESIDUAL_FORMAT:
                 spec = payload["residual"]
@@ -241,6 +239,20 @@ class Student(nn.Module):
         except (KeyError, TypeError, ValueError, RuntimeError) as e:
             raise ValueError(f"{damaged} (its contents do not fit the format {FORMAT!r}: {type(e).__name__})") from e
         return model.eval()
+
+
+def layout_fields(layout: ObservationLayout) -> dict:
+    """A checkpoint's fields of the observation layout (all but the stage, which its ``obs_dim`` gives)."""
+    return {k: v for k, v in layout.to_dict().items() if k != "stage"}
+
+
+def payload_layout(payload: dict) -> ObservationLayout:
+    """The observation layout of a checkpoint's ``obs_dim`` and :func:`layout_fields` (a checkpoint without them
+    reads no preview, the lap clock, ``"linear"``, no motion and no command). Raises KeyError without
+    ``obs_dim``, ValueError for a layout that does not fit it."""
+    return ObservationLayout.of_size(payload["obs_dim"], tuple(payload.get("preview", ())),
+                                     payload.get("lap_clock", True), payload.get("opponent_encoding", "linear"),
+                                     payload.get("opponent_motion", False), payload.get("commands", False))  # fmt: skip
 
 
 def read_checkpoint(path: Path) -> dict:
@@ -288,6 +300,12 @@ def frame_keys(model: nn.Module) -> list:
     return list(getattr(model, "in_keys", [OBSERVATION]))[1:]
 
 
+def student_inputs(model: nn.Module, td: TensorDictBase) -> tuple[torch.Tensor, ...]:
+    """The entries of ``td`` that ``model``'s ``forward`` takes, in order: ``"observation"``, then its
+    :func:`frame_keys`."""
+    return tuple(td.get(k) for k in [OBSERVATION, *frame_keys(model)])
+
+
 class StudentPolicy:
     """A :class:`Student` (or :class:`racer.models.CameraStudent`) as a policy: reads its ``in_keys``
     (``"observation"``, a camera student's frames too), writes ``"action"``, no gradients.
@@ -308,7 +326,7 @@ class StudentPolicy:
 
     @torch.no_grad()
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
-        action, side = self.model.decide(*(td.get(k) for k in self.model.in_keys))
+        action, side = self.model.decide(*student_inputs(self.model, td))
         if self.model.branched:
             self.pass_side = side
         return td.set(ACTION, action)

@@ -83,7 +83,7 @@ from racer.training.perturb import FittedNoise, SteerNoise, TriangularSteer, fit
 from racer.keys import ACTION, DONE, EXPERT_PASS, LEARNER_ACTION, NEXT, OBSERVATION
 from racer.losses import DAggerLoss, critical_states
 from racer.models import CameraStudent, Mixture, MixturePolicy, Student, StudentPolicy, smile_weights
-from racer.models.student import frame_keys
+from racer.models.student import frame_keys, student_inputs
 from racer.teacher import Teacher
 from racer.teacher.planner import Planner
 from racer.teacher.practice import practise, practise_commands
@@ -386,9 +386,8 @@ class ImitationTrainer:
         if self.s.loss.name != "dart":
             return
         student = self.student.eval()
-        keys = student.in_keys
         with torch.no_grad():
-            actions = torch.cat([student(*(part[k] for k in keys)) for part in data.split(self.chunk(len(data)))])
+            actions = torch.cat([student(*student_inputs(student, part)) for part in data.split(self.chunk(len(data)))])
         self.covariance = fit_covariance(actions, data[ACTION])
         sd = self.covariance.diagonal().sqrt().tolist()
         print(f"DART noise for the next iteration: sd {sd[0]:.4f} steer, {sd[1]:.4f} accel-brake")
