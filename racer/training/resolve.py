@@ -197,8 +197,10 @@ def _check_camera_student(cfg: TrainConfig, loss_name: str) -> None:
                          "env.camera={width:50,height:50,view:chase_high}), or +exp=dagger_camera")  # fmt: skip
     distillers = tuple(m for m in IMITATION if m != "smile")
     if loss_name not in distillers:
+        why = ("smile's mixture of students is one of vector students" if loss_name == "smile" else
+               f"{loss_name} trains its own networks (a camera policy of ppo: +exp=ppo_steer_camera)")  # fmt: skip
         raise ValueError(f"model=camera is a distilled student: train it with loss {distillers} (+exp=dagger_camera); "
-                         f"{loss_name} trains its own networks (a camera policy of ppo: +exp=ppo_steer_camera)")  # fmt: skip
+                         f"{why}")  # fmt: skip
     if cfg.transforms.image:
         raise ValueError("model=camera reads the camera's frames itself; leave transforms.image=false (the image key "
                          "is ppo's camera input)")  # fmt: skip
