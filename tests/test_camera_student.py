@@ -1,6 +1,6 @@
 """The camera student (racer.models.CameraStudent): its network, checkpoint, loss and settings without TORCS, and
-+exp=dagger_camera on real TORCS under Xvfb (the frames stored, the student trained on them and raced by
-racer.evaluate)."""
++exp=dagger_camera on real TORCS under Xvfb (the frames stored, the student trained on them, raced by
+racer.evaluate and explained by Grad-CAM on its frames)."""
 
 import json
 import subprocess
@@ -119,6 +119,39 @@ def test_a_mirrored_state_flips_its_frames_left_to_right_and_negates_the_steer()
     assert settings("+exp=dagger_camera").loss.mirror  # the preset trains on both
 
 
+@pytest.mark.parametrize("depth", [False, True])
+def test_grad_cam_of_a_camera_student_is_its_hand_computed_map_with_each_frames_own_observation(depth):
+    from racer.explain.camera import grad_cam, image_function, policy_frames
+    from racer.models.student import StudentPolicy
+
+    torch.manual_seed(0)
+    camera = CameraConfig(**{**CAMERA.__dict__, "depth": depth})
+    policy = StudentPolicy(CameraStudent(camera, "observation"))
+    td = _batch(n=5, camera=camera)
+    f, layer, rgb = image_function(policy)
+    frames = torch.stack([policy_frames(policy, td[i]) for i in range(5)])
+    assert frames.shape == (5, 4 if depth else 3, 30, 24) and rgb == slice(0, 3)
+    assert torch.equal(frames[:, rgb], td["camera", "rgb"].movedim(-1, 1).float() / 255)
+    assert torch.allclose(f(frames, td["observation"]), policy.model(*(td[k] for k in policy.model.in_keys)))
+    maps = grad_cam(f, layer, frames, component=0, batch_size=2, context=td["observation"])  # chunks of 2, 2, 1
+    acts = []  # by hand: the last convolution's activations and the steer's gradient on them, frame by frame
+    hook = layer.register_forward_hook(lambda module, inputs, out: acts.append(out))
+    try:
+        steer = f(frames, td["observation"])[:, 0].sum()  # each frame's steer depends on its own activations only
+    finally:
+        hook.remove()
+    (grad,) = torch.autograd.grad(steer, acts[0])
+    a, alpha = acts[0].detach(), grad.mean(dim=(-2, -1), keepdim=True)
+    hand = torch.relu((alpha * a).sum(1, keepdim=True)).detach()
+    hand = torch.nn.functional.interpolate(hand, size=(30, 24), mode="bilinear", align_corners=False)[:, 0]
+    torch.testing.assert_close(maps, hand)
+    assert maps.amax() > 0  # not ReLU's zeros everywhere
+    other = grad_cam(f, layer, frames, context=td["observation"].flip(0))  # another frame's observation
+    assert not torch.allclose(other, maps)
+    with pytest.raises(ValueError, match="context holds 4 rows for 5 images"):
+        grad_cam(f, layer, frames, context=td["observation"][:4])
+
+
 @pytest.mark.parametrize("overrides, message", [
     (("+exp=dagger", "model=camera"), "give env.camera"),
     (("+exp=smile", "model=camera", "env.camera={width:32,height:32}"), "train it with loss ('bc', 'dagger'"),
@@ -134,7 +167,7 @@ def test_camera_student_settings_are_refused_by_name(overrides, message):
 
 
 @pytest.mark.torcs
-def test_the_dagger_camera_preset_stores_frames_trains_on_them_and_evaluate_renders_them(tmp_path, port):
+def test_the_dagger_camera_preset_stores_frames_trains_on_them_and_evaluate_and_explain_render_them(tmp_path, port):
     from test_ppo import train
 
     run = tmp_path / "dagger_camera"
@@ -160,6 +193,14 @@ def test_the_dagger_camera_preset_stores_frames_trains_on_them_and_evaluate_rend
     summary = json.loads((out / "summary.json").read_text())
     # it drove on frames it rendered (a camera student without its frames raises): off the grid at least
     assert summary["policy"] == f"checkpoint {run / 'student.pt'}" and summary["top_speed"] > 5.0, summary
+    out = tmp_path / "explain"
+    explained = subprocess.run([sys.executable, "-m", "racer.explain", f"hydra.run.dir={out}", f"env.port={port}",
+                                "policy=checkpoint", f"checkpoint={run / 'student.pt'}", "max_ticks=60", "strip=4"],
+                               capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert explained.returncode == 0, explained.stdout[-2000:] + explained.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())  # Grad-CAM on the frames it rendered for the student
+    assert summary["method"] == "grad_cam" and summary["ticks"] == 60 and len(summary["strip_ticks"]) == 4
+    assert len((out / "gradcam.csv").read_text().splitlines()) == 61 and (out / "gradcam.png").stat().st_size > 1000
 
 
 def test_a_command_lines_camera_node_becomes_a_camera_config_and_unknown_keys_are_named():

@@ -5,6 +5,7 @@
 #   python -m racer.train +exp=dagger_camera model.camera_vector=observation   # the frame and the whole SCR vector
 #   python -m racer.train +exp=dagger_camera env.camera.depth=true             # RGBD, seed 001's early fusion
 #   python -m racer.evaluate policy=checkpoint checkpoint=<run>/student.pt     # renders the frames it learnt from
+#   python -m racer.explain policy=checkpoint checkpoint=<run>/student.pt      # Grad-CAM on its frames
 # Each TORCS instance renders under its own Xvfb (racer.envs.torcs.camera): about 0.05 of a console race's speed.
 defaults:
   - override /loss: dagger

@@ -100,11 +100,12 @@ def attribute(f: Callable[[torch.Tensor], torch.Tensor], observations: torch.Ten
     return torch.cat(out)
 
 
-def component_of(f: Callable[[torch.Tensor], torch.Tensor], component: int) -> Callable[[torch.Tensor], torch.Tensor]:
-    """``x -> f(x)[:, component]``, with a ValueError naming a component the action does not have."""
+def component_of(f: Callable[..., torch.Tensor], component: int) -> Callable[..., torch.Tensor]:
+    """``(x, *args) -> f(x, *args)[:, component]``, with a ValueError naming a component the action does not
+    have."""
 
-    def forward(x: torch.Tensor) -> torch.Tensor:
-        out = f(x)
+    def forward(x: torch.Tensor, *args) -> torch.Tensor:
+        out = f(x, *args)
         if not 0 <= component < out.shape[-1]:
             raise ValueError(f"component={component}: the policy's action has {out.shape[-1]} values")
         return out[:, component]

@@ -17,8 +17,8 @@ aids and observation, as racer.evaluate does), then attributes action
     deviance.png       the deviance's distribution
     summary.json       policy, method, component, ticks, the deviance's median and quartiles, the outcome
 
-A camera policy (a ``+exp=ppo_steer_camera`` run) is explained on its frames instead, by Grad-CAM on its CNN's
-last convolution (:mod:`racer.explain.camera`; ``method`` is not used):
+A camera policy (a ``+exp=ppo_steer_camera`` run, a ``+exp=dagger_camera`` student) is explained on its frames
+instead, by Grad-CAM on its CNN's last convolution (:mod:`racer.explain.camera`; ``method`` is not used):
 
     gradcam.csv        per tick: distFromStart, the action, the track's column (px), the weighted spatial deviance
                        (px) and the heatmap's column weights
@@ -85,8 +85,9 @@ def record_lap(policy, cfg: ExplainConfig):
     its images ``(T, C, H, W)`` and the SCR ``angle`` ``(T,)``, rad (else None, None))."""
     from racer.evaluate import camera_inputs
     from racer.evaluation import attempt_race
+    from racer.explain.camera import policy_frames
     from racer.laps import drive, env_steps
-    from racer.keys import ACTION, IMAGE, OBSERVATION, SCR
+    from racer.keys import ACTION, OBSERVATION, SCR
     from racer.warmup import track_model
     from racer.training.config import env_config
     from racer.task import make_env
@@ -106,7 +107,7 @@ def record_lap(policy, cfg: ExplainConfig):
         beams.append(td.get((SCR, "track")).numpy().astype(np.float64).reshape(-1))
         s.append(float(td.get((SCR, "distFromStart")).reshape(-1)[0]))
         if camera is not None:
-            images.append(td.get(IMAGE).clone())
+            images.append(policy_frames(policy, td))
             angles.append(float(td.get((SCR, "angle")).reshape(-1)[0]))
 
     try:
@@ -143,7 +144,7 @@ def main(dcfg: DictConfig) -> dict:
     policy = make_policy(cfg)
     result, obs, act, s, beams, model, images, angles = record_lap(policy, cfg)
     if images is not None:
-        return explain_frames(policy, cfg, out, result, s, images, angles)
+        return explain_frames(policy, cfg, out, result, s, obs, images, angles)
     f = action_function(policy)
     _check_component(f, obs[:1], cfg.component)
     print(f"recorded {len(obs)} ticks ({result.outcome}); attributing action {cfg.component} by {cfg.method}")
@@ -175,9 +176,10 @@ def _label(cfg: ExplainConfig) -> str:
     return {"checkpoint": f"checkpoint {cfg.checkpoint}", "run": f"run {cfg.run}"}[cfg.policy]
 
 
-def _check_component(f, sample: torch.Tensor, component: int) -> None:
-    """ValueError naming a ``component`` that ``f``'s action (on one ``sample``) does not have."""
-    width = f(sample).shape[-1]
+def _check_component(f, sample: torch.Tensor, component: int, *context: torch.Tensor) -> None:
+    """ValueError naming a ``component`` that ``f``'s action (on one ``sample`` and its ``context``) does not
+    have."""
+    width = f(sample, *context).shape[-1]
     if not 0 <= component < width:
         raise ValueError(f"component={component}: the policy's network acts {width} value(s); give 0 .. {width - 1}")
 
@@ -189,19 +191,20 @@ def _deviance_stats(dev: np.ndarray) -> dict:
     return {"q25": q[0], "median": q[1], "q75": q[2], "frames": int(len(finite))}
 
 
-def explain_frames(policy, cfg: ExplainConfig, out: Path, result, s: np.ndarray, images: torch.Tensor,
-                   angles: np.ndarray) -> dict:  # fmt: skip
+def explain_frames(policy, cfg: ExplainConfig, out: Path, result, s: np.ndarray, obs: torch.Tensor,
+                   images: torch.Tensor, angles: np.ndarray) -> dict:  # fmt: skip
     """A camera policy's Grad-CAM over its recorded frames (the module docstring's files)."""
     from racer.envs.torcs.camera import VIEWS
     from racer.explain.camera import column_weights, grad_cam, image_function, spatial_deviance, track_column
     from racer.explain.camera import write_strip
     from racer.explain.plots import deviance_plot
 
-    f, layer = image_function(policy)
-    _check_component(f, images[:1], cfg.component)
+    f, layer, rgb = image_function(policy)
+    _check_component(f, images[:1], cfg.component, obs[:1])
     print(f"recorded {len(images)} frames ({result.outcome}); Grad-CAM of action {cfg.component}")
-    maps = grad_cam(f, layer, images, cfg.component)
-    action = torch.cat([f(chunk).detach()[:, cfg.component] for chunk in images.split(256)]).numpy()
+    maps = grad_cam(f, layer, images, cfg.component, context=obs)
+    with torch.no_grad():
+        action = torch.cat([f(x, o)[:, cfg.component] for x, o in zip(images.split(256), obs.split(256))]).numpy()
     h, w = images.shape[-2:]
     ref = track_column(angles, w, h, VIEWS[policy.camera.view].fovy)
     weights = column_weights(maps)
@@ -210,7 +213,7 @@ def explain_frames(policy, cfg: ExplainConfig, out: Path, result, s: np.ndarray,
                                           *(f"w{j}" for j in range(w))],
                                          ([i, s[i], action[i], ref[i], dev[i], *weights[i]] for i in range(len(dev)))))  # fmt: skip
     picks = np.linspace(0, len(images) - 1, min(cfg.strip, len(images))).round().astype(int)
-    last = images[picks][:, -3:]  # the newest frame of each stack
+    last = images[picks][:, rgb]  # the newest RGB frame of each tick
     write_strip(out / "gradcam.png", last, maps[picks], ref[picks])
     label = _label(cfg)
     deviance_plot(dev, out / "deviance.png", f"{label}: weighted spatial deviance (px) over {np.isfinite(dev).sum()} frames")

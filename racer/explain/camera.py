@@ -1,10 +1,11 @@
 """Grad-CAM on camera frames and seed 003's weighted spatial deviance over the image's columns.
 
-    maps = grad_cam(f, encoder.last_conv, images, component=0)   # (n, H, W), >= 0: where the action looked
+    f, layer, rgb = image_function(policy)                        # a camera PPO run's or a camera student's
+    maps = grad_cam(f, layer, images, component=0, context=obs)   # (n, H, W), >= 0: where the action looked
     w = column_weights(maps)                                      # (n, W), each frame's summing to 1
     ref = track_column(angle, width=W, height=H, fovy=VIEWS["chase"].fovy)   # (n,) px: the track's heading
     dev = spatial_deviance(w, ref)                                # (n,) px: sum_j w_j |j - j_ref|
-    write_strip("gradcam.png", images, maps)                      # frames over their heatmaps, side by side
+    write_strip("gradcam.png", images[:, rgb], maps)              # frames over their heatmaps, side by side
 
 :func:`grad_cam` is Captum's LayerGradCam on the given convolution: the action component's gradients averaged
 over each feature map's positions weight the maps (``alpha_k = mean_ij dy/dA_ij^k``), their weighted sum through
@@ -28,45 +29,79 @@ from torch import nn
 
 from racer.atomic import atomic_path
 
-__all__ = ["column_weights", "grad_cam", "image_function", "spatial_deviance", "track_column", "write_strip"]
+__all__ = ["column_weights", "grad_cam", "image_function", "policy_frames", "spatial_deviance", "track_column",
+           "write_strip"]
 
 
-def image_function(policy) -> tuple[Callable[[torch.Tensor], torch.Tensor], nn.Module]:
-    """The differentiable map ``images (n, C, H, W) -> action (n, act_dim)`` of a camera policy (a
-    :class:`racer.training.run_policy.RunPolicy` of a camera run, or its actor) and its CNN's last convolution."""
+def image_function(policy) -> tuple[Callable[[torch.Tensor, torch.Tensor], torch.Tensor], nn.Module, slice]:
+    """The differentiable map ``(images (n, C, H, W), observations (n, obs_dim)) -> action (n, act_dim)`` of a
+    camera policy, its CNN's last convolution, and the channels of the newest RGB frame in its images (what
+    :func:`write_strip` shows).
+
+    The policy is a :class:`racer.training.run_policy.RunPolicy` of a camera PPO run (or its actor; images:
+    the ``"image"`` entry, frames stacked on the channels, the newest last; the observation is not read) or a
+    :class:`racer.models.student.StudentPolicy` of a camera student (images:
+    :meth:`racer.models.CameraStudent.frames`, RGB first; observations: what it reads besides). :func:`policy_frames`
+    gives one tick's images.
+
+    Raises:
+        ValueError: the policy has no CNN.
+    """
     from tensordict import TensorDict
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from racer.keys import ACTION, IMAGE
+    from racer.models.camera_student import CameraStudent
     from racer.models.cnn import CnnEncoder
 
+    student = getattr(policy, "model", None)
+    if isinstance(student, CameraStudent):
+        return student.act, student.encoder.last_conv, slice(0, 3)
     actor = getattr(policy, "actor", policy)
     encoder = next((m for m in actor.modules() if isinstance(m, CnnEncoder)), None)
     if encoder is None:
-        raise ValueError("the policy has no CNN: Grad-CAM on frames explains a camera policy (+exp=ppo_steer_camera)")
+        raise ValueError("the policy has no CNN: Grad-CAM on frames explains a camera policy (a camera student of "
+                         "+exp=dagger_camera, a run of +exp=ppo_steer_camera)")  # fmt: skip
 
-    def f(images: torch.Tensor) -> torch.Tensor:
+    def f(images: torch.Tensor, observation: torch.Tensor | None = None) -> torch.Tensor:
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             return actor(TensorDict({IMAGE: images}, batch_size=images.shape[:1]))[ACTION]
 
-    return f, encoder.last_conv
+    return f, encoder.last_conv, slice(-3, None)
 
 
-def grad_cam(f: Callable[[torch.Tensor], torch.Tensor], layer: nn.Module, images: torch.Tensor, component: int = 0,
-             batch_size: int = 64) -> torch.Tensor:  # fmt: skip
+def policy_frames(policy, td) -> torch.Tensor:
+    """One tick's images ``(C, H, W)`` as :func:`image_function`'s map takes them, from the policy's input ``td``."""
+    from racer.keys import IMAGE
+    from racer.models.camera_student import CameraStudent
+    from racer.models.student import student_inputs
+
+    student = getattr(policy, "model", None)
+    if isinstance(student, CameraStudent):
+        return student.frames(*student_inputs(student, td)[1:])
+    return td.get(IMAGE).clone()
+
+
+def grad_cam(f: Callable[..., torch.Tensor], layer: nn.Module, images: torch.Tensor, component: int = 0,
+             batch_size: int = 64, context: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
     """Grad-CAM maps ``(n, H, W)`` (ReLU'd, at the images' size) of action ``component`` of ``f`` (images
-    ``(n, C, H, W)`` -> actions ``(n, act_dim)``) on ``layer``'s output."""
+    ``(n, C, H, W)`` -> actions ``(n, act_dim)``) on ``layer``'s output; ``context`` ``(n, ...)``, when given, is
+    ``f``'s second argument (a camera student's observation vectors), each image's own."""
     from captum.attr import LayerAttribution, LayerGradCam
 
     from racer.explain import component_of
 
     if images.ndim != 4:
         raise ValueError(f"images must be (frames, channels, height, width); got shape {tuple(images.shape)}")
+    if context is not None and len(context) != len(images):
+        raise ValueError(f"context holds {len(context)} rows for {len(images)} images: give one per image")
     cam = LayerGradCam(component_of(f, component), layer)
+    chunks = images.detach().to(torch.float32).split(batch_size)
+    extra = context.detach().split(batch_size) if context is not None else [None] * len(chunks)
     maps = []
-    for chunk in images.detach().to(torch.float32).split(batch_size):
+    for chunk, more in zip(chunks, extra):
         with torch.enable_grad():
-            a = cam.attribute(chunk, relu_attributions=True)
+            a = cam.attribute(chunk, additional_forward_args=None if more is None else (more,), relu_attributions=True)
         maps.append(LayerAttribution.interpolate(a.detach(), tuple(images.shape[-2:]), "bilinear")[:, 0])
     return torch.cat(maps).clamp_min(0.0)
 

@@ -85,8 +85,13 @@ class CameraStudent(nn.Module):
         """The observation vector's size (what ``observation`` must hold, whichever part it reads)."""
         return self.observation.size
 
-    def image(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
-        """The CNN's input, ``batch + (3, H, W)`` float: the frame's channels first in [0, 1], with depth fused."""
+    def frames(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
+        """The frames as :meth:`act` takes them, ``batch + (3, H, W)`` float (``(4, H, W)`` with depth): the RGB
+        channels first in [0, 1], then the window depth in [0, 1].
+
+        Raises:
+            ValueError: frames of another size than it learnt from, or no depth for a student of RGBD.
+        """
         expected = (self.camera.height, self.camera.width)
         if tuple(rgb.shape[-3:-1]) != expected:
             raise ValueError(f"the camera student learnt from {self.camera.width}x{self.camera.height} frames; got "
@@ -96,17 +101,23 @@ class CameraStudent(nn.Module):
             return image
         if depth is None:
             raise ValueError("this camera student reads the depth buffer too: render with env.camera.depth=true")
-        batch = image.shape[:-3]
-        rgbd = torch.cat([image, depth.movedim(-1, -3).float()], dim=-3).reshape(-1, 4, *expected)
-        return self.fuse(rgbd).reshape(*batch, 3, *expected)
+        return torch.cat([image, depth.movedim(-1, -3).float()], dim=-3)
 
-    def forward(self, observation: torch.Tensor, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
-        features = [self.encoder(self.image(rgb, depth))]
+    def act(self, frames: torch.Tensor, observation: torch.Tensor) -> torch.Tensor:
+        """The action, ``batch + (2,)``, of :meth:`frames`' output and the observation vector ``batch +
+        (obs_dim,)``: the map Grad-CAM differentiates (:func:`racer.explain.camera.image_function`)."""
+        if self.fuse is not None:
+            batch = frames.shape[:-3]
+            frames = self.fuse(frames.reshape(-1, *frames.shape[-3:])).reshape(*batch, 3, *frames.shape[-2:])
+        features = [self.encoder(frames)]
         if self.vector == "speed":
             features.append(self.vector_net(observation[..., SPEED_INDEX : SPEED_INDEX + 1]))
         elif self.vector == "observation":
             features.append(self.vector_net(observation))
         return torch.tanh(self.head(torch.cat(features, dim=-1)))
+
+    def forward(self, observation: torch.Tensor, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
+        return self.act(self.frames(rgb, depth), observation)
 
     def decide(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The action and the pass decision (always 0: one action head), as :meth:`racer.models.Student.decide`."""
