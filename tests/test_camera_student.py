@@ -152,6 +152,23 @@ def test_grad_cam_of_a_camera_student_is_its_hand_computed_map_with_each_frames_
         grad_cam(f, layer, frames, context=td["observation"][:4])
 
 
+def test_input_reliance_moves_only_with_what_a_policy_reads():
+    from racer.explain.camera import image_function, input_reliance, policy_frames
+    from racer.models.student import StudentPolicy
+
+    torch.manual_seed(0)
+    td = _batch(n=8)
+    for vector in ("none", "observation"):
+        policy = StudentPolicy(CameraStudent(CAMERA, vector))
+        f, _, _ = image_function(policy)
+        frames = torch.stack([policy_frames(policy, td[i]) for i in range(8)])
+        r = input_reliance(f, frames, td["observation"], batch_size=3)
+        assert r["frames"] > 0 and r["spread"] > 0
+        assert (r["vector"] == 0.0) == (vector == "none")  # a student of the frames alone ignores the vector
+    r = input_reliance(lambda x, c: c[:, :1] * 2, frames, td["observation"])  # reads the vector only
+    assert r["frames"] == 0.0 and r["vector"] > 0
+
+
 @pytest.mark.parametrize("overrides, message", [
     (("+exp=dagger", "model=camera"), "give env.camera"),
     (("+exp=smile", "model=camera", "env.camera={width:32,height:32}"), "train it with loss ('bc', 'dagger'"),
@@ -200,6 +217,7 @@ def test_the_dagger_camera_preset_stores_frames_trains_on_them_and_evaluate_and_
     assert explained.returncode == 0, explained.stdout[-2000:] + explained.stderr[-2000:]
     summary = json.loads((out / "summary.json").read_text())  # Grad-CAM on the frames it rendered for the student
     assert summary["method"] == "grad_cam" and summary["ticks"] == 60 and len(summary["strip_ticks"]) == 4
+    assert set(summary["reliance"]) == {"frames", "vector", "spread"} and summary["reliance"]["frames"] > 0
     assert len((out / "gradcam.csv").read_text().splitlines()) == 61 and (out / "gradcam.png").stat().st_size > 1000
 
 

@@ -24,7 +24,9 @@ instead, by Grad-CAM on its CNN's last convolution (:mod:`racer.explain.camera`;
                        (px) and the heatmap's column weights
     gradcam.png        ``strip`` frames evenly along the recorded attempt over their heatmaps (red), the track's
                        column marked (green)
-    deviance.png, summary.json   as above, in pixels
+    deviance.png, summary.json   as above, in pixels; summary.json's ``reliance``: how far the action moves with
+                       each tick's frames, or its observation, taken from another tick
+                       (:func:`racer.explain.camera.input_reliance`)
 
 The track map needs the track's model (``planner.cache``, else a warm-up lap
 builds it). The schema is :class:`ExplainConfig`.
@@ -195,8 +197,8 @@ def explain_frames(policy, cfg: ExplainConfig, out: Path, result, s: np.ndarray,
                    images: torch.Tensor, angles: np.ndarray) -> dict:  # fmt: skip
     """A camera policy's Grad-CAM over its recorded frames (the module docstring's files)."""
     from racer.envs.torcs.camera import VIEWS
-    from racer.explain.camera import column_weights, grad_cam, image_function, spatial_deviance, track_column
-    from racer.explain.camera import write_strip
+    from racer.explain.camera import column_weights, grad_cam, image_function, input_reliance, spatial_deviance
+    from racer.explain.camera import track_column, write_strip
     from racer.explain.plots import deviance_plot
 
     f, layer, rgb = image_function(policy)
@@ -218,10 +220,13 @@ def explain_frames(policy, cfg: ExplainConfig, out: Path, result, s: np.ndarray,
     label = _label(cfg)
     deviance_plot(dev, out / "deviance.png", f"{label}: weighted spatial deviance (px) over {np.isfinite(dev).sum()} frames")
     stats = _deviance_stats(dev)
+    reliance = input_reliance(f, images, obs, cfg.component)
     summary = {"policy": label, "method": "grad_cam", "component": cfg.component, "ticks": len(images),
                "outcome": result.outcome, "lap_time": result.first_lap, "strip_ticks": picks.tolist(),
-               "deviance": {**stats, "unit": "px"}}  # fmt: skip
+               "deviance": {**stats, "unit": "px"}, "reliance": reliance}  # fmt: skip
     write_text(out / "summary.json", json.dumps(summary, indent=2))
+    print(f"action {cfg.component} moves {reliance['frames']:.3f} with other ticks' frames, {reliance['vector']:.3f} "
+          f"with other ticks' observations (its spread {reliance['spread']:.3f})")
     print(f"weighted spatial deviance median {stats['median']} px over {stats['frames']} frames; files in {out}")
     return summary
 

@@ -6,6 +6,7 @@
     ref = track_column(angle, width=W, height=H, fovy=VIEWS["chase"].fovy)   # (n,) px: the track's heading
     dev = spatial_deviance(w, ref)                                # (n,) px: sum_j w_j |j - j_ref|
     write_strip("gradcam.png", images[:, rgb], maps)              # frames over their heatmaps, side by side
+    input_reliance(f, images, obs)       # {"frames", "vector", "spread"}: how far the action moves on others' inputs
 
 :func:`grad_cam` is Captum's LayerGradCam on the given convolution: the action component's gradients averaged
 over each feature map's positions weight the maps (``alpha_k = mean_ij dy/dA_ij^k``), their weighted sum through
@@ -29,7 +30,7 @@ from torch import nn
 
 from racer.atomic import atomic_path
 
-__all__ = ["column_weights", "grad_cam", "image_function", "policy_frames", "spatial_deviance", "track_column",
+__all__ = ["column_weights", "grad_cam", "image_function", "input_reliance", "policy_frames", "spatial_deviance", "track_column",
            "write_strip"]
 
 
@@ -128,6 +129,28 @@ def spatial_deviance(weights: np.ndarray, reference: np.ndarray) -> np.ndarray:
     w = np.asarray(weights, dtype=np.float64)
     cols = np.arange(w.shape[1], dtype=np.float64)
     return np.sum(w * np.abs(cols[None, :] - np.asarray(reference, dtype=np.float64)[:, None]), axis=1)
+
+
+def input_reliance(f: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], images: torch.Tensor,
+                   context: torch.Tensor, component: int = 0, seed: int = 0, batch_size: int = 256) -> dict:  # fmt: skip
+    """What action ``component`` of ``f`` (:func:`image_function`'s map) reads: the mean absolute change of the
+    action (its own units) when each tick's images are another tick's (a seeded permutation of the ``n`` ticks,
+    each tick's ``context`` kept) and when its context is another tick's (the images kept), beside the action's
+    standard deviation over the ticks. A student of frames and a vector that steers by the vector alone moves
+    ``0`` with the frames permuted.
+
+    Returns:
+        ``{"frames": float, "vector": float, "spread": float}``.
+    """
+    perm = torch.randperm(len(images), generator=torch.Generator().manual_seed(seed))
+
+    def action(x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return torch.cat([f(a, b)[:, component] for a, b in zip(x.split(batch_size), c.split(batch_size))])
+
+    base = action(images, context)
+    return {"frames": float((action(images[perm], context) - base).abs().mean()),
+            "vector": float((action(images, context[perm]) - base).abs().mean()), "spread": float(base.std())}  # fmt: skip
 
 
 def write_strip(path: Path, images: torch.Tensor, maps: torch.Tensor, columns: np.ndarray | None = None,
