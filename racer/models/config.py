@@ -27,11 +27,12 @@ class ModelConfig:
 
 
 #: The ``model`` group's options: ``mlp`` (the default), seeds 001/002's conditional networks and the camera
-#: student (frames and the measured speed, seed 001's CILRS inputs).
+#: student (the frame fused with the whole SCR vector, seed 001's multimodal variant; ``model.camera_vector=speed``
+#: is CILRS's frame and measured speed).
 MODELS = {
     "mlp": ModelConfig(),
     "cil_branched": ModelConfig(conditional="branched"),
     "cil_early": ModelConfig(conditional="early"),
     "cil_late": ModelConfig(conditional="late"),
-    "camera": ModelConfig(camera_vector="speed"),
+    "camera": ModelConfig(camera_vector="observation"),
 }
