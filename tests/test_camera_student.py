@@ -223,6 +223,6 @@ def test_the_dagger_camera_preset_stores_frames_trains_on_them_and_evaluate_and_
 
 def test_a_command_lines_camera_node_becomes_a_camera_config_and_unknown_keys_are_named():
     s = settings("+exp=dagger", "model=camera", "env.camera={width:32,height:40,view:road}")
-    assert s.env.camera == CameraConfig(width=32, height=40, view="road") and s.model.camera_vector == "speed"
+    assert s.env.camera == CameraConfig(width=32, height=40, view="road") and s.model.camera_vector == "observation"
     with pytest.raises(ValueError, match=r"unknown setting\(s\) \['widht'\]; known: \['width'"):
         settings("+exp=dagger_camera", "+env.camera.widht=32")
