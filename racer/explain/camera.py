@@ -30,8 +30,8 @@ from torch import nn
 
 from racer.atomic import atomic_path
 
-__all__ = ["column_weights", "grad_cam", "image_function", "input_reliance", "policy_frames", "spatial_deviance", "track_column",
-           "write_strip"]
+__all__ = ["column_weights", "grad_cam", "image_function", "input_reliance", "policy_frames", "spatial_deviance",
+           "track_column", "write_strip"]
 
 
 def image_function(policy) -> tuple[Callable[[torch.Tensor, torch.Tensor], torch.Tensor], nn.Module, slice]:
