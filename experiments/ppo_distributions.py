@@ -3,6 +3,7 @@ statistics and attributions.
 
     python experiments/ppo_distributions.py                       # 3 heads x 5 seeds, 100,000 steps each
     python experiments/ppo_distributions.py --heads beta normal --seeds 0 1 --steps 20000
+    python experiments/ppo_distributions.py --camera --seeds 0 1 2 --steps 300000   # the task from frames
 
 Each run is ``python -m racer.train +exp=ppo_steer model.distribution=HEAD
 seed=S total_steps=STEPS eval_every=EVAL``: the policy steers, the pedals hold
@@ -12,6 +13,13 @@ deterministic evaluation laps (corkscrew, synchronous), so a completed
 evaluation lap is a clean one. Then ``python -m racer.explain policy=run``
 attributes each run's final steering to its inputs over one attempt at a lap
 (integrated gradients) for the weighted beam deviance.
+
+``--camera`` runs the task from frames instead (``+exp=ppo_steer_camera``: seed
+003's CNN on the rendered 50 x 50 frames, each TORCS instance under its own
+Xvfb): the runs are ``camera-HEAD-seedS``, the tables ``ppo_distributions_camera*``
+(default ``--out`` ``outputs/experiments/ppo_distributions_camera``), and the
+deviance is Grad-CAM's weighted spatial deviance over the frame's columns, in
+pixels (``racer.explain``'s ``gradcam.csv``) instead of the beams', in degrees.
 
 Writes into ``--out`` (default ``outputs/experiments/ppo_distributions``):
 
@@ -45,10 +53,18 @@ PORTS_PER_RUN = 3  # two collecting TORCS instances and the evaluation one
 
 
 def train_job(head: str, seed: int, args) -> Job:
-    return Job(f"{head}-seed{seed}", "racer.train", (
-        "+exp=ppo_steer", f"model.distribution={head}", f"seed={seed}", f"total_steps={args.steps}",
+    prefix, preset = ("camera-", "+exp=ppo_steer_camera") if args.camera else ("", "+exp=ppo_steer")
+    return Job(f"{prefix}{head}-seed{seed}", "racer.train", (
+        preset, f"model.distribution={head}", f"seed={seed}", f"total_steps={args.steps}",
         f"eval_every={args.eval_every}", f"checkpoint_every={args.eval_every}",
     ))  # fmt: skip
+
+
+def deviances(explained: Job, camera: bool) -> list[float]:
+    """The finite per-tick deviances of one explained attempt: Grad-CAM's in px (``gradcam.csv``) for a camera
+    run, the beams' in degrees (``deviance.csv``) otherwise."""
+    rows = read_csv(explained.folder / ("gradcam.csv" if camera else "deviance.csv"))
+    return [float(r["deviance"]) for r in rows if r["deviance"] != "nan"]
 
 
 def explain_job(train: Job, args) -> Job:
@@ -58,13 +74,13 @@ def explain_job(train: Job, args) -> Job:
     ))  # fmt: skip
 
 
-def summarise(head: str, seed: int, job: Job, explained: Job, budget: int) -> dict:
+def summarise(head: str, seed: int, job: Job, explained: Job, budget: int, camera: bool = False) -> dict:
     evals = read_csv(job.folder / "evals.csv")
     laps = read_csv(job.folder / "laps.csv")
     episodes = read_csv(job.folder / "episodes.csv")
     clean = [int(r["env_steps"]) for r in evals if number(r["lap_time"]) is not None]
     late = [float(r["return"]) for r in episodes if int(r["env_steps"]) > 0.9 * budget]
-    dev = [float(r["deviance"]) for r in read_csv(explained.folder / "deviance.csv") if r["deviance"] != "nan"]
+    dev = deviances(explained, camera)
     return {
         "head": head, "seed": seed,
         "first_training_lap_steps": int(laps[0]["env_steps"]) if laps else None,
@@ -72,7 +88,7 @@ def summarise(head: str, seed: int, job: Job, explained: Job, budget: int) -> di
         "clean_evals": f"{len(clean)}/{len(evals)}",
         "last_eval_lap_s": number(evals[-1]["lap_time"]) if evals else None,
         "late_mean_return": sum(late) / len(late) if late else None,
-        "median_deviance_deg": float(np.median(dev)) if dev else None,
+        deviance_metric(camera): float(np.median(dev)) if dev else None,
     }  # fmt: skip
 
 
@@ -94,7 +110,12 @@ def curves(jobs: dict[str, list[Job]], budget: int, bin_steps: int) -> dict:
     return out
 
 
-def plot_deviance(deviance: dict[str, list[float]], path: Path) -> None:
+def deviance_metric(camera: bool) -> str:
+    """The summary's column of the median deviance, named with its unit."""
+    return "median_deviance_px" if camera else "median_deviance_deg"
+
+
+def plot_deviance(deviance: dict[str, list[float]], path: Path, camera: bool = False) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -104,7 +125,8 @@ def plot_deviance(deviance: dict[str, list[float]], path: Path) -> None:
     heads = [h for h, d in deviance.items() if d]
     ax.boxplot([deviance[h] for h in heads])
     ax.set_xticks(range(1, len(heads) + 1), heads)
-    ax.set(ylabel="weighted beam deviance, deg", title="Steering attributions over a lap, all seeds")
+    ylabel = "Grad-CAM's weighted spatial deviance, px" if camera else "weighted beam deviance, deg"
+    ax.set(ylabel=ylabel, title="Steering attributions over a lap, all seeds")
     save_plot(fig, path)
 
 
@@ -116,29 +138,31 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=10_240, help="steps between evaluation laps")
     parser.add_argument("--bin", type=int, default=8192, help="steps per point of the learning curves")
     parser.add_argument("--explain-ticks", type=int, default=6000, help="tick limit of the explained attempt")
-    parser.set_defaults(parallel=1)
+    parser.add_argument("--camera", action="store_true", help="the task from rendered frames (+exp=ppo_steer_camera)")
+    parser.set_defaults(parallel=1, out=None)
     args = parser.parse_args()
-    out = args.out.resolve()
+    name = "ppo_distributions_camera" if args.camera else "ppo_distributions"
+    out = (args.out or Path("outputs/experiments") / name).resolve()
+    task = "ppo_steer_camera" if args.camera else "ppo_steer"
     jobs = {h: [train_job(h, s, args) for s in args.seeds] for h in args.heads}
     run_jobs([j for js in jobs.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
     explained = {h: [explain_job(j, args) for j in js] for h, js in jobs.items()}
     run_jobs([j for js in explained.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
-    rows = [summarise(h, s, j, e, args.steps) for h in args.heads
+    rows = [summarise(h, s, j, e, args.steps, args.camera) for h in args.heads
             for s, j, e in zip(args.seeds, jobs[h], explained[h])]  # fmt: skip
-    print(write_table(rows, out, "ppo_distributions", f"PPO heads on ppo_steer, {args.steps} steps per run"))
+    print(write_table(rows, out, name, f"PPO heads on {task}, {args.steps} steps per run"))
     for metric, censor in (("first_eval_lap_steps", args.steps), ("first_training_lap_steps", args.steps),
-                           ("late_mean_return", None), ("median_deviance_deg", None)):  # fmt: skip
+                           ("late_mean_return", None), (deviance_metric(args.camera), None)):  # fmt: skip
         values = {h: [r[metric] if r[metric] is not None else censor for r in rows if r["head"] == h] for h in args.heads}
         values = {h: [v for v in vs if v is not None] for h, vs in values.items()}  # no result and no censoring
-        print(write_comparison(values, out, f"ppo_distributions_{metric}", metric, metric))
+        print(write_comparison(values, out, f"{name}_{metric}", metric, metric))
     from racer import stats as st
 
     fig_ax = st.plot_curves(curves(jobs, args.steps, args.bin), ylabel="mean training episode return")
-    fig_ax.set_title(f"PPO heads on ppo_steer, {len(args.seeds)} seeds, 95 % bootstrap bands")
+    fig_ax.set_title(f"PPO heads on {task}, {len(args.seeds)} seeds, 95 % bootstrap bands")
     save_plot(fig_ax.figure, out / "ppo_curves.png")
-    deviance = {h: [float(r["deviance"]) for e in explained[h] for r in read_csv(e.folder / "deviance.csv")
-                    if r["deviance"] != "nan"] for h in args.heads}  # fmt: skip
-    plot_deviance(deviance, out / "ppo_deviance.png")
+    deviance = {h: [d for e in explained[h] for d in deviances(e, args.camera)] for h in args.heads}
+    plot_deviance(deviance, out / "ppo_deviance.png", args.camera)
     publish(out, args.publish)
     print(f"tables and plots in {out}")
 

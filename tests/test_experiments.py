@@ -50,6 +50,31 @@ def test_comparison_table_of_an_experiment(tmp_path):
     assert "nothing" not in md and "no method" in write_comparison({"a": []}, tmp_path, "e", "E", "x")
 
 
+def test_ppo_distributions_from_frames_runs_the_camera_preset_and_reads_grad_cams_deviance(tmp_path):
+    from types import SimpleNamespace
+
+    import ppo_distributions as pd
+
+    args = SimpleNamespace(camera=True, steps=1000, eval_every=500)
+    job = pd.train_job("beta", 2, args)
+    assert job.name == "camera-beta-seed2" and job.overrides[0] == "+exp=ppo_steer_camera"
+    vector = pd.train_job("beta", 2, SimpleNamespace(camera=False, steps=1000, eval_every=500))
+    assert vector.name == "beta-seed2" and vector.overrides[0] == "+exp=ppo_steer"  # never each other's folder
+    run, explained = tmp_path / "run", tmp_path / "explain"
+    run.mkdir(), explained.mkdir()
+    (run / "evals.csv").write_text("env_steps,lap_time\n500,\n1000,221.5\n")
+    (run / "episodes.csv").write_text("env_steps,return\n400,10.0\n950,30.0\n")
+    (explained / "gradcam.csv").write_text("tick,deviance\n0,1.0\n1,nan\n2,4.0\n")
+    (explained / "deviance.csv").write_text("tick,deviance\n0,50.0\n")  # the beams': not a camera run's
+    row = pd.summarise("beta", 2, common.Job("r", "racer.train", (), run), common.Job("e", "racer.explain", (), explained),
+                       1000, camera=True)  # fmt: skip
+    assert row["median_deviance_px"] == 2.5 and "median_deviance_deg" not in row
+    assert row["first_eval_lap_steps"] == 1000 and row["clean_evals"] == "1/2" and row["late_mean_return"] == 30.0
+    assert row["first_training_lap_steps"] is None  # no laps.csv: no training lap
+    row = pd.summarise("beta", 2, common.Job("r", "racer.train", (), run), common.Job("e", "racer.explain", (), explained), 1000)
+    assert row["median_deviance_deg"] == 50.0
+
+
 @pytest.mark.torcs
 def test_gear_schedule_experiment_finds_the_short_shift_cost_and_resumes(tmp_path, port):
     cmd = [sys.executable, str(ROOT / "experiments" / "gear_schedule.py"), f"--out={tmp_path}", f"--port={port}"]
