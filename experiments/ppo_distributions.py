@@ -43,19 +43,39 @@ Finished runs are kept and skipped on a rerun.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from common import Job, arguments, number, publish, read_csv, run_jobs, save_plot, write_comparison, write_table
 
 HEADS = ("normal", "truncated_normal", "beta")
+
+
+@dataclass(frozen=True)
+class Task:
+    """What differs between the task on the SCR vector and on frames (``--camera``)."""
+
+    name: str  # the tables' and the default --out's name
+    preset: str
+    prefix: str  # of the run folders, so the two tasks never share a run
+    deviance_file: str  # racer.explain's per-tick deviance
+    deviance_metric: str  # the summary's column of its median, with its unit
+    deviance_label: str
+
+
+TASKS = {
+    False: Task("ppo_distributions", "ppo_steer", "", "deviance.csv", "median_deviance_deg", "weighted beam deviance, deg"),
+    True: Task("ppo_distributions_camera", "ppo_steer_camera", "camera-", "gradcam.csv", "median_deviance_px",
+               "Grad-CAM's weighted spatial deviance, px"),
+}  # fmt: skip
 PORTS_PER_RUN = 3  # two collecting TORCS instances and the evaluation one
 
 
 def train_job(head: str, seed: int, args) -> Job:
-    prefix, preset = ("camera-", "+exp=ppo_steer_camera") if args.camera else ("", "+exp=ppo_steer")
-    return Job(f"{prefix}{head}-seed{seed}", "racer.train", (
-        preset, f"model.distribution={head}", f"seed={seed}", f"total_steps={args.steps}",
+    task = TASKS[args.camera]
+    return Job(f"{task.prefix}{head}-seed{seed}", "racer.train", (
+        f"+exp={task.preset}", f"model.distribution={head}", f"seed={seed}", f"total_steps={args.steps}",
         f"eval_every={args.eval_every}", f"checkpoint_every={args.eval_every}",
     ))  # fmt: skip
 
@@ -63,7 +83,7 @@ def train_job(head: str, seed: int, args) -> Job:
 def deviances(explained: Job, camera: bool) -> list[float]:
     """The finite per-tick deviances of one explained attempt: Grad-CAM's in px (``gradcam.csv``) for a camera
     run, the beams' in degrees (``deviance.csv``) otherwise."""
-    rows = read_csv(explained.folder / ("gradcam.csv" if camera else "deviance.csv"))
+    rows = read_csv(explained.folder / TASKS[camera].deviance_file)
     return [float(r["deviance"]) for r in rows if r["deviance"] != "nan"]
 
 
@@ -88,7 +108,7 @@ def summarise(head: str, seed: int, job: Job, explained: Job, budget: int, camer
         "clean_evals": f"{len(clean)}/{len(evals)}",
         "last_eval_lap_s": number(evals[-1]["lap_time"]) if evals else None,
         "late_mean_return": sum(late) / len(late) if late else None,
-        deviance_metric(camera): float(np.median(dev)) if dev else None,
+        TASKS[camera].deviance_metric: float(np.median(dev)) if dev else None,
     }  # fmt: skip
 
 
@@ -110,11 +130,6 @@ def curves(jobs: dict[str, list[Job]], budget: int, bin_steps: int) -> dict:
     return out
 
 
-def deviance_metric(camera: bool) -> str:
-    """The summary's column of the median deviance, named with its unit."""
-    return "median_deviance_px" if camera else "median_deviance_deg"
-
-
 def plot_deviance(deviance: dict[str, list[float]], path: Path, camera: bool = False) -> None:
     import matplotlib
 
@@ -125,8 +140,7 @@ def plot_deviance(deviance: dict[str, list[float]], path: Path, camera: bool = F
     heads = [h for h, d in deviance.items() if d]
     ax.boxplot([deviance[h] for h in heads])
     ax.set_xticks(range(1, len(heads) + 1), heads)
-    ylabel = "Grad-CAM's weighted spatial deviance, px" if camera else "weighted beam deviance, deg"
-    ax.set(ylabel=ylabel, title="Steering attributions over a lap, all seeds")
+    ax.set(ylabel=TASKS[camera].deviance_label, title="Steering attributions over a lap, all seeds")
     save_plot(fig, path)
 
 
@@ -141,25 +155,24 @@ def main() -> None:
     parser.add_argument("--camera", action="store_true", help="the task from rendered frames (+exp=ppo_steer_camera)")
     parser.set_defaults(parallel=1, out=None)
     args = parser.parse_args()
-    name = "ppo_distributions_camera" if args.camera else "ppo_distributions"
-    out = (args.out or Path("outputs/experiments") / name).resolve()
-    task = "ppo_steer_camera" if args.camera else "ppo_steer"
+    task = TASKS[args.camera]
+    out = (args.out or Path("outputs/experiments") / task.name).resolve()
     jobs = {h: [train_job(h, s, args) for s in args.seeds] for h in args.heads}
     run_jobs([j for js in jobs.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
     explained = {h: [explain_job(j, args) for j in js] for h, js in jobs.items()}
     run_jobs([j for js in explained.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
     rows = [summarise(h, s, j, e, args.steps, args.camera) for h in args.heads
             for s, j, e in zip(args.seeds, jobs[h], explained[h])]  # fmt: skip
-    print(write_table(rows, out, name, f"PPO heads on {task}, {args.steps} steps per run"))
+    print(write_table(rows, out, task.name, f"PPO heads on {task.preset}, {args.steps} steps per run"))
     for metric, censor in (("first_eval_lap_steps", args.steps), ("first_training_lap_steps", args.steps),
-                           ("late_mean_return", None), (deviance_metric(args.camera), None)):  # fmt: skip
+                           ("late_mean_return", None), (task.deviance_metric, None)):  # fmt: skip
         values = {h: [r[metric] if r[metric] is not None else censor for r in rows if r["head"] == h] for h in args.heads}
         values = {h: [v for v in vs if v is not None] for h, vs in values.items()}  # no result and no censoring
-        print(write_comparison(values, out, f"{name}_{metric}", metric, metric))
+        print(write_comparison(values, out, f"{task.name}_{metric}", metric, metric))
     from racer import stats as st
 
     fig_ax = st.plot_curves(curves(jobs, args.steps, args.bin), ylabel="mean training episode return")
-    fig_ax.set_title(f"PPO heads on {task}, {len(args.seeds)} seeds, 95 % bootstrap bands")
+    fig_ax.set_title(f"PPO heads on {task.preset}, {len(args.seeds)} seeds, 95 % bootstrap bands")
     save_plot(fig_ax.figure, out / "ppo_curves.png")
     deviance = {h: [d for e in explained[h] for d in deviances(e, args.camera)] for h in args.heads}
     plot_deviance(deviance, out / "ppo_deviance.png", args.camera)

@@ -197,16 +197,16 @@ def explain_frames(policy, cfg: ExplainConfig, out: Path, result, s: np.ndarray,
                    images: torch.Tensor, angles: np.ndarray) -> dict:  # fmt: skip
     """A camera policy's Grad-CAM over its recorded frames (the module docstring's files)."""
     from racer.envs.torcs.camera import VIEWS
-    from racer.explain.camera import column_weights, grad_cam, image_function, input_reliance, spatial_deviance
-    from racer.explain.camera import track_column, write_strip
+    from racer.explain.camera import actions, column_weights, grad_cam, image_function, input_reliance
+    from racer.explain.camera import spatial_deviance, track_column, write_strip
     from racer.explain.plots import deviance_plot
 
     f, layer, rgb = image_function(policy)
     _check_component(f, images[:1], cfg.component, obs[:1])
     print(f"recorded {len(images)} frames ({result.outcome}); Grad-CAM of action {cfg.component}")
     maps = grad_cam(f, layer, images, cfg.component, context=obs)
-    with torch.no_grad():
-        action = torch.cat([f(x, o)[:, cfg.component] for x, o in zip(images.split(256), obs.split(256))]).numpy()
+    acted = actions(f, images, obs, cfg.component)
+    action = acted.numpy()
     h, w = images.shape[-2:]
     ref = track_column(angles, w, h, VIEWS[policy.camera.view].fovy)
     weights = column_weights(maps)
@@ -220,7 +220,7 @@ def explain_frames(policy, cfg: ExplainConfig, out: Path, result, s: np.ndarray,
     label = _label(cfg)
     deviance_plot(dev, out / "deviance.png", f"{label}: weighted spatial deviance (px) over {np.isfinite(dev).sum()} frames")
     stats = _deviance_stats(dev)
-    reliance = input_reliance(f, images, obs, cfg.component)
+    reliance = input_reliance(f, images, obs, cfg.component, base=acted)
     summary = {"policy": label, "method": "grad_cam", "component": cfg.component, "ticks": len(images),
                "outcome": result.outcome, "lap_time": result.first_lap, "strip_ticks": picks.tolist(),
                "deviance": {**stats, "unit": "px"}, "reliance": reliance}  # fmt: skip

@@ -30,8 +30,8 @@ from torch import nn
 
 from racer.atomic import atomic_path
 
-__all__ = ["column_weights", "grad_cam", "image_function", "input_reliance", "policy_frames", "spatial_deviance",
-           "track_column", "write_strip"]
+__all__ = ["actions", "column_weights", "grad_cam", "image_function", "input_reliance", "policy_frames",
+           "spatial_deviance", "track_column", "write_strip"]
 
 
 def image_function(policy) -> tuple[Callable[[torch.Tensor, torch.Tensor], torch.Tensor], nn.Module, slice]:
@@ -52,11 +52,10 @@ def image_function(policy) -> tuple[Callable[[torch.Tensor, torch.Tensor], torch
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from racer.keys import ACTION, IMAGE
-    from racer.models.camera_student import CameraStudent
     from racer.models.cnn import CnnEncoder
 
-    student = getattr(policy, "model", None)
-    if isinstance(student, CameraStudent):
+    student = _camera_student(policy)
+    if student is not None:
         return student.act, student.encoder.last_conv, slice(0, 3)
     actor = getattr(policy, "actor", policy)
     encoder = next((m for m in actor.modules() if isinstance(m, CnnEncoder)), None)
@@ -71,16 +70,31 @@ def image_function(policy) -> tuple[Callable[[torch.Tensor, torch.Tensor], torch
     return f, encoder.last_conv, slice(-3, None)
 
 
+def _camera_student(policy):
+    """The :class:`racer.models.CameraStudent` that ``policy`` (a StudentPolicy) runs, else None."""
+    from racer.models.camera_student import CameraStudent
+
+    student = getattr(policy, "model", None)
+    return student if isinstance(student, CameraStudent) else None
+
+
 def policy_frames(policy, td) -> torch.Tensor:
     """One tick's images ``(C, H, W)`` as :func:`image_function`'s map takes them, from the policy's input ``td``."""
     from racer.keys import IMAGE
-    from racer.models.camera_student import CameraStudent
     from racer.models.student import student_inputs
 
-    student = getattr(policy, "model", None)
-    if isinstance(student, CameraStudent):
+    student = _camera_student(policy)
+    if student is not None:
         return student.frames(*student_inputs(student, td)[1:])
     return td.get(IMAGE).clone()
+
+
+def actions(f: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], images: torch.Tensor, context: torch.Tensor,
+            component: int = 0, batch_size: int = 256) -> torch.Tensor:  # fmt: skip
+    """``(n,)``: action ``component`` of :func:`image_function`'s map on each image and its context, without
+    gradients, ``batch_size`` at a time."""
+    with torch.no_grad():
+        return torch.cat([f(x, c)[:, component] for x, c in zip(images.split(batch_size), context.split(batch_size))])
 
 
 def grad_cam(f: Callable[..., torch.Tensor], layer: nn.Module, images: torch.Tensor, component: int = 0,
@@ -132,25 +146,25 @@ def spatial_deviance(weights: np.ndarray, reference: np.ndarray) -> np.ndarray:
 
 
 def input_reliance(f: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], images: torch.Tensor,
-                   context: torch.Tensor, component: int = 0, seed: int = 0, batch_size: int = 256) -> dict:  # fmt: skip
+                   context: torch.Tensor, component: int = 0, seed: int = 0, batch_size: int = 256,
+                   base: torch.Tensor | None = None) -> dict:  # fmt: skip
     """What action ``component`` of ``f`` (:func:`image_function`'s map) reads: the mean absolute change of the
     action (its own units) when each tick's images are another tick's (a seeded permutation of the ``n`` ticks,
     each tick's ``context`` kept) and when its context is another tick's (the images kept), beside the action's
     standard deviation over the ticks. A student of frames and a vector that steers by the vector alone moves
     ``0`` with the frames permuted.
 
+    ``base``: the unpermuted :func:`actions`, when the caller has them already.
+
     Returns:
         ``{"frames": float, "vector": float, "spread": float}``.
     """
     perm = torch.randperm(len(images), generator=torch.Generator().manual_seed(seed))
-
-    def action(x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
-        with torch.no_grad():
-            return torch.cat([f(a, b)[:, component] for a, b in zip(x.split(batch_size), c.split(batch_size))])
-
-    base = action(images, context)
-    return {"frames": float((action(images[perm], context) - base).abs().mean()),
-            "vector": float((action(images, context[perm]) - base).abs().mean()), "spread": float(base.std())}  # fmt: skip
+    if base is None:
+        base = actions(f, images, context, component, batch_size)
+    moved = {"frames": actions(f, images[perm], context, component, batch_size),
+             "vector": actions(f, images, context[perm], component, batch_size)}  # fmt: skip
+    return {**{k: float((a - base).abs().mean()) for k, a in moved.items()}, "spread": float(base.std())}
 
 
 def write_strip(path: Path, images: torch.Tensor, maps: torch.Tensor, columns: np.ndarray | None = None,
