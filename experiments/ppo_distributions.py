@@ -4,6 +4,7 @@ statistics and attributions.
     python experiments/ppo_distributions.py                       # 3 heads x 5 seeds, 100,000 steps each
     python experiments/ppo_distributions.py --heads beta normal --seeds 0 1 --steps 20000
     python experiments/ppo_distributions.py --camera --seeds 0 1 2 --steps 300000   # the task from frames
+    python experiments/ppo_distributions.py --camera --seeds 0 1 2 --steps 300000 --stop-at-lap
 
 Each run is ``python -m racer.train +exp=ppo_steer model.distribution=HEAD
 seed=S total_steps=STEPS eval_every=EVAL``: the policy steers, the pedals hold
@@ -37,6 +38,11 @@ Writes into ``--out`` (default ``outputs/experiments/ppo_distributions``):
   ``--bin`` steps, mean over the seeds with a 95 % bootstrap band;
 - ``ppo_deviance.png``: the deviance's distribution per head (all frames of
   all seeds).
+
+``--stop-at-lap`` ends each run at its first clean evaluation lap
+(``loss.stop_at_lap=true``): the steps to the first clean evaluation lap
+cost no more than they take, and the share of clean evaluation laps, the last
+evaluation and the deviance are then those of the first policy that lapped.
 
 Finished runs are kept and skipped on a rerun.
 """
@@ -74,9 +80,11 @@ PORTS_PER_RUN = 3  # two collecting TORCS instances and the evaluation one
 
 def train_job(head: str, seed: int, args) -> Job:
     task = TASKS[args.camera]
-    return Job(f"{task.prefix}{head}-seed{seed}", "racer.train", (
+    suffix = "-to-lap" if args.stop_at_lap else ""  # a run that stops at its first lap is not a whole one
+    return Job(f"{task.prefix}{head}-seed{seed}{suffix}", "racer.train", (
         f"+exp={task.preset}", f"model.distribution={head}", f"seed={seed}", f"total_steps={args.steps}",
         f"eval_every={args.eval_every}", f"checkpoint_every={args.eval_every}",
+        *(["loss.stop_at_lap=true"] if args.stop_at_lap else []),
     ))  # fmt: skip
 
 
@@ -153,6 +161,9 @@ def main() -> None:
     parser.add_argument("--bin", type=int, default=8192, help="steps per point of the learning curves")
     parser.add_argument("--explain-ticks", type=int, default=6000, help="tick limit of the explained attempt")
     parser.add_argument("--camera", action="store_true", help="the task from rendered frames (+exp=ppo_steer_camera)")
+    parser.add_argument("--stop-at-lap", action="store_true",
+                        help="end each run at its first clean evaluation lap (loss.stop_at_lap): the steps to it "
+                             "at the cost of the later evaluations")  # fmt: skip
     parser.set_defaults(parallel=1, out=None)
     args = parser.parse_args()
     task = TASKS[args.camera]

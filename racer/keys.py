@@ -12,6 +12,7 @@ CAMERA = "camera"  # a rendering instance's frames: (CAMERA, RGB) uint8 [H, W, 3
 RGB = "rgb"
 DEPTH = "depth"
 IMAGE = "image"  # a camera policy's input: float32 [C, H, W] in [0, 1] (transforms.image; C = 3 x image_frames)
+FEATURES = "features"  # a camera PPO actor's CNN features, float32 [512] (model.share_cnn: its value head reads them)
 ACTION = "action"  # the policy's (steer, accel-brake) in [-1, 1]^2
 OBSERVATION = "observation"  # the policy's input vector (seed 004, Table 1)
 COMMAND = "command"

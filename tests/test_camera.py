@@ -1,7 +1,9 @@
 """Camera frames: the frame file and the TORCS home on hand-made data, and rendering instances on real TORCS
 under Xvfb (frames of their own tick, deterministic, the console race's physics, depth, recovery)."""
 
+import csv
 import json
+import math
 import os
 import signal
 import struct
@@ -251,6 +253,8 @@ def test_the_camera_ppo_preset_trains_on_frames_and_its_weights_drive_evaluate(t
     assert [int(r["env_steps"]) for r in rows(run / "metrics.csv")] == [256, 512]
     state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)
     assert state["loss"]["actor_network_params.module.0.module.trunk.convs.0.weight"].shape == (32, 3, 8, 8)
+    critic = [k for k in state["loss"] if k.startswith("critic_network_params")]
+    assert critic and not any("convs" in k for k in critic)  # model.share_cnn: the value head reads the actor's CNN
     summary = evaluate(tmp_path / "eval", port, run)
     assert summary["top_speed"] > 20.0  # the run's pedals and its frames: it drove off the grid
     out = tmp_path / "explain"
@@ -259,10 +263,14 @@ def test_the_camera_ppo_preset_trains_on_frames_and_its_weights_drive_evaluate(t
                                capture_output=True, text=True, timeout=300)  # fmt: skip
     assert explained.returncode == 0, explained.stdout[-2000:] + explained.stderr[-2000:]
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["method"] == "grad_cam" and summary["ticks"] == 60 and summary["deviance"]["frames"] > 0
+    assert summary["method"] == "grad_cam" and summary["ticks"] == 60
     assert len(summary["strip_ticks"]) == 4 and (out / "gradcam.png").stat().st_size > 1000
-    rows_ = (out / "gradcam.csv").read_text().splitlines()
-    assert len(rows_) == 61 and rows_[0].split(",")[:5] == ["tick", "distFromStart", "action", "track_column", "deviance"]
+    rows_ = list(csv.DictReader((out / "gradcam.csv").open()))
+    assert len(rows_) == 60 and list(rows_[0])[:5] == ["tick", "distFromStart", "action", "track_column", "deviance"]
+    assert all(math.isfinite(float(r["track_column"])) for r in rows_)  # the reference column of every frame
+    # A map that ReLU zeroes everywhere has no deviance (an almost untrained steer's evidence may be negative on
+    # every frame; grad_cam's hand-computed test covers the maps): the summary counts the frames that have one.
+    assert summary["deviance"]["frames"] == sum(math.isfinite(float(r["deviance"])) for r in rows_)
     bad = subprocess.run([sys.executable, "-m", "racer.train", f"hydra.run.dir={tmp_path / 'bad'}", "+exp=ppo_steer",
                           "transforms.image=true"], capture_output=True, text=True, timeout=120)  # fmt: skip
     assert bad.returncode != 0 and "transforms.image=true reads the camera's frame: give env.camera" in bad.stderr

@@ -55,11 +55,14 @@ def test_ppo_distributions_from_frames_runs_the_camera_preset_and_reads_grad_cam
 
     import ppo_distributions as pd
 
-    args = SimpleNamespace(camera=True, steps=1000, eval_every=500)
+    args = SimpleNamespace(camera=True, steps=1000, eval_every=500, stop_at_lap=False)
     job = pd.train_job("beta", 2, args)
     assert job.name == "camera-beta-seed2" and job.overrides[0] == "+exp=ppo_steer_camera"
-    vector = pd.train_job("beta", 2, SimpleNamespace(camera=False, steps=1000, eval_every=500))
+    assert "loss.stop_at_lap=true" not in job.overrides
+    vector = pd.train_job("beta", 2, SimpleNamespace(camera=False, steps=1000, eval_every=500, stop_at_lap=False))
     assert vector.name == "beta-seed2" and vector.overrides[0] == "+exp=ppo_steer"  # never each other's folder
+    to_lap = pd.train_job("beta", 2, SimpleNamespace(camera=True, steps=1000, eval_every=500, stop_at_lap=True))
+    assert to_lap.name == "camera-beta-seed2-to-lap" and "loss.stop_at_lap=true" in to_lap.overrides
     run, explained = tmp_path / "run", tmp_path / "explain"
     run.mkdir(), explained.mkdir()
     (run / "evals.csv").write_text("env_steps,lap_time\n500,\n1000,221.5\n")

@@ -85,8 +85,58 @@ def test_ppo_settings_errors_name_the_fix(tmp_path, port):
         (("+exp=ppo", "loss.frames_per_batch=1025"), "multiple of collector.envs=2"),
         (("+exp=sac", "collector.envs=2"), "collector.envs=2"),
         (("+exp=sac", "transforms.constant_speed=60"), "steering-only task"),
+        (("+exp=ppo", "model.share_cnn=true"), "model.share_cnn=true shares a camera PPO actor's CNN"),
+        (("+exp=ppo_steer", "loss.stop_at_lap=true", "eval_every=0"), "loss.stop_at_lap=true ends the run"),
     ]
     for overrides, message in bad:
         cmd = [sys.executable, "-m", "racer.train", f"hydra.run.dir={tmp_path / 'x'}", f"env.port={port}", *overrides]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
         assert proc.returncode == 2 and message in proc.stderr, (overrides, proc.stderr[-1500:])
+
+
+@pytest.mark.parametrize("stop", [True, False])
+def test_stop_at_lap_ends_the_run_at_the_first_evaluation_that_laps(stop):
+    """The loop of PPOTrainer.run on stand-in batches (the real ones are the tests above): with
+    loss.stop_at_lap it checkpoints and ends after the evaluation that lapped, else it runs its steps."""
+    from types import SimpleNamespace
+
+    from racer.training.on_policy import PPOTrainer
+
+    class Loop(PPOTrainer):
+        def __init__(self):
+            self.s = SimpleNamespace(total_steps=10_000, eval_every=1000, checkpoint_every=0,
+                                     loss=SimpleNamespace(stop_at_lap=stop), model=SimpleNamespace(distribution="beta"))  # fmt: skip
+            self.counters = {"env_steps": 0, "updates": 0, "episodes": 0}
+            self.laps = iter([None, None, 221.5] + [222.0] * 20)
+            self.eval_lap = self.last_eval = self.best_lap = self.first_lap_steps = None
+            self.logger, self.env = SimpleNamespace(values=lambda *a: None), SimpleNamespace(reset=lambda: None)
+            self.evaluated, self.checkpoints = [], []
+
+        def collect(self, td):
+            self.counters["env_steps"] += 1024
+            return None, None, []
+
+        def learn(self, batch):
+            self.counters["updates"] += 80
+            return {}
+
+        def evaluate(self):
+            return next(self.laps)
+
+        def record_evaluation(self, lap):
+            self.eval_lap, self.last_eval = lap, self.counters["updates"]
+            self.evaluated.append((self.counters["env_steps"], lap))
+
+        def checkpoint(self):
+            self.checkpoints.append(self.counters["env_steps"])
+
+        def close(self):
+            pass
+
+    loop = Loop()
+    out = loop.run()
+    if stop:
+        assert loop.evaluated == [(0, None), (1024, None), (2048, 221.5)]
+        assert out["env_steps"] == 2048 and loop.checkpoints == [2048]
+    else:
+        assert out["env_steps"] == 10_240 and len(loop.evaluated) == 11 and loop.checkpoints == [10_240]

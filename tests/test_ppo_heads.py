@@ -10,7 +10,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import ClipPPOLoss
 
-from racer.models.ppo import DISTRIBUTIONS, IntervalBeta, ParamHead, make_ppo_actor, make_value
+from racer.models.ppo import DISTRIBUTIONS, IntervalBeta, ParamHead, make_ppo_actor, make_shared_value, make_value
 
 
 def _sample(actor, n=4000, obs_dim=8):
@@ -94,3 +94,37 @@ def test_clip_ppo_loss_steps_each_head_toward_an_advantaged_action(name):
         opt.step()
     after = _sample(actor, n=2000)["action"].mean().item()
     assert after > before + 0.05
+
+
+def test_a_shared_cnn_runs_once_a_minibatch_and_both_losses_train_it():
+    """model.share_cnn: the critic is one linear layer on the features the actor's pass wrote; the whole value
+    network (GAE's) is that layer on the actor's CNN; the value loss alone moves the CNN."""
+    torch.manual_seed(0)
+    shape = (3, 24, 24)
+    actor = make_ppo_actor(8, 1, "beta", image_shape=shape, share_features=True)
+    critic, whole = make_shared_value(actor)
+    encoder = actor.module[0].module.trunk
+    loss = ClipPPOLoss(actor, critic, clip_epsilon=0.1, entropy_coeff=0.0, critic_coeff=0.5, loss_critic_type="l2")
+    own = sum(p.numel() for p in actor.parameters()) + encoder.features + 1  # the actor's, then the value head
+    assert sum(p.numel() for p in loss.parameters()) == own
+    n = 16
+    images = torch.rand(n, *shape)
+    with torch.no_grad():
+        td = actor(TensorDict({"image": images}, [n]))
+        values = whole(TensorDict({"image": images}, [n]))
+    assert "features" not in values.keys()  # GAE's pass writes only the value
+    assert torch.allclose(values["state_value"], critic.module(encoder(images)))
+    td = td.exclude("features")
+    td["advantage"], td["value_target"] = torch.zeros(n, 1), torch.randn(n, 1)
+    calls = []
+    handle = encoder.register_forward_hook(lambda *_: calls.append(1))
+    out = loss(td)
+    handle.remove()
+    assert len(calls) == 1  # one CNN pass for the policy and the value terms
+    out["loss_critic"].backward()  # zero advantages: the objective gives no gradient, the value loss does
+    grad = encoder.last_conv.weight.grad
+    assert grad is not None and grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="share_features=True"):
+        make_shared_value(make_ppo_actor(8, 1, "beta", image_shape=shape))
+    with pytest.raises(ValueError, match="model.share_cnn=true: only a camera policy"):
+        make_ppo_actor(8, 1, "beta", share_features=True)

@@ -2,7 +2,10 @@
 # Seed 003's steering task from frames: the policy sees the camera's 50 x 50 RGB frame (seed 003's input) through
 # seed 003's CNN (racer.models.cnn) and steers; the pedals hold transforms.constant_speed km/h.
 #   python -m racer.train +exp=ppo_steer_camera model.distribution=beta seed=0
-# Each TORCS instance renders under its own Xvfb (racer.envs.torcs.camera).
+# Each TORCS instance renders under its own Xvfb (racer.envs.torcs.camera). The value network is one linear layer
+# on the actor's CNN features (model.share_cnn, as SB3's CnnPolicy shares its features extractor), and the
+# gradient steps run on every CPU (collector.update_threads=0: the instances wait while PPO learns); together
+# they take the learner to 0.35 of the time of two CNNs on one thread (benchmarks/ppo_camera_learner.py, 2 CPUs).
 defaults:
   - ppo_steer
 env:
@@ -10,6 +13,10 @@ env:
     width: 50
     height: 50
     view: chase
+model:
+  share_cnn: true
+collector:
+  update_threads: 0
 transforms:
   image: true
   vecnorm: false           # the image is in [0, 1]; the observation vector is not the policy's input

@@ -171,6 +171,8 @@ class PPOConfig:
         clip_epsilon: the ratio's clip; entropy_coeff, critic_coeff: weights of the entropy bonus and the
             value loss (squared error); max_grad_norm: the gradients' norm bound.
         gamma, lmbda: discount and GAE's lambda; normalize_advantage: per minibatch.
+        stop_at_lap: end the run at the first evaluation that completes a lap (``eval_every`` > 0): the run's
+            steps are then its steps to the first clean evaluation lap.
     """
 
     name: str = "ppo"
@@ -185,6 +187,7 @@ class PPOConfig:
     epochs: int = 10
     minibatch_size: int = 128
     normalize_advantage: bool = True
+    stop_at_lap: bool = False
 
 
 #: The loss group's options.

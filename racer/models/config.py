@@ -17,13 +17,16 @@ class ModelConfig:
     ``transforms.image=true``, or a camera student's); ``camera_vector``: a distilled student of the camera's
     frames (:class:`racer.models.CameraStudent`, needs ``env.camera``) and what it reads of the observation vector
     besides them (:data:`racer.models.camera_student.CAMERA_VECTORS`: speed, observation, none), None a student
-    of the vector alone."""
+    of the vector alone; ``share_cnn``: a camera PPO's value network is one linear layer on its actor's CNN
+    features (:func:`racer.models.ppo.make_shared_value`: one CNN, run once per minibatch for both losses, as
+    SB3's CnnPolicy shares its features extractor), instead of its own CNN."""
 
     hidden: tuple[int, ...] = (256, 256, 128)
     distribution: str = "beta"
     conditional: Optional[str] = None
     cnn_norm: str = "group"
     camera_vector: Optional[str] = None
+    share_cnn: bool = False
 
 
 #: The ``model`` group's options: ``mlp`` (the default), seeds 001/002's conditional networks and the camera

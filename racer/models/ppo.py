@@ -9,6 +9,11 @@ distribution's two parameters, ``"action"`` (``batch + (act_dim,)``) and
 ``"action_log_prob"`` (``batch``, summed over the action's dimensions); the
 value network writes ``"state_value"`` (``batch + (1,)``).
 
+A camera actor made with ``share_features=True`` also writes its CNN's output, ``"features"`` (``batch +
+(512,)``); :func:`make_shared_value` gives the value head that reads them (the loss's critic: the CNN runs once
+for both terms of a minibatch and the value loss trains it too, as SB3's CnnPolicy shares its features
+extractor) and the whole value network ``"image"`` -> ``"state_value"`` through the actor's CNN (for GAE).
+
 :data:`DISTRIBUTIONS` (``model.distribution``), each on a trunk (LayerNorm MLP)
 and one linear layer giving two parameters per action dimension:
 
@@ -34,17 +39,17 @@ import math
 
 import torch
 import torch.nn.functional as F
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import distributions as D
 from torch import nn
 from torchrl.data import Bounded
 from torchrl.modules import IndependentNormal, ProbabilisticActor, TanhNormal, TruncatedNormal, ValueOperator
 
-from racer.keys import ACTION, IMAGE, OBSERVATION
+from racer.keys import ACTION, FEATURES, IMAGE, OBSERVATION
 from racer.models.cnn import CnnEncoder
 from racer.models.layers import HIDDEN, mlp, trunk
 
-__all__ = ["DISTRIBUTIONS", "IntervalBeta", "ParamHead", "make_ppo_actor", "make_value"]
+__all__ = ["DISTRIBUTIONS", "IntervalBeta", "ParamHead", "make_ppo_actor", "make_shared_value", "make_value"]
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 _EPS = 1e-6  # how close to a bound a Beta sample's log-prob is taken
@@ -125,35 +130,43 @@ class ParamHead(nn.Module):
     """Body -> two parameters per action dimension: (mean, std = exp(clamped log-std)) for the Gaussian
     family, (softplus + 1, softplus + 1) for beta. The body is an MLP trunk on the observation (LayerNorm and
     ReLU on its ``hidden[-1]`` outputs), or with ``image_shape`` seed 003's CNN (its 512 features straight into
-    the output layer, as the seed has it)."""
+    the output layer, as the seed has it). With ``features`` the body's output is returned third."""
 
     def __init__(self, obs_dim: int, act_dim: int, distribution: str, hidden: tuple[int, ...] = HIDDEN,
-                 image_shape: tuple[int, int, int] | None = None, cnn_norm: str = "group") -> None:  # fmt: skip
+                 image_shape: tuple[int, int, int] | None = None, cnn_norm: str = "group",
+                 features: bool = False) -> None:  # fmt: skip
         super().__init__()
         if distribution not in DISTRIBUTIONS:
             raise ValueError(f"model.distribution={distribution!r}: choose one of {sorted(DISTRIBUTIONS)}")
         self.beta = distribution == "beta"
+        self.features = features
         self.trunk = trunk(obs_dim, hidden) if image_shape is None else CnnEncoder(image_shape, norm=cnn_norm)
         width = hidden[-1] if image_shape is None else self.trunk.features
         self.out = nn.Linear(width, 2 * act_dim)
         nn.init.orthogonal_(self.out.weight, gain=0.01)  # a near-constant first policy: centred, std 1
         nn.init.zeros_(self.out.bias)
 
-    def forward(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        a, b = self.out(self.trunk(observation)).chunk(2, dim=-1)
-        if self.beta:
-            return F.softplus(a) + 1.0, F.softplus(b) + 1.0
-        return a, b.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
+    def forward(self, observation: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        body = self.trunk(observation)
+        a, b = self.out(body).chunk(2, dim=-1)
+        params = (F.softplus(a) + 1.0, F.softplus(b) + 1.0) if self.beta else (a, b.clamp(LOG_STD_MIN, LOG_STD_MAX).exp())
+        return (*params, body) if self.features else params
 
 
 def make_ppo_actor(obs_dim: int = 32, act_dim: int = 2, distribution: str = "beta", hidden: tuple[int, ...] = HIDDEN,
-                   image_shape: tuple[int, int, int] | None = None, cnn_norm: str = "group") -> ProbabilisticActor:  # fmt: skip
+                   image_shape: tuple[int, int, int] | None = None, cnn_norm: str = "group",
+                   share_features: bool = False) -> ProbabilisticActor:  # fmt: skip
     """PPO's actor: ``"observation"`` (or with ``image_shape`` ``"image"``) -> :data:`DISTRIBUTIONS`
-    ``[distribution]`` -> ``"action"`` and its log-prob (``"action_log_prob"``)."""
-    head = ParamHead(obs_dim, act_dim, distribution, hidden, image_shape, cnn_norm)
+    ``[distribution]`` -> ``"action"`` and its log-prob (``"action_log_prob"``); with ``share_features`` (a
+    camera actor) also its CNN's ``"features"``, for :func:`make_shared_value`."""
+    if share_features and image_shape is None:
+        raise ValueError("model.share_cnn=true: only a camera policy (transforms.image=true) has a CNN to share "
+                         "with its value network")  # fmt: skip
+    head = ParamHead(obs_dim, act_dim, distribution, hidden, image_shape, cnn_norm, features=share_features)
     cls, kwargs, keys = DISTRIBUTIONS[distribution]
+    out_keys = list(keys) + ([FEATURES] if share_features else [])
     return ProbabilisticActor(
-        TensorDictModule(head, in_keys=[OBSERVATION if image_shape is None else IMAGE], out_keys=list(keys)),
+        TensorDictModule(head, in_keys=[OBSERVATION if image_shape is None else IMAGE], out_keys=out_keys),
         in_keys=list(keys),
         out_keys=[ACTION],
         spec=Bounded(-1.0, 1.0, shape=(act_dim,)),
@@ -171,3 +184,22 @@ def make_value(obs_dim: int = 32, hidden: tuple[int, ...] = HIDDEN, image_shape:
         return ValueOperator(mlp(obs_dim, 1, hidden), in_keys=[OBSERVATION])
     encoder = CnnEncoder(image_shape, norm=cnn_norm)
     return ValueOperator(nn.Sequential(encoder, nn.Linear(encoder.features, 1)), in_keys=[IMAGE])
+
+
+def make_shared_value(actor: ProbabilisticActor) -> tuple[ValueOperator, TensorDictSequential]:
+    """The value network of a camera ``actor`` made with ``share_features=True``: its head, one linear layer
+    ``"features"`` -> ``"state_value"`` (the loss's critic, reading the features the actor's pass of the same
+    minibatch wrote), and the whole network ``"image"`` -> ``"state_value"`` through the actor's CNN (GAE's; it
+    writes no ``"features"``).
+
+    Raises:
+        ValueError: the actor does not write its features.
+    """
+    head_module = actor.module[0].module
+    if not getattr(head_module, "features", False):
+        raise ValueError("make_shared_value needs a camera actor of make_ppo_actor(..., share_features=True)")
+    encoder = head_module.trunk
+    head = ValueOperator(nn.Linear(encoder.features, 1), in_keys=[FEATURES])
+    whole = TensorDictSequential(TensorDictModule(encoder, in_keys=[IMAGE], out_keys=[FEATURES]), head,
+                                 selected_out_keys=["state_value"])  # fmt: skip
+    return head, whole

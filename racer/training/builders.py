@@ -2,8 +2,8 @@
 
 - :func:`build_actor_and_loss`: the actor (SAC, or residual on the frozen base
   ``settings.base``) and its loss (twin critics and their targets inside);
-- :func:`build_ppo`: PPO's actor (``model.distribution``'s head) and its
-  ClipPPOLoss (the value network inside);
+- :func:`build_ppo`: PPO's actor (``model.distribution``'s head), its
+  ClipPPOLoss (the value network inside) and GAE's value network;
 - :func:`make_optimisers`: one Adam per parameter group, keyed ``"actor"``,
   ``"critic"`` and, unless alpha is fixed, ``"alpha"`` (the keys of a
   checkpoint's ``optimisers``); fused Adam on request;
@@ -23,6 +23,7 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import ClipPPOLoss
@@ -33,7 +34,7 @@ from racer.losses import LinearDecay, ResidualSACLoss, SACLoss
 from racer.models import Student
 from racer.models.actor_critic import make_actor, make_critic
 from racer.models.expand import OPPONENT_COLUMNS, empty_track_columns
-from racer.models.ppo import make_ppo_actor, make_value
+from racer.models.ppo import make_ppo_actor, make_shared_value, make_value
 from racer.models.residual import make_residual_actor, student_base
 
 
@@ -67,19 +68,24 @@ def load_base(path, stage: int, opponent_encoding: str = "linear") -> Student:
                      "stage 1 or of the run's stage")  # fmt: skip
 
 
-def build_ppo(s) -> tuple[ProbabilisticActor, ClipPPOLoss]:
-    """PPO's actor (:func:`racer.models.ppo.make_ppo_actor`) and its ClipPPOLoss with the value network
-    (squared-error value loss; the entropy is computed, and weighted by ``loss.entropy_coeff``); on the camera's
-    image with ``transforms.image``."""
+def build_ppo(s) -> tuple[ProbabilisticActor, ClipPPOLoss, TensorDictModuleBase]:
+    """PPO's actor (:func:`racer.models.ppo.make_ppo_actor`), its ClipPPOLoss with the value network
+    (squared-error value loss; the entropy is computed, and weighted by ``loss.entropy_coeff``), and the value
+    network that maps the policy's input to ``"state_value"`` (GAE's); on the camera's image with
+    ``transforms.image``, and with ``model.share_cnn`` the value network on the actor's CNN
+    (:func:`racer.models.ppo.make_shared_value`)."""
     obs_dim, p, m = s.transforms.observation.size, s.loss, s.model
     image = s.transforms.image_shape(s.env.camera)
-    actor = make_ppo_actor(obs_dim, s.transforms.action_size, m.distribution, m.hidden, image, m.cnn_norm)
+    actor = make_ppo_actor(obs_dim, s.transforms.action_size, m.distribution, m.hidden, image, m.cnn_norm, m.share_cnn)
+    if m.share_cnn:
+        critic, value = make_shared_value(actor)
+    else:
+        critic = value = make_value(obs_dim, m.hidden, image, m.cnn_norm)
     loss = ClipPPOLoss(
-        actor, make_value(obs_dim, m.hidden, image, m.cnn_norm), clip_epsilon=p.clip_epsilon, entropy_bonus=True,
-        entropy_coeff=p.entropy_coeff, critic_coeff=p.critic_coeff, loss_critic_type="l2",
-        normalize_advantage=p.normalize_advantage,
+        actor, critic, clip_epsilon=p.clip_epsilon, entropy_bonus=True, entropy_coeff=p.entropy_coeff,
+        critic_coeff=p.critic_coeff, loss_critic_type="l2", normalize_advantage=p.normalize_advantage,
     )  # fmt: skip
-    return actor, loss
+    return actor, loss, value
 
 
 def make_optimisers(

@@ -9,8 +9,11 @@ buffer is built by :func:`racer.training.builders.make_replay_buffer`.
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Optional
+from typing import Iterator, Optional
+
+import torch
 
 SCHEDULES = ("per_step", "between_episodes", "ray")
 
@@ -53,3 +56,17 @@ class ReplayConfig:
 
     size: int = 1_000_000
     batch_size: int = 256
+
+
+@contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run the block on ``n`` torch intra-op threads (:meth:`CollectorConfig.gradient_threads`), then restore
+    the count it found."""
+    before = torch.get_num_threads()
+    if n != before:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if n != before:
+            torch.set_num_threads(before)

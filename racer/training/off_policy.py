@@ -53,6 +53,7 @@ from racer.losses import soft_update
 from racer.training.device import OnDevice
 from racer.training.checkpoint import load_checkpoint, load_replay, save_best_policy, save_checkpoint
 from racer.training.builders import build_actor_and_loss, demo_observations, make_optimisers, make_replay_buffer
+from racer.training.collection import torch_threads
 from racer.training.logging import MetricsLogger
 from racer.warmup import track_model
 from racer.training.update import SACUpdate
@@ -122,16 +123,10 @@ class OffPolicyTrainer:
             return out
         if self.demo is not None:
             self.loss.set_step(self.counters["env_steps"])
-        threads = torch.get_num_threads()
-        if threads != self.update_threads:
-            torch.set_num_threads(self.update_threads)
-        try:
+        with torch_threads(self.update_threads):
             for _ in range(n):
                 out = self.learner(self.buffer, self.demo)
                 self.counters["updates"] += 1
-        finally:
-            if threads != self.update_threads:
-                torch.set_num_threads(threads)
         return out
 
     # -- the loop ------------------------------------------------------------

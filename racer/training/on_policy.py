@@ -6,7 +6,8 @@ stochastic policy, resetting each car's race when its episode ends
 (``step_and_maybe_reset``). GAE gives the advantages and value targets of the
 batch (``(N, T)``, time last) once; then ``loss.epochs`` passes over it in
 shuffled minibatches of ``loss.minibatch_size``, one Adam step each with the
-gradients' norm clipped to ``loss.max_grad_norm``.
+gradients' norm clipped to ``loss.max_grad_norm``, on ``collector.update_threads``
+torch threads (the instances wait, synchronous, while it learns).
 
 The actor and value networks are :mod:`racer.models.ppo`'s (``model.distribution``
 picks the action head); the observation may be normalised by the stack's
@@ -17,7 +18,8 @@ distribution's ``deterministic_sample``) runs on a separate TORCS at
 one saves ``best_policy.pt``. The checkpoint (:mod:`racer.training.checkpoint`:
 networks, optimiser, counters, random states, the stack's state; no replay)
 is written every ``checkpoint_every`` steps (at a batch end) and at the end, after a last
-evaluation of the final weights (unless no gradient step came after the last one);
+evaluation of the final weights (unless no gradient step came after the last one; with
+``loss.stop_at_lap`` the run ends at the first evaluation that laps);
 ``resume=`` continues from it with fresh races.
 
 Logs (:mod:`racer.training.logging`): ``metrics.csv`` once per batch (the loss
@@ -40,6 +42,7 @@ from tqdm import tqdm
 from racer.laps import drive, env_steps
 from racer.keys import ACTION, DONE, END_REASON, EPISODE, IMAGE, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
 from racer.training.builders import build_ppo
+from racer.training.collection import torch_threads
 from racer.training.checkpoint import load_checkpoint, save_best_policy, save_checkpoint
 from racer.training.logging import MetricsLogger
 from racer.task import make_env
@@ -68,9 +71,9 @@ class PPOTrainer:
         self.env = make_env(s.env, s.transforms, s.track_cache, num_envs=self.envs)
         self.env.set_seed(s.seed)  # random_grid's draws (env i: seed + i)
         self.env.transform.train()
-        self.actor, self.loss = build_ppo(s)
+        self.actor, self.loss, self.value = build_ppo(s)
         self.keep = KEEP + ((IMAGE, (NEXT, IMAGE)) if s.transforms.image else ())  # what a batch holds
-        self.value = self.loss.critic_network
+        self.update_threads = s.collector.gradient_threads(s.threads)
         p = s.loss
         self.gae = GAE(gamma=p.gamma, lmbda=p.lmbda, value_network=self.value, average_gae=False)
         self.optimisers = {"ppo": torch.optim.Adam(self.loss.parameters(), lr=p.lr)}
@@ -113,23 +116,25 @@ class PPOTrainer:
     # -- learning ---------------------------------------------------------------
 
     def learn(self, batch: TensorDictBase) -> dict[str, float]:
-        """GAE on ``batch`` (``(envs, T)``), then the epochs of minibatch steps; the last minibatch's terms."""
+        """GAE on ``batch`` (``(envs, T)``), then the epochs of minibatch steps, on ``collector.update_threads``
+        torch threads (the TORCS instances wait for their next command meanwhile); the last minibatch's terms."""
         p = self.s.loss
-        with torch.no_grad():
-            self.gae(batch)
-        flat = batch.reshape(-1)
-        n = flat.shape[0]
         opt = self.optimisers["ppo"]
         out = None
-        for _ in range(p.epochs):
-            for idx in torch.randperm(n).split(p.minibatch_size):
-                out = self.loss(flat[idx])
-                total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]  # build_ppo: entropy always
-                opt.zero_grad(set_to_none=True)
-                total.backward()
-                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), p.max_grad_norm)
-                opt.step()
-                self.counters["updates"] += 1
+        with torch_threads(self.update_threads):
+            with torch.no_grad():
+                self.gae(batch)
+            flat = batch.reshape(-1)
+            n = flat.shape[0]
+            for _ in range(p.epochs):
+                for idx in torch.randperm(n).split(p.minibatch_size):
+                    out = self.loss(flat[idx])
+                    total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]  # build_ppo: entropy always
+                    opt.zero_grad(set_to_none=True)
+                    total.backward()
+                    torch.nn.utils.clip_grad_norm_(self.loss.parameters(), p.max_grad_norm)
+                    opt.step()
+                    self.counters["updates"] += 1
         return {k: float(out[k].detach()) for k in LOSS_TERMS if k in out.keys()}
 
     # -- the loop ---------------------------------------------------------------
@@ -143,7 +148,7 @@ class PPOTrainer:
                 self.record_evaluation(self.evaluate())
             td = self.env.reset()
             since = c["env_steps"]  # evaluations every eval_every steps from here (a resumed run's start too)
-            while c["env_steps"] < s.total_steps:
+            while c["env_steps"] < s.total_steps and not (s.loss.stop_at_lap and self.eval_lap is not None):
                 before = c["env_steps"]
                 batch, td, returns = self.collect(td)
                 terms = self.learn(batch)

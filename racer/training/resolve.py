@@ -168,7 +168,11 @@ def _check_model(cfg: TrainConfig, loss) -> None:
 def _check_camera(cfg: TrainConfig, loss_name: str) -> None:
     """A policy on the camera's image needs the camera, and is PPO's (seed 003's task); a camera student
     (``model.camera_vector``) needs the camera too, and is distilled by bc, dagger, da_rb or dart. Either's CNN
-    needs its norm and frames of at least :data:`MIN_SIDE` pixels a side."""
+    needs its norm and frames of at least :data:`MIN_SIDE` pixels a side. ``model.share_cnn`` needs a camera
+    PPO's CNN."""
+    if cfg.model.share_cnn and not (cfg.transforms.image and loss_name in ON_POLICY):
+        raise ValueError("model.share_cnn=true shares a camera PPO actor's CNN with its value network: it needs "
+                         "transforms.image=true and loss=ppo (+exp=ppo_steer_camera)")  # fmt: skip
     if cfg.model.camera_vector is not None:
         _check_camera_student(cfg, loss_name)
     elif cfg.transforms.image:
@@ -221,6 +225,9 @@ def _check_ppo(loss: PPOConfig, cfg: TrainConfig) -> None:
                          f"({loss.frames_per_batch})")  # fmt: skip
     if loss.epochs < 1:
         raise ValueError(f"loss.epochs={loss.epochs}: give at least one pass over each batch")
+    if loss.stop_at_lap and not cfg.eval_every:
+        raise ValueError("loss.stop_at_lap=true ends the run at the first evaluation that laps: give eval_every > 0 "
+                         "(env steps between evaluations)")  # fmt: skip
     if not 0 < loss.clip_epsilon < 1:
         raise ValueError(f"loss.clip_epsilon={loss.clip_epsilon}: give a ratio clip in (0, 1), e.g. 0.1 or 0.2")
 

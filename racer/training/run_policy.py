@@ -54,7 +54,7 @@ class RunPolicy:
                                         "whose evaluations completed a lap)")  # fmt: skip
         self.settings: RunSettings = resolve(load_train_config(config))
         ppo = self.settings.loss.name in ON_POLICY
-        self.actor, loss = (build_ppo if ppo else build_actor_and_loss)(self.settings)
+        self.actor, loss = (build_ppo if ppo else build_actor_and_loss)(self.settings)[:2]
         if weights == "best":
             params, saved = load_best_policy(run_dir, with_extra=True)
         else:
