@@ -3,10 +3,11 @@ torch thread and on every CPU, side by side in one run.
 
     python benchmarks/ppo_camera_learner.py [--minibatches 20] [--rounds 3] [--distribution beta]
 
-Each side builds ``+exp=ppo_steer_camera``'s networks (seed 003's CNN on 3 x 50 x 50 frames, one steering
-action, TorchRL's ClipPPOLoss as :func:`racer.training.builders.build_ppo` makes it, Adam 3e-4) and times
-``--minibatches`` gradient steps of 128 random transitions (what :meth:`racer.training.on_policy.PPOTrainer.learn`
-runs 80 of per 1,024-step batch: 10 epochs of 8 minibatches). The sides:
+Each side builds ``+exp=ppo_steer_camera``'s networks and loss with :func:`racer.training.builders.build_ppo`
+from the preset's settings (seed 003's CNN on 3 x 50 x 50 frames, one steering action, ClipPPOLoss, Adam 3e-4)
+and times ``--minibatches`` of :func:`racer.training.on_policy.gradient_step` on 128 random transitions (what
+:meth:`racer.training.on_policy.PPOTrainer.learn` runs 80 of per 1,024-step batch: 10 epochs of 8 minibatches).
+The sides:
 
 - ``two CNNs, 1 thread``: the value network with its own CNN (``model.share_cnn=false``), one thread (the
   run's ``threads``; the preset before ``collector.update_threads=0``);
@@ -24,46 +25,66 @@ import argparse
 import os
 import statistics
 import time
+from pathlib import Path
 
 import torch
+from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
-from torchrl.objectives import ClipPPOLoss
 
-from racer.models.ppo import make_ppo_actor, make_shared_value, make_value
+from racer.conf import register, to_object
+from racer.training.builders import build_ppo
+from racer.training.on_policy import gradient_step
+from racer.training.resolve import resolve
 
-IMAGE_SHAPE, BATCH, MINIBATCHES_PER_BATCH = (3, 50, 50), 128, 80
-
-
-def make_loss(shared: bool, distribution: str) -> ClipPPOLoss:
-    actor = make_ppo_actor(32, 1, distribution, image_shape=IMAGE_SHAPE, share_features=shared)
-    critic = make_shared_value(actor)[0] if shared else make_value(32, image_shape=IMAGE_SHAPE)
-    return ClipPPOLoss(actor, critic, clip_epsilon=0.1, entropy_bonus=True, entropy_coeff=0.0, critic_coeff=0.5,
-                       loss_critic_type="l2")  # fmt: skip
+CONF = Path(__file__).resolve().parents[1] / "conf"
 
 
-def minibatch(seed: int = 0) -> TensorDict:
+def preset(shared: bool, distribution: str):
+    """The preset's settings (``+exp=ppo_steer_camera``) with ``model.share_cnn=shared``."""
+    register()
+    with initialize_config_dir(str(CONF), version_base=None):
+        cfg = compose("train", overrides=["+exp=ppo_steer_camera", f"model.distribution={distribution}",
+                                          f"model.share_cnn={str(shared).lower()}"])  # fmt: skip
+    return resolve(to_object(cfg))
+
+
+def minibatch(s, seed: int = 0) -> TensorDict:
+    """``loss.minibatch_size`` random transitions of the images and actions the run ``s``'s actor reads and
+    writes."""
     g = torch.Generator().manual_seed(seed)
+    size, image, act = s.loss.minibatch_size, s.transforms.image_shape(s.env.camera), s.transforms.action_size
     return TensorDict({
-        "image": torch.rand(BATCH, *IMAGE_SHAPE, generator=g),
-        "action": torch.rand(BATCH, 1, generator=g) * 2 - 1,
-        "action_log_prob": torch.zeros(BATCH),
-        "advantage": torch.randn(BATCH, 1, generator=g),
-        "value_target": torch.randn(BATCH, 1, generator=g),
-    }, [BATCH])  # fmt: skip
+        "image": torch.rand(size, *image, generator=g),
+        "action": torch.rand(size, act, generator=g) * 2 - 1,
+        "action_log_prob": torch.zeros(size),
+        "advantage": torch.randn(size, 1, generator=g),
+        "value_target": torch.randn(size, 1, generator=g),
+    }, [size])  # fmt: skip
 
 
-def seconds_per_step(loss: ClipPPOLoss, opt: torch.optim.Optimizer, td: TensorDict, steps: int, threads: int) -> float:
-    """The mean wall time of one gradient step, over ``steps`` after two warm-up steps."""
-    torch.set_num_threads(threads)
-    for i in range(steps + 2):
-        if i == 2:
-            start = time.perf_counter()
-        out = loss(td)
-        opt.zero_grad(set_to_none=True)
-        (out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]).backward()
-        torch.nn.utils.clip_grad_norm_(loss.parameters(), 0.5)
-        opt.step()
-    return (time.perf_counter() - start) / steps
+class Side:
+    """One side: the preset's loss, its Adam and a minibatch, stepped on ``threads`` torch threads."""
+
+    def __init__(self, shared: bool, distribution: str, threads: int) -> None:
+        s = preset(shared, distribution)
+        self.p, self.threads = s.loss, threads
+        self.loss = build_ppo(s)[1]
+        self.opt = torch.optim.Adam(self.loss.parameters(), lr=self.p.lr)
+        self.td = minibatch(s)
+
+    def seconds_per_step(self, steps: int) -> float:
+        """The mean wall time of one gradient step, over ``steps`` after two warm-up steps."""
+        torch.set_num_threads(self.threads)
+        for i in range(steps + 2):
+            if i == 2:
+                start = time.perf_counter()
+            gradient_step(self.loss, self.opt, self.td, self.p.max_grad_norm)
+        return (time.perf_counter() - start) / steps
+
+    @property
+    def per_batch(self) -> int:
+        """Gradient steps a collected batch gets (epochs x minibatches)."""
+        return self.p.epochs * (self.p.frames_per_batch // self.p.minibatch_size)
 
 
 def main() -> None:
@@ -74,25 +95,21 @@ def main() -> None:
     a = ap.parse_args()
     cpus = len(os.sched_getaffinity(0))
     torch.manual_seed(0)
-    td = minibatch()
-    sides = {}
-    for shared in (False, True):
-        loss = make_loss(shared, a.distribution)
-        opt = torch.optim.Adam(loss.parameters(), lr=3e-4)
-        name = "shared" if shared else "two CNNs"
-        sides[f"{name}, 1 thread"] = (loss, opt, 1)
-        sides[f"{name}, all CPUs"] = (loss, opt, cpus)
+    sides = {f"{'shared' if shared else 'two CNNs'}, {label}": Side(shared, a.distribution, threads)
+             for shared in (False, True) for label, threads in (("1 thread", 1), ("all CPUs", cpus))}  # fmt: skip
     times: dict[str, list[float]] = {k: [] for k in sides}
     for r in range(a.rounds):
-        for name, (loss, opt, threads) in sides.items():
-            times[name].append(seconds_per_step(loss, opt, td, a.minibatches, threads))
+        for name, side in sides.items():
+            times[name].append(side.seconds_per_step(a.minibatches))
         print(f"round {r + 1}/{a.rounds} done", flush=True)
     before = statistics.median(times["two CNNs, 1 thread"])
-    print(f"{a.distribution} head, {cpus} CPUs, {a.minibatches} minibatches of {BATCH} x {a.rounds} rounds:")
+    first = next(iter(sides.values()))
+    print(f"{a.distribution} head, {cpus} CPUs, {a.minibatches} minibatches of {first.p.minibatch_size} x "
+          f"{a.rounds} rounds:")  # fmt: skip
     for name, ts in times.items():
         m = statistics.median(ts)
-        print(f"  {name:20s} {m * 1e3:7.1f} ms a minibatch, {m * MINIBATCHES_PER_BATCH:5.1f} s a 1,024-step batch, "
-              f"{m / before:.2f} of before")  # fmt: skip
+        print(f"  {name:20s} {m * 1e3:7.1f} ms a minibatch, {m * first.per_batch:5.1f} s a "
+              f"{first.p.frames_per_batch:,}-step batch, {m / before:.2f} of before")  # fmt: skip
     print(f"ppo camera learner: preset {statistics.median(times['shared, all CPUs']) / before:.2f} of before")
 
 

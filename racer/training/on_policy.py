@@ -36,6 +36,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs.transforms import VecNormV2
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
@@ -47,7 +48,7 @@ from racer.training.checkpoint import load_checkpoint, save_best_policy, save_ch
 from racer.training.logging import MetricsLogger
 from racer.task import make_env
 
-__all__ = ["PPOPolicy", "PPOTrainer", "observation_norm"]
+__all__ = ["PPOPolicy", "PPOTrainer", "gradient_step", "observation_norm"]
 
 LOG_PROB = "action_log_prob"
 KEEP = (OBSERVATION, ACTION, LOG_PROB, (NEXT, OBSERVATION), (NEXT, REWARD), (NEXT, DONE), (NEXT, TERMINATED),
@@ -128,12 +129,7 @@ class PPOTrainer:
             n = flat.shape[0]
             for _ in range(p.epochs):
                 for idx in torch.randperm(n).split(p.minibatch_size):
-                    out = self.loss(flat[idx])
-                    total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]  # build_ppo: entropy always
-                    opt.zero_grad(set_to_none=True)
-                    total.backward()
-                    torch.nn.utils.clip_grad_norm_(self.loss.parameters(), p.max_grad_norm)
-                    opt.step()
+                    out = gradient_step(self.loss, opt, flat[idx], p.max_grad_norm)
                     self.counters["updates"] += 1
         return {k: float(out[k].detach()) for k in LOSS_TERMS if k in out.keys()}
 
@@ -221,6 +217,19 @@ class PPOTrainer:
         if "grids" in state:  # (checkpoints of older runs have none)
             self.env.base_env.set_grid_rng_state(state["grids"])
         self.logger.truncate(self.counters["env_steps"])
+
+
+def gradient_step(loss: ClipPPOLoss, opt: torch.optim.Optimizer, minibatch: TensorDictBase,
+                  max_grad_norm: float) -> TensorDictBase:  # fmt: skip
+    """One Adam step of ``loss`` on ``minibatch`` (with its advantages and value targets): the objective, value
+    and entropy terms summed (:func:`racer.training.builders.build_ppo` always computes the entropy), the
+    gradients' norm clipped to ``max_grad_norm``; the loss's outputs."""
+    out = loss(minibatch)
+    opt.zero_grad(set_to_none=True)
+    (out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]).backward()
+    torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm)
+    opt.step()
+    return out
 
 
 def observation_norm(env) -> dict[str, torch.Tensor] | None:
