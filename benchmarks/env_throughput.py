@@ -132,14 +132,14 @@ def constant_policy(batch: tuple[int, ...] = ()):
 def _bench_env(port: int, num_envs: int | None, stack: bool):
     """(env, policy): a TorcsEnv with the constant command, or through the stack with a full-brake action."""
     env = TorcsEnv(port=port, termination=NO_END, num_envs=num_envs)
-    policy = constant_policy(tuple(env.batch_size))
-    if stack:
-        env = TransformedEnv(env, build_transforms())
-        env.transform.train()
-        brake = torch.tensor([0.0, -1.0])
+    if not stack:
+        return env, constant_policy(tuple(env.batch_size))
+    env = TransformedEnv(env, build_transforms())
+    env.transform.train()
+    brake = torch.tensor([0.0, -1.0])
 
-        def policy(tensordict):
-            return tensordict.set("action", brake)
+    def policy(tensordict):
+        return tensordict.set("action", brake)
 
     return env, policy
 
