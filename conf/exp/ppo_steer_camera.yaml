@@ -12,7 +12,7 @@ env:
   camera:
     width: 50
     height: 50
-    view: chase
+    view: chase_high         # 20 m behind the car: the road ahead fills the frame (the chase view's is the car)
 model:
   share_cnn: true
 collector:
