@@ -12,7 +12,7 @@ env:
   camera:
     width: 50
     height: 50
-    view: chase_high         # 20 m behind the car: the road ahead fills the frame (the chase view's is the car)
+    view: road               # the bonnet view without the car: the road ahead, as seed 003's front-facing camera
 model:
   share_cnn: true
 collector:
