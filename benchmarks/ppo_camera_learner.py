@@ -25,27 +25,19 @@ import argparse
 import os
 import statistics
 import time
-from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
-from racer.conf import register, to_object
 from racer.training.builders import build_ppo
 from racer.training.on_policy import gradient_step
-from racer.training.resolve import resolve
-
-CONF = Path(__file__).resolve().parents[1] / "conf"
+from racer.training.resolve import compose_settings
 
 
 def preset(shared: bool, distribution: str):
     """The preset's settings (``+exp=ppo_steer_camera``) with ``model.share_cnn=shared``."""
-    register()
-    with initialize_config_dir(str(CONF), version_base=None):
-        cfg = compose("train", overrides=["+exp=ppo_steer_camera", f"model.distribution={distribution}",
-                                          f"model.share_cnn={str(shared).lower()}"])  # fmt: skip
-    return resolve(to_object(cfg))
+    return compose_settings("+exp=ppo_steer_camera", f"model.distribution={distribution}",
+                            f"model.share_cnn={str(shared).lower()}")  # fmt: skip
 
 
 def minibatch(s, seed: int = 0) -> TensorDict:

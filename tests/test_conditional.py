@@ -1,20 +1,16 @@
 """Conditional students (racer.models.conditional): each routes the command as its seed specifies, the speed head
 trains, checkpoints and mirror images keep the command, and a bad configuration is named (no TORCS)."""
 
-from pathlib import Path
-
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
-from racer.conf import register, to_object
 from racer.losses import DAggerLoss
 from racer.models import Student
 from racer.transforms.command import COMMANDS
 from racer.transforms.mirror import mirror_observation
 from racer.transforms.observation import ObservationLayout
-from racer.training.resolve import resolve
+from racer.training.resolve import compose_settings
 
 LAYOUT = ObservationLayout(commands=True)  # Table 1's 32 values, then the command's 3
 
@@ -85,10 +81,7 @@ def test_a_conditional_student_survives_its_checkpoint_and_its_mirror_image(tmp_
         DAggerLoss(Student(LAYOUT), expert=None, speed_weight=0.05)
 
 
-def _settings(*overrides):
-    register()
-    with initialize_config_dir(str(Path(__file__).parents[1] / "conf"), version_base=None):
-        return resolve(to_object(compose("train", overrides=list(overrides))))
+_settings = compose_settings
 
 
 def test_the_model_group_picks_a_conditional_student_and_names_a_bad_combination():

@@ -14,16 +14,13 @@ from racer.transforms.observation import ObservationLayout
 from racer.teacher.planner import PlannerParams
 from racer.training.base import base_key, build_config
 from racer.training.config import BASE_PREVIEW
-from racer.training.resolve import resolve
+from racer.training.resolve import compose_settings, resolve
 
 CONF = Path(__file__).parents[1] / "conf"
 PRESETS = sorted(p.stem for p in (CONF / "exp").glob("*.yaml"))
 
 
-def settings(*overrides):
-    register()
-    with initialize_config_dir(str(CONF), version_base=None):
-        return resolve(to_object(compose("train", overrides=list(overrides))))
+settings = compose_settings
 
 
 @pytest.fixture

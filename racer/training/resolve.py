@@ -30,8 +30,26 @@ BASE_HINT = (
     "unset to build one. Make one by distilling the teacher: "
     "`python -m racer.train +exp=dagger teacher_params=conf/teacher/hillclimb.json` (writes <run folder>/student.pt)."
 )
+#: The Hydra configuration folder (``conf/`` of the checkout).
+CONF = Path(__file__).resolve().parents[2] / "conf"
 #: Who labels a distillation's states (``expert=``).
 EXPERTS = ("teacher", "planner")
+
+
+def compose_settings(*overrides: str) -> RunSettings:
+    """The settings ``python -m racer.train OVERRIDES`` runs with: ``conf/train.yaml`` composed with the
+    command-line ``overrides`` (``"+exp=ppo_steer_camera"``, ``"seed=1"``, ...) and resolved; starts nothing.
+
+    Raises:
+        ValueError: an unknown setting or a bad value, as :func:`racer.conf.to_object` and :func:`resolve` name it.
+    """
+    from hydra import compose, initialize_config_dir
+
+    from racer.conf import register, to_object
+
+    register()
+    with initialize_config_dir(str(CONF), version_base=None):
+        return resolve(to_object(compose("train", overrides=list(overrides))))
 
 
 def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = None) -> RunSettings:
