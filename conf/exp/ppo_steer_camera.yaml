@@ -1,9 +1,8 @@
 # @package _global_
 # Seed 003's steering task from frames: the policy sees the camera's 50 x 50 RGB frame (seed 003's input, from
 # the road view: the bonnet's, the car out of the picture, as seed 003's front-facing camera) through seed 003's
-# CNN (racer.models.cnn) and steers; the pedals hold transforms.constant_speed km/h. From the chase and chase_high
-# views the beta head's seed 0 never passed corkscrew's bend at about 800 m (stopped at 102k and 86k steps); from
-# the road view it passed it by 31k (docs/results.md).
+# CNN (racer.models.cnn) and steers; the pedals hold transforms.constant_speed km/h. At 50 x 50 the chase frame is
+# mostly the car and the chase_high frame's road ahead a few pixels wide (the views compared: docs/results.md).
 #   python -m racer.train +exp=ppo_steer_camera model.distribution=beta seed=0
 # Each TORCS instance renders under its own Xvfb (racer.envs.torcs.camera). The value network is one linear layer
 # on the actor's CNN features (model.share_cnn, as SB3's CnnPolicy shares its features extractor), and the
