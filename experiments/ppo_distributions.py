@@ -26,7 +26,8 @@ Writes into ``--out`` (default ``outputs/experiments/ppo_distributions``):
 
 - ``ppo_distributions.csv|md``: per run, the steps to the first clean
   training lap and to the first clean evaluation lap, the share of clean
-  evaluation laps, the last evaluation's lap time, the mean return of the
+  evaluation laps, the last evaluation's lap time, the furthest an evaluation
+  drove (m: the progress of runs without a lap), the mean return of the
   last 10 % of the steps' episodes, the median deviance;
 - ``ppo_distributions_METRIC.csv|md``: per metric, :func:`racer.stats.compare`
   of the heads over the seeds (interquartile mean and its bootstrap interval,
@@ -107,6 +108,7 @@ def summarise(head: str, seed: int, job: Job, explained: Job, budget: int, camer
     laps = read_csv(job.folder / "laps.csv")
     episodes = read_csv(job.folder / "episodes.csv")
     clean = [int(r["env_steps"]) for r in evals if number(r["lap_time"]) is not None]
+    reached = [number(r["distance"]) for r in evals if number(r.get("distance")) is not None]  # (m; older runs: none)
     late = [float(r["return"]) for r in episodes if int(r["env_steps"]) > 0.9 * budget]
     dev = deviances(explained, camera)
     return {
@@ -115,6 +117,7 @@ def summarise(head: str, seed: int, job: Job, explained: Job, budget: int, camer
         "first_eval_lap_steps": clean[0] if clean else None,
         "clean_evals": f"{len(clean)}/{len(evals)}",
         "last_eval_lap_s": number(evals[-1]["lap_time"]) if evals else None,
+        "furthest_eval_m": max(reached) if reached else None,
         "late_mean_return": sum(late) / len(late) if late else None,
         TASKS[camera].deviance_metric: float(np.median(dev)) if dev else None,
     }  # fmt: skip
@@ -176,7 +179,7 @@ def main() -> None:
             for s, j, e in zip(args.seeds, jobs[h], explained[h])]  # fmt: skip
     print(write_table(rows, out, task.name, f"PPO heads on {task.preset}, {args.steps} steps per run"))
     for metric, censor in (("first_eval_lap_steps", args.steps), ("first_training_lap_steps", args.steps),
-                           ("late_mean_return", None), (task.deviance_metric, None)):  # fmt: skip
+                           ("furthest_eval_m", None), ("late_mean_return", None), (task.deviance_metric, None)):  # fmt: skip
         values = {h: [r[metric] if r[metric] is not None else censor for r in rows if r["head"] == h] for h in args.heads}
         values = {h: [v for v in vs if v is not None] for h, vs in values.items()}  # no result and no censoring
         print(write_comparison(values, out, f"{task.name}_{metric}", metric, metric))

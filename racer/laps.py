@@ -108,6 +108,12 @@ class LapResult:
         return "tick limit" if self.end_reason == EndReason.NONE else f"failed: {self.end_reason.name}"
 
 
+def mean_lap(results: Iterable[LapResult]) -> float | None:
+    """s, the mean of ``results``' standing-start laps to the millisecond; None unless every one lapped."""
+    laps = [r.first_lap for r in results]
+    return round(sum(laps) / len(laps), 3) if laps and None not in laps else None
+
+
 def attempt_race(race: RaceConfig) -> RaceConfig:
     """The race an attempt at ``race.laps`` laps runs in: one lap more (so the last counted lap ends on a
     sensor message, not at the race's end) and one race in the file (each attempt starts TORCS's race anew)."""

@@ -65,7 +65,7 @@ def test_ppo_distributions_from_frames_runs_the_camera_preset_and_reads_grad_cam
     assert to_lap.name == "camera-beta-seed2-to-lap" and "loss.stop_at_lap=true" in to_lap.overrides
     run, explained = tmp_path / "run", tmp_path / "explain"
     run.mkdir(), explained.mkdir()
-    (run / "evals.csv").write_text("env_steps,lap_time\n500,\n1000,221.5\n")
+    (run / "evals.csv").write_text("env_steps,lap_time,distance\n500,,813.0\n1000,221.5,3610.2\n")
     (run / "episodes.csv").write_text("env_steps,return\n400,10.0\n950,30.0\n")
     (explained / "gradcam.csv").write_text("tick,deviance\n0,1.0\n1,nan\n2,4.0\n")
     (explained / "deviance.csv").write_text("tick,deviance\n0,50.0\n")  # the beams': not a camera run's
@@ -74,6 +74,7 @@ def test_ppo_distributions_from_frames_runs_the_camera_preset_and_reads_grad_cam
     assert row["median_deviance_px"] == 2.5 and "median_deviance_deg" not in row
     assert row["first_eval_lap_steps"] == 1000 and row["clean_evals"] == "1/2" and row["late_mean_return"] == 30.0
     assert row["first_training_lap_steps"] is None  # no laps.csv: no training lap
+    assert row["furthest_eval_m"] == 3610.2
     row = pd.summarise("beta", 2, common.Job("r", "racer.train", (), run), common.Job("e", "racer.explain", (), explained), 1000)
     assert row["median_deviance_deg"] == 50.0
 

@@ -59,7 +59,11 @@ def test_ppo_full_task_resumes_and_its_weights_drive_evaluate(tmp_path, port):
     assert state["counters"]["env_steps"] == 2048
     steps = [int(r["env_steps"]) for r in rows(run / "metrics.csv")]
     assert steps == [512, 1024, 1536, 2048]
-    assert [int(r["env_steps"]) for r in rows(run / "evals.csv")] == [0, 1024, 2048]
+    evals = rows(run / "evals.csv")
+    assert [int(r["env_steps"]) for r in evals] == [0, 1024, 2048]
+    # each evaluation's attempt: its end and the metres it drove (200 ticks from a standing start: no lap, moved)
+    assert all(r["end"] in ("tick limit", "failed: OFF_TRACK", "failed: STUCK", "failed: BACKWARDS") for r in evals)
+    assert all(float(r["distance"]) >= 0.0 and r["lap_time"] == "" for r in evals), evals
     assert evaluate(tmp_path / "eval", port, run)["ticks"] == 100
     # a steering-only run: its policy brings the constant-speed pedals, so the 2-dim stack of racer.evaluate drives it
     steer = tmp_path / "steer"
@@ -108,7 +112,7 @@ def test_stop_at_lap_ends_the_run_at_the_first_evaluation_that_laps(stop):
                                      loss=SimpleNamespace(stop_at_lap=stop), model=SimpleNamespace(distribution="beta"))  # fmt: skip
             self.counters = {"env_steps": 0, "updates": 0, "episodes": 0}
             self.laps = iter([None, None, 221.5] + [222.0] * 20)
-            self.eval_lap = self.last_eval = self.best_lap = self.first_lap_steps = None
+            self.eval_lap = self.eval_distance = self.last_eval = self.best_lap = self.first_lap_steps = None
             self.logger, self.env = SimpleNamespace(values=lambda *a: None), SimpleNamespace(reset=lambda: None)
             self.evaluated, self.checkpoints = [], []
 

@@ -14,7 +14,9 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from racer.envs import EndReason
 from racer.evaluation.races import selection_key
+from racer.laps import LapResult
 from racer.models import Student, load_policy, smile_weights
 from racer.transforms.observation import ObservationLayout
 from racer.teacher.planner import PlannerParams
@@ -42,6 +44,13 @@ def evaluate(out, port, *overrides):
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     return json.loads((Path(out) / "summary.json").read_text())
+
+
+def attempts(laps):
+    """Evaluation attempts as OffPolicyTrainer.evaluate gives them: track -> a LapResult with that lap (None: one
+    that left the track at 100 m)."""
+    return {track: LapResult(1, [lap]) if lap is not None else LapResult(1, distance=100.0, end_reason=EndReason.OFF_TRACK)
+            for track, lap in laps.items()}  # fmt: skip
 
 
 def rows(path):
@@ -131,12 +140,12 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     # a faster evaluation lap keeps its actor in best_policy.pt; a slower one or none does not replace it
     trainer = OffPolicyTrainer(resolve(load_train_config(run / "config.yaml")), run)
     try:
-        trainer.record_evaluation({"corkscrew": 90.0})
+        trainer.record_evaluation(attempts({"corkscrew": 90.0}))
         kept = {k: v.clone() for k, v in trainer.loss.actor_network_params.flatten_keys(".").items()}
         for p in trainer.loss.actor_network_params.values(True, True):
             p.data.add_(1.0)
-        trainer.record_evaluation({"corkscrew": 95.0})
-        trainer.record_evaluation({"corkscrew": None})
+        trainer.record_evaluation(attempts({"corkscrew": 95.0}))
+        trainer.record_evaluation(attempts({"corkscrew": None}))
     finally:
         trainer.logger.close()
     best = torch.load(run / "best_policy.pt", weights_only=True)
@@ -430,9 +439,9 @@ def test_dagger_from_the_planner_on_two_tracks_with_a_track_preview(tmp_path, po
     assert {"lap_time/corkscrew", "lap_time/street-1"} <= set(evals[0])  # every track reported (50 ticks: no lap)
     trainer = OffPolicyTrainer(settings, residual)
     try:  # best_policy.pt is the best mean over the tracks, and a missing lap has no mean
-        trainer.record_evaluation({"corkscrew": 70.0, "street-1": 80.0})
-        trainer.record_evaluation({"corkscrew": 60.0, "street-1": 95.0})
-        trainer.record_evaluation({"corkscrew": 50.0, "street-1": None})
+        trainer.record_evaluation(attempts({"corkscrew": 70.0, "street-1": 80.0}))
+        trainer.record_evaluation(attempts({"corkscrew": 60.0, "street-1": 95.0}))
+        trainer.record_evaluation(attempts({"corkscrew": 50.0, "street-1": None}))
     finally:
         trainer.logger.close()
         for env in trainer.envs:
@@ -440,6 +449,8 @@ def test_dagger_from_the_planner_on_two_tracks_with_a_track_preview(tmp_path, po
     assert torch.load(residual / "best_policy.pt", weights_only=True)["lap_time"] == 75.0
     last = rows(residual / "evals.csv")[-3:]
     assert [r["lap_time"] for r in last] == ["75.0", "77.5", ""] and last[2]["lap_time/corkscrew"] == "50.0"
+    assert last[2]["end/street-1"] == "failed: OFF_TRACK" and last[2]["distance/street-1"] == "100.0"
+    assert last[2]["end/corkscrew"] == "complete" and float(last[2]["distance"]) == 50.0  # (0 m and 100 m)
 
 
 def test_the_traffic_distillation_preset_smoke(tmp_path, port):

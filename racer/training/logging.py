@@ -4,7 +4,8 @@
                    lambda and beta_bc (residual SAC); ppo: once per batch, its loss terms
     episodes.csv   every episode: return, length, end reason, track
     laps.csv       every completed lap: its time
-    evals.csv      every evaluation: the deterministic episode's lap time (several tracks: each, and their mean)
+    evals.csv      every evaluation: the deterministic episode's lap time, the metres it drove and how it ended
+                   (several tracks: each, and the mean lap and distance)
 Every row has ``wall_s``, the run's wall-clock seconds so far (a resumed run goes on from its last kept
 row's). Rows are flushed as they are written, so a killed run keeps everything logged so far;
 a resumed run first cuts every file back to its checkpoint's ``env_steps``
@@ -21,6 +22,7 @@ from pathlib import Path
 
 from racer.atomic import write_csv
 from racer.envs import EndReason
+from racer.laps import LapResult, mean_lap
 
 
 @dataclass
@@ -105,14 +107,23 @@ class MetricsLogger:
     def lap(self, counters: dict, lap_time: float) -> None:
         self._write("laps", {**counters, "lap_time": lap_time})
 
-    def evaluation(self, counters: dict, lap_time: float | None, selection: dict | None = None,
-                   tracks: dict[str, float | None] | None = None) -> None:  # fmt: skip
-        """A row of ``evals.csv``: the counters, the evaluation lap (s, empty without one; over several tracks their
-        mean), each track's lap as ``lap_time/TRACK`` (``tracks``) and the selection races' totals when there
-        were any."""
-        per_track = {f"lap_time/{t}": lap if lap is not None else "" for t, lap in (tracks or {}).items()}
-        self._write("evals", {**counters, "lap_time": lap_time if lap_time is not None else "", **per_track,
-                              **(selection or {})})  # fmt: skip
+    def evaluation(self, counters: dict, results: dict[str, LapResult], selection: dict | None = None) -> None:
+        """A row of ``evals.csv``: the counters; ``lap_time`` (s, empty without a lap; over several tracks the mean,
+        empty unless each lapped), ``distance`` (m driven, over several tracks the mean) and ``end`` (the attempt's
+        :attr:`racer.laps.LapResult.outcome`) of the attempts ``results`` (track -> its attempt); with several
+        tracks also each one's ``lap_time/TRACK``, ``distance/TRACK`` and ``end/TRACK``; and the selection races'
+        totals when there were any."""
+        lap = mean_lap(results.values())
+        row = {**counters, "lap_time": lap if lap is not None else "",
+               "distance": round(sum(r.distance for r in results.values()) / max(len(results), 1), 1)}  # fmt: skip
+        if len(results) == 1:
+            row["end"] = next(iter(results.values())).outcome
+        else:
+            for track, r in results.items():
+                row[f"lap_time/{track}"] = r.first_lap if r.first_lap is not None else ""
+                row[f"distance/{track}"] = round(r.distance, 1)
+                row[f"end/{track}"] = r.outcome
+        self._write("evals", {**row, **(selection or {})})
 
     def close(self) -> None:
         for f, _ in self._files.values():

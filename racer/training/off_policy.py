@@ -15,8 +15,8 @@ buffer's storage on the CPU; the actor acts through
 :class:`racer.training.device.OnDevice`), and the gradient steps run on
 ``collector.update_threads`` torch threads. With ``tracks=[...]`` the run drives one
 TORCS per track (ports ``env.port + i``): episodes rotate over the tracks (episode k on track k mod n, so a
-resumed run goes on with the next one), every evaluation laps each track (``evals.csv``: ``lap_time/TRACK``
-per track, ``lap_time`` their mean when every track lapped) and ``best_policy.pt`` is the best mean.
+resumed run goes on with the next one), every evaluation laps each track (``evals.csv``: ``lap_time/TRACK``,
+``distance/TRACK`` and ``end/TRACK`` per track, ``lap_time`` their mean when every track lapped) and ``best_policy.pt`` is the best mean.
 Transitions go to the buffer, on memmap
 storage in the run folder's ``replay/``; it keeps ``KEEP`` of each step. A
 checkpoint (:mod:`racer.training.checkpoint`: networks, optimisers, buffer,
@@ -46,7 +46,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
 from racer.envs.step import advance
-from racer.laps import drive, env_steps
+from racer.laps import LapResult, drive, env_steps, mean_lap
 from racer.evaluation.races import selection_key, selection_races
 from racer.keys import ACTION, DONE, END_REASON, EPISODE, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
 from racer.losses import soft_update
@@ -212,14 +212,13 @@ class OffPolicyTrainer:
         for env in self.envs:
             env.close()
 
-    def record_evaluation(self, laps: dict[str, float | None], selection: dict | None = None) -> None:
-        """Log an evaluation (:meth:`evaluate`'s lap per track); a mean lap over the tracks faster than every
+    def record_evaluation(self, results: dict[str, LapResult], selection: dict | None = None) -> None:
+        """Log an evaluation (:meth:`evaluate`'s attempt per track); a mean lap over the tracks faster than every
         earlier one saves the actor as ``best_policy.pt``, or with ``selection`` (:meth:`selection`) a better
         selection result than every earlier one. Without a lap on every track there is no mean."""
-        times = list(laps.values())
-        lap = round(sum(times) / len(times), 3) if times and None not in times else None
+        lap = mean_lap(results.values())
         self.eval_lap, self.last_eval = lap, self.counters["updates"]
-        self.logger.evaluation(self.counters, lap, selection, laps if len(laps) > 1 else None)
+        self.logger.evaluation(self.counters, results, selection)
         faster = lap is not None and (self.best_lap is None or lap < self.best_lap)
         if faster:
             self.best_lap = lap
@@ -239,15 +238,14 @@ class OffPolicyTrainer:
         with self.loss.qvalue_network_params[0].to_module(self.loss.qvalue_network):
             return self.loss.qvalue_network(batch)["state_action_value"].mean().item()
 
-    def evaluate(self) -> dict[str, float | None]:
-        """One deterministic attempt at a lap on each track (mean action, no steer noise); track -> its lap
-        time, or None without one."""
+    def evaluate(self) -> dict[str, LapResult]:
+        """One deterministic attempt at a lap on each track (mean action, no steer noise); track -> the attempt."""
         laps = {}
         for race, env in zip(self.races, self.envs):
             env.transform.eval()
             try:
                 with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-                    laps[race.track] = drive(env_steps(env, self.policy), laps=1, max_ticks=self.s.eval_max_ticks).first_lap
+                    laps[race.track] = drive(env_steps(env, self.policy), laps=1, max_ticks=self.s.eval_max_ticks)
             finally:
                 env.transform.train()
         return laps

@@ -40,7 +40,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
-from racer.laps import drive, env_steps
+from racer.laps import LapResult, drive, env_steps
 from racer.keys import ACTION, DONE, END_REASON, EPISODE, IMAGE, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
 from racer.training.builders import build_ppo
 from racer.training.collection import torch_threads
@@ -81,7 +81,8 @@ class PPOTrainer:
         self.counters = {"env_steps": 0, "updates": 0, "episodes": 0}
         self.logger = MetricsLogger(self.run_dir, s.logger.backend, s.logger.project, s.logger.log_every)
         self.eval_env = None
-        self.eval_lap: float | None = None
+        self.eval_lap: float | None = None  # s, the last evaluation's lap (None: none)
+        self.eval_distance: float | None = None  # m, the distance the last evaluation drove
         self.best_lap: float | None = None
         self.first_lap_steps: int | None = None  # env steps at the first training episode that completed a lap
         self.last_eval: int | None = None  # gradient steps at the last evaluation (the weights it measured)
@@ -176,23 +177,27 @@ class PPOTrainer:
         out = {"return": f"{mean_return:.1f}"} if mean_return != "" else {}
         if self.eval_lap is not None:
             out["eval_lap"] = f"{self.eval_lap:.2f} s"
+        elif self.eval_distance is not None:
+            out["eval"] = f"{self.eval_distance:.0f} m"
         return out
 
     # -- evaluation ---------------------------------------------------------------
 
-    def evaluate(self) -> float | None:
+    def evaluate(self) -> LapResult:
         """One deterministic attempt at a lap on the evaluation TORCS (``env.port + envs``; no start noise), the observation
-        normalised by the training stack's statistics of now (:func:`observation_norm`); its lap time or None."""
+        normalised by the training stack's statistics of now (:func:`observation_norm`)."""
         if self.eval_env is None:
             cfg = replace(self.s.env, port=self.s.env.port + self.envs)
             self.eval_env = make_env(cfg, replace(self.s.transforms, vecnorm=False, start_noise=0.0), self.s.track_cache)
         policy = PPOPolicy(self.actor, observation_norm(self.env))
-        return drive(env_steps(self.eval_env, policy), laps=1, max_ticks=self.s.eval_max_ticks).first_lap
+        return drive(env_steps(self.eval_env, policy), laps=1, max_ticks=self.s.eval_max_ticks)
 
-    def record_evaluation(self, lap: float | None) -> None:
-        """Log an evaluation; a lap faster than every earlier one saves the actor as ``best_policy.pt``."""
-        self.eval_lap, self.last_eval = lap, self.counters["updates"]
-        self.logger.evaluation(self.counters, lap)
+    def record_evaluation(self, result: LapResult) -> None:
+        """Log an evaluation (:meth:`evaluate`'s attempt); a lap faster than every earlier one saves the actor as
+        ``best_policy.pt``."""
+        lap = result.first_lap
+        self.eval_lap, self.eval_distance, self.last_eval = lap, result.distance, self.counters["updates"]
+        self.logger.evaluation(self.counters, {self.s.env.race.track: result})
         if lap is not None and (self.best_lap is None or lap < self.best_lap):
             self.best_lap = lap
             extra = {"obs_norm": observation_norm(self.env)}
