@@ -30,6 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 import gymnasium as gym  # noqa: E402
 import torch  # noqa: E402
 
+from racer.envs import EndReason  # noqa: E402  (racer.envs registers racer/TorcsDrive-v0)
+from racer.laps import LapResult  # noqa: E402
+
 ARGS = {"hydra.run.dir": str, "env.port": int, "seed": int, "total_steps": int, "eval_every": int,
         "warmup_steps": int, "eval_max_ticks": int}  # fmt: skip
 DEFAULTS = {"seed": 0, "total_steps": 20_000, "eval_every": 2_000, "warmup_steps": 2_000, "eval_max_ticks": 6_000}
@@ -49,25 +52,27 @@ def parse(argv: list[str]) -> dict:
     return out
 
 
-def lap(env: gym.Env, model, max_ticks: int) -> float | None:
-    """One deterministic standing-start lap; its time (s), or None when the episode ended or timed out first."""
+def lap(env: gym.Env, model, max_ticks: int) -> LapResult:
+    """One deterministic attempt at a standing-start lap (racer.train's evaluation), within ``max_ticks``."""
     obs, _ = env.reset()
+    result = LapResult(wanted=1)
     for _ in range(max_ticks):
         action, _ = model.predict(obs, deterministic=True)
         obs, _, terminated, truncated, info = env.step(action)
+        result.ticks, result.distance = result.ticks + 1, info["distance"]
         if info["lap_time"] > 0:
-            return info["lap_time"]
+            result.laps.append(info["lap_time"])
+            break
         if terminated or truncated:
-            return None
-    return None
+            result.end_reason = EndReason[info["end_reason"]]
+            break
+    return result
 
 
 def main() -> None:
-    import racer.envs  # noqa: F401  (registers racer/TorcsDrive-v0)
     from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from racer.envs import EndReason
     from racer.training.logging import MetricsLogger
     from racer.training.config import TrainConfig
 
@@ -95,10 +100,11 @@ def main() -> None:
             return {"env_steps": self.num_timesteps, "updates": self.model._n_updates, "episodes": self.episodes}
 
         def evaluate(self) -> None:
-            t = lap(eval_env, self.model, a["eval_max_ticks"])
+            attempt = lap(eval_env, self.model, a["eval_max_ticks"])
+            t = attempt.first_lap
             self.best = t if t is not None and (self.best is None or t < self.best) else self.best
             self.evaluated = self.model._n_updates
-            logger.evaluation(self.counters(), t)
+            logger.evaluation(self.counters(), {race.track: attempt})
 
         def _on_training_start(self) -> None:
             if a["eval_every"]:

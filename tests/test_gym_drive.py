@@ -37,7 +37,9 @@ def test_the_drive_env_passes_gymnasiums_and_sb3s_checkers(port):
             prev_steer.append(obs[31])
         assert np.std(prev_steer) > 0.05  # training mode: the previous steer carries sigma 0.15 of noise
         assert obs[19] > 0.1 and isinstance(reward, float) and not (terminated or truncated)  # speedX / 300
-        assert set(info) == {"end_reason", "lap_time", "stale_ticks", "laps", "best_lap_time", "episode_stale_ticks"}
+        assert set(info) == {"end_reason", "lap_time", "stale_ticks", "distance", "laps", "best_lap_time",
+                             "episode_stale_ticks"}  # fmt: skip
+        assert 1.0 < info["distance"] < 100.0  # m: 2 s at full throttle from the grid
         with pytest.raises(ValueError, match=r"shape \(3,\).*\(2,\)"):
             env.step(np.zeros(3, dtype=np.float32))
         with pytest.raises(ValueError, match="not finite"):

@@ -31,8 +31,9 @@ DRIVE_ID = "racer/TorcsDrive-v0"  # the driving task (racer.task.gym), registere
 
 class EpisodeInfo:
     """A Gymnasium env's ``info`` for the steps of one episode: the step's ``end_reason`` (name), ``lap_time`` (s of
-    a lap completed at the step, else 0) and ``stale_ticks``, and the episode's ``laps``, ``best_lap_time`` (s, 0
-    before a lap) and ``episode_stale_ticks`` so far. Reads the env's step output (its ``"next"``)."""
+    a lap completed at the step, else 0), ``stale_ticks`` and ``distance`` (m, SCR's distRaced: raced since the
+    start), and the episode's ``laps``, ``best_lap_time`` (s, 0 before a lap) and ``episode_stale_ticks`` so far.
+    Reads the env's step output (its ``"next"``)."""
 
     def __init__(self) -> None:
         self.laps, self.best_lap, self.stale = 0, 0.0, 0
@@ -50,6 +51,7 @@ class EpisodeInfo:
             END_REASON: EndReason(int(td[END_REASON])).name,
             LAP_TIME: float(td[LAP_TIME]),
             STALE_TICKS: int(td[STALE_TICKS]),
+            "distance": float(td[SCR, "distRaced"]),
             "laps": self.laps,
             "best_lap_time": self.best_lap,
             "episode_stale_ticks": self.stale,

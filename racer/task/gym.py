@@ -14,8 +14,8 @@ transform stack as every racer path, for Stable-Baselines3, CleanRL and other Gy
   :class:`racer.envs.termination.TerminationConfig` predicates);
 - ``info``: :class:`racer.envs.gym_adapter.EpisodeInfo`'s: ``end_reason`` (the predicate's name, ``"NONE"``
   mid-episode), ``stale_ticks`` (ticks TORCS simulated on a stale command at this step), ``lap_time`` (s of a
-  lap completed at this step, else 0), ``laps``, ``best_lap_time`` (s, 0 before a lap) and
-  ``episode_stale_ticks`` of the episode so far.
+  lap completed at this step, else 0), ``distance`` (m raced since the start), ``laps``, ``best_lap_time`` (s,
+  0 before a lap) and ``episode_stale_ticks`` of the episode so far.
 
 Keyword arguments: ``race`` (a :class:`racer.envs.RaceConfig` or a dict of its fields), ``transforms`` (a
 :class:`racer.transforms.TransformsConfig` or a dict, ``aids`` a dict of :class:`AidsConfig` fields),
