@@ -16,7 +16,8 @@ buffer's storage on the CPU; the actor acts through
 ``collector.update_threads`` torch threads. With ``tracks=[...]`` the run drives one
 TORCS per track (ports ``env.port + i``): episodes rotate over the tracks (episode k on track k mod n, so a
 resumed run goes on with the next one), every evaluation laps each track (``evals.csv``: ``lap_time/TRACK``,
-``distance/TRACK`` and ``end/TRACK`` per track, ``lap_time`` their mean when every track lapped) and ``best_policy.pt`` is the best mean.
+``distance/TRACK`` and ``end/TRACK`` per track, ``lap_time`` their mean when every track lapped) and
+``best_policy.pt`` is the best mean.
 Transitions go to the buffer, on memmap
 storage in the run folder's ``replay/``; it keeps ``KEEP`` of each step. A
 checkpoint (:mod:`racer.training.checkpoint`: networks, optimisers, buffer,
