@@ -14,9 +14,8 @@ from racer.transforms.observation import ObservationLayout
 from racer.teacher.planner import PlannerParams
 from racer.training.base import base_key, build_config
 from racer.training.config import BASE_PREVIEW
-from racer.training.resolve import compose_settings, resolve
+from racer.training.resolve import CONF, compose_settings, resolve
 
-CONF = Path(__file__).parents[1] / "conf"
 PRESETS = sorted(p.stem for p in (CONF / "exp").glob("*.yaml"))
 
 
