@@ -223,14 +223,14 @@ def _race(cfg: EvaluateConfig, policy, label: str, transforms, track, out_dir: P
 def camera_inputs(policy, env, transforms):
     """``env`` (a TorcsEnvConfig) and ``transforms`` with a camera policy's frames, rendered as it trained: its
     ``env.camera``, and for a policy on ``"image"`` (a camera PPO run, :class:`racer.training.run_policy.RunPolicy`)
-    its image stack (``transforms.image``, ``image_frames``; a camera student reads the frames themselves); a
-    policy without a camera leaves both as they are."""
+    its image stack (``transforms.image``, ``image_frames``, ``image_pool``; a camera student reads the frames
+    themselves); a policy without a camera leaves both as they are."""
     camera = getattr(policy, "camera", None)
     if camera is None:
         return env, transforms
     frames = getattr(policy, "image_frames", None)
     if frames is not None:
-        transforms = replace(transforms, image=True, image_frames=frames)
+        transforms = replace(transforms, image=True, image_frames=frames, image_pool=policy.image_pool)
     return replace(env, camera=camera), transforms
 
 

@@ -241,6 +241,26 @@ def test_torchrls_image_transforms_compose_on_the_camera_key(port):
 
 
 @pytest.mark.torcs
+def test_the_pooled_image_is_the_mean_of_each_block_of_the_rendered_frame(port):
+    from torchrl.envs import TransformedEnv
+    from torchrl.envs.utils import check_env_specs
+
+    from racer.transforms import TransformsConfig, build_transforms
+
+    env = TransformedEnv(TorcsEnv(port=port, camera=CameraConfig(width=48, height=36)),
+                         build_transforms(TransformsConfig(image=True, image_pool=3, steer_noise=0.0)))  # fmt: skip
+    try:
+        check_env_specs(env)
+        td = env.rollout(5, lambda td: td.set("action", torch.tensor([0.0, 0.5])))
+    finally:
+        env.close()
+    image, rgb = td["next", "image"], td["next", "camera", "rgb"].float() / 255.0
+    assert image.shape == (5, 3, 12, 16) and env.observation_spec["image"].shape == (3, 12, 16)
+    blocks = rgb.reshape(5, 12, 3, 16, 3, 3).mean(dim=(2, 4)).permute(0, 3, 1, 2)
+    assert torch.allclose(image, blocks, atol=1e-6) and image.std() > 0.02
+
+
+@pytest.mark.torcs
 def test_the_camera_ppo_preset_trains_on_frames_and_its_weights_drive_evaluate(tmp_path, port):
     import subprocess
     import sys
@@ -248,13 +268,15 @@ def test_the_camera_ppo_preset_trains_on_frames_and_its_weights_drive_evaluate(t
     from test_ppo import evaluate, rows, train
 
     run = tmp_path / "ppo_camera"
-    train(run, port, "+exp=ppo_steer_camera", "env.camera.width=32", "env.camera.height=32", "total_steps=512",
-          "loss.frames_per_batch=256", "loss.epochs=1", "eval_every=0")  # fmt: skip
+    train(run, port, "+exp=ppo_steer_camera", "env.camera.width=64", "env.camera.height=64", "transforms.image_pool=2",
+          "total_steps=512", "loss.frames_per_batch=256", "loss.epochs=1", "eval_every=0")  # fmt: skip
     assert [int(r["env_steps"]) for r in rows(run / "metrics.csv")] == [256, 512]
     state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)
     assert state["loss"]["actor_network_params.module.0.module.trunk.convs.0.weight"].shape == (32, 3, 8, 8)
     critic = [k for k in state["loss"] if k.startswith("critic_network_params")]
     assert critic and not any("convs" in k for k in critic)  # model.share_cnn: the value head reads the actor's CNN
+    head = state["loss"]["actor_network_params.module.0.module.trunk.head.1.weight"]
+    assert head.shape == (512, 64 * 3 * 3)  # the CNN reads the 32 x 32 pooled image (64 x 64 frames, image_pool=2)
     summary = evaluate(tmp_path / "eval", port, run)
     assert summary["top_speed"] > 20.0  # the run's pedals and its frames: it drove off the grid
     out = tmp_path / "explain"

@@ -36,8 +36,8 @@ class RunPolicy:
     """``td -> td`` with ``"action"``: the run's actor with its ``weights`` (last or best), deterministic, no gradients.
 
     ``aids`` and ``observation`` (the layout of what it reads) are the run's own (the transform stack it trained
-    through); a camera policy's ``camera`` (the frames it reads, ``env.camera``) and ``image_frames`` too (None
-    and 1 for the others).
+    through); a camera policy's ``camera`` (the frames it reads, ``env.camera``), ``image_frames`` and
+    ``image_pool`` too (None, 1 and 1 for the others).
     """
 
     def __init__(self, run_dir: Path, weights: str = "last") -> None:
@@ -69,6 +69,7 @@ class RunPolicy:
         self.observation = self.settings.transforms.observation
         self.camera = self.settings.env.camera if self.settings.transforms.image else None
         self.image_frames = self.settings.transforms.image_frames
+        self.image_pool = self.settings.transforms.image_pool
 
     @torch.no_grad()
     def __call__(self, td: TensorDictBase) -> TensorDictBase:

@@ -9,8 +9,8 @@ applied on the way in), the optional ConstantSpeed (seed 003's steering task: a
 1-dim action, the pedals hold a speed), then on the way
 out ObservationVector, the optional OpponentMotion (stage 2: the opponent
 sectors' closing speeds), the optional TrackPreview (the track model's curvature
-ahead), the optional CommandTransform (the high-level command), the optional camera image (ToTensorImage and
-CatFrames on the camera's frame), PrevSteerNoise (training mode only), optional VecNorm on the
+ahead), the optional CommandTransform (the high-level command), the optional camera image (ToTensorImage, the optional
+ImagePool and CatFrames on the camera's frame), PrevSteerNoise (training mode only), optional VecNorm on the
 observation, optional reward scaling and clipping, and EpisodeStats (with the
 race's totals under stage 2). Every
 path that drives the car (collection, training, evaluation, scoring) builds
@@ -28,6 +28,7 @@ from racer.keys import CAMERA, IMAGE, RGB
 from racer.transforms.aids import AidsConfig, DrivingAids
 from racer.transforms.command import CommandTransform, check_command_set, check_segment
 from racer.transforms.episode_stats import EpisodeStats
+from racer.transforms.image_pool import ImagePool, check_factor
 from racer.transforms.observation import OBSERVATION, ObservationLayout, ObservationVector
 from racer.transforms.opponent_motion import OpponentMotion
 from racer.transforms.preview import TrackPreview
@@ -73,6 +74,9 @@ class TransformsConfig:
             [0, 1] (TorchRL's ToTensorImage), the policy's input in place of ``"observation"``'s vector.
         image_frames: stack this many last frames in ``"image"`` (TorchRL's CatFrames: ``3 x image_frames``
             channels, the oldest first); 1: the frame alone.
+        image_pool: average each ``image_pool x image_pool`` block of the frame
+            (:class:`racer.transforms.image_pool.ImagePool`: a frame rendered that many times larger than
+            ``"image"``, supersampled); 1: the frame as rendered.
     """
 
     aids: AidsConfig | tuple[AidsConfig, ...] = field(default_factory=AidsConfig)
@@ -95,10 +99,12 @@ class TransformsConfig:
     command_settle: float = 100.0
     image: bool = False
     image_frames: int = 1
+    image_pool: int = 1
 
     def __post_init__(self) -> None:
         if self.image_frames < 1:
             raise ValueError(f"transforms.image_frames={self.image_frames}: give the frames to stack, >= 1")
+        self.image_pool = check_factor(self.image_pool)
         if self.reward_clip is not None and self.reward_clip <= 0:
             raise ValueError(f"reward_clip={self.reward_clip}: give a positive bound or None to switch clipping off")
         if self.reward_scale <= 0:
@@ -125,8 +131,11 @@ class TransformsConfig:
 
     def image_shape(self, camera) -> tuple[int, int, int] | None:
         """(channels, height, width) of ``"image"`` from the env's ``camera`` (a
-        :class:`racer.envs.torcs.camera.CameraConfig`); None without ``image``."""
-        return (3 * self.image_frames, camera.height, camera.width) if self.image else None
+        :class:`racer.envs.torcs.camera.CameraConfig`, pooled by ``image_pool``); None without ``image``.
+        ValueError when ``image_pool`` does not divide the camera's sides."""
+        if not self.image:
+            return None
+        return ImagePool(self.image_pool).pooled_shape((3 * self.image_frames, camera.height, camera.width))
 
     @property
     def action_size(self) -> int:
@@ -154,6 +163,8 @@ def build_transforms(cfg: TransformsConfig | None = None, track=None) -> Compose
         parts.append(CommandTransform(cfg.command_segment, cfg.command_settle, cfg.command_set))
     if cfg.image:
         parts.append(ToTensorImage(in_keys=[(CAMERA, RGB)], out_keys=[IMAGE]))
+        if cfg.image_pool > 1:
+            parts.append(ImagePool(cfg.image_pool))
         if cfg.image_frames > 1:
             parts.append(CatFrames(cfg.image_frames, dim=-3, in_keys=[IMAGE]))
     parts.append(PrevSteerNoise(cfg.steer_noise))
