@@ -105,3 +105,10 @@ def test_the_fine_tune_reads_its_bases_opponent_motion(base, tmp_path):
     assert load_base(base, 2, "log").observation == ObservationLayout(stage=2, opponent_encoding="log")  # widened
     with pytest.raises(Exception, match="the base .* does not read the opponents' motion"):
         settings("+exp=residual_sac_traffic", f"base={base}", "transforms.opponent_motion=true")
+
+
+def test_a_lead_in_is_ppos_and_its_evaluations_start_at_the_grid():
+    s = settings("+exp=ppo_steer_camera", "env.lead_in=[0,2000]", "env.lead_in_speed=50")
+    assert list(s.env.lead_in) == [0.0, 2000.0] and s.env.lead_in_speed == 50.0
+    with pytest.raises(ValueError, match=r"env.lead_in=\[0.0, 2000.0\] starts ppo's .* sac evaluates on its training"):
+        settings("+exp=sac", "env.lead_in=[0,2000]")

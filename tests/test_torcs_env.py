@@ -209,3 +209,34 @@ def test_batched_env_resets_lanes_independently(port):
     assert not done[1].any()
     dist = td["next", "scr", "distRaced"][1, :, 0]
     assert torch.all(dist[1:] >= dist[:-1]) and dist[-1] > 10
+
+
+def test_a_lead_in_starts_each_episode_at_a_seeded_distance_along_the_lap(port):
+    from racer.envs import TerminationConfig
+
+    env = TorcsEnv(port=port, lead_in=(150.0, 300.0), termination=TerminationConfig(max_ticks=20))
+    try:
+        env.set_seed(7)
+        starts = []
+        for _ in range(3):
+            td = env.reset()
+            starts.append(td["scr", "distRaced"].item())
+            assert 50.0 < td["scr", "speedX"].item() < 70.0 and abs(td["scr", "trackPos"].item()) < 0.5  # at 60 km/h
+            out = env.rollout(50, lambda td: td.update(command(accel=0.3)), auto_reset=False, tensordict=td)
+            assert out.shape == (20,) and out["next", "truncated"][-1].item()  # the episode's ticks count from there
+            assert abs(out["next", "reward"][0].item()) < 5.0  # no reward for the lead-in's metres
+        env.set_seed(7)
+        again = env.reset()["scr", "distRaced"].item()
+    finally:
+        env.close()
+    assert all(150.0 <= s < 301.0 for s in starts) and len(set(starts)) == 3, starts
+    assert again == starts[0]  # the draw is seeded and TORCS's physics deterministic
+
+
+def test_lead_in_settings_are_refused_by_name():
+    from racer.envs import TorcsEnvConfig
+
+    for bad, message in (({"lead_in": (300.0, 100.0)}, r"env.lead_in=\[300.0, 100.0\]"),
+                         ({"lead_in": (0.0, 100.0), "lead_in_speed": 0.0}, "env.lead_in_speed=0.0")):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            TorcsEnvConfig(**bad).validate()

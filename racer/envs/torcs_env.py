@@ -76,6 +76,7 @@ from racer.envs.torcs.client import ScrClient, ServerLost
 from racer.envs.torcs.instance import TorcsCrashed, TorcsInstance
 from racer.envs.torcs_lane import Tick, TorcsEnvConfig, TorcsLane
 from racer.envs.reward import TERMS
+from racer.envs.simple_driver import SimpleDriver
 from racer.keys import (
     CAMERA, CONTACT, COMMAND, DEPTH, END_REASON, LAP_TIME, REWARD_TERMS, RGB, SCR, SENT, STALE_TICKS, TRACK_LENGTH,
 )  # fmt: skip
@@ -87,6 +88,9 @@ COMMAND_FIELDS = ("accel", "brake", "steer", "clutch", "gear")
 PARKED = protocol.Command(accel=0.0, brake=1.0, steer=0.0, clutch=0.0, gear=0)
 #: The command's gear range, the sensor's: -1 reverse, 0 neutral, 1 .. 7 forward (car1-ow1 has 7 ratios).
 GEARS = (int(protocol.SENSORS["gear"].low), int(protocol.SENSORS["gear"].high))
+#: |trackPos| at which a lead-in (``TorcsEnvConfig.lead_in``) hands the car over early, before it leaves the track.
+LEAD_IN_EDGE = 0.9
+_F = protocol.SENSOR_SLICES
 _SIZES = list(protocol.SENSOR_FIELDS.values())
 _NAMES = list(protocol.SENSOR_FIELDS)
 # the float outputs of a step in one tensor: lap_time, reward, track_length, sent (5), reward_terms
@@ -276,8 +280,29 @@ class TorcsEnv(EnvBase):
                 )
             self._retired = [EndReason.NONE] * len(self.lanes)
             return self._output([Tick(obs) for obs in self._start_race()], with_reward=False)
-        ticks = [Tick(lane.start_episode() if reset else lane.obs) for lane, reset in zip(self.lanes, which)]
+        ticks = [Tick(self._lead_in(lane, lane.start_episode()) if reset else lane.obs)
+                 for lane, reset in zip(self.lanes, which)]  # fmt: skip
         return self._output(ticks, with_reward=False)
+
+    def _lead_in(self, lane: TorcsLane, flat: np.ndarray) -> np.ndarray:
+        """With ``lead_in``: drive ``lane``'s fresh race with :class:`SimpleDriver` until the car has raced the
+        episode's drawn distance (or a failure or the race's end stops it, or it nears the track's edge), then start the
+        episode there; returns its first sensor vector. Without: ``flat`` as it is."""
+        if self.config.lead_in is None:
+            return flat
+        distance = lane.rng.uniform(*self.config.lead_in)
+        speed = self.config.lead_in_speed
+        driver = SimpleDriver(min_speed=speed, max_speed=speed)
+        raced, pos = _F["distRaced"].start, _F["trackPos"].start
+        while flat[raced] < distance and abs(flat[pos]) < LEAD_IN_EDGE:
+            command = driver(TensorDict({SCR: scr_fields(flat)})).get(COMMAND)
+            lane.send(commands_from(command, 1)[0])
+            tick = lane.receive()
+            # the episode's time limit counts from the hand-over
+            if tick.reason not in (EndReason.NONE, EndReason.TIME_LIMIT):
+                break
+            flat = tick.obs
+        return lane.hand_over()
 
     def _start_race(self) -> list[np.ndarray]:
         """A fresh standing start of every car of the shared race: each car's client asks for the next race at
@@ -387,12 +412,13 @@ class TorcsEnv(EnvBase):
         return next_tensordict_out
 
     def _set_seed(self, seed: int | None) -> None:
-        """TORCS physics is deterministic: only ``random_grid``'s draws are seeded (lane i by ``seed + i``)."""
+        """TORCS physics is deterministic: only the draws of ``random_grid`` and ``lead_in`` are seeded (lane i by
+        ``seed + i``)."""
         for i, lane in enumerate(self.lanes):
             lane.rng = np.random.default_rng(None if seed is None else seed + i)
 
     def grid_rng_state(self) -> list[dict]:
-        """Each lane's ``random_grid`` generator state (numpy's bit-generator dicts), for a checkpoint: a run
+        """Each lane's ``random_grid`` and ``lead_in`` generator state (numpy's bit-generator dicts), for a checkpoint: a run
         resumed with :meth:`set_grid_rng_state` draws the grids the uninterrupted run would have."""
         return [lane.rng.bit_generator.state for lane in self.lanes]
 

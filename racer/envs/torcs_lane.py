@@ -75,6 +75,12 @@ class TorcsEnvConfig:
         track_length: m, the track's length where the server does not report it (``attach``); None: its report.
         camera: render every tick and observe it (``("camera", "rgb")``, :mod:`racer.envs.torcs.camera`): each
             instance runs TORCS's windowed race under its own Xvfb. None: the console race, no frames.
+        lead_in: (low, high) m: before each episode of a lane's own race, a proportional controller
+            (:class:`racer.envs.simple_driver.SimpleDriver` holding ``lead_in_speed``) drives the car from
+            the grid until it has raced a distance drawn uniformly in [low, high] (seeded as ``random_grid``),
+            and the episode starts there: a learner then starts along the lap, not only at the grid. The
+            lead-in's ticks are no steps of the episode. None: every episode starts at the grid.
+        lead_in_speed: km/h the lead-in's controller holds.
         retire: with ``race.racers > 1``, a car whose own episode ended (off the track, reversed, damage,
             stuck) is retired: parked (:data:`PARKED`) where it stopped, its rows done with its own end reason
             and no reward, while the other cars race on; the episode ends once every car's has (or the race
@@ -98,9 +104,21 @@ class TorcsEnvConfig:
     track_length: Optional[float] = None
     camera: Optional[CameraConfig] = None
     retire: bool = False
+    lead_in: Optional[tuple[float, float]] = None
+    lead_in_speed: float = 60.0
 
     def validate(self) -> None:
         """Raise ValueError naming a bad value (the race's own checks need TORCS's paths: TorcsInstance)."""
+        if self.lead_in is not None:
+            if len(self.lead_in) != 2 or not 0.0 <= self.lead_in[0] <= self.lead_in[1]:
+                raise ValueError(f"env.lead_in={list(self.lead_in)}: give [low, high], the metres raced before "
+                                 "the hand-over, 0 <= low <= high (or leave it unset: every episode from the "
+                                 "grid)")  # fmt: skip
+            if not self.lead_in_speed > 0:
+                raise ValueError(f"env.lead_in_speed={self.lead_in_speed}: give the lead-in's speed in km/h, > 0")
+            if self.attach is not None or self.race.racers > 1:
+                raise ValueError("env.lead_in drives each episode's start on a lane's own race: leave env.attach "
+                                 "and race.racers unset with it")  # fmt: skip
         if self.attach is not None:
             AttachedServer.parse(self.attach)
             if self.random_grid or self.race.racers > 1 or self.race.opponents:
@@ -219,17 +237,22 @@ class TorcsLane:
         return True
 
     def begin(self, flat: np.ndarray) -> np.ndarray:
-        """Start the episode whose first sensor vector is ``flat``; returns the lane's copy of it."""
+        """Start the race, and its episode, whose first sensor vector is ``flat``; returns the lane's copy of it."""
         self._in_race = True
-        self.tracker.reset()
         self.obs = flat.copy()
         self._tick = 1
         self._read_frame()
+        if self.track_length is None:
+            self.track_length = self.config.track_length or self.instance.track_length()
+        return self.hand_over()
+
+    def hand_over(self) -> np.ndarray:
+        """Start an episode at the race's current tick (the end counters, the last command and contact
+        cleared); returns :attr:`obs`."""
+        self.tracker.reset()
         self._sent = _NO_COMMAND
         self._prev_steer = 0.0
         self._contact = False
-        if self.track_length is None:
-            self.track_length = self.config.track_length or self.instance.track_length()
         return self.obs
 
     def _read_frame(self) -> None:

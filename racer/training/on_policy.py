@@ -14,13 +14,15 @@ picks the action head); the observation may be normalised by the stack's
 VecNorm (``transforms.vecnorm``), whose statistics the checkpoint keeps. At the
 first batch end after every ``eval_every`` steps, a deterministic lap (the
 distribution's ``deterministic_sample``) runs on a separate TORCS at
-``env.port + N`` under the training stack's frozen statistics; each faster
+``env.port + N`` from the grid (without ``env.lead_in``) under the training stack's frozen statistics; each faster
 one saves ``best_policy.pt``. The checkpoint (:mod:`racer.training.checkpoint`:
 networks, optimiser, counters, random states, the stack's state; no replay)
 is written every ``checkpoint_every`` steps (at a batch end) and at the end, after a last
 evaluation of the final weights (unless no gradient step came after the last one; with
 ``loss.stop_at_lap`` the run ends at the first evaluation that laps);
-``resume=`` continues from it with fresh races.
+``resume=`` continues from it with fresh races. With ``env.lead_in`` each training episode starts where a
+proportional controller hands the car over along the lap; its laps are then no laps from the grid, and
+``first_lap_steps`` stays unset (the evaluations measure the laps).
 
 Logs (:mod:`racer.training.logging`): ``metrics.csv`` once per batch (the loss
 terms, entropy, KL, clip fraction, explained variance, the mean return of
@@ -107,7 +109,7 @@ class PPOTrainer:
         laps, done = nxt[LAP_TIME].reshape(-1), nxt[DONE].reshape(-1)
         for i in torch.nonzero(laps > 0).flatten().tolist():
             self.logger.lap(c, float(laps[i]))
-            if self.first_lap_steps is None:
+            if self.first_lap_steps is None and self.s.env.lead_in is None:  # (a lead-in's lap is no lap from the grid)
                 self.first_lap_steps = c["env_steps"]
         for i in torch.nonzero(done).flatten().tolist():
             c["episodes"] += 1
@@ -187,7 +189,7 @@ class PPOTrainer:
         """One deterministic attempt at a lap on the evaluation TORCS (``env.port + envs``; no start noise), the observation
         normalised by the training stack's statistics of now (:func:`observation_norm`)."""
         if self.eval_env is None:
-            cfg = replace(self.s.env, port=self.s.env.port + self.envs)
+            cfg = replace(self.s.env, port=self.s.env.port + self.envs, lead_in=None)
             self.eval_env = make_env(cfg, replace(self.s.transforms, vecnorm=False, start_noise=0.0), self.s.track_cache)
         policy = PPOPolicy(self.actor, observation_norm(self.env))
         return drive(env_steps(self.eval_env, policy), laps=1, max_ticks=self.s.eval_max_ticks)

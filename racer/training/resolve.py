@@ -79,6 +79,11 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
         raise ValueError(f"collector.envs={cfg.collector.envs}: ppo collects from 1 or more TORCS instances; "
                          f"{loss.name} drives one (collector.envs=1)")  # fmt: skip
     _check_camera(cfg, loss.name)
+    if cfg.env.lead_in is not None and loss.name not in ON_POLICY:
+        raise ValueError(f"env.lead_in={list(cfg.env.lead_in)} starts ppo's training episodes along the lap (its "
+                         f"evaluations run from the grid on their own TORCS); {loss.name} evaluates on its training "
+                         "instance: leave env.lead_in unset (DAgger's learner starts along the lap with "
+                         "loss.lead_in)")  # fmt: skip
     if loss.name in ON_POLICY:
         _check_ppo(loss, cfg)
     elif cfg.transforms.constant_speed is not None:
