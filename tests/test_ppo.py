@@ -65,9 +65,15 @@ def test_ppo_full_task_resumes_and_its_weights_drive_evaluate(tmp_path, port):
     assert all(r["end"] in ("tick limit", "failed: OFF_TRACK", "failed: STUCK", "failed: BACKWARDS") for r in evals)
     assert all(float(r["distance"]) >= 0.0 and r["lap_time"] == "" for r in evals), evals
     assert evaluate(tmp_path / "eval", port, run)["ticks"] == 100
-    # a steering-only run: its policy brings the constant-speed pedals, so the 2-dim stack of racer.evaluate drives it
+    # a steering-only run: its policy brings the constant-speed pedals, so the 2-dim stack of racer.evaluate drives it.
+    # Its training episodes start after a lead-in of 200-300 m (episodes.csv: where each ended on the lap), its
+    # evaluations at the grid (200 ticks from a standing start: well short of 200 m).
     steer = tmp_path / "steer"
-    train(steer, port, "+exp=ppo_steer", "total_steps=512", "loss.frames_per_batch=512", "loss.epochs=1", "eval_every=0")
+    train(steer, port, "+exp=ppo_steer", "total_steps=512", "loss.frames_per_batch=512", "loss.epochs=1",
+          "eval_every=512", "eval_max_ticks=200", "env.lead_in=[200,300]")  # fmt: skip
+    episodes = rows(steer / "episodes.csv")
+    assert episodes and all(200.0 < float(r["end_m"]) < 1000.0 for r in episodes), episodes
+    assert all(0.0 <= float(r["distance"]) < 100.0 for r in rows(steer / "evals.csv"))
     summary = evaluate(tmp_path / "eval-steer", port, steer)
     assert summary["ticks"] == 100 and summary["top_speed"] > 20.0  # km/h: the pedals drove it off the grid
 

@@ -129,6 +129,7 @@ def test_residual_sac_smoke_run_between_episodes(tmp_path, port):
     assert float(metrics[-1]["loss_anchor"]) > 0  # the anchor sees the demonstration states
     episodes = rows(run / "episodes.csv")
     assert episodes  # between-episodes updates run after each episode
+    assert all(0.0 <= float(r["end_m"]) < 3700.0 for r in episodes)  # where on corkscrew's lap each one ended
     evals = [int(r["env_steps"]) for r in rows(run / "evals.csv")]
     # one before learning, then only at episode ends, so no training episode is cut short; none at the end (450):
     # no update came after the episode that ended at 400, so the last weights are the ones evaluated there

@@ -2,7 +2,7 @@
 
     metrics.csv    every ``log_every`` steps: counters, every loss term, alpha, entropy, Q mean,
                    lambda and beta_bc (residual SAC); ppo: once per batch, its loss terms
-    episodes.csv   every episode: return, length, end reason, track
+    episodes.csv   every episode: return, length, end reason, track, where on the lap it ended
     laps.csv       every completed lap: its time
     evals.csv      every evaluation: the deterministic episode's lap time, the metres it drove and how it ended
                    (several tracks: each, and the mean lap and distance)
@@ -100,9 +100,12 @@ class MetricsLogger:
         """A ``metrics.csv`` row of ``values`` (name -> number, or "" for none) beside the counters."""
         self._write("metrics", {**counters, **values})
 
-    def episode(self, counters: dict, ret: float, length: int, reason: int, track: str = "") -> None:
+    def episode(self, counters: dict, ret: float, length: int, reason: int, track: str = "",
+                end_m: float | None = None) -> None:  # fmt: skip
+        """A row of ``episodes.csv``: the counters, the return, the length (ticks), the end reason's name, the track
+        and ``end_m`` (m from the start line where the episode ended, SCR's distFromStart; empty when unknown)."""
         self._write("episodes", {**counters, "return": ret, "length": length, "end_reason": EndReason(reason).name,
-                                 "track": track})  # fmt: skip
+                                 "track": track, "end_m": round(end_m, 1) if end_m is not None else ""})  # fmt: skip
 
     def lap(self, counters: dict, lap_time: float) -> None:
         self._write("laps", {**counters, "lap_time": lap_time})

@@ -49,7 +49,7 @@ from tqdm import tqdm
 from racer.envs.step import advance
 from racer.laps import LapResult, drive, env_steps, mean_lap
 from racer.evaluation.races import selection_key, selection_races
-from racer.keys import ACTION, DONE, END_REASON, EPISODE, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
+from racer.keys import ACTION, DONE, END_REASON, EPISODE, LAP_TIME, NEXT, OBSERVATION, REWARD, SCR, TERMINATED
 from racer.losses import soft_update
 from racer.training.device import OnDevice
 from racer.training.checkpoint import load_checkpoint, load_replay, save_best_policy, save_checkpoint
@@ -185,7 +185,8 @@ class OffPolicyTrainer:
                     c["episodes"] += 1
                     steps = int(nxt[EPISODE, "ticks"].item())
                     track = self.races[(c["episodes"] - 1) % len(self.races)].track  # the track it drove
-                    self.logger.episode(c, nxt[EPISODE, "return"].item(), steps, nxt[END_REASON].item(), track)
+                    self.logger.episode(c, nxt[EPISODE, "return"].item(), steps, nxt[END_REASON].item(), track,
+                                        nxt[SCR, "distFromStart"].item())  # fmt: skip
                     if learning and s.collector.schedule == "between_episodes":
                         out = self.update(steps * s.collector.utd)
                     if eval_due:  # at an episode's end, so no training episode is cut short

@@ -43,7 +43,7 @@ from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
 from racer.laps import LapResult, drive, env_steps
-from racer.keys import ACTION, DONE, END_REASON, EPISODE, IMAGE, LAP_TIME, NEXT, OBSERVATION, REWARD, TERMINATED
+from racer.keys import ACTION, DONE, END_REASON, EPISODE, IMAGE, LAP_TIME, NEXT, OBSERVATION, REWARD, SCR, TERMINATED
 from racer.training.builders import build_ppo
 from racer.training.collection import torch_threads
 from racer.training.checkpoint import load_checkpoint, save_best_policy, save_checkpoint
@@ -115,7 +115,8 @@ class PPOTrainer:
             c["episodes"] += 1
             ret = float(nxt[EPISODE, "return"].reshape(-1)[i])
             returns.append(ret)
-            self.logger.episode(c, ret, int(nxt[EPISODE, "ticks"].reshape(-1)[i]), int(nxt[END_REASON].reshape(-1)[i]))
+            self.logger.episode(c, ret, int(nxt[EPISODE, "ticks"].reshape(-1)[i]), int(nxt[END_REASON].reshape(-1)[i]),
+                                end_m=float(nxt[SCR, "distFromStart"].reshape(-1)[i]))  # fmt: skip
 
     # -- learning ---------------------------------------------------------------
 
