@@ -286,8 +286,8 @@ class TorcsEnv(EnvBase):
 
     def _lead_in(self, lane: TorcsLane, flat: np.ndarray) -> np.ndarray:
         """With ``lead_in``: drive ``lane``'s fresh race with :class:`SimpleDriver` until the car has raced the
-        episode's drawn distance (or a failure or the race's end stops it, or it nears the track's edge), then start the
-        episode there; returns its first sensor vector. Without: ``flat`` as it is."""
+        episode's drawn distance (or a failure or the race's end stops it, or it nears the track's edge), then start
+        the episode there; returns its first sensor vector. Without: ``flat`` as it is."""
         if self.config.lead_in is None:
             return flat
         distance = lane.rng.uniform(*self.config.lead_in)
@@ -418,8 +418,9 @@ class TorcsEnv(EnvBase):
             lane.rng = np.random.default_rng(None if seed is None else seed + i)
 
     def grid_rng_state(self) -> list[dict]:
-        """Each lane's ``random_grid`` and ``lead_in`` generator state (numpy's bit-generator dicts), for a checkpoint: a run
-        resumed with :meth:`set_grid_rng_state` draws the grids the uninterrupted run would have."""
+        """Each lane's ``random_grid`` and ``lead_in`` generator state (numpy's bit-generator dicts), for a
+        checkpoint: a run resumed with :meth:`set_grid_rng_state` draws the grids and lead-ins the uninterrupted run
+        would have."""
         return [lane.rng.bit_generator.state for lane in self.lanes]
 
     def set_grid_rng_state(self, states: list[dict]) -> None:

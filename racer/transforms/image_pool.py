@@ -6,8 +6,7 @@
 TORCS renders without anti-aliasing, so a line a pixel wide in a 150 x 150 frame (a track's edge line, a kerb)
 is in a 50 x 50 frame of the same view whole or not at all, by where it falls on the pixel grid. The frame
 rendered ``factor`` times larger and averaged down keeps such a line as a partial shade of its pixel, while
-the CNN reads the same size as before (its cost unchanged; rendering 150 x 150 against 50 x 50 costs TORCS a few
-ms a tick: docs/results.md).
+the CNN reads the same size as before (its cost unchanged; what the larger frame costs TORCS: docs/results.md).
 """
 
 from __future__ import annotations
