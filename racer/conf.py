@@ -128,6 +128,11 @@ class EvaluateConfig:
     seed: int = 0
     traffic: TrafficRules = field(default_factory=TrafficRules)
 
+    def __post_init__(self) -> None:
+        if self.env.lead_in is not None:
+            raise ValueError(f"env.lead_in={list(self.env.lead_in)}: racer.evaluate scores laps from the grid, and a "
+                             "lead-in would drive part of each lap itself: leave env.lead_in unset")  # fmt: skip
+
     @property
     def racing(self) -> bool:
         """True when the evaluation is races in traffic rather than a time trial."""
