@@ -20,7 +20,7 @@ from torchrl.envs.transforms.transforms import _apply_to_composite
 
 from racer.keys import IMAGE
 
-__all__ = ["ImagePool", "check_factor"]
+__all__ = ["ImagePool", "check_factor", "pooled_shape"]
 
 
 def check_factor(factor) -> int:
@@ -28,6 +28,15 @@ def check_factor(factor) -> int:
     if int(factor) != factor or factor < 1:
         raise ValueError(f"transforms.image_pool={factor}: give the block side in pixels, an integer >= 1")
     return int(factor)
+
+
+def pooled_shape(shape: tuple[int, ...], factor: int) -> tuple[int, ...]:
+    """``shape`` (``... + (C, H, W)``) after pooling by ``factor``; ValueError when a side is not a multiple of it."""
+    *lead, h, w = shape
+    if h % factor or w % factor:
+        raise ValueError(f"transforms.image_pool={factor} does not divide the camera's {w} x {h} frame: "
+                         f"give env.camera.width and height multiples of {factor}")  # fmt: skip
+    return (*lead, h // factor, w // factor)
 
 
 class ImagePool(ObservationTransform):
@@ -44,18 +53,10 @@ class ImagePool(ObservationTransform):
         super().__init__(in_keys=in_keys, out_keys=list(in_keys))
         self.factor = check_factor(factor)
 
-    def pooled_shape(self, shape: tuple[int, ...]) -> tuple[int, ...]:
-        """``shape`` (``... + (C, H, W)``) after pooling; ValueError when a side is not a multiple of the factor."""
-        *lead, h, w = shape
-        if h % self.factor or w % self.factor:
-            raise ValueError(f"transforms.image_pool={self.factor} does not divide the camera's {w} x {h} frame: "
-                             f"give env.camera.width and height multiples of {self.factor}")  # fmt: skip
-        return (*lead, h // self.factor, w // self.factor)
-
     def _apply_transform(self, image: torch.Tensor) -> torch.Tensor:
         if self.factor == 1:
             return image
-        out = self.pooled_shape(tuple(image.shape))
+        out = pooled_shape(tuple(image.shape), self.factor)
         flat = image.reshape(-1, *image.shape[-3:])
         return F.avg_pool2d(flat, self.factor).reshape(out)
 
@@ -64,7 +65,7 @@ class ImagePool(ObservationTransform):
 
     @_apply_to_composite
     def transform_observation_spec(self, observation_spec: TensorSpec) -> TensorSpec:
-        shape = self.pooled_shape(tuple(observation_spec.shape))
+        shape = pooled_shape(tuple(observation_spec.shape), self.factor)
         space = observation_spec.space
         low = space.low.reshape(-1)[0].item()
         high = space.high.reshape(-1)[0].item()

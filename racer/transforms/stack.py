@@ -28,7 +28,7 @@ from racer.keys import CAMERA, IMAGE, RGB
 from racer.transforms.aids import AidsConfig, DrivingAids
 from racer.transforms.command import CommandTransform, check_command_set, check_segment
 from racer.transforms.episode_stats import EpisodeStats
-from racer.transforms.image_pool import ImagePool, check_factor
+from racer.transforms.image_pool import ImagePool, check_factor, pooled_shape
 from racer.transforms.observation import OBSERVATION, ObservationLayout, ObservationVector
 from racer.transforms.opponent_motion import OpponentMotion
 from racer.transforms.preview import TrackPreview
@@ -135,7 +135,7 @@ class TransformsConfig:
         ValueError when ``image_pool`` does not divide the camera's sides."""
         if not self.image:
             return None
-        return ImagePool(self.image_pool).pooled_shape((3 * self.image_frames, camera.height, camera.width))
+        return pooled_shape((3 * self.image_frames, camera.height, camera.width), self.image_pool)
 
     @property
     def action_size(self) -> int:
