@@ -132,6 +132,11 @@ class EvaluateConfig:
         if self.env.lead_in is not None:
             raise ValueError(f"env.lead_in={list(self.env.lead_in)}: racer.evaluate scores laps from the grid, and a "
                              "lead-in would drive part of each lap itself: leave env.lead_in unset")  # fmt: skip
+        if self.env.action_repeat != 1:
+            raise ValueError(f"env.action_repeat={self.env.action_repeat}: racer.evaluate drives tick by tick (its "
+                             "ticks, telemetry and time off the track count ticks); a run trained with "
+                             "env.action_repeat holds its commands as long by itself (transforms.hold_ticks): "
+                             "leave env.action_repeat at 1")  # fmt: skip
 
     @property
     def racing(self) -> bool:

@@ -170,6 +170,9 @@ def shared_layout(policies: list, labels: list[str], transforms, settings):
     own = [p.observation for p in policies if p.observation is not None]
     layout = max(own, key=lambda o: o.stage) if own else transforms.observation  # the first of the highest stage
     for i, p in enumerate(policies):
+        if getattr(p, "action_repeat", 1) > 1:
+            raise ValueError(f"{labels[i]} was trained with env.action_repeat={p.action_repeat}; a race steps its cars "
+                             "tick by tick together and holds no car's commands: evaluate it in a time trial (no race.opponents, race.racers, rivals or races)")  # fmt: skip
         if p.observation is not None and p.observation.stage < layout.stage:
             if not isinstance(p, StudentPolicy) or layout.opponent_motion:
                 raise ValueError(f"{labels[i]} reads stage 1 and another car stage 2; only a student checkpoint is "
@@ -220,11 +223,15 @@ def _race(cfg: EvaluateConfig, policy, label: str, transforms, track, out_dir: P
     return summary
 
 
-def camera_inputs(policy, env, transforms):
-    """``env`` (a TorcsEnvConfig) and ``transforms`` with a camera policy's frames, rendered as it trained: its
-    ``env.camera``, and for a policy on ``"image"`` (a camera PPO run, :class:`racer.training.run_policy.RunPolicy`)
-    its image stack (``transforms.image``, ``image_frames``, ``image_pool``; a camera student reads the frames
-    themselves); a policy without a camera leaves both as they are."""
+def policy_inputs(policy, env, transforms):
+    """``env`` (a TorcsEnvConfig) and ``transforms`` as ``policy`` trained: for a camera policy its ``env.camera``,
+    and for a policy on ``"image"`` (a camera PPO run, :class:`racer.training.run_policy.RunPolicy`) its image
+    stack (``transforms.image``, ``image_frames``, ``image_pool``; a camera student reads the frames themselves);
+    for a run trained with ``env.action_repeat`` its commands held as long (``transforms.hold_ticks``; the env
+    steps tick by tick). Other policies leave both as they are."""
+    repeat = getattr(policy, "action_repeat", 1)
+    if repeat > 1:
+        transforms = replace(transforms, hold_ticks=repeat)
     camera = getattr(policy, "camera", None)
     if camera is None:
         return env, transforms
@@ -256,7 +263,7 @@ def main(dcfg: DictConfig) -> dict:
     if cfg.racing:
         return _race(cfg, policy, label, transforms, track, out_dir)
     env = env_config(cfg.env, attempt_race(cfg.race))
-    env, transforms = camera_inputs(policy, env, transforms)
+    env, transforms = policy_inputs(policy, env, transforms)
     if env.attach and env.track_length is None:  # the server does not report it: the track model's
         model = track or track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed,
                                      cfg.planner.rebuild)[0]  # fmt: skip

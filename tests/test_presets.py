@@ -107,6 +107,22 @@ def test_the_fine_tune_reads_its_bases_opponent_motion(base, tmp_path):
         settings("+exp=residual_sac_traffic", f"base={base}", "transforms.opponent_motion=true")
 
 
+def test_an_action_repeat_is_ppos_and_its_evaluations_hold_the_commands_tick_by_tick():
+    from racer.transforms import build_transforms
+    from racer.transforms.hold_command import HoldCommand
+
+    s = settings("+exp=ppo_steer_camera", "env.action_repeat=4")
+    assert s.env.action_repeat == 4 and s.transforms.hold_ticks == 1  # training: the env holds them
+    stack = build_transforms(replace(s.transforms, hold_ticks=s.env.action_repeat))
+    assert isinstance(stack[0], HoldCommand) and stack[0].ticks == 4  # evaluation: next to the env
+    with pytest.raises(ValueError, match="env.action_repeat=4 holds each of ppo's commands for 4 ticks; sac acts"):
+        settings("+exp=sac", "env.action_repeat=4")
+    with pytest.raises(ValueError, match="env.action_repeat=2 with transforms.image_frames=3"):
+        settings("+exp=ppo_steer_camera", "env.action_repeat=2", "transforms.image_frames=3")
+    with pytest.raises(ValueError, match="transforms.hold_ticks=0"):
+        replace(s.transforms, hold_ticks=0)
+
+
 def test_a_lead_in_is_ppos_and_its_evaluations_start_at_the_grid():
     s = settings("+exp=ppo_steer_camera", "env.lead_in=[0,2000]", "env.lead_in_speed=50")
     assert list(s.env.lead_in) == [0.0, 2000.0] and s.env.lead_in_speed == 50.0

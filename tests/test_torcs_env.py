@@ -233,10 +233,43 @@ def test_a_lead_in_starts_each_episode_at_a_seeded_distance_along_the_lap(port):
     assert again == starts[0]  # the draw is seeded and TORCS's physics deterministic
 
 
+def test_action_repeat_holds_each_command_for_its_ticks_as_hold_command_does_tick_by_tick(port):
+    from racer.envs import TerminationConfig
+    from racer.keys import SENT
+    from racer.transforms.hold_command import HoldCommand
+
+    def weave(td):  # a command that changes with every tick's sensors
+        steer = 0.05 * torch.sin(td["scr", "distRaced"] / 2.0).item()
+        return td.update(command(accel=0.6, steer=steer))
+
+    limit = TerminationConfig(max_ticks=202)  # about 150 ticks after the start signal
+    repeated = TorcsEnv(port=port, action_repeat=4, termination=limit)
+    held = TransformedEnv(TorcsEnv(port=port + 1, termination=limit), HoldCommand(4))
+    try:
+        steps = repeated.rollout(300, weave)
+        ticks = held.rollout(300, weave)
+    finally:
+        repeated.close()
+        held.close()
+    assert steps.shape == (51,) and ticks.shape == (202,)  # 50 steps of 4 ticks, then the limit after 2 more
+    assert steps["next", "truncated"][-1].item() and ticks["next", "truncated"][-1].item()
+    steer = ticks["next", SENT][:, 2]
+    assert (steer[:200].reshape(50, 4) == steer[:200:4, None]).all() and steer[::4].unique().numel() > 20
+    for a, b in ((steps[-1], ticks[-1]), (steps[40], ticks[163])):  # the same race, tick for tick
+        torch.testing.assert_close(a["next", "scr"].to_dict(), b["next", "scr"].to_dict(), rtol=0, atol=0)
+    reward = ticks["next", "reward"].squeeze(-1)
+    sums = torch.cat([reward[:200].reshape(50, 4).sum(1), reward[200:].sum(0, keepdim=True)])
+    torch.testing.assert_close(steps["next", "reward"].squeeze(-1), sums, rtol=1e-5, atol=1e-5)
+    assert (steps["next", "scr", "distRaced"][-1] > 10).all()
+
+
 def test_lead_in_settings_are_refused_by_name():
     from racer.envs import TorcsEnvConfig
 
     for bad, message in (({"lead_in": (300.0, 100.0)}, r"env.lead_in=\[300.0, 100.0\]"),
-                         ({"lead_in": (0.0, 100.0), "lead_in_speed": 0.0}, "env.lead_in_speed=0.0")):  # fmt: skip
+                         ({"lead_in": (0.0, 100.0), "lead_in_speed": 0.0}, "env.lead_in_speed=0.0"),
+                         ({"action_repeat": 0}, "env.action_repeat=0"),
+                         ({"action_repeat": 2, "race": RaceConfig(racers=2)}, "env.action_repeat=2 with race.racers=2"),
+                         ):  # fmt: skip
         with pytest.raises(ValueError, match=message):
             TorcsEnvConfig(**bad).validate()

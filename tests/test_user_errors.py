@@ -34,6 +34,12 @@ def test_a_camera_run_without_xvfb_is_one_error_line_naming_the_packages(tmp_pat
     assert proc.stderr.strip().splitlines()[-1].startswith("error: env.camera needs Xvfb (Debian package xvfb)")
 
 
+def test_an_action_repeat_is_refused_where_laps_are_driven_tick_by_tick():
+    proc = entry("racer.evaluate", "policy=simple", "env.action_repeat=4")
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "env.action_repeat=4: racer.evaluate drives tick by tick" in proc.stderr
+
+
 def test_a_lead_in_is_refused_where_laps_are_scored_from_the_grid():
     proc = entry("racer.evaluate", "policy=simple", "env.lead_in=[0,100]")
     assert proc.returncode == 2, proc.stderr[-2000:]

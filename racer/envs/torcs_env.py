@@ -27,6 +27,9 @@ Observation
     ``"end_reason"``       int64 (1): :class:`EndReason` code, 0 while running.
     ``"stale_ticks"``      int64 (1): ticks the server simulated on a stale
                            command during this step (always 0 when synchronous).
+    A step is one tick, or ``action_repeat`` ticks of one command
+    (:class:`TorcsEnvConfig`): then its sensors and frame are its last tick's,
+    its reward and stale ticks the sums of its ticks'.
     ``"lap_time"``         float32 (1): seconds of the lap completed at this
                            step, 0 otherwise.
     ``("camera", "rgb")``  with ``camera=CameraConfig(...)`` only: uint8
@@ -327,9 +330,15 @@ class TorcsEnv(EnvBase):
                 raise
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        for lane, cmd, out in zip(self.lanes, self._commands(tensordict), self._retired):
-            lane.send(cmd if out == EndReason.NONE else PARKED)
-        ticks = [lane.receive() for lane in self.lanes]
+        commands = [cmd if out == EndReason.NONE else PARKED for cmd, out in zip(self._commands(tensordict), self._retired)]
+        ticks: list[Tick | None] = [None] * len(self.lanes)
+        running = range(len(self.lanes))
+        for _ in range(self.config.action_repeat):  # each lane's command held until its step's end
+            for i in running:
+                self.lanes[i].send(commands[i])
+            for i in running:
+                ticks[i] = self.lanes[i].receive().after(ticks[i])
+            running = [i for i in running if ticks[i].reason == EndReason.NONE]
         if self.shared_race:
             self._share_ends(ticks)
         return self._output(ticks, with_reward=True)

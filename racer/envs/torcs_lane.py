@@ -81,6 +81,11 @@ class TorcsEnvConfig:
             and the episode starts there: a learner then starts along the lap, not only at the grid. The
             lead-in's ticks are no steps of the episode. None: every episode starts at the grid.
         lead_in_speed: km/h the lead-in's controller holds.
+        action_repeat: ticks each step's command is held (the frame skip of pixel RL: TorchRL's
+            ``FrameSkipTransform``, which this replaces because it steps on past an episode's end). A step then
+            reports its last tick's sensors and frame, the sum of its ticks' rewards, reward terms and stale ticks,
+            and a lap or contact of any of its ticks; it ends at the first tick whose episode ended. The end
+            predicates (``termination``) still count ticks. 1: a step is a tick.
         retire: with ``race.racers > 1``, a car whose own episode ended (off the track, reversed, damage,
             stuck) is retired: parked (:data:`PARKED`) where it stopped, its rows done with its own end reason
             and no reward, while the other cars race on; the episode ends once every car's has (or the race
@@ -106,6 +111,7 @@ class TorcsEnvConfig:
     retire: bool = False
     lead_in: Optional[tuple[float, float]] = None
     lead_in_speed: float = 60.0
+    action_repeat: int = 1
 
     def validate(self) -> None:
         """Raise ValueError naming a bad value (the race's own checks need TORCS's paths: TorcsInstance)."""
@@ -119,6 +125,12 @@ class TorcsEnvConfig:
             if self.attach is not None or self.race.racers > 1:
                 raise ValueError("env.lead_in drives each episode's start on a lane's own race: leave env.attach "
                                  "and race.racers unset with it")  # fmt: skip
+        if not (isinstance(self.action_repeat, int) and self.action_repeat >= 1):
+            raise ValueError(f"env.action_repeat={self.action_repeat}: give the ticks each command is held, an "
+                             "integer >= 1 (1: a step is a tick)")  # fmt: skip
+        if self.action_repeat > 1 and self.race.racers > 1:
+            raise ValueError(f"env.action_repeat={self.action_repeat} with race.racers={self.race.racers}: racer's "
+                             "cars of one race step tick by tick together; leave env.action_repeat at 1")  # fmt: skip
         if self.attach is not None:
             AttachedServer.parse(self.attach)
             if self.random_grid or self.race.racers > 1 or self.race.opponents:
@@ -149,7 +161,8 @@ class Tick:
     Attributes:
         obs: raw sensor vector, float64, shape ``(protocol.SENSOR_SIZE,)``.
         reason: why the episode ends here (``EndReason.NONE`` while it runs).
-        reward: Eq. 3-4 reward of the step (0 when the race or server ended it).
+        reward: Eq. 3-4 reward of the step (0 when the race or server ended it); a step of several ticks
+            (``action_repeat``) is their sum (:meth:`after`).
         terms: the reward's terms in :data:`racer.envs.reward.TERMS` order, weighted by the config's
             ``reward_weights`` (their sum is ``reward``).
         lap_time: s of the lap completed at this step, 0 otherwise.
@@ -168,6 +181,16 @@ class Tick:
     stale: int = 0
     sent: tuple[float, ...] = _NO_COMMAND
     contact: int = 0
+
+    def after(self, earlier: Tick | None) -> Tick:
+        """This tick as the end of a step whose ``earlier`` ticks (their sum so far; None: none) came before it:
+        its sensors, end and command, the sums of the rewards, terms and stale ticks, and a lap or a contact of
+        any of them."""
+        if earlier is None:
+            return self
+        terms = tuple(a + b for a, b in zip(earlier.terms, self.terms))
+        return replace(self, reward=earlier.reward + self.reward, terms=terms, lap_time=self.lap_time or earlier.lap_time,
+                       stale=earlier.stale + self.stale, contact=max(earlier.contact, self.contact))  # fmt: skip
 
 
 class TorcsLane:

@@ -85,7 +85,7 @@ def record_lap(policy, cfg: ExplainConfig):
     """One attempt at a lap of ``policy``: (LapResult, observations ``(T, obs_dim)``, actions ``(T, A)``,
     distFromStart ``(T,)``, the raw range finders ``(T, 19)``, the track model or None, and for a camera policy
     its images ``(T, C, H, W)`` and the SCR ``angle`` ``(T,)``, rad (else None, None))."""
-    from racer.evaluate import camera_inputs
+    from racer.evaluate import policy_inputs
     from racer.evaluation import attempt_race
     from racer.explain.camera import policy_frames
     from racer.laps import drive, env_steps
@@ -96,7 +96,7 @@ def record_lap(policy, cfg: ExplainConfig):
 
     transforms = cfg.transforms.resolve(policy.aids)
     transforms = replace(transforms.with_observation(policy.observation), steer_noise=0.0)
-    env_cfg, transforms = camera_inputs(policy, replace(cfg.env, timeout_us=0), transforms)
+    env_cfg, transforms = policy_inputs(policy, replace(cfg.env, timeout_us=0), transforms)
     camera = getattr(policy, "camera", None)
     model, _ = track_model(cfg.race, cfg.env.port, cfg.planner.cache, cfg.planner.warmup_speed, cfg.planner.rebuild)
     env = make_env(env_config(env_cfg, attempt_race(replace(cfg.race, laps=1))), transforms, track=model)

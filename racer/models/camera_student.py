@@ -15,7 +15,7 @@ A checkpoint is a ``torch.save`` of ``{"format": "racer.camera_student/1", "came
 "depth"}, "vector": str, "cnn_norm": str, "obs_dim": int, "aids": {...} | None, "state_dict": {...}}`` plus the
 observation layout's fields (as :mod:`racer.models.student`'s), read with ``weights_only=True`` through
 :func:`racer.models.student.read_checkpoint`; ``camera`` is the frames it learnt from, which evaluation renders
-for it (:func:`racer.evaluate.camera_inputs`).
+for it (:func:`racer.evaluate.policy_inputs`).
 """
 
 from __future__ import annotations

@@ -22,7 +22,9 @@ evaluation of the final weights (unless no gradient step came after the last one
 ``loss.stop_at_lap`` the run ends at the first evaluation that laps);
 ``resume=`` continues from it with fresh races. With ``env.lead_in`` each training episode starts where a
 proportional controller hands the car over along the lap; its laps are then no laps from the grid, and
-``first_lap_steps`` stays unset (the evaluations measure the laps).
+``first_lap_steps`` stays unset (the evaluations measure the laps). With ``env.action_repeat=K`` a training step is
+K ticks of one command; the evaluations drive tick by tick and send each command for K ticks
+(``transforms.hold_ticks``), so their ticks are ticks.
 
 Logs (:mod:`racer.training.logging`): ``metrics.csv`` once per batch (the loss
 terms, entropy, KL, clip fraction, explained variance, the mean return of
@@ -190,8 +192,10 @@ class PPOTrainer:
         """One deterministic attempt at a lap on the evaluation TORCS (``env.port + envs``; no start noise), the observation
         normalised by the training stack's statistics of now (:func:`observation_norm`)."""
         if self.eval_env is None:
-            cfg = replace(self.s.env, port=self.s.env.port + self.envs, lead_in=None)
-            self.eval_env = make_env(cfg, replace(self.s.transforms, vecnorm=False, start_noise=0.0), self.s.track_cache)
+            env = self.s.env  # tick by tick, the training env's commands held (ticks and telemetry count ticks)
+            cfg = replace(env, port=env.port + self.envs, lead_in=None, action_repeat=1)
+            stack = replace(self.s.transforms, vecnorm=False, start_noise=0.0, hold_ticks=env.action_repeat)
+            self.eval_env = make_env(cfg, stack, self.s.track_cache)
         policy = PPOPolicy(self.actor, observation_norm(self.env))
         return drive(env_steps(self.eval_env, policy), laps=1, max_ticks=self.s.eval_max_ticks)
 

@@ -84,6 +84,8 @@ def resolve(cfg: TrainConfig, loss: Any = None, teacher_params: str | None = Non
                          f"evaluations run from the grid on their own TORCS); {loss.name} evaluates on its training "
                          "instance: leave env.lead_in unset (DAgger's learner starts along the lap with "
                          "loss.lead_in)")  # fmt: skip
+    if cfg.env.action_repeat > 1:
+        _check_action_repeat(cfg, loss.name)
     if loss.name in ON_POLICY:
         _check_ppo(loss, cfg)
     elif cfg.transforms.constant_speed is not None:
@@ -234,6 +236,19 @@ def _check_camera_student(cfg: TrainConfig, loss_name: str) -> None:
     if cfg.model.conditional is not None:
         raise ValueError(f"model.conditional={cfg.model.conditional} with model.camera_vector={vector}: a student is "
                          "conditional on the command or a camera student, not both")  # fmt: skip
+
+
+def _check_action_repeat(cfg: TrainConfig, loss: str) -> None:
+    """``env.action_repeat`` is ppo's, and its evaluations hold each command tick by tick
+    (:class:`racer.transforms.hold_command.HoldCommand`), which a stack of frames would read differently."""
+    repeat = cfg.env.action_repeat
+    if loss not in ON_POLICY:
+        raise ValueError(f"env.action_repeat={repeat} holds each of ppo's commands for {repeat} ticks; {loss} acts "
+                         "every tick (its demonstrations and evaluations are ticks): leave env.action_repeat at 1")  # fmt: skip
+    if cfg.transforms.image_frames > 1:
+        raise ValueError(f"env.action_repeat={repeat} with transforms.image_frames={cfg.transforms.image_frames}: "
+                         f"training would stack every {repeat}th frame and its tick-by-tick evaluations every "
+                         "frame; use one of them")  # fmt: skip
 
 
 def _check_ppo(loss: PPOConfig, cfg: TrainConfig) -> None:

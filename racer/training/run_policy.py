@@ -37,7 +37,8 @@ class RunPolicy:
 
     ``aids`` and ``observation`` (the layout of what it reads) are the run's own (the transform stack it trained
     through); a camera policy's ``camera`` (the frames it reads, ``env.camera``), ``image_frames`` and
-    ``image_pool`` too (None, 1 and 1 for the others).
+    ``image_pool`` too (None, 1 and 1 for the others), and ``action_repeat``, the ticks each of its commands is
+    held (the run's ``env.action_repeat``: an evaluation holds them with ``transforms.hold_ticks``).
     """
 
     def __init__(self, run_dir: Path, weights: str = "last") -> None:
@@ -70,6 +71,7 @@ class RunPolicy:
         self.camera = self.settings.env.camera if self.settings.transforms.image else None
         self.image_frames = self.settings.transforms.image_frames
         self.image_pool = self.settings.transforms.image_pool
+        self.action_repeat = self.settings.env.action_repeat
 
     @torch.no_grad()
     def __call__(self, td: TensorDictBase) -> TensorDictBase:

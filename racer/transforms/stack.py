@@ -4,7 +4,8 @@
 
 (:func:`racer.task.make_env` builds the env under it, a preview's track model included.)
 
-Order: the optional StartNoise (on the command), DrivingAids (action -> command,
+Order: the optional HoldCommand (a command held for several ticks: a policy trained with ``env.action_repeat``
+evaluated tick by tick), the optional StartNoise (on the command), DrivingAids (action -> command,
 applied on the way in), the optional ConstantSpeed (seed 003's steering task: a
 1-dim action, the pedals hold a speed), then on the way
 out ObservationVector, the optional OpponentMotion (stage 2: the opponent
@@ -28,6 +29,7 @@ from racer.keys import CAMERA, IMAGE, RGB
 from racer.transforms.aids import AidsConfig, DrivingAids
 from racer.transforms.command import CommandTransform, check_command_set, check_segment
 from racer.transforms.episode_stats import EpisodeStats
+from racer.transforms.hold_command import HoldCommand, check_hold
 from racer.transforms.image_pool import ImagePool, check_factor, pooled_shape
 from racer.transforms.observation import OBSERVATION, ObservationLayout, ObservationVector
 from racer.transforms.opponent_motion import OpponentMotion
@@ -62,7 +64,8 @@ class TransformsConfig:
             policy's action is (steer, accel-brake).
         start_noise: sigma of N(0, sigma) on the command's steer over each episode's first
             ``start_noise_ticks`` ticks (:class:`racer.transforms.steer_task.StartNoise`); 0 disables.
-        start_noise_ticks: ticks (50 a second) the start noise lasts.
+        start_noise_ticks: steps the start noise lasts (ticks, 50 a second; ``env.action_repeat`` ticks each
+            with a repeat).
         commands: append the high-level command of seeds 001/002's conditional imitation to the observation
             (:class:`racer.transforms.command.CommandTransform`: ``command_set``'s commands by segments of the
             lap), and write it as ``"high_level_command"``.
@@ -77,6 +80,9 @@ class TransformsConfig:
         image_pool: average each ``image_pool x image_pool`` block of the frame
             (:class:`racer.transforms.image_pool.ImagePool`: a frame rendered that many times larger than
             ``"image"``, supersampled); 1: the frame as rendered.
+        hold_ticks: send each command the stack makes at an episode's tick 0, K, 2K, ... for K ticks
+            (:class:`racer.transforms.hold_command.HoldCommand`): the evaluation, tick by tick, of a policy trained
+            with ``env.action_repeat=K``; 1: every tick's own command.
     """
 
     aids: AidsConfig | tuple[AidsConfig, ...] = field(default_factory=AidsConfig)
@@ -100,11 +106,13 @@ class TransformsConfig:
     image: bool = False
     image_frames: int = 1
     image_pool: int = 1
+    hold_ticks: int = 1
 
     def __post_init__(self) -> None:
         if self.image_frames < 1:
             raise ValueError(f"transforms.image_frames={self.image_frames}: give the frames to stack, >= 1")
         self.image_pool = check_factor(self.image_pool)
+        self.hold_ticks = check_hold(self.hold_ticks)
         if self.reward_clip is not None and self.reward_clip <= 0:
             raise ValueError(f"reward_clip={self.reward_clip}: give a positive bound or None to switch clipping off")
         if self.reward_scale <= 0:
@@ -147,7 +155,9 @@ def build_transforms(cfg: TransformsConfig | None = None, track=None) -> Compose
     """The Compose of the stack for ``cfg`` (defaults: seed 004's aids, stage 1, noise 0.15); ``track`` is the
     :class:`racer.track.TrackModel` a preview reads (needed when ``cfg.preview`` is set)."""
     cfg = cfg or TransformsConfig()
-    parts = [StartNoise(cfg.start_noise, cfg.start_noise_ticks)] if cfg.start_noise > 0 else []
+    parts = [HoldCommand(cfg.hold_ticks)] if cfg.hold_ticks > 1 else []
+    if cfg.start_noise > 0:
+        parts.append(StartNoise(cfg.start_noise, cfg.start_noise_ticks))
     parts.append(DrivingAids(cfg.aids))
     if cfg.constant_speed is not None:
         parts.append(ConstantSpeed(cfg.constant_speed))
