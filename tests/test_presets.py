@@ -111,7 +111,7 @@ def test_an_action_repeat_is_ppos_and_its_evaluations_hold_the_commands_tick_by_
     from racer.transforms import build_transforms
     from racer.transforms.hold_command import HoldCommand
 
-    s = settings("+exp=ppo_steer_camera", "env.action_repeat=4")
+    s = settings("+exp=ppo_steer_camera")  # the preset holds each command for 4 ticks
     assert s.env.action_repeat == 4 and s.transforms.hold_ticks == 1  # training: the env holds them
     stack = build_transforms(replace(s.transforms, hold_ticks=s.env.action_repeat))
     assert isinstance(stack[0], HoldCommand) and stack[0].ticks == 4  # evaluation: next to the env
