@@ -3,8 +3,9 @@
 # car, the road's edges ahead in view) through seed 003's CNN (racer.models.cnn) and steers; the pedals hold
 # transforms.constant_speed km/h.
 #   python -m racer.train +exp=ppo_steer_camera model.distribution=beta seed=0
-# The settings below are the first that lapped (docs/results.md, 2026-12-24, twelfth session: beta, seed 0, a clean
-# evaluation lap at 61,440 steps); each run before them stalled by corkscrew's hairpin at about 2,465 m:
+# The settings below are the first that lapped (docs/results.md, 2026-12-24, twelfth session: beta, clean evaluation
+# laps at 61,440 steps for seed 0 and 71,680 for seed 1; seed 2 none by 82k); each run before them stalled by
+# corkscrew's hairpin at about 2,465 m:
 # - the frame is rendered at 150 x 150 and each 3 x 3 block averaged (transforms.image_pool=3): the same 50 x 50
 #   input, supersampled, so the road's thin edge lines stay as shades (racer.transforms.image_pool);
 # - each command is held for 4 ticks (env.action_repeat=4, the frame skip of pixel RL; evaluations hold them tick
