@@ -142,14 +142,14 @@ def _running_trials(url, with_worker=False, within=120.0):
 def test_trial_of_a_killed_worker_fails_by_heartbeat_and_runs_again(tmp_path, port):
     db = tmp_path / "study.db"
     url = f"sqlite:///{db}"
-    args = [sys.executable, "-m", "racer.tune", f"storage={url}", f"port={port}", "workers=1", "race.laps=3",
+    args = [sys.executable, "-m", "racer.tune", f"storage={url}", f"port={port}", "workers=1", "race.laps=20",
             "heartbeat.interval=1", "heartbeat.grace=3", f"export={tmp_path / 'best.json'}",
             f"hydra.run.dir={tmp_path / 'run'}"]  # fmt: skip
     proc = subprocess.Popen([*args, "n_trials=5"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)  # fmt: skip
     try:
         running = _running_trials(url)
-        time.sleep(2.0)  # mid-trial (a 3-lap trial takes several seconds)
+        time.sleep(1.0)  # mid-trial: a 20-lap trial outlasts it even at the console race's fastest
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # racer.tune, its worker and TORCS: their own process group
         proc.wait()
