@@ -3,7 +3,8 @@
 Each experiment is one command that runs several ``python -m racer.*`` jobs,
 each in its own folder under the experiment's output folder. A job that
 finished leaves ``done.json`` there and is skipped when the experiment runs
-again, so an interrupted experiment resumes where it stopped. Jobs run up to
+again, so an interrupted experiment resumes where it stopped; a racer.train run it stopped goes on from
+its last checkpoint (or finished stage) with ``resume=``. Jobs run up to
 ``jobs`` at a time, each on its own port (TORCS instance). The result is a
 table (``NAME.csv`` and ``NAME.md``, written atomically, headed by the command that made it) and a plot.
 ``--publish NAME`` also copies the Markdown tables to ``docs/results/NAME/``, which the documentation
@@ -28,7 +29,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
-from racer.atomic import write_text  # noqa: E402
+from racer.atomic import MANIFEST, write_text  # noqa: E402
+from racer.training.checkpoint import CHECKPOINT, RESUME_OVERRIDES  # noqa: E402
+from racer.training.imitation import STAGE  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Where ``--publish NAME`` puts an experiment's tables for the documentation (``docs/results/NAME/``).
@@ -102,19 +105,39 @@ def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1, stride: i
             fut.result()
 
 
+def resumable(job: Job) -> bool:
+    """Whether ``job`` is a racer.train run that stopped before it finished but after a checkpoint (ppo, sac)
+    or a finished stage (bc, dagger): a rerun goes on from there (``resume=FOLDER``) instead of from step 0."""
+    return job.module == "racer.train" and any((job.folder / d / MANIFEST).is_file() for d in (CHECKPOINT, STAGE))
+
+
+def logged_minutes(folder: Path) -> float:
+    """The latest ``wall_s`` a run logged in its folder's CSVs (racer.train's rows carry it), in minutes; 0 without."""
+    walls = [float(r["wall_s"]) for f in Path(folder).glob("*.csv") for r in read_csv(f) if r.get("wall_s")]
+    return max(walls, default=0.0) / 60
+
+
 def _run_one(job: Job, port: int) -> None:
     job.folder.mkdir(parents=True, exist_ok=True)
     target = [str(Path(__file__).with_name(job.module))] if job.module.endswith(".py") else ["-m", job.module]
-    cmd = [sys.executable, *target, f"hydra.run.dir={job.folder}", f"env.port={port}", *job.overrides]
-    print(f"[{job.name}] started: {' '.join(cmd[1:])}", flush=True)
+    resume = resumable(job)
+    # a resumed run keeps its config.yaml's settings; of the job's own, only those a resume may change go along
+    overrides = [f"resume={job.folder}", *(o for o in job.overrides if o.startswith(RESUME_OVERRIDES))] if resume \
+        else list(job.overrides)  # fmt: skip
+    cmd = [sys.executable, *target, f"hydra.run.dir={job.folder}", f"env.port={port}", *overrides]
+    print(f"[{job.name}] {'resumed' if resume else 'started'}: {' '.join(cmd[1:])}", flush=True)
+    before = logged_minutes(job.folder) if resume else 0.0
     t0 = time.monotonic()
-    with (job.folder / "stdout.log").open("w") as log:
+    with (job.folder / "stdout.log").open("a" if resume else "w") as log:  # a resume keeps the log before it
         rc = subprocess.run(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT).returncode
     if rc != 0:
         tail = (job.folder / "stdout.log").read_text()[-2000:]
         raise SystemExit(f"[{job.name}] failed (exit {rc}); its log ends:\n{tail}\nrerun: {' '.join(cmd)}")
     minutes = (time.monotonic() - t0) / 60
-    write_text(job.folder / "done.json", json.dumps({"command": cmd, "minutes": round(minutes, 2)}))
+    done = {"command": cmd, "minutes": round(minutes, 2)}
+    if resume:  # the minutes count the stopped part too, up to its last log row
+        done.update(minutes=round(minutes + before, 2), resumed_after_minutes=round(before, 2))
+    write_text(job.folder / "done.json", json.dumps(done))
     print(f"[{job.name}] done in {minutes:.1f} min", flush=True)
 
 

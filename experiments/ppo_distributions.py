@@ -45,7 +45,8 @@ Writes into ``--out`` (default ``outputs/experiments/ppo_distributions``):
 cost no more than they take, and the share of clean evaluation laps, the last
 evaluation and the deviance are then those of the first policy that lapped.
 
-Finished runs are kept and skipped on a rerun.
+Finished runs are kept and skipped on a rerun; a run the experiment was stopped in goes on from its last
+checkpoint (every ``--eval-every`` steps).
 """
 
 from __future__ import annotations

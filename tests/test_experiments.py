@@ -1,6 +1,7 @@
 """The experiment scripts: their shared helpers, and one whole experiment on real TORCS (the gear schedule)."""
 
 import csv
+import json
 import math
 import subprocess
 import sys
@@ -92,6 +93,26 @@ def test_gear_schedule_experiment_finds_the_short_shift_cost_and_resumes(tmp_pat
     assert (tmp_path / "gear_schedule.png").stat().st_size > 10_000
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert again.returncode == 0 and "3 of 3 runs already done" in again.stdout
+
+
+@pytest.mark.torcs
+def test_a_stopped_training_run_goes_on_from_its_checkpoint(tmp_path, port):
+    """A racer.train run without done.json but with a checkpoint (an experiment stopped after it) is resumed on
+    the rerun, not started anew: its steps go on from the checkpoint's and its log keeps the first part."""
+    steps = ("+exp=ppo_steer", "loss.frames_per_batch=512", "loss.epochs=1", "eval_every=0", "checkpoint_every=512")
+    common.run_jobs([common.Job("run", "racer.train", (*steps, "total_steps=512"))], tmp_path, port)
+    (tmp_path / "run" / "done.json").unlink()  # as if the experiment had been stopped after the checkpoint
+    job = common.Job("run", "racer.train", (*steps, "total_steps=1024"))
+    assert common.resumable(common.Job("run", "racer.train", (), tmp_path / "run"))
+    assert not common.resumable(common.Job("run", "racer.explain", (), tmp_path / "run"))
+    common.run_jobs([job], tmp_path, port)
+    metrics = list(csv.DictReader((tmp_path / "run" / "metrics.csv").open()))
+    assert [int(r["env_steps"]) for r in metrics] == [512, 1024]
+    log = (tmp_path / "run" / "stdout.log").read_text()
+    assert log.count("done: ") == 2 and f"resumed {tmp_path / 'run'} at 512 steps" in log
+    done = json.loads((tmp_path / "run" / "done.json").read_text())
+    assert f"resume={tmp_path / 'run'}" in done["command"]
+    assert 0 < done["resumed_after_minutes"] < done["minutes"]  # the first part's minutes are counted too
 
 
 @pytest.mark.torcs
