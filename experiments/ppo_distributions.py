@@ -171,7 +171,7 @@ def main() -> None:
     parser.set_defaults(parallel=1, out=None)
     args = parser.parse_args()
     task = TASKS[args.camera]
-    out = (args.out or Path("outputs/experiments") / task.name).resolve()
+    out = args.out = (args.out or Path("outputs/experiments") / task.name).resolve()  # explain_job's too
     jobs = {h: [train_job(h, s, args) for s in args.seeds] for h in args.heads}
     run_jobs([j for js in jobs.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
     explained = {h: [explain_job(j, args) for j in js] for h, js in jobs.items()}
