@@ -28,13 +28,13 @@ Writes into ``--out`` (default ``outputs/experiments/ppo_distributions``):
   training lap and to the first clean evaluation lap, the share of clean
   evaluation laps, the last evaluation's lap time, the furthest an evaluation
   drove (m: the progress of runs without a lap), the mean return of the
-  last 10 % of the steps' episodes, the median deviance;
+  episodes of the run's last 10 % of steps, the median deviance;
 - ``ppo_distributions_METRIC.csv|md``: per metric, :func:`racer.stats.compare`
   of the heads over the seeds (interquartile mean and its bootstrap interval,
   Hedges' g, Welch's and Mann-Whitney's p-values, Holm-corrected over the
   heads; the first head is the baseline). Steps to the first clean lap count
-  the whole budget for a run without one (censored: the test then compares
-  the budget, a lower bound);
+  the run's steps for a run without one (its budget, or with ``--stop-at-lap``
+  the step it stopped at: censored, the test then compares a lower bound);
 - ``ppo_curves.png``: the training episodes' mean return in bins of
   ``--bin`` steps, mean over the seeds with a 95 % bootstrap band;
 - ``ppo_deviance.png``: the deviance's distribution per head (all frames of
@@ -43,7 +43,7 @@ Writes into ``--out`` (default ``outputs/experiments/ppo_distributions``):
 ``--stop-at-lap`` ends each run at its first clean evaluation lap
 (``loss.stop_at_lap=true``): the steps to the first clean evaluation lap
 cost no more than they take, and the share of clean evaluation laps, the last
-evaluation and the deviance are then those of the first policy that lapped.
+evaluation, the late return and the deviance are then those of the first policy that lapped.
 
 Finished runs are kept and skipped on a rerun; a run the experiment was stopped in goes on from its last
 checkpoint (every ``--eval-every`` steps).
@@ -104,16 +104,18 @@ def explain_job(train: Job, args) -> Job:
     ))  # fmt: skip
 
 
-def summarise(head: str, seed: int, job: Job, explained: Job, budget: int, camera: bool = False) -> dict:
+def summarise(head: str, seed: int, job: Job, explained: Job, camera: bool = False) -> dict:
     evals = read_csv(job.folder / "evals.csv")
     laps = read_csv(job.folder / "laps.csv")
     episodes = read_csv(job.folder / "episodes.csv")
+    batches = read_csv(job.folder / "metrics.csv")
+    steps = int(batches[-1]["env_steps"]) if batches else 0  # the run's length: its budget, or where it stopped
     clean = [int(r["env_steps"]) for r in evals if number(r["lap_time"]) is not None]
     reached = [number(r["distance"]) for r in evals if number(r.get("distance")) is not None]  # (m; older runs: none)
-    late = [float(r["return"]) for r in episodes if int(r["env_steps"]) > 0.9 * budget]
+    late = [float(r["return"]) for r in episodes if int(r["env_steps"]) > 0.9 * steps]
     dev = deviances(explained, camera)
     return {
-        "head": head, "seed": seed,
+        "head": head, "seed": seed, "steps": steps,
         "first_training_lap_steps": int(laps[0]["env_steps"]) if laps else None,
         "first_eval_lap_steps": clean[0] if clean else None,
         "clean_evals": f"{len(clean)}/{len(evals)}",
@@ -176,12 +178,13 @@ def main() -> None:
     run_jobs([j for js in jobs.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
     explained = {h: [explain_job(j, args) for j in js] for h, js in jobs.items()}
     run_jobs([j for js in explained.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
-    rows = [summarise(h, s, j, e, args.steps, args.camera) for h in args.heads
+    rows = [summarise(h, s, j, e, args.camera) for h in args.heads
             for s, j, e in zip(args.seeds, jobs[h], explained[h])]  # fmt: skip
     print(write_table(rows, out, task.name, f"PPO heads on {task.preset}, {args.steps} steps per run"))
-    for metric, censor in (("first_eval_lap_steps", args.steps), ("first_training_lap_steps", args.steps),
+    for metric, censor in (("first_eval_lap_steps", "steps"), ("first_training_lap_steps", "steps"),
                            ("furthest_eval_m", None), ("late_mean_return", None), (task.deviance_metric, None)):  # fmt: skip
-        values = {h: [r[metric] if r[metric] is not None else censor for r in rows if r["head"] == h] for h in args.heads}
+        values = {h: [r[metric] if r[metric] is not None else r.get(censor) for r in rows if r["head"] == h]
+                  for h in args.heads}  # fmt: skip
         values = {h: [v for v in vs if v is not None] for h, vs in values.items()}  # no result and no censoring
         print(write_comparison(values, out, f"{task.name}_{metric}", metric, metric))
     from racer import stats as st

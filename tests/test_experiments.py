@@ -68,15 +68,16 @@ def test_ppo_distributions_from_frames_runs_the_camera_preset_and_reads_grad_cam
     run.mkdir(), explained.mkdir()
     (run / "evals.csv").write_text("env_steps,lap_time,distance\n500,,813.0\n1000,221.5,3610.2\n")
     (run / "episodes.csv").write_text("env_steps,return\n400,10.0\n950,30.0\n")
+    (run / "metrics.csv").write_text("env_steps,loss_critic\n512,1.0\n1024,0.5\n")  # stopped at 1,024 steps
     (explained / "gradcam.csv").write_text("tick,deviance\n0,1.0\n1,nan\n2,4.0\n")
     (explained / "deviance.csv").write_text("tick,deviance\n0,50.0\n")  # the beams': not a camera run's
     row = pd.summarise("beta", 2, common.Job("r", "racer.train", (), run), common.Job("e", "racer.explain", (), explained),
-                       1000, camera=True)  # fmt: skip
+                       camera=True)  # fmt: skip
     assert row["median_deviance_px"] == 2.5 and "median_deviance_deg" not in row
     assert row["first_eval_lap_steps"] == 1000 and row["clean_evals"] == "1/2" and row["late_mean_return"] == 30.0
-    assert row["first_training_lap_steps"] is None  # no laps.csv: no training lap
+    assert row["first_training_lap_steps"] is None and row["steps"] == 1024  # no laps.csv: none in its 1,024 steps
     assert row["furthest_eval_m"] == 3610.2
-    row = pd.summarise("beta", 2, common.Job("r", "racer.train", (), run), common.Job("e", "racer.explain", (), explained), 1000)
+    row = pd.summarise("beta", 2, common.Job("r", "racer.train", (), run), common.Job("e", "racer.explain", (), explained))
     assert row["median_deviance_deg"] == 50.0
 
 
