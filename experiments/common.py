@@ -29,9 +29,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
-from racer.atomic import MANIFEST, write_text  # noqa: E402
-from racer.training.checkpoint import CHECKPOINT, RESUME_OVERRIDES  # noqa: E402
-from racer.training.imitation import STAGE  # noqa: E402
+from racer.atomic import versions, write_text  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Where ``--publish NAME`` puts an experiment's tables for the documentation (``docs/results/NAME/``).
@@ -107,8 +105,12 @@ def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1, stride: i
 
 def resumable(job: Job) -> bool:
     """Whether ``job`` is a racer.train run that stopped before it finished but after a checkpoint (ppo, sac)
-    or a finished stage (bc, dagger): a rerun goes on from there (``resume=FOLDER``) instead of from step 0."""
-    return job.module == "racer.train" and any((job.folder / d / MANIFEST).is_file() for d in (CHECKPOINT, STAGE))
+    or a finished stage (bc, dagger): a rerun goes on from there (``resume=FOLDER``) instead of from step 0.
+    Any complete version counts, as racer.train's resume falls back to an earlier one when the newest is damaged."""
+    from racer.training.checkpoint import CHECKPOINT  # (torch: imported when a job runs, not with every experiment)
+    from racer.training.imitation import STAGE
+
+    return job.module == "racer.train" and any(versions(job.folder / d) for d in (CHECKPOINT, STAGE))
 
 
 def logged_minutes(folder: Path) -> float:
@@ -120,6 +122,8 @@ def logged_minutes(folder: Path) -> float:
 def _run_one(job: Job, port: int) -> None:
     job.folder.mkdir(parents=True, exist_ok=True)
     target = [str(Path(__file__).with_name(job.module))] if job.module.endswith(".py") else ["-m", job.module]
+    from racer.training.checkpoint import RESUME_OVERRIDES
+
     resume = resumable(job)
     # a resumed run keeps its config.yaml's settings; of the job's own, only those a resume may change go along
     overrides = [f"resume={job.folder}", *(o for o in job.overrides if o.startswith(RESUME_OVERRIDES))] if resume \
