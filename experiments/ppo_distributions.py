@@ -181,10 +181,11 @@ def main() -> None:
     rows = [summarise(h, s, j, e, args.camera) for h in args.heads
             for s, j, e in zip(args.seeds, jobs[h], explained[h])]  # fmt: skip
     print(write_table(rows, out, task.name, f"PPO heads on {task.preset}, {args.steps} steps per run"))
-    for metric, censor in (("first_eval_lap_steps", "steps"), ("first_training_lap_steps", "steps"),
-                           ("furthest_eval_m", None), ("late_mean_return", None), (task.deviance_metric, None)):  # fmt: skip
-        values = {h: [r[metric] if r[metric] is not None else r.get(censor) for r in rows if r["head"] == h]
-                  for h in args.heads}  # fmt: skip
+    for metric, censored in (("first_eval_lap_steps", True), ("first_training_lap_steps", True),
+                             ("furthest_eval_m", False), ("late_mean_return", False), (task.deviance_metric, False)):  # fmt: skip
+        # a run without a lap counts its own steps (a lower bound)
+        values = {h: [r[metric] if r[metric] is not None else (r["steps"] if censored else None)
+                      for r in rows if r["head"] == h] for h in args.heads}  # fmt: skip
         values = {h: [v for v in vs if v is not None] for h, vs in values.items()}  # no result and no censoring
         print(write_comparison(values, out, f"{task.name}_{metric}", metric, metric))
     from racer import stats as st
