@@ -83,12 +83,10 @@ def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1, stride: i
     and racer.evaluate run torch on one thread, ``threads=1``, so parallel jobs
     do not oversubscribe the cores their TORCS instances also need.)
     """
-    for job in jobs:
-        job.folder = out / job.name
-    todo = [j for j in jobs if not (j.folder / "done.json").is_file()]
-    skipped = len(jobs) - len(todo)
-    if skipped:
-        print(f"{skipped} of {len(jobs)} runs already done in {out} (delete their folders to redo them)")
+    done = finished(jobs, out)
+    todo = [j for j in jobs if j not in done]
+    if done:
+        print(f"{len(done)} of {len(jobs)} runs already done in {out} (delete their folders to redo them)")
     free = list(range(port, port + parallel * stride, stride))
 
     def run(job: Job) -> None:
@@ -101,6 +99,14 @@ def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1, stride: i
     with ThreadPoolExecutor(max_workers=parallel) as pool:
         for fut in [pool.submit(run, j) for j in todo]:
             fut.result()
+
+
+def finished(jobs: list[Job], out: Path) -> list[Job]:
+    """The jobs that finished in ``out`` (each left ``done.json`` in its folder ``out/NAME``); sets every job's
+    ``folder``."""
+    for job in jobs:
+        job.folder = out / job.name
+    return [j for j in jobs if (j.folder / "done.json").is_file()]
 
 
 def resumable(job: Job) -> bool:

@@ -5,6 +5,7 @@ statistics and attributions.
     python experiments/ppo_distributions.py --heads beta normal --seeds 0 1 --steps 20000
     python experiments/ppo_distributions.py --camera --seeds 0 1 2 --steps 300000   # the task from frames
     python experiments/ppo_distributions.py --camera --seeds 0 1 2 --steps 300000 --stop-at-lap
+    python experiments/ppo_distributions.py --camera --seeds 0 1 2 --steps 300000 --stop-at-lap --tables-only
 
 Each run is ``python -m racer.train +exp=ppo_steer model.distribution=HEAD
 seed=S total_steps=STEPS eval_every=EVAL``: the policy steers, the pedals hold
@@ -46,7 +47,9 @@ cost no more than they take, and the share of clean evaluation laps, the last
 evaluation, the late return and the deviance are then those of the first policy that lapped.
 
 Finished runs are kept and skipped on a rerun; a run the experiment was stopped in goes on from its last
-checkpoint (every ``--eval-every`` steps).
+checkpoint (every ``--eval-every`` steps). ``--tables-only`` runs nothing and writes the tables and plots
+of the runs already trained and explained (their title counts them, the others are named and left out): a
+partial table of a long experiment, which ``--publish`` can publish as it stands.
 """
 
 from __future__ import annotations
@@ -55,7 +58,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from common import Job, arguments, number, publish, read_csv, run_jobs, save_plot, write_comparison, write_table
+from common import Job, arguments, finished, number, publish, read_csv, run_jobs, save_plot, write_comparison, write_table
 
 HEADS = ("normal", "truncated_normal", "beta")
 
@@ -126,6 +129,19 @@ def summarise(head: str, seed: int, job: Job, explained: Job, camera: bool = Fal
     }  # fmt: skip
 
 
+def done_runs(runs: dict[str, list[tuple]], out: Path) -> dict[str, list[tuple]]:
+    """``{head: [(seed, train job, explain job)]}`` of the runs both trained and explained in ``out``; prints
+    the others. A head with no such run is left out; none at all is an error."""
+    have = {j.name for j in finished([j for hr in runs.values() for _, t, e in hr for j in (t, e)], out)}
+    missing = [t.name for hr in runs.values() for _, t, e in hr if not {t.name, e.name} <= have]
+    if missing:
+        print(f"left out, not yet trained and explained in {out}: {', '.join(missing)}")
+    done = {h: [r for r in hr if r[1].name not in missing] for h, hr in runs.items()}
+    if not any(done.values()):
+        raise SystemExit(f"--tables-only: no run is trained and explained in {out} yet; run without it first")
+    return {h: hr for h, hr in done.items() if hr}
+
+
 def curves(jobs: dict[str, list[Job]], budget: int, bin_steps: int) -> dict:
     """``{head: (bin ends, (seeds, bins) mean episode return)}``; NaN in a bin where a seed ended no episode."""
     edges = np.arange(bin_steps, budget + bin_steps, bin_steps)
@@ -170,30 +186,42 @@ def main() -> None:
     parser.add_argument("--stop-at-lap", action="store_true",
                         help="end each run at its first clean evaluation lap (loss.stop_at_lap): the steps to it "
                              "at the cost of the later evaluations")  # fmt: skip
+    parser.add_argument("--tables-only", action="store_true",
+                        help="run nothing: the tables and plots of the runs already trained and explained "
+                             "(the others are named and left out)")  # fmt: skip
     parser.set_defaults(parallel=1, out=None)
     args = parser.parse_args()
     task = TASKS[args.camera]
     out = args.out = (args.out or Path("outputs/experiments") / task.name).resolve()  # explain_job's too
     jobs = {h: [train_job(h, s, args) for s in args.seeds] for h in args.heads}
-    run_jobs([j for js in jobs.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
     explained = {h: [explain_job(j, args) for j in js] for h, js in jobs.items()}
-    run_jobs([j for js in explained.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
-    rows = [summarise(h, s, j, e, args.camera) for h in args.heads
-            for s, j, e in zip(args.seeds, jobs[h], explained[h])]  # fmt: skip
-    print(write_table(rows, out, task.name, f"PPO heads on {task.preset}, {args.steps} steps per run"))
+    if not args.tables_only:
+        run_jobs([j for js in jobs.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
+        run_jobs([j for js in explained.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
+    runs = {h: list(zip(args.seeds, jobs[h], explained[h])) for h in args.heads}
+    if args.tables_only:
+        runs = done_runs(runs, out)
+    title = f"PPO heads on {task.preset}, {args.steps} steps per run"
+    count, total = sum(map(len, runs.values())), len(args.heads) * len(args.seeds)
+    if count < total:
+        title += f", the {count} of {total} runs done"
+    rows = [summarise(h, s, j, e, args.camera) for h, hr in runs.items() for s, j, e in hr]
+    print(write_table(rows, out, task.name, title))
     for metric, censored in (("first_eval_lap_steps", True), ("first_training_lap_steps", True),
                              ("furthest_eval_m", False), ("late_mean_return", False), (task.deviance_metric, False)):  # fmt: skip
         # a run without a lap counts its own steps (a lower bound)
         values = {h: [r[metric] if r[metric] is not None else (r["steps"] if censored else None)
-                      for r in rows if r["head"] == h] for h in args.heads}  # fmt: skip
+                      for r in rows if r["head"] == h] for h in runs}  # fmt: skip
         values = {h: [v for v in vs if v is not None] for h, vs in values.items()}  # no result and no censoring
         print(write_comparison(values, out, f"{task.name}_{metric}", metric, metric))
     from racer import stats as st
 
-    fig_ax = st.plot_curves(curves(jobs, args.steps, args.bin), ylabel="mean training episode return")
-    fig_ax.set_title(f"PPO heads on {task.preset}, {len(args.seeds)} seeds, 95 % bootstrap bands")
+    trained = {h: [j for _, j, _ in hr] for h, hr in runs.items()}
+    fig_ax = st.plot_curves(curves(trained, args.steps, args.bin), ylabel="mean training episode return")
+    seeds = sorted({len(hr) for hr in runs.values()})
+    fig_ax.set_title(f"PPO heads on {task.preset}, {'-'.join(map(str, seeds))} seeds, 95 % bootstrap bands")
     save_plot(fig_ax.figure, out / "ppo_curves.png")
-    deviance = {h: [d for e in explained[h] for d in deviances(e, args.camera)] for h in args.heads}
+    deviance = {h: [d for _, _, e in hr for d in deviances(e, args.camera)] for h, hr in runs.items()}
     plot_deviance(deviance, out / "ppo_deviance.png", args.camera)
     publish(out, args.publish)
     print(f"tables and plots in {out}")

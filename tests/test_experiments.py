@@ -81,6 +81,30 @@ def test_ppo_distributions_from_frames_runs_the_camera_preset_and_reads_grad_cam
     assert row["median_deviance_deg"] == 50.0
 
 
+
+def test_ppo_distributions_tables_only_keeps_the_runs_trained_and_explained(tmp_path, capsys):
+    from types import SimpleNamespace
+
+    import ppo_distributions as pd
+
+    args = SimpleNamespace(camera=True, steps=1000, eval_every=500, stop_at_lap=True, explain_ticks=10, out=tmp_path)
+    runs = {}
+    for head in ("beta", "normal"):
+        trained = [pd.train_job(head, s, args) for s in (0, 1)]
+        runs[head] = [(s, t, pd.explain_job(t, args)) for s, t in zip((0, 1), trained)]
+    with pytest.raises(SystemExit, match="no run is trained and explained in"):
+        pd.done_runs(runs, tmp_path)
+    capsys.readouterr()
+    for name in ("camera-beta-seed1-to-lap", "camera-beta-seed1-to-lap-explain", "camera-normal-seed0-to-lap"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "done.json").write_text("{}")
+    done = pd.done_runs(runs, tmp_path)
+    assert list(done) == ["beta"] and [(s, t.folder, e.folder) for s, t, e in done["beta"]] == [
+        (1, tmp_path / "camera-beta-seed1-to-lap", tmp_path / "camera-beta-seed1-to-lap-explain")]
+    left_out = capsys.readouterr().out
+    assert "camera-normal-seed0-to-lap" in left_out and "camera-beta-seed0-to-lap," in left_out  # trained, not explained
+    assert "camera-beta-seed1-to-lap" not in left_out
+
 @pytest.mark.torcs
 def test_gear_schedule_experiment_finds_the_short_shift_cost_and_resumes(tmp_path, port):
     cmd = [sys.executable, str(ROOT / "experiments" / "gear_schedule.py"), f"--out={tmp_path}", f"--port={port}"]
