@@ -102,7 +102,7 @@ def deviances(explained: Job, camera: bool) -> list[float]:
 
 def explain_job(train: Job, args) -> Job:
     return Job(f"{train.name}-explain", "racer.explain", (
-        "policy=run", f"run={train.folder}", "component=0", f"max_ticks={args.explain_ticks}",
+        "policy=run", f"run={args.out / train.name}", "component=0", f"max_ticks={args.explain_ticks}",
         f"planner.cache={args.out.resolve() / 'tracks'}",
     ))  # fmt: skip
 

@@ -101,6 +101,7 @@ def test_ppo_distributions_tables_only_keeps_the_runs_trained_and_explained(tmp_
     done = pd.done_runs(runs, tmp_path)
     assert list(done) == ["beta"] and [(s, t.folder, e.folder) for s, t, e in done["beta"]] == [
         (1, tmp_path / "camera-beta-seed1-to-lap", tmp_path / "camera-beta-seed1-to-lap-explain")]
+    assert f"run={tmp_path / 'camera-beta-seed1-to-lap'}" in done["beta"][0][2].overrides  # explains its own run
     left_out = capsys.readouterr().out
     assert "camera-normal-seed0-to-lap" in left_out and "camera-beta-seed0-to-lap," in left_out  # trained, not explained
     assert "camera-beta-seed1-to-lap" not in left_out
