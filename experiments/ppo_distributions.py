@@ -138,7 +138,7 @@ def done_runs(runs: dict[str, list[tuple]], out: Path) -> dict[str, list[tuple]]
         print(f"left out, not yet trained and explained in {out}: {', '.join(missing)}")
     done = {h: [r for r in hr if r[1].name not in missing] for h, hr in runs.items()}
     if not any(done.values()):
-        raise SystemExit(f"--tables-only: no run is trained and explained in {out} yet; run without it first")
+        raise SystemExit(f"error: --tables-only: no run is trained and explained in {out} yet; run without it first")
     return {h: hr for h, hr in done.items() if hr}
 
 
@@ -195,12 +195,12 @@ def main() -> None:
     out = args.out = (args.out or Path("outputs/experiments") / task.name).resolve()  # explain_job's too
     jobs = {h: [train_job(h, s, args) for s in args.seeds] for h in args.heads}
     explained = {h: [explain_job(j, args) for j in js] for h, js in jobs.items()}
-    if not args.tables_only:
-        run_jobs([j for js in jobs.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
-        run_jobs([j for js in explained.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
     runs = {h: list(zip(args.seeds, jobs[h], explained[h])) for h in args.heads}
     if args.tables_only:
         runs = done_runs(runs, out)
+    else:
+        run_jobs([j for js in jobs.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
+        run_jobs([j for js in explained.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
     title = f"PPO heads on {task.preset}, {args.steps} steps per run"
     count, total = sum(map(len, runs.values())), len(args.heads) * len(args.seeds)
     if count < total:
@@ -218,8 +218,9 @@ def main() -> None:
 
     trained = {h: [j for _, j, _ in hr] for h, hr in runs.items()}
     fig_ax = st.plot_curves(curves(trained, args.steps, args.bin), ylabel="mean training episode return")
-    seeds = sorted({len(hr) for hr in runs.values()})
-    fig_ax.set_title(f"PPO heads on {task.preset}, {'-'.join(map(str, seeds))} seeds, 95 % bootstrap bands")
+    fewest, most = min(map(len, runs.values())), max(map(len, runs.values()))
+    seeds = f"{fewest}-{most}" if fewest < most else f"{most}"
+    fig_ax.set_title(f"PPO heads on {task.preset}, {seeds} seeds, 95 % bootstrap bands")
     save_plot(fig_ax.figure, out / "ppo_curves.png")
     deviance = {h: [d for _, _, e in hr for d in deviances(e, args.camera)] for h, hr in runs.items()}
     plot_deviance(deviance, out / "ppo_deviance.png", args.camera)

@@ -81,7 +81,6 @@ def test_ppo_distributions_from_frames_runs_the_camera_preset_and_reads_grad_cam
     assert row["median_deviance_deg"] == 50.0
 
 
-
 def test_ppo_distributions_tables_only_keeps_the_runs_trained_and_explained(tmp_path, capsys):
     from types import SimpleNamespace
 
@@ -105,6 +104,7 @@ def test_ppo_distributions_tables_only_keeps_the_runs_trained_and_explained(tmp_
     left_out = capsys.readouterr().out
     assert "camera-normal-seed0-to-lap" in left_out and "camera-beta-seed0-to-lap," in left_out  # trained, not explained
     assert "camera-beta-seed1-to-lap" not in left_out
+
 
 @pytest.mark.torcs
 def test_gear_schedule_experiment_finds_the_short_shift_cost_and_resumes(tmp_path, port):
