@@ -67,7 +67,7 @@ def publish(out: Path, name: str | None) -> None:
     if name is None:
         return
     if not name.replace("-", "").replace("_", "").isalnum():
-        raise SystemExit(f"--publish {name!r}: give a folder name of letters, digits, - and _")
+        raise SystemExit(f"error: --publish {name!r}: give a folder name of letters, digits, - and _")
     for table in sorted(Path(out).glob("*.md")):
         write_text(PUBLISHED / name / table.name, table.read_text())
         print(f"published {PUBLISHED / name / table.name}")
@@ -142,7 +142,7 @@ def _run_one(job: Job, port: int) -> None:
         rc = subprocess.run(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT).returncode
     if rc != 0:
         tail = (job.folder / "stdout.log").read_text()[-2000:]
-        raise SystemExit(f"[{job.name}] failed (exit {rc}); its log ends:\n{tail}\nrerun: {' '.join(cmd)}")
+        raise SystemExit(f"error: [{job.name}] failed (exit {rc}); its log ends:\n{tail}\nrerun: {' '.join(cmd)}")
     minutes = (time.monotonic() - t0) / 60
     done = {"command": cmd, "minutes": round(minutes, 2)}
     if resume:  # the minutes count the stopped part too, up to its last log row

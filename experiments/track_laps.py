@@ -48,14 +48,14 @@ def policy_overrides(spec: str) -> tuple[str, ...]:
         return ("policy=run", f"run={path.resolve()}", f"run_weights={weights}")
     if path.is_file():
         return ("policy=checkpoint", f"checkpoint={path.resolve()}")
-    raise SystemExit(f"policy {spec!r}: give planner, a student checkpoint file or a racer.train run folder")
+    raise SystemExit(f"error: policy {spec!r}: give planner, a student checkpoint file or a racer.train run folder")
 
 
 def category(track: str) -> str:
     """The install's category folder of ``track`` (road, oval, dirt, ...)."""
     found = track_categories(torcs_paths(), track)
     if not found:
-        raise SystemExit(f"track {track!r} is not installed (no tracks/*/{track} in the TORCS data)")
+        raise SystemExit(f"error: track {track!r} is not installed (no tracks/*/{track} in the TORCS data)")
     return found[0]
 
 

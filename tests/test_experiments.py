@@ -37,7 +37,7 @@ def test_published_tables_are_the_experiments_own(tmp_path, monkeypatch):
     assert (tmp_path / "docs" / "dirt" / "track_laps.md").read_text() == md
     publish(tmp_path / "out", None)  # not asked: nothing more
     assert [p.name for p in (tmp_path / "docs").rglob("*.md")] == ["track_laps.md"]
-    with pytest.raises(SystemExit, match="--publish '../x'"):
+    with pytest.raises(SystemExit, match="^error: --publish '../x'"):
         publish(tmp_path / "out", "../x")
 
 
