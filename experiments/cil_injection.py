@@ -33,7 +33,7 @@ NETWORKS = ("branched", "early", "late")
 
 
 def train_job(network: str, seed: int, args) -> Job:
-    return Job(f"{network}-seed{seed}", "racer.train", (
+    return Job(args.out, f"{network}-seed{seed}", "racer.train", (
         "+exp=dagger_cil", f"model=cil_{network}", f"seed={seed}", f"race.track={args.track}",
         f"practice={args.practice}", f"loss.demo_steps={args.demo_steps}", f"loss.iterations={args.iterations}",
         f"loss.steps_per_iter={args.steps_per_iter}", f"loss.epochs={args.epochs}",
@@ -41,7 +41,7 @@ def train_job(network: str, seed: int, args) -> Job:
 
 
 def eval_job(train: Job, episode: int, args) -> Job:
-    return Job(f"{train.name}-episode{episode}", "racer.evaluate", (
+    return Job(train.out, f"{train.name}-episode{episode}", "racer.evaluate", (
         "policy=checkpoint", f"checkpoint={train.folder / 'student.pt'}", f"seed={episode}", "env.timeout_us=0",
         f"race.track={args.track}", "telemetry.plots=false",
     ))  # fmt: skip
@@ -103,11 +103,11 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--practice", type=int, default=4, help="the planner's practice laps before it teaches")
     args = parser.parse_args()
-    out = args.out.resolve()
+    out = args.out = args.out.resolve()
     trains = {n: [train_job(n, s, args) for s in args.seeds] for n in NETWORKS}
-    run_jobs([j for js in trains.values() for j in js], out, args.port, args.parallel)
     evals = {n: [eval_job(t, e, args) for t in js for e in range(args.episodes)] for n, js in trains.items()}
-    run_jobs([j for js in evals.values() for j in js], out, args.port, args.parallel)
+    run_jobs([j for js in trains.values() for j in js], args.port, args.parallel)
+    run_jobs([j for js in evals.values() for j in js], args.port, args.parallel)
     per = {n: [episode(json.loads((j.folder / "summary.json").read_text())) for j in js] for n, js in evals.items()}
     rows = []
     for network, eps in per.items():

@@ -23,7 +23,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import date
 from pathlib import Path
 
@@ -36,15 +36,20 @@ ROOT = Path(__file__).resolve().parents[1]
 PUBLISHED = ROOT / "docs" / "results"
 
 
-@dataclass
+@dataclass(frozen=True)
 class Job:
-    """One ``python -m MODULE hydra.run.dir=FOLDER env.port=PORT overrides...`` run (a MODULE ending in
-    ``.py`` is a script of this folder, run by its path with the same arguments)."""
+    """One ``python -m MODULE hydra.run.dir=FOLDER env.port=PORT overrides...`` run in ``FOLDER = out / name``
+    (a MODULE ending in ``.py`` is a script of this folder, run by its path with the same arguments)."""
 
+    out: Path
     name: str
     module: str
-    overrides: tuple[str, ...]
-    folder: Path = field(default=Path())
+    overrides: tuple[str, ...] = ()
+
+    @property
+    def folder(self) -> Path:
+        """The run's folder: its outputs, ``stdout.log`` and, once it finished, ``done.json``."""
+        return self.out / self.name
 
 
 def arguments(doc: str, name: str, port: int) -> argparse.ArgumentParser:
@@ -73,7 +78,7 @@ def publish(out: Path, name: str | None) -> None:
         print(f"published {PUBLISHED / name / table.name}")
 
 
-def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1, stride: int = 1) -> None:
+def run_jobs(jobs: list[Job], port: int, parallel: int = 1, stride: int = 1) -> None:
     """Run the jobs not yet done (``parallel`` at a time, on ports ``port + k * stride`` for k below
     ``parallel``: a job that starts several TORCS instances, as ppo's ``collector.envs`` and its evaluation
     instance, takes ``stride`` consecutive ports).
@@ -83,10 +88,11 @@ def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1, stride: i
     and racer.evaluate run torch on one thread, ``threads=1``, so parallel jobs
     do not oversubscribe the cores their TORCS instances also need.)
     """
-    done = finished(jobs, out)
+    done = finished(jobs)
     todo = [j for j in jobs if j not in done]
     if done:
-        print(f"{len(done)} of {len(jobs)} runs already done in {out} (delete their folders to redo them)")
+        outs = ", ".join(sorted({str(j.out) for j in done}))
+        print(f"{len(done)} of {len(jobs)} runs already done in {outs} (delete their folders to redo them)")
     free = list(range(port, port + parallel * stride, stride))
 
     def run(job: Job) -> None:
@@ -101,11 +107,8 @@ def run_jobs(jobs: list[Job], out: Path, port: int, parallel: int = 1, stride: i
             fut.result()
 
 
-def finished(jobs: list[Job], out: Path) -> list[Job]:
-    """The jobs that finished in ``out`` (each left ``done.json`` in its folder ``out/NAME``); sets every job's
-    ``folder``."""
-    for job in jobs:
-        job.folder = out / job.name
+def finished(jobs: list[Job]) -> list[Job]:
+    """The jobs that finished (each left ``done.json`` in its folder)."""
     return [j for j in jobs if (j.folder / "done.json").is_file()]
 
 

@@ -29,8 +29,8 @@ from common import Job, arguments, mean_std, number, publish, read_csv, run_jobs
 NOISE = (0.15, 0.0)
 
 
-def job(noise: float, seed: int, demo_steps: int, epochs: int) -> Job:
-    return Job(f"noise{noise:g}-seed{seed}", "racer.train", (
+def job(out: Path, noise: float, seed: int, demo_steps: int, epochs: int) -> Job:
+    return Job(out, f"noise{noise:g}-seed{seed}", "racer.train", (
         "+exp=bc", "teacher_params=conf/teacher/hillclimb.json", f"transforms.steer_noise={noise}", f"seed={seed}",
         f"loss.demo_steps={demo_steps}", f"loss.epochs={epochs}",
     ))  # fmt: skip
@@ -74,8 +74,9 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=30)
     args = parser.parse_args()
     out = args.out.resolve()
-    runs = [(noise, seed, job(noise, seed, args.demo_steps, args.epochs)) for seed in args.seeds for noise in NOISE]
-    run_jobs([j for _, _, j in runs], out, args.port, args.parallel)
+    runs = [(noise, seed, job(out, noise, seed, args.demo_steps, args.epochs))
+            for seed in args.seeds for noise in NOISE]
+    run_jobs([j for _, _, j in runs], args.port, args.parallel)
     rows = [row(noise, seed, j) for noise, seed, j in runs]
     table = [{**r, "laps_completed": ""} for r in rows] + [summary(noise, rows) for noise in NOISE]
     print(write_table(table, out, "copycat", f"Copycat check, {args.demo_steps} teacher transitions per student"))

@@ -29,7 +29,7 @@ METHODS = ("dagger", "da_rb")
 
 
 def job(method: str, seed: int, args) -> Job:
-    return Job(f"{method}-seed{seed}", "racer.train", (
+    return Job(args.out, f"{method}-seed{seed}", "racer.train", (
         f"+exp={method}", "teacher_params=conf/teacher/hillclimb.json", f"seed={seed}",
         f"loss.demo_steps={args.demo_steps}", f"loss.iterations={args.iterations}",
         f"loss.steps_per_iter={args.steps_per_iter}", f"loss.epochs={args.epochs}",
@@ -87,9 +87,9 @@ def main() -> None:
     parser.add_argument("--steps-per-iter", type=int, default=5_000)
     parser.add_argument("--epochs", type=int, default=30)
     args = parser.parse_args()
-    out = args.out.resolve()
+    out = args.out = args.out.resolve()
     jobs = {m: [job(m, seed, args) for seed in args.seeds] for m in METHODS}
-    run_jobs([j for js in jobs.values() for j in js], out, args.port, args.parallel)
+    run_jobs([j for js in jobs.values() for j in js], args.port, args.parallel)
     stages = {m: [read_csv(j.folder / "distill.csv") for j in js] for m, js in jobs.items()}
     md = write_table(table(stages), out, "dagger_vs_darb", f"DAgger against DA-RB over seeds {args.seeds}")
     print(md)

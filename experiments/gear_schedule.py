@@ -29,11 +29,11 @@ from racer.transforms import AidsConfig
 DOWN_PER_UP = AidsConfig().downshift_rpm / AidsConfig().upshift_rpm
 
 
-def job(name: str, teacher: Path, laps: int, upshift: float | None) -> Job:
+def job(out: Path, name: str, teacher: Path, laps: int, upshift: float | None) -> Job:
     overrides = ["policy=teacher", f"teacher.params={teacher}", f"race.laps={laps}", "env.timeout_us=0"]
     if upshift is not None:
         overrides += [f"transforms.aids.upshift_rpm={upshift}", f"transforms.aids.downshift_rpm={upshift * DOWN_PER_UP:.0f}"]
-    return Job(name, "racer.evaluate", tuple(overrides))
+    return Job(out, name, "racer.evaluate", tuple(overrides))
 
 
 def summarise(name: str, j: Job, upshift: float) -> dict:
@@ -77,8 +77,8 @@ def main() -> None:
     teacher = args.teacher.resolve()
     tuned = TeacherParams.load(teacher).aids().upshift_rpm
     schedules = [("upshift 8200", 8200.0), ("upshift 17800", 17800.0), (f"tuned {tuned:.0f}", None)]
-    runs = [(name, job(name.replace(" ", "_"), teacher, args.laps, up)) for name, up in schedules]
-    run_jobs([j for _, j in runs], out, args.port, args.parallel)
+    runs = [(name, job(out, name.replace(" ", "_"), teacher, args.laps, up)) for name, up in schedules]
+    run_jobs([j for _, j in runs], args.port, args.parallel)
     rows = [summarise(name, j, up or tuned) for (name, up), (_, j) in zip(schedules, runs)]
     print(write_table(rows, out, "gear_schedule", f"Gear schedule, teacher {args.teacher}, {args.laps} lap(s)"))
     plot(runs, out / "gear_schedule.png")

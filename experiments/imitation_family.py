@@ -34,7 +34,7 @@ def job(method: str, track: str, seed: int, args) -> Job:
     extra = (f"loss.triangular={args.triangular}",) if method == "triangular" else (
         f"loss.iterations={args.iterations}", f"loss.steps_per_iter={args.steps_per_iter}")  # fmt: skip
     preview = ",".join(f"{d:g}" for d in args.preview)
-    return Job(f"{method}-{track}-seed{seed}", "racer.train", (
+    return Job(args.out, f"{method}-{track}-seed{seed}", "racer.train", (
         f"+exp={preset}", "expert=planner", f"race.track={track}", f"seed={seed}", f"practice={args.practice}",
         f"loss.demo_steps={args.demo_steps}", f"loss.epochs={args.epochs}", f"transforms.preview=[{preview}]", *extra,
     ))  # fmt: skip
@@ -91,9 +91,9 @@ def main() -> None:
     parser.add_argument("--preview", type=float, nargs="*", default=list(BASE_PREVIEW),
                         help="m ahead of the track preview every student reads (the main job's base's; none: Table 1 alone)")
     args = parser.parse_args()
-    out = args.out.resolve()
+    out = args.out = args.out.resolve()
     jobs = {(m, t): [job(m, t, seed, args) for seed in args.seeds] for m in METHODS for t in args.tracks}
-    run_jobs([j for js in jobs.values() for j in js], out, args.port, args.parallel)
+    run_jobs([j for js in jobs.values() for j in js], args.port, args.parallel)
     last = {key: [read_csv(j.folder / "distill.csv")[-1] for j in js] for key, js in jobs.items()}
     print(write_table(table(last), out, "imitation_family", f"Seed 000's imitation methods over seeds {args.seeds}"))
     for track in args.tracks:

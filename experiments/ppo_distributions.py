@@ -86,7 +86,7 @@ PORTS_PER_RUN = 3  # two collecting TORCS instances and the evaluation one
 def train_job(head: str, seed: int, args) -> Job:
     task = TASKS[args.camera]
     suffix = "-to-lap" if args.stop_at_lap else ""  # a run that stops at its first lap is not a whole one
-    return Job(f"{task.prefix}{head}-seed{seed}{suffix}", "racer.train", (
+    return Job(args.out, f"{task.prefix}{head}-seed{seed}{suffix}", "racer.train", (
         f"+exp={task.preset}", f"model.distribution={head}", f"seed={seed}", f"total_steps={args.steps}",
         f"eval_every={args.eval_every}", f"checkpoint_every={args.eval_every}",
         *(["loss.stop_at_lap=true"] if args.stop_at_lap else []),
@@ -101,9 +101,9 @@ def deviances(explained: Job, camera: bool) -> list[float]:
 
 
 def explain_job(train: Job, args) -> Job:
-    return Job(f"{train.name}-explain", "racer.explain", (
-        "policy=run", f"run={args.out / train.name}", "component=0", f"max_ticks={args.explain_ticks}",
-        f"planner.cache={args.out.resolve() / 'tracks'}",
+    return Job(train.out, f"{train.name}-explain", "racer.explain", (
+        "policy=run", f"run={train.folder}", "component=0", f"max_ticks={args.explain_ticks}",
+        f"planner.cache={train.out / 'tracks'}",
     ))  # fmt: skip
 
 
@@ -132,7 +132,7 @@ def summarise(head: str, seed: int, job: Job, explained: Job, camera: bool = Fal
 def done_runs(runs: dict[str, list[tuple]], out: Path) -> dict[str, list[tuple]]:
     """``{head: [(seed, train job, explain job)]}`` of the runs both trained and explained in ``out``; prints
     the others. A head with no such run is left out; none at all is an error."""
-    have = {j.name for j in finished([j for hr in runs.values() for _, t, e in hr for j in (t, e)], out)}
+    have = {j.name for j in finished([j for hr in runs.values() for _, t, e in hr for j in (t, e)])}
     missing = [t.name for hr in runs.values() for _, t, e in hr if not {t.name, e.name} <= have]
     if missing:
         print(f"left out, not yet trained and explained in {out}: {', '.join(missing)}")
@@ -192,15 +192,15 @@ def main() -> None:
     parser.set_defaults(parallel=1, out=None)
     args = parser.parse_args()
     task = TASKS[args.camera]
-    out = args.out = (args.out or Path("outputs/experiments") / task.name).resolve()  # explain_job's too
+    out = args.out = (args.out or Path("outputs/experiments") / task.name).resolve()  # the jobs'
     jobs = {h: [train_job(h, s, args) for s in args.seeds] for h in args.heads}
     explained = {h: [explain_job(j, args) for j in js] for h, js in jobs.items()}
     runs = {h: list(zip(args.seeds, jobs[h], explained[h])) for h in args.heads}
     if args.tables_only:
         runs = done_runs(runs, out)
     else:
-        run_jobs([j for js in jobs.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
-        run_jobs([j for js in explained.values() for j in js], out, args.port, args.parallel, stride=PORTS_PER_RUN)
+        run_jobs([j for js in jobs.values() for j in js], args.port, args.parallel, stride=PORTS_PER_RUN)
+        run_jobs([j for js in explained.values() for j in js], args.port, args.parallel, stride=PORTS_PER_RUN)
     title = f"PPO heads on {task.preset}, {args.steps} steps per run"
     count, total = sum(map(len, runs.values())), len(args.heads) * len(args.seeds)
     if count < total:

@@ -33,15 +33,15 @@ from common import Job, arguments, number, publish, read_csv, run_jobs, save_plo
 SCHEDULES = ("per_step", "between_episodes")
 
 
-def base_job(demo_steps: int) -> Job:
-    return Job("base", "racer.train", (
+def base_job(out: Path, demo_steps: int) -> Job:
+    return Job(out, "base", "racer.train", (
         "+exp=dagger", "teacher_params=conf/teacher/hillclimb.json", f"loss.demo_steps={demo_steps}", "loss.epochs=30",
         "loss.iterations=2", "loss.steps_per_iter=5000",
     ))  # fmt: skip
 
 
-def residual_job(base: Path, schedule: str, seed: int, steps: int) -> Job:
-    return Job(f"{schedule}-seed{seed}", "racer.train", (
+def residual_job(out: Path, base: Path, schedule: str, seed: int, steps: int) -> Job:
+    return Job(out, f"{schedule}-seed{seed}", "racer.train", (
         "+exp=residual_sac", f"base={base}", f"collector={schedule}", f"seed={seed}", f"total_steps={steps}",
         f"loss.beta_steps={steps}", f"eval_every={steps // 10}", f"checkpoint_every={steps // 4}",
         f"replay.size={steps}", f"collector.warmup_steps={min(5000, steps // 10)}",
@@ -89,12 +89,12 @@ def main() -> None:
     parser.add_argument("--demo-steps", type=int, default=20_000, help="teacher transitions of the base")
     args = parser.parse_args()
     out = args.out.resolve()
-    base = base_job(args.demo_steps)
-    run_jobs([base], out, args.port)
+    base = base_job(out, args.demo_steps)
+    run_jobs([base], args.port)
     base_lap = number(read_csv(base.folder / "distill.csv")[-1]["lap_time"])
     student = base.folder / "student.pt"
-    jobs = [(sch, seed, residual_job(student, sch, seed, args.steps)) for seed in args.seeds for sch in SCHEDULES]
-    run_jobs([j for _, _, j in jobs], out, args.port, args.parallel)
+    jobs = [(sch, seed, residual_job(out, student, sch, seed, args.steps)) for seed in args.seeds for sch in SCHEDULES]
+    run_jobs([j for _, _, j in jobs], args.port, args.parallel)
     rows = [summarise(j, sch, seed, base_lap) for sch, seed, j in jobs]
     print(write_table(rows, out, "residual_schedules", f"Residual SAC schedules, {args.steps} steps per run"))
     last = {sch: [r["last_eval_s"] for r in rows if r["schedule"] == sch and r["last_eval_s"] is not None]

@@ -30,14 +30,14 @@ SIDES = ("SB3", "racer")
 LAST = 10  # episodes whose mean return is a run's figure
 
 
-def job(side: str, seed: int, steps: int) -> Job:
+def job(out: Path, side: str, seed: int, steps: int) -> Job:
     common = (f"seed={seed}", f"total_steps={steps}", f"eval_every={steps // 10}")
     if side == "racer":
-        return Job(f"racer-seed{seed}", "racer.train", (
+        return Job(out, f"racer-seed{seed}", "racer.train", (
             "+exp=sac", *common, f"collector.warmup_steps={steps // 10}", f"replay.size={steps}",
             f"checkpoint_every={steps // 4}",
         ))  # fmt: skip
-    return Job(f"sb3-seed{seed}", "sb3_sac.py", (*common, f"warmup_steps={steps // 10}"))
+    return Job(out, f"sb3-seed{seed}", "sb3_sac.py", (*common, f"warmup_steps={steps // 10}"))
 
 
 def updates(j: Job, side: str) -> int:
@@ -104,8 +104,8 @@ def main() -> None:
     parser.set_defaults(parallel=1)
     args = parser.parse_args()
     out = args.out.resolve()
-    runs = [(side, seed, job(side, seed, args.steps)) for seed in args.seeds for side in SIDES]
-    run_jobs([j for _, _, j in runs], out, args.port, args.parallel, stride=2)  # SB3 evaluates on port + 1
+    runs = [(side, seed, job(out, side, seed, args.steps)) for seed in args.seeds for side in SIDES]
+    run_jobs([j for _, _, j in runs], args.port, args.parallel, stride=2)  # SB3 evaluates on port + 1
     rows = [summarise(j, side, seed, args.steps) for side, seed, j in runs]
     print(write_table(rows, out, "sb3_baseline", f"racer SAC and SB3 SAC, {args.steps} steps per run"))
     returns = {side: [r["last_return"] for r in rows if r["side"] == side and r["last_return"] is not None]

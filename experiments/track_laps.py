@@ -78,11 +78,12 @@ def main() -> None:
     def folder(car: str, track: str) -> str:  # one car keeps the folders of before --cars
         return track if cars == ("car1-ow1",) else f"{car}/{track}"
 
-    jobs = [Job(f"{name}/{folder(car, track)}", "racer.evaluate",
-                (*policy_overrides(spec), f"race.track={track}", f"race.category={category(track)}", f"race.car={car}",
-                 "env.timeout_us=0", "telemetry.plots=false", *limit))
-            for name, spec in named for car, track in courses]  # fmt: skip
-    run_jobs(jobs, args.out, args.port, args.parallel)
+    jobs = {(name, car, track): Job(
+        args.out.resolve(), f"{name}/{folder(car, track)}", "racer.evaluate",
+        (*policy_overrides(spec), f"race.track={track}", f"race.category={category(track)}", f"race.car={car}",
+         "env.timeout_us=0", "telemetry.plots=false", *limit),
+    ) for name, spec in named for car, track in courses}  # fmt: skip
+    run_jobs(list(jobs.values()), args.port, args.parallel)
     rows, clean = [], {name: 0 for name, _ in named}
     for car, track in courses:
         row, first = ({"track": track} if cars == ("car1-ow1",) else {"car": car, "track": track}), None
@@ -90,7 +91,7 @@ def main() -> None:
         if robots:
             row |= {"robot": robot.get("robot"), "robot lap": robot.get("lap"), "robot damage": robot.get("damage")}
         for name, _ in named:
-            summary = json.loads((args.out / name / folder(car, track) / "summary.json").read_text())
+            summary = json.loads((jobs[name, car, track].folder / "summary.json").read_text())
             first_lap = summary["laps"][0] if summary["laps"] else {}
             lap, damage = first_lap.get("time"), first_lap.get("damage")
             row[f"{name} lap"], row[f"{name} damage"] = lap, damage

@@ -27,6 +27,25 @@ def test_table_helpers(tmp_path):
     assert not list(tmp_path.glob(".*"))  # no temporary files left behind
 
 
+def test_a_job_knows_its_folder_when_made(tmp_path):
+    """A job's folder is ``out/NAME`` from the start: a job built on another's outputs (an evaluation of a
+    training run) names the right files before anything ran, and only jobs with their done.json are finished."""
+    from types import SimpleNamespace
+
+    import cil_injection
+
+    args = SimpleNamespace(out=tmp_path, track="corkscrew", practice=1, demo_steps=10, iterations=1,
+                           steps_per_iter=10, epochs=1)  # fmt: skip
+    train = cil_injection.train_job("early", 0, args)
+    evaluation = cil_injection.eval_job(train, 3, args)
+    assert train.folder == tmp_path / "early-seed0" and evaluation.folder == tmp_path / "early-seed0-episode3"
+    assert f"checkpoint={tmp_path / 'early-seed0' / 'student.pt'}" in evaluation.overrides
+    assert common.finished([train, evaluation]) == []
+    evaluation.folder.mkdir()
+    (evaluation.folder / "done.json").write_text("{}")
+    assert common.finished([train, evaluation]) == [evaluation]
+
+
 def test_published_tables_are_the_experiments_own(tmp_path, monkeypatch):
     """--publish NAME copies each table, headed by the command that made it, to where the docs include it."""
     monkeypatch.setattr(common, "PUBLISHED", tmp_path / "docs")
@@ -56,28 +75,30 @@ def test_ppo_distributions_from_frames_runs_the_camera_preset_and_reads_grad_cam
 
     import ppo_distributions as pd
 
-    args = SimpleNamespace(camera=True, steps=1000, eval_every=500, stop_at_lap=False)
-    job = pd.train_job("beta", 2, args)
+    def args(camera: bool, stop_at_lap: bool) -> SimpleNamespace:
+        return SimpleNamespace(camera=camera, steps=1000, eval_every=500, stop_at_lap=stop_at_lap, out=tmp_path)
+
+    job = pd.train_job("beta", 2, args(camera=True, stop_at_lap=False))
     assert job.name == "camera-beta-seed2" and job.overrides[0] == "+exp=ppo_steer_camera"
     assert "loss.stop_at_lap=true" not in job.overrides
-    vector = pd.train_job("beta", 2, SimpleNamespace(camera=False, steps=1000, eval_every=500, stop_at_lap=False))
+    vector = pd.train_job("beta", 2, args(camera=False, stop_at_lap=False))
     assert vector.name == "beta-seed2" and vector.overrides[0] == "+exp=ppo_steer"  # never each other's folder
-    to_lap = pd.train_job("beta", 2, SimpleNamespace(camera=True, steps=1000, eval_every=500, stop_at_lap=True))
+    to_lap = pd.train_job("beta", 2, args(camera=True, stop_at_lap=True))
     assert to_lap.name == "camera-beta-seed2-to-lap" and "loss.stop_at_lap=true" in to_lap.overrides
-    run, explained = tmp_path / "run", tmp_path / "explain"
-    run.mkdir(), explained.mkdir()
+    trained, explained = common.Job(tmp_path, "run", "racer.train"), common.Job(tmp_path, "explain", "racer.explain")
+    run, attempt = trained.folder, explained.folder
+    run.mkdir(), attempt.mkdir()
     (run / "evals.csv").write_text("env_steps,lap_time,distance\n500,,813.0\n1000,221.5,3610.2\n")
     (run / "episodes.csv").write_text("env_steps,return\n400,10.0\n950,30.0\n")
     (run / "metrics.csv").write_text("env_steps,loss_critic\n512,1.0\n1024,0.5\n")  # stopped at 1,024 steps
-    (explained / "gradcam.csv").write_text("tick,deviance\n0,1.0\n1,nan\n2,4.0\n")
-    (explained / "deviance.csv").write_text("tick,deviance\n0,50.0\n")  # the beams': not a camera run's
-    row = pd.summarise("beta", 2, common.Job("r", "racer.train", (), run), common.Job("e", "racer.explain", (), explained),
-                       camera=True)  # fmt: skip
+    (attempt / "gradcam.csv").write_text("tick,deviance\n0,1.0\n1,nan\n2,4.0\n")
+    (attempt / "deviance.csv").write_text("tick,deviance\n0,50.0\n")  # the beams': not a camera run's
+    row = pd.summarise("beta", 2, trained, explained, camera=True)
     assert row["median_deviance_px"] == 2.5 and "median_deviance_deg" not in row
     assert row["first_eval_lap_steps"] == 1000 and row["clean_evals"] == "1/2" and row["late_mean_return"] == 30.0
     assert row["first_training_lap_steps"] is None and row["steps"] == 1024  # no laps.csv: none in its 1,024 steps
     assert row["furthest_eval_m"] == 3610.2
-    row = pd.summarise("beta", 2, common.Job("r", "racer.train", (), run), common.Job("e", "racer.explain", (), explained))
+    row = pd.summarise("beta", 2, trained, explained)
     assert row["median_deviance_deg"] == 50.0
 
 
@@ -126,12 +147,12 @@ def test_a_stopped_training_run_goes_on_from_its_checkpoint(tmp_path, port):
     """A racer.train run without done.json but with a checkpoint (an experiment stopped after it) is resumed on
     the rerun, not started anew: its steps go on from the checkpoint's and its log keeps the first part."""
     steps = ("+exp=ppo_steer", "loss.frames_per_batch=512", "loss.epochs=1", "eval_every=0", "checkpoint_every=512")
-    common.run_jobs([common.Job("run", "racer.train", (*steps, "total_steps=512"))], tmp_path, port)
+    common.run_jobs([common.Job(tmp_path, "run", "racer.train", (*steps, "total_steps=512"))], port)
     (tmp_path / "run" / "done.json").unlink()  # as if the experiment had been stopped after the checkpoint
-    job = common.Job("run", "racer.train", (*steps, "total_steps=1024"))
-    assert common.resumable(common.Job("run", "racer.train", (), tmp_path / "run"))
-    assert not common.resumable(common.Job("run", "racer.explain", (), tmp_path / "run"))
-    common.run_jobs([job], tmp_path, port)
+    job = common.Job(tmp_path, "run", "racer.train", (*steps, "total_steps=1024"))
+    assert common.resumable(job)
+    assert not common.resumable(common.Job(tmp_path, "run", "racer.explain"))
+    common.run_jobs([job], port)
     metrics = list(csv.DictReader((tmp_path / "run" / "metrics.csv").open()))
     assert [int(r["env_steps"]) for r in metrics] == [512, 1024]
     log = (tmp_path / "run" / "stdout.log").read_text()
