@@ -66,14 +66,16 @@ def test_the_site_builds_strictly(tmp_path):
 
 
 def test_published_tables_are_included_as_the_experiments_wrote_them():
-    """docs/results/NAME/TABLE.md are experiments' --publish output: each names the command that wrote it, and a
-    page includes it (``--8<-- "results/NAME/TABLE.md"``); every include names a file that exists."""
+    """docs/results/NAME/TABLE.md are experiments' --publish output: each names the command that wrote it, and
+    one place of one page includes it (``--8<-- "results/NAME/TABLE.md"``: a republish rewrites the file, so a
+    second, older results entry would show the newer figures under its own text); every include names a file
+    that exists."""
     published = sorted((ROOT / "docs" / "results").rglob("*.md"))
     assert published
-    included = set()
-    for page in PAGES:
-        included |= set(re.findall(r'^--8<-- "([^"]+)"$', page.read_text(), flags=re.M))
+    includes = [name for page in PAGES for name in re.findall(r'^--8<-- "([^"]+)"$', page.read_text(), flags=re.M)]
+    included = set(includes)
     assert included and all((ROOT / "docs" / name).is_file() for name in included), included
+    assert len(includes) == len(included), sorted({name for name in includes if includes.count(name) > 1})
     for table in published:
         assert table.read_text().split("\n")[2].startswith("Written by `python experiments/"), table
         assert str(table.relative_to(ROOT / "docs")) in included, f"{table} is published but no page includes it"
