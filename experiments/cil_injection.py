@@ -103,7 +103,7 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--practice", type=int, default=4, help="the planner's practice laps before it teaches")
     args = parser.parse_args()
-    out = args.out = args.out.resolve()
+    out = args.out
     trains = {n: [train_job(n, s, args) for s in args.seeds] for n in NETWORKS}
     evals = {n: [eval_job(t, e, args) for t in js for e in range(args.episodes)] for n, js in trains.items()}
     run_jobs([j for js in trains.values() for j in js], args.port, args.parallel)

@@ -52,12 +52,20 @@ class Job:
         return self.out / self.name
 
 
+def absolute(path: str | Path) -> Path:
+    """``path`` as an absolute path (from the working directory): the jobs run from the checkout, so every folder
+    they are given is absolute."""
+    return Path(path).resolve()
+
+
 def arguments(doc: str, name: str, port: int) -> argparse.ArgumentParser:
-    """The options every experiment has: ``--parallel``, ``--port``, ``--out`` (``outputs/experiments/NAME``)."""
+    """The options every experiment has: ``--parallel``, ``--port``, ``--out`` (``outputs/experiments/NAME``,
+    made absolute)."""
     parser = argparse.ArgumentParser(description=doc.splitlines()[0])
     parser.add_argument("--parallel", type=int, default=2, help="runs at a time (each with its own TORCS instance)")
     parser.add_argument("--port", type=int, default=port, help="UDP port of the first run's TORCS")
-    parser.add_argument("--out", type=Path, default=Path("outputs/experiments") / name, help="the experiment's folder")
+    parser.add_argument("--out", type=absolute, default=absolute(Path("outputs/experiments") / name),
+                        help="the experiment's folder")
     parser.add_argument("--publish", metavar="NAME", help="also copy the tables to docs/results/NAME/ (the docs include them)")
     return parser
 

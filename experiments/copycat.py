@@ -73,7 +73,7 @@ def main() -> None:
     parser.add_argument("--demo-steps", type=int, default=20_000)
     parser.add_argument("--epochs", type=int, default=30)
     args = parser.parse_args()
-    out = args.out.resolve()
+    out = args.out
     runs = [(noise, seed, job(out, noise, seed, args.demo_steps, args.epochs))
             for seed in args.seeds for noise in NOISE]
     run_jobs([j for _, _, j in runs], args.port, args.parallel)

@@ -87,7 +87,7 @@ def main() -> None:
     parser.add_argument("--steps-per-iter", type=int, default=5_000)
     parser.add_argument("--epochs", type=int, default=30)
     args = parser.parse_args()
-    out = args.out = args.out.resolve()
+    out = args.out
     jobs = {m: [job(m, seed, args) for seed in args.seeds] for m in METHODS}
     run_jobs([j for js in jobs.values() for j in js], args.port, args.parallel)
     stages = {m: [read_csv(j.folder / "distill.csv") for j in js] for m, js in jobs.items()}

@@ -73,7 +73,7 @@ def main() -> None:
     parser.add_argument("--teacher", type=Path, default=Path("conf/teacher/hillclimb.json"))
     parser.add_argument("--laps", type=int, default=1)
     args = parser.parse_args()
-    out = args.out.resolve()
+    out = args.out
     teacher = args.teacher.resolve()
     tuned = TeacherParams.load(teacher).aids().upshift_rpm
     schedules = [("upshift 8200", 8200.0), ("upshift 17800", 17800.0), (f"tuned {tuned:.0f}", None)]

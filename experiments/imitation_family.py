@@ -91,7 +91,7 @@ def main() -> None:
     parser.add_argument("--preview", type=float, nargs="*", default=list(BASE_PREVIEW),
                         help="m ahead of the track preview every student reads (the main job's base's; none: Table 1 alone)")
     args = parser.parse_args()
-    out = args.out = args.out.resolve()
+    out = args.out
     jobs = {(m, t): [job(m, t, seed, args) for seed in args.seeds] for m in METHODS for t in args.tracks}
     run_jobs([j for js in jobs.values() for j in js], args.port, args.parallel)
     last = {key: [read_csv(j.folder / "distill.csv")[-1] for j in js] for key, js in jobs.items()}

@@ -58,7 +58,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from common import Job, arguments, finished, number, publish, read_csv, run_jobs, save_plot, write_comparison, write_table
+from common import (Job, absolute, arguments, finished, number, publish, read_csv, run_jobs, save_plot,
+                    write_comparison, write_table)
 
 HEADS = ("normal", "truncated_normal", "beta")
 
@@ -192,7 +193,7 @@ def main() -> None:
     parser.set_defaults(parallel=1, out=None)
     args = parser.parse_args()
     task = TASKS[args.camera]
-    out = args.out = (args.out or Path("outputs/experiments") / task.name).resolve()  # the jobs'
+    out = args.out = args.out or absolute(Path("outputs/experiments") / task.name)  # the jobs'
     jobs = {h: [train_job(h, s, args) for s in args.seeds] for h in args.heads}
     explained = {h: [explain_job(j, args) for j in js] for h, js in jobs.items()}
     runs = {h: list(zip(args.seeds, jobs[h], explained[h])) for h in args.heads}

@@ -88,7 +88,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--demo-steps", type=int, default=20_000, help="teacher transitions of the base")
     args = parser.parse_args()
-    out = args.out.resolve()
+    out = args.out
     base = base_job(out, args.demo_steps)
     run_jobs([base], args.port)
     base_lap = number(read_csv(base.folder / "distill.csv")[-1]["lap_time"])

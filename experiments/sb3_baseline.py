@@ -103,7 +103,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.set_defaults(parallel=1)
     args = parser.parse_args()
-    out = args.out.resolve()
+    out = args.out
     runs = [(side, seed, job(out, side, seed, args.steps)) for seed in args.seeds for side in SIDES]
     run_jobs([j for _, _, j in runs], args.port, args.parallel, stride=2)  # SB3 evaluates on port + 1
     rows = [summarise(j, side, seed, args.steps) for side, seed, j in runs]

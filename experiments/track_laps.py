@@ -79,7 +79,7 @@ def main() -> None:
         return track if cars == ("car1-ow1",) else f"{car}/{track}"
 
     jobs = {(name, car, track): Job(
-        args.out.resolve(), f"{name}/{folder(car, track)}", "racer.evaluate",
+        args.out, f"{name}/{folder(car, track)}", "racer.evaluate",
         (*policy_overrides(spec), f"race.track={track}", f"race.category={category(track)}", f"race.car={car}",
          "env.timeout_us=0", "telemetry.plots=false", *limit),
     ) for name, spec in named for car, track in courses}  # fmt: skip
