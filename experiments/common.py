@@ -21,6 +21,7 @@ import math
 import shlex
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -91,8 +92,9 @@ def run_jobs(jobs: list[Job], port: int, parallel: int = 1, stride: int = 1) -> 
     ``parallel``: a job that starts several TORCS instances, as ppo's ``collector.envs`` and its evaluation
     instance, takes ``stride`` consecutive ports).
 
-    Output of each job goes to ``FOLDER/stdout.log``; a failed job stops the
-    experiment with the end of its log and the command to rerun it. (racer.train
+    Output of each job goes to ``FOLDER/stdout.log``. A failed job stops the experiment with the end of
+    its log and the command to rerun it: the jobs after it do not start, those running beside it (``parallel``)
+    run to their end first. (racer.train
     and racer.evaluate run torch on one thread, ``threads=1``, so parallel jobs
     do not oversubscribe the cores their TORCS instances also need.)
     """
@@ -103,10 +105,17 @@ def run_jobs(jobs: list[Job], port: int, parallel: int = 1, stride: int = 1) -> 
         print(f"{len(done)} of {len(jobs)} runs already done in {outs} (delete their folders to redo them)")
     free = list(range(port, port + parallel * stride, stride))
 
+    failed = threading.Event()  # set by the first job that fails: the jobs after it do not start
+
     def run(job: Job) -> None:
+        if failed.is_set():
+            return
         p = free.pop()
         try:
             _run_one(job, p)
+        except BaseException:
+            failed.set()
+            raise
         finally:
             free.append(p)
 
