@@ -11,6 +11,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import ClipPPOLoss
 
 from racer.models.ppo import DISTRIBUTIONS, IntervalBeta, ParamHead, make_ppo_actor, make_shared_value, make_value
+from racer.models.truncated_normal import TruncatedNormal
 
 
 def _sample(actor, n=4000, obs_dim=8):
@@ -55,6 +56,53 @@ def test_interval_beta_against_scipy():
         IntervalBeta(c1, c0, 1.0, 1.0)
 
 
+#: (loc, scale) of the truncated head on [-1, 1]: inside, at a bound, and 7 to 22 scales past one (where
+#: TorchRL's TruncatedNormal holds its normaliser at 1e-6 and its log-prob is off by up to hundreds of nats)
+TRUNCATED = [(0.0, 1.0), (0.5, 0.3), (-0.5, 0.3), (1.0, 0.0135), (1.1, 0.0135), (1.3, 0.0135), (-1.3, 0.0135),
+             (3.0, 1.0), (-3.0, 1.0), (-1.5, 7.389), (1.2, math.exp(-5))]
+
+
+@pytest.mark.parametrize("loc, scale", TRUNCATED)
+def test_truncated_normal_against_scipy(loc, scale):
+    """Log-prob, entropy and mean are scipy's truncnorm's; samples lie inside, and their mean and mean surprise
+    are the mean and the entropy."""
+    torch.manual_seed(0)
+    dist = TruncatedNormal(torch.tensor([[loc]]), torch.tensor([[scale]]), -1.0, 1.0)
+    a, b = (-1 - loc) / scale, (1 - loc) / scale
+    ref = st.truncnorm(a, b, loc=loc, scale=scale)
+    x = np.array([-1.0, -0.9990234375, 0.0, 0.5, 0.9990234375, 1.0])  # (exact in float32)
+    got = [dist.log_prob(torch.tensor([[v]], dtype=torch.float32)).item() for v in x]
+    np.testing.assert_allclose(got, ref.logpdf(x), rtol=1e-5, atol=1e-4)
+    h = dist.entropy().item()
+    with np.errstate(all="ignore"):  # far past a bound scipy's entropy is nan: there the samples' check it alone
+        ref_h = ref.entropy()
+    assert np.isnan(ref_h) or h == pytest.approx(ref_h, rel=1e-5, abs=1e-5)
+    assert dist.mean.item() == pytest.approx(ref.mean(), rel=1e-6, abs=1e-6)
+    assert torch.equal(dist.deterministic_sample, dist.mean)
+    s = dist.sample((20000,))
+    assert s.shape == (20000, 1, 1) and s.dtype == torch.float32 and s.min() >= -1 and s.max() <= 1
+    assert s.mean().item() == pytest.approx(ref.mean(), abs=5 * ref.std() / math.sqrt(20000) + 1e-7)
+    surprise = -dist.log_prob(s)  # its mean estimates the entropy
+    assert surprise.mean().item() == pytest.approx(h, abs=5 * surprise.std().item() / math.sqrt(20000) + 1e-4)
+
+
+def test_truncated_normal_far_past_a_bound_stays_finite_and_differentiable():
+    """Where Phi underflows even in float64 (a bound 390 and 6,000 scales past loc), the distribution is an
+    exponential at the bound: samples sit there, and log-prob, entropy, mean and their gradients are finite."""
+    loc = torch.tensor([[40.0, -40.0]], requires_grad=True)
+    scale = torch.tensor([[0.1, math.exp(-5)]], requires_grad=True)
+    dist = TruncatedNormal(loc, scale, -1.0, 1.0)
+    s = dist.sample((1000,))
+    assert (s[..., 0] > 0.99).all() and (s[..., 0] <= 1).all() and (s[..., 1] < -0.9999).all()
+    # the rate of the exponential is |b| / scale: its mean distance from the bound is scale / |b|
+    assert (1 - s[..., 0]).mean().item() == pytest.approx(0.1 / 390, rel=0.1)
+    total = dist.log_prob(s[0]) + dist.entropy() + dist.mean.sum()
+    total.sum().backward()
+    assert torch.isfinite(total).all() and torch.isfinite(loc.grad).all() and torch.isfinite(scale.grad).all()
+    with pytest.raises(ValueError, match="high > low"):
+        TruncatedNormal(loc, scale, 1.0, -1.0)
+
+
 def test_beta_concentrations_stay_above_one():
     head = ParamHead(4, 2, "beta", (8,))
     with torch.no_grad():
@@ -94,6 +142,25 @@ def test_clip_ppo_loss_steps_each_head_toward_an_advantaged_action(name):
         opt.step()
     after = _sample(actor, n=2000)["action"].mean().item()
     assert after > before + 0.05
+
+
+def test_a_loss_that_overflows_is_refused_before_the_weights_change():
+    """A sample whose stored log-prob is far below its log-prob now (-1000: the ratio overflows to inf) makes the
+    clipped objective infinite where its advantage is negative: gradient_step raises and takes no step."""
+    from racer.training.on_policy import gradient_step
+
+    torch.manual_seed(0)
+    actor, value = make_ppo_actor(8, 1, "normal", (32,)), make_value(8, (32,))
+    batch = _sample(actor, n=64)
+    batch["advantage"], batch["value_target"] = -torch.ones(64, 1), torch.zeros(64, 1)
+    loss = ClipPPOLoss(actor, value, clip_epsilon=0.2, entropy_coeff=0.01, normalize_advantage=False)
+    opt = torch.optim.Adam(loss.parameters(), lr=3e-3)
+    gradient_step(loss, opt, batch, max_grad_norm=0.5)  # finite: a step
+    before = [q.detach().clone() for q in loss.parameters()]
+    batch["action_log_prob"][3] = -1000.0
+    with pytest.raises(ValueError, match=r"the PPO loss is not finite \{'loss_objective': inf.*the step is refused"):
+        gradient_step(loss, opt, batch, max_grad_norm=0.5)
+    assert all(torch.equal(a, b) for a, b in zip(before, loss.parameters()))
 
 
 def test_a_shared_cnn_runs_once_a_minibatch_and_both_losses_train_it():

@@ -22,8 +22,8 @@ and one linear layer giving two parameters per action dimension:
   the unclipped sample's (seed 003's Gaussian, with its bias at the bounds);
 - ``tanh_normal``: the Gaussian squashed by tanh into [-1, 1] (TorchRL's
   TanhNormal, as SAC's actor; entropy by Monte-Carlo);
-- ``truncated_normal``: TorchRL's TruncatedNormal on [-1, 1], mean and log-std
-  of the untruncated Gaussian;
+- ``truncated_normal``: :class:`racer.models.truncated_normal.TruncatedNormal` on [-1, 1], mean and log-std
+  of the untruncated Gaussian (exact however far past a bound the mean lies, where TorchRL's is not);
 - ``beta``: :class:`IntervalBeta`, a Beta on [0, 1] mapped to [-1, 1], with
   concentrations ``softplus(x) + 1`` (above 1: unimodal); entropy and
   log-prob in closed form.
@@ -43,11 +43,12 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import distributions as D
 from torch import nn
 from torchrl.data import Bounded
-from torchrl.modules import IndependentNormal, ProbabilisticActor, TanhNormal, TruncatedNormal, ValueOperator
+from torchrl.modules import IndependentNormal, ProbabilisticActor, TanhNormal, ValueOperator
 
 from racer.keys import ACTION, FEATURES, IMAGE, OBSERVATION
 from racer.models.cnn import CnnEncoder
 from racer.models.layers import HIDDEN, mlp, trunk
+from racer.models.truncated_normal import TruncatedNormal
 
 __all__ = ["DISTRIBUTIONS", "IntervalBeta", "ParamHead", "make_ppo_actor", "make_shared_value", "make_value"]
 
@@ -121,7 +122,7 @@ class IntervalBeta(D.Distribution):
 DISTRIBUTIONS: dict[str, tuple[type, dict, tuple[str, str]]] = {
     "normal": (IndependentNormal, {"tanh_loc": False}, ("loc", "scale")),
     "tanh_normal": (TanhNormal, {"low": -1.0, "high": 1.0}, ("loc", "scale")),
-    "truncated_normal": (TruncatedNormal, {"low": -1.0, "high": 1.0, "tanh_loc": False}, ("loc", "scale")),
+    "truncated_normal": (TruncatedNormal, {"low": -1.0, "high": 1.0}, ("loc", "scale")),
     "beta": (IntervalBeta, {"low": -1.0, "high": 1.0}, ("concentration1", "concentration0")),
 }
 

@@ -57,8 +57,8 @@ __all__ = ["PPOPolicy", "PPOTrainer", "gradient_step", "observation_norm"]
 LOG_PROB = "action_log_prob"
 KEEP = (OBSERVATION, ACTION, LOG_PROB, (NEXT, OBSERVATION), (NEXT, REWARD), (NEXT, DONE), (NEXT, TERMINATED),
         (NEXT, "truncated"))  # fmt: skip
-LOSS_TERMS = ("loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx", "clip_fraction",
-              "explained_variance")  # fmt: skip
+SUMMED = ("loss_objective", "loss_critic", "loss_entropy")  # the terms a gradient step sums
+LOSS_TERMS = (*SUMMED, "entropy", "kl_approx", "clip_fraction", "explained_variance")  # what learn() logs
 
 
 class PPOTrainer:
@@ -137,7 +137,7 @@ class PPOTrainer:
                 for idx in torch.randperm(n).split(p.minibatch_size):
                     out = gradient_step(self.loss, opt, flat[idx], p.max_grad_norm)
                     self.counters["updates"] += 1
-        return {k: float(out[k].detach()) for k in LOSS_TERMS if k in out.keys()}
+        return _values(out, [k for k in LOSS_TERMS if k in out.keys()])
 
     # -- the loop ---------------------------------------------------------------
 
@@ -231,15 +231,33 @@ class PPOTrainer:
         self.logger.truncate(self.counters["env_steps"])
 
 
+_REFUSED = ("the step is refused, so the weights stay as they were (a log-prob ratio that overflows is the usual "
+            "cause). The run's last checkpoint holds its weights before this; a new run with a smaller loss.lr or "
+            "another model.distribution may avoid it")
+
+
+def _values(out: TensorDictBase, keys) -> dict[str, float]:
+    return {k: float(out[k].detach()) for k in keys}
+
+
 def gradient_step(loss: ClipPPOLoss, opt: torch.optim.Optimizer, minibatch: TensorDictBase,
                   max_grad_norm: float) -> TensorDictBase:  # fmt: skip
     """One Adam step of ``loss`` on ``minibatch`` (with its advantages and value targets): the objective, value
     and entropy terms summed (:func:`racer.training.builders.build_ppo` always computes the entropy), the
-    gradients' norm clipped to ``max_grad_norm``; the loss's outputs."""
+    gradients' norm clipped to ``max_grad_norm``; the loss's outputs.
+
+    Raises:
+        ValueError: the loss or its gradients are not finite; the step is not taken, so the weights stay finite.
+    """
     out = loss(minibatch)
     opt.zero_grad(set_to_none=True)
-    (out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]).backward()
-    torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm)
+    total = sum(out[k] for k in SUMMED)
+    if not torch.isfinite(total):
+        raise ValueError(f"the PPO loss is not finite {_values(out, SUMMED)}: {_REFUSED}")
+    total.backward()
+    norm = torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm)
+    if not torch.isfinite(norm):
+        raise ValueError(f"the PPO loss's gradient norm is {float(norm)} (loss {_values(out, SUMMED)}): {_REFUSED}")
     opt.step()
     return out
 
