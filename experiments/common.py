@@ -179,6 +179,27 @@ def read_csv(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+def read_table(path: Path) -> list[dict]:
+    """The rows of a table :func:`write_table` wrote: its ``NAME.csv``, or its ``NAME.md`` (as ``--publish``
+    copies it), as strings, an empty cell as ``""``. (The Markdown's floats carry 5 significant digits.)
+
+    Raises:
+        SystemExit: the file does not exist or holds no table.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SystemExit(f"error: {path}: no such table; give a NAME.csv or NAME.md that an experiment wrote")
+    if path.suffix == ".csv":
+        rows = read_csv(path)
+    else:
+        lines = [ln.strip() for ln in path.read_text().splitlines() if ln.lstrip().startswith("|")]
+        cells = [[c.strip() for c in ln.strip("|").split("|")] for ln in lines]
+        rows = [dict(zip(cells[0], r)) for r in cells[2:]] if len(cells) > 2 else []  # (cells[1]: the --- row)
+    if not rows:
+        raise SystemExit(f"error: {path}: no table rows in it; give a NAME.csv or NAME.md that an experiment wrote")
+    return rows
+
+
 def number(value) -> float | None:
     """A CSV cell as a float, or None when it is empty (e.g. no lap)."""
     return float(value) if value not in ("", None) else None

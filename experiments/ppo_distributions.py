@@ -50,6 +50,11 @@ Finished runs are kept and skipped on a rerun; a run the experiment was stopped 
 checkpoint (every ``--eval-every`` steps). ``--tables-only`` runs nothing and writes the tables and plots
 of the runs already trained and explained (their title counts them, the others are named and left out): a
 partial table of a long experiment, which ``--publish`` can publish as it stands.
+
+``--runs-from TABLE`` takes the rows of runs trained elsewhere from a per-run table this experiment wrote there
+(its ``ppo_distributions*.csv``, or the ``.md`` that ``--publish`` copied to ``docs/results/``): the heads and
+seeds it holds are not run again, and join the tables as they stand in it (the Markdown's floats to 5
+significant digits). The plots show only the runs in ``--out``, whose episodes and attributions they read.
 """
 
 from __future__ import annotations
@@ -58,8 +63,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from common import (Job, absolute, arguments, finished, number, publish, read_csv, run_jobs, save_plot,
-                    write_comparison, write_table)
+from common import (Job, absolute, arguments, finished, number, publish, read_csv, read_table, run_jobs,
+                    save_plot, write_comparison, write_table)
 
 HEADS = ("normal", "truncated_normal", "beta")
 
@@ -82,6 +87,11 @@ TASKS = {
                "Grad-CAM's weighted spatial deviance, px"),
 }  # fmt: skip
 PORTS_PER_RUN = 3  # two collecting TORCS instances and the evaluation one
+#: The per-run table's columns (:func:`summarise`'s keys) before the deviance's, which is the task's.
+RUN_COLUMNS = ("head", "seed", "steps", "first_training_lap_steps", "first_eval_lap_steps", "clean_evals",
+               "last_eval_lap_s", "furthest_eval_m", "late_mean_return")  # fmt: skip
+TEXT_COLUMNS = ("head", "clean_evals")
+INTEGER_COLUMNS = ("seed", "steps", "first_training_lap_steps", "first_eval_lap_steps")
 
 
 def train_job(head: str, seed: int, args) -> Job:
@@ -130,15 +140,37 @@ def summarise(head: str, seed: int, job: Job, explained: Job, camera: bool = Fal
     }  # fmt: skip
 
 
-def done_runs(runs: dict[str, list[tuple]], out: Path) -> dict[str, list[tuple]]:
+def carried_runs(path: Path, camera: bool) -> dict[tuple[str, int], dict]:
+    """``{(head, seed): row}`` of a per-run table this experiment wrote (``--runs-from``), each row typed as
+    :func:`summarise`'s (an empty cell: None).
+
+    Raises:
+        SystemExit: the table's columns are not this task's per-run table's.
+    """
+    rows = read_table(path)
+    want = [*RUN_COLUMNS, TASKS[camera].deviance_metric]
+    if list(rows[0]) != want:
+        task = "--camera's" if camera else "the vector task's"
+        raise SystemExit(f"error: --runs-from {path}: its columns {list(rows[0])} are not {task} per-run table's "
+                         f"{want}; give the ppo_distributions{'_camera' if camera else ''} table of this task")
+
+    def typed(column: str, cell: str):
+        if column in TEXT_COLUMNS:
+            return cell
+        return None if cell == "" else int(cell) if column in INTEGER_COLUMNS else float(cell)
+
+    return {(r["head"], int(r["seed"])): {c: typed(c, v) for c, v in r.items()} for r in rows}
+
+
+def done_runs(runs: dict[str, list[tuple]], out: Path, required: bool = True) -> dict[str, list[tuple]]:
     """``{head: [(seed, train job, explain job)]}`` of the runs both trained and explained in ``out``; prints
-    the others. A head with no such run is left out; none at all is an error."""
+    the others. A head with no such run is left out; none at all is an error when ``required``."""
     have = {j.name for j in finished([j for hr in runs.values() for _, t, e in hr for j in (t, e)])}
     missing = [t.name for hr in runs.values() for _, t, e in hr if not {t.name, e.name} <= have]
     if missing:
         print(f"left out, not yet trained and explained in {out}: {', '.join(missing)}")
     done = {h: [r for r in hr if r[1].name not in missing] for h, hr in runs.items()}
-    if not any(done.values()):
+    if required and not any(done.values()):
         raise SystemExit(f"error: --tables-only: no run is trained and explained in {out} yet; run without it first")
     return {h: hr for h, hr in done.items() if hr}
 
@@ -175,6 +207,22 @@ def plot_deviance(deviance: dict[str, list[float]], path: Path, camera: bool = F
     save_plot(fig, path)
 
 
+def plot(runs: dict[str, list[tuple]], args, task: Task, carried: bool) -> None:
+    """The learning curves (``ppo_curves.png``) and the deviance's distribution (``ppo_deviance.png``) of the
+    runs in ``args.out``."""
+    from racer import stats as st
+
+    trained = {h: [j for _, j, _ in hr] for h, hr in runs.items()}
+    fig_ax = st.plot_curves(curves(trained, args.steps, args.bin), ylabel="mean training episode return")
+    fewest, most = min(map(len, runs.values())), max(map(len, runs.values()))
+    seeds = f"{fewest}-{most}" if fewest < most else f"{most}"
+    where = " (the runs of --out)" if carried else ""
+    fig_ax.set_title(f"PPO heads on {task.preset}, {seeds} seeds{where}, 95 % bootstrap bands")
+    save_plot(fig_ax.figure, args.out / "ppo_curves.png")
+    deviance = {h: [d for _, _, e in hr for d in deviances(e, args.camera)] for h, hr in runs.items()}
+    plot_deviance(deviance, args.out / "ppo_deviance.png", args.camera)
+
+
 def main() -> None:
     parser = arguments(__doc__, "ppo_distributions", 3801)
     parser.add_argument("--heads", nargs="+", default=list(HEADS), help="model.distribution values")
@@ -190,41 +238,45 @@ def main() -> None:
     parser.add_argument("--tables-only", action="store_true",
                         help="run nothing: the tables and plots of the runs already trained and explained "
                              "(the others are named and left out)")  # fmt: skip
+    parser.add_argument("--runs-from", type=Path, metavar="TABLE",
+                        help="a per-run table this experiment wrote elsewhere (.csv or its published .md): the heads "
+                             "and seeds it holds join the tables from it instead of being run")  # fmt: skip
     parser.set_defaults(parallel=1, out=None)
     args = parser.parse_args()
     task = TASKS[args.camera]
     out = args.out = args.out or absolute(Path("outputs/experiments") / task.name)  # the jobs'
-    jobs = {h: [train_job(h, s, args) for s in args.seeds] for h in args.heads}
+    carried = carried_runs(args.runs_from, args.camera) if args.runs_from else {}
+    carried = {k: r for k, r in carried.items() if k[0] in args.heads and k[1] in args.seeds}
+    here = {h: [s for s in args.seeds if (h, s) not in carried] for h in args.heads}  # the runs of --out
+    jobs = {h: [train_job(h, s, args) for s in here[h]] for h in args.heads}
     explained = {h: [explain_job(j, args) for j in js] for h, js in jobs.items()}
-    runs = {h: list(zip(args.seeds, jobs[h], explained[h])) for h in args.heads}
+    runs = {h: list(zip(here[h], jobs[h], explained[h])) for h in args.heads}
     if args.tables_only:
-        runs = done_runs(runs, out)
+        runs = done_runs(runs, out, required=not carried)
     else:
         run_jobs([j for js in jobs.values() for j in js], args.port, args.parallel, stride=PORTS_PER_RUN)
         run_jobs([j for js in explained.values() for j in js], args.port, args.parallel, stride=PORTS_PER_RUN)
+    runs = {h: hr for h, hr in runs.items() if hr}
+    rows = [summarise(h, s, j, e, args.camera) for h, hr in runs.items() for s, j, e in hr] + list(carried.values())
+    rows.sort(key=lambda r: (args.heads.index(r["head"]), r["seed"]))
+    heads = [h for h in args.heads if any(r["head"] == h for r in rows)]
     title = f"PPO heads on {task.preset}, {args.steps} steps per run"
-    count, total = sum(map(len, runs.values())), len(args.heads) * len(args.seeds)
-    if count < total:
-        title += f", the {count} of {total} runs done"
-    rows = [summarise(h, s, j, e, args.camera) for h, hr in runs.items() for s, j, e in hr]
+    if len(rows) < len(args.heads) * len(args.seeds):
+        title += f", the {len(rows)} of {len(args.heads) * len(args.seeds)} runs done"
+    if carried:
+        title += f" ({len(carried)} of them from --runs-from)"
     print(write_table(rows, out, task.name, title))
     for metric, censored in (("first_eval_lap_steps", True), ("first_training_lap_steps", True),
                              ("furthest_eval_m", False), ("late_mean_return", False), (task.deviance_metric, False)):  # fmt: skip
         # a run without a lap counts its own steps (a lower bound)
         values = {h: [r[metric] if r[metric] is not None else (r["steps"] if censored else None)
-                      for r in rows if r["head"] == h] for h in runs}  # fmt: skip
+                      for r in rows if r["head"] == h] for h in heads}  # fmt: skip
         values = {h: [v for v in vs if v is not None] for h, vs in values.items()}  # no result and no censoring
         print(write_comparison(values, out, f"{task.name}_{metric}", metric, metric))
-    from racer import stats as st
-
-    trained = {h: [j for _, j, _ in hr] for h, hr in runs.items()}
-    fig_ax = st.plot_curves(curves(trained, args.steps, args.bin), ylabel="mean training episode return")
-    fewest, most = min(map(len, runs.values())), max(map(len, runs.values()))
-    seeds = f"{fewest}-{most}" if fewest < most else f"{most}"
-    fig_ax.set_title(f"PPO heads on {task.preset}, {seeds} seeds, 95 % bootstrap bands")
-    save_plot(fig_ax.figure, out / "ppo_curves.png")
-    deviance = {h: [d for _, _, e in hr for d in deviances(e, args.camera)] for h, hr in runs.items()}
-    plot_deviance(deviance, out / "ppo_deviance.png", args.camera)
+    if runs:
+        plot(runs, args, task, carried=bool(carried))
+    else:
+        print(f"no plots: every run is from --runs-from, and the plots read the runs' own files in {out}")
     publish(out, args.publish)
     print(f"tables and plots in {out}")
 

@@ -23,6 +23,7 @@ def test_table_helpers(tmp_path):
     md = write_table([{"a": 1, "b": 0.123456, "c": None}, {"a": 2, "b": math.nan, "c": "x"}], tmp_path, "t", "T")
     assert "| 1 | 0.12346 |  |" in md and "| 2 |  | x |" in md
     assert (tmp_path / "t.md").read_text() == md
+    assert common.read_table(tmp_path / "t.md") == [{"a": "1", "b": "0.12346", "c": ""}, {"a": "2", "b": "", "c": "x"}]
     assert [r["a"] for r in csv.DictReader((tmp_path / "t.csv").open())] == ["1", "2"]
     assert not list(tmp_path.glob(".*"))  # no temporary files left behind
 
@@ -106,8 +107,42 @@ def test_ppo_distributions_from_frames_runs_the_camera_preset_and_reads_grad_cam
     assert row["first_eval_lap_steps"] == 1000 and row["clean_evals"] == "1/2" and row["late_mean_return"] == 30.0
     assert row["first_training_lap_steps"] is None and row["steps"] == 1024  # no laps.csv: none in its 1,024 steps
     assert row["furthest_eval_m"] == 3610.2
+    assert list(row) == [*pd.RUN_COLUMNS, "median_deviance_px"]  # the columns --runs-from checks
     row = pd.summarise("beta", 2, trained, explained)
     assert row["median_deviance_deg"] == 50.0
+
+
+def test_ppo_distributions_takes_runs_trained_elsewhere_from_their_table(tmp_path, monkeypatch, capsys):
+    """--runs-from: the rows of an earlier per-run table (its .csv, or the .md --publish copies) join the tables
+    as they stand there, typed as summarise's; those runs are not run; a table of other columns is refused."""
+    import ppo_distributions as pd
+
+    rows = [{"head": h, "seed": s, "steps": 61440 + s, "first_training_lap_steps": None,
+             "first_eval_lap_steps": 61440 + s if h == "beta" else None, "clean_evals": "1/7",
+             "last_eval_lap_s": 221.35, "furthest_eval_m": 3618.4123, "late_mean_return": 615.59,
+             "median_deviance_px": 12.836} for h in ("beta", "normal") for s in (0, 1, 2)]  # fmt: skip
+    write_table(rows, tmp_path / "earlier", "ppo_distributions_camera", "Earlier")
+    by_csv = pd.carried_runs(tmp_path / "earlier" / "ppo_distributions_camera.csv", camera=True)
+    assert by_csv[("beta", 2)] == rows[2] and by_csv[("normal", 0)]["first_eval_lap_steps"] is None
+    by_md = pd.carried_runs(tmp_path / "earlier" / "ppo_distributions_camera.md", camera=True)
+    assert by_md[("beta", 1)] == {**rows[1], "furthest_eval_m": 3618.4}  # 5 significant digits
+    with pytest.raises(SystemExit, match="are not the vector task.s per-run table.s"):
+        pd.carried_runs(tmp_path / "earlier" / "ppo_distributions_camera.csv", camera=False)
+    with pytest.raises(SystemExit, match="no such table"):
+        pd.carried_runs(tmp_path / "nothing.md", camera=True)
+
+    out = tmp_path / "out"
+    monkeypatch.setattr(sys, "argv", ["ppo_distributions.py", "--camera", "--heads", "beta", "normal", "--seeds",
+                                      "0", "1", "2", "--tables-only", "--out", str(out), "--runs-from",
+                                      str(tmp_path / "earlier" / "ppo_distributions_camera.md")])  # fmt: skip
+    pd.main()
+    assert "no plots: every run is from --runs-from" in capsys.readouterr().out
+    table = common.read_table(out / "ppo_distributions_camera.md")
+    assert [(r["head"], r["seed"]) for r in table] == [(r["head"], str(r["seed"])) for r in rows]
+    assert "(6 of them from --runs-from)" in (out / "ppo_distributions_camera.md").read_text()
+    steps = {r["method"]: r for r in common.read_table(out / "ppo_distributions_camera_first_eval_lap_steps.csv")}
+    assert float(steps["beta"]["IQM"]) == 61441 and float(steps["normal"]["IQM"]) == 61441  # no lap: its steps
+    assert not list(out.glob("*.png"))
 
 
 def test_ppo_distributions_tables_only_keeps_the_runs_trained_and_explained(tmp_path, capsys):
