@@ -1,5 +1,7 @@
 """Loss modules on synthetic TensorDicts: where gradients go, lambda, beta_BC, the BC weighting, DA-RB's rule, DAgger."""
 
+import math
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -351,6 +353,19 @@ def test_update_step_is_the_old_loop_bit_for_bit(tmp_path, kind):
         assert all(torch.equal(sa[i][k], sb[i][k]) for i in sa for k in sa[i])
     assert all(torch.equal(out_a[k], out_b[k]) for k in out_a.keys(True, True))
     assert torch.equal(rng_a, rng_b)  # the same draws: a resumed run continues the same random stream
+
+
+def test_a_loss_that_is_not_finite_is_reported_with_its_terms(tmp_path):
+    """SACUpdate.check_finite passes a finite step's output and names the terms and the update of one that is not
+    (here an infinite reward in the buffer makes the critic's loss infinite)."""
+    from racer.training.update import SACUpdate
+
+    loss, optimisers, updater, buffer = learner_setup("sac", tmp_path)
+    learner = SACUpdate(loss, optimisers, updater, B)
+    learner.check_finite(learner(buffer), updates=1)
+    buffer.storage._storage["next", "reward"][:] = math.inf
+    with pytest.raises(ValueError, match=r"the SAC loss is not finite \{'loss_actor': .*'loss_qvalue': (inf|nan).* at update 2"):
+        learner.check_finite(learner(buffer), updates=2)
 
 
 def test_replay_sampler_is_the_buffers_sample(tmp_path):

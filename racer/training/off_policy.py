@@ -118,7 +118,11 @@ class OffPolicyTrainer:
     # -- learning ------------------------------------------------------------
 
     def update(self, n: int) -> TensorDictBase | None:
-        """``n`` gradient steps (:class:`racer.training.update.SACUpdate`); the last step's loss outputs, still tensors."""
+        """``n`` gradient steps (:class:`racer.training.update.SACUpdate`); the last step's loss outputs, still tensors.
+
+        Raises:
+            ValueError: the last step's loss is not finite (:meth:`SACUpdate.check_finite`).
+        """
         out = None
         if n < 1:
             return out
@@ -128,6 +132,7 @@ class OffPolicyTrainer:
             for _ in range(n):
                 out = self.learner(self.buffer, self.demo)
                 self.counters["updates"] += 1
+        self.learner.check_finite(out, self.counters["updates"])
         return out
 
     # -- the loop ------------------------------------------------------------

@@ -57,6 +57,7 @@ from racer.keys import DEMO_OBSERVATION
 
 INDEX = "index"  # the sampled indices, as TensorDictReplayBuffer.sample() sets them
 GUARDED_CALLS = 2  # compiled calls with dynamo's guards after a retrace (the compile, then one check)
+SUMMED = ("loss_actor", "loss_qvalue", "loss_alpha")  # the terms a step's backward may sum
 
 
 class ReplaySampler:
@@ -160,7 +161,7 @@ class SACUpdate:
         device: where the loss lives; batches and demonstrations are moved there.
 
     Nothing in a step reads a value back to the host: the output's scalars stay
-    tensors until a logger reads them.
+    tensors until a logger reads them, or :meth:`check_finite` does.
     """
 
     def __init__(
@@ -262,6 +263,23 @@ class SACUpdate:
                 opt.zero_grad()
             total.backward()
         return out
+
+    @staticmethod
+    def check_finite(out: TensorDictBase, updates: int) -> None:
+        """Raise if a loss term of ``out``, a step's output, is not finite (one read back to the host).
+
+        Raises:
+            ValueError: naming the terms and ``updates`` (the gradient steps so far). A step's weights are then no
+                longer finite, so a caller raises before it checkpoints them.
+        """
+        terms = [k for k in SUMMED if k in out.keys()]
+        if bool(torch.stack([out[k].detach() for k in terms]).isfinite().all()):
+            return
+        values = {k: float(out[k]) for k in terms}
+        raise ValueError(f"the SAC loss is not finite {values} at update {updates}: the weights are no longer finite, "
+                         "so the run stops before it checkpoints them. Its last checkpoint holds the weights before "
+                         "this; a new run with a smaller loss.lr, or rewards and observations checked for inf and NaN, "
+                         "may avoid it")  # fmt: skip
 
     def step(self, batch: TensorDictBase) -> TensorDictBase:
         """One gradient step on ``batch`` (on ``device``); returns the loss's output."""
