@@ -364,7 +364,8 @@ def test_a_loss_that_is_not_finite_is_reported_with_its_terms(tmp_path):
     learner = SACUpdate(loss, optimisers, updater, B)
     learner.check_finite(learner(buffer), updates=1)
     buffer.storage._storage["next", "reward"][:] = math.inf
-    with pytest.raises(ValueError, match=r"the SAC loss is not finite \{'loss_actor': .*'loss_qvalue': (inf|nan).* at update 2"):
+    infinite = r"the SAC loss is not finite \{'loss_actor': .*'loss_qvalue': (inf|nan).* at update 2"
+    with pytest.raises(ValueError, match=infinite):
         learner.check_finite(learner(buffer), updates=2)
 
 
