@@ -132,7 +132,7 @@ class OffPolicyTrainer:
             for _ in range(n):
                 out = self.learner(self.buffer, self.demo)
                 self.counters["updates"] += 1
-        self.learner.check_finite(out, self.counters["updates"])
+        SACUpdate.check_finite(out, self.counters["updates"])
         return out
 
     # -- the loop ------------------------------------------------------------

@@ -275,7 +275,7 @@ class SACUpdate:
         terms = [k for k in SUMMED if k in out.keys()]
         if bool(torch.stack([out[k].detach() for k in terms]).isfinite().all()):
             return
-        values = {k: float(out[k]) for k in terms}
+        values = {k: float(out[k].detach()) for k in terms}
         raise ValueError(f"the SAC loss is not finite {values} at update {updates}: the weights are no longer finite, "
                          "so the run stops before it checkpoints them. Its last checkpoint holds the weights before "
                          "this; a new run with a smaller loss.lr, or rewards and observations checked for inf and NaN, "
