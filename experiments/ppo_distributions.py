@@ -54,7 +54,8 @@ partial table of a long experiment, which ``--publish`` can publish as it stands
 ``--runs-from TABLE`` takes the rows of runs trained elsewhere from a per-run table this experiment wrote there
 (its ``ppo_distributions*.csv``, or the ``.md`` that ``--publish`` copied to ``docs/results/``; run with the same
 ``--steps`` and ``--stop-at-lap``, which the rows do not record): the heads and seeds it holds are not run
-again, and join the tables as they stand in it (the Markdown's floats to 5 significant digits). The plots show only the runs in ``--out``, whose episodes and attributions they read.
+again, and join the tables as they stand in it (the Markdown's floats to 5 significant digits). The plots show
+only the runs in ``--out``, whose episodes and attributions they read.
 """
 
 from __future__ import annotations

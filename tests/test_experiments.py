@@ -50,7 +50,8 @@ def test_a_job_knows_its_folder_when_made(tmp_path):
 def test_a_failed_job_stops_the_experiment(tmp_path):
     """The first job that fails ends run_jobs with its log's end; the jobs after it do not start."""
     jobs = [common.Job(tmp_path, name, "racer.no_such_module") for name in ("first", "second")]
-    with pytest.raises(SystemExit, match=r"(?s)^error: \[first\] failed \(exit 1\).*No module named racer.no_such_module"):
+    failed = r"(?s)^error: \[first\] failed \(exit 1\).*No module named racer.no_such_module"
+    with pytest.raises(SystemExit, match=failed):
         common.run_jobs(jobs, port=3990)
     assert (tmp_path / "first" / "stdout.log").is_file() and not (tmp_path / "second").exists()
 
