@@ -179,7 +179,8 @@ class SACUpdate:
         self.batch_size = int(batch_size)
         self.device = torch.device(device)
         self.sampler = ReplaySampler(self.batch_size, self.device)
-        self.train_alpha = "alpha" in self.optimisers
+        # the terms a step's backward sums: loss_alpha only where alpha has an optimiser
+        self.summed = tuple(k for k in SUMMED if k != "loss_alpha" or "alpha" in self.optimisers)
         self._opts = tuple(self.optimisers.values())
         self._targets, self._sources, self._tau = soft_update_pairs(updater)
         self._demo: torch.Tensor | None = None
@@ -197,10 +198,7 @@ class SACUpdate:
             # the loss writes its td_error into the batch: on a copy, so the input keeps the keys it was traced with
             batch = batch.copy()
         out = self.loss(batch)
-        total = out["loss_actor"] + out["loss_qvalue"]
-        if self.train_alpha:
-            total = total + out["loss_alpha"]
-        return total, out
+        return sum(out[k] for k in self.summed), out
 
     def _compile_context(self, batch: TensorDictBase):
         """The context of one step's forward and backward.
