@@ -97,6 +97,7 @@ def test_ppo_settings_errors_name_the_fix(tmp_path, port):
         (("+exp=sac", "transforms.constant_speed=60"), "steering-only task"),
         (("+exp=ppo", "model.share_cnn=true"), "model.share_cnn=true shares a camera PPO actor's CNN"),
         (("+exp=ppo_steer", "loss.stop_at_lap=true", "eval_every=0"), "loss.stop_at_lap=true ends the run"),
+        (("+exp=ppo", "loss.target_kl=0"), "loss.target_kl=0.0: give a KL bound in nats > 0"),
     ]
     for overrides, message in bad:
         cmd = [sys.executable, "-m", "racer.train", f"hydra.run.dir={tmp_path / 'x'}", f"env.port={port}", *overrides]

@@ -163,6 +163,27 @@ def test_a_loss_that_overflows_is_refused_before_the_weights_change():
     assert all(torch.equal(a, b) for a, b in zip(before, loss.parameters()))
 
 
+def test_a_minibatch_past_max_kl_takes_no_step():
+    """With max_kl, a minibatch whose kl_approx (stored log-prob minus the current one) exceeds it is not
+    stepped on and the weights stay; under it, or without max_kl, the step is taken."""
+    from racer.training.on_policy import gradient_step
+
+    torch.manual_seed(0)
+    actor, value = make_ppo_actor(8, 1, "normal", (32,)), make_value(8, (32,))
+    batch = _sample(actor, n=64)
+    batch["advantage"], batch["value_target"] = torch.ones(64, 1), torch.zeros(64, 1)
+    batch["action_log_prob"] = batch["action_log_prob"] + 0.5  # kl_approx 0.5 nats
+    loss = ClipPPOLoss(actor, value, clip_epsilon=0.2, entropy_coeff=0.0, normalize_advantage=False)
+    opt = torch.optim.Adam(loss.parameters(), lr=3e-3)
+    before = [q.detach().clone() for q in loss.parameters()]
+    out, stepped = gradient_step(loss, opt, batch, max_grad_norm=0.5, max_kl=0.4)
+    assert not stepped and abs(float(out["kl_approx"]) - 0.5) < 1e-4
+    assert all(torch.equal(a, b) for a, b in zip(before, loss.parameters()))
+    _, stepped = gradient_step(loss, opt, batch, max_grad_norm=0.5, max_kl=0.6)
+    assert stepped and not all(torch.equal(a, b) for a, b in zip(before, loss.parameters()))
+    assert gradient_step(loss, opt, batch, max_grad_norm=0.5)[1]
+
+
 def test_a_shared_cnn_runs_once_a_minibatch_and_both_losses_train_it():
     """model.share_cnn: the critic is one linear layer on the features the actor's pass wrote; the whole value
     network (GAE's) is that layer on the actor's CNN; the value loss alone moves the CNN."""

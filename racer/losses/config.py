@@ -173,6 +173,9 @@ class PPOConfig:
         gamma, lmbda: discount and GAE's lambda; normalize_advantage: per minibatch.
         stop_at_lap: end the run at the first evaluation that completes a lap (``eval_every`` > 0): the run's
             steps are then its steps to the first clean evaluation lap.
+        target_kl: nats; a batch's epochs end at the first minibatch whose ``kl_approx`` (the loss's mean of the
+            batch's log-prob minus the current one, before that minibatch's step) exceeds it, and that minibatch
+            takes no step. None: every epoch runs (seed 003's).
     """
 
     name: str = "ppo"
@@ -188,6 +191,7 @@ class PPOConfig:
     minibatch_size: int = 128
     normalize_advantage: bool = True
     stop_at_lap: bool = False
+    target_kl: Optional[float] = None
 
 
 #: The loss group's options.

@@ -7,7 +7,10 @@ stochastic policy, resetting each car's race when its episode ends
 batch (``(N, T)``, time last) once; then ``loss.epochs`` passes over it in
 shuffled minibatches of ``loss.minibatch_size``, one Adam step each with the
 gradients' norm clipped to ``loss.max_grad_norm``, on ``collector.update_threads``
-torch threads (the instances wait, synchronous, while it learns).
+torch threads (the instances wait, synchronous, while it learns). With ``loss.target_kl``
+the passes end at the first minibatch whose approximate KL from the batch's
+policy exceeds it (that minibatch takes no step; the ``updates`` counter shows
+the steps taken).
 
 The actor and value networks are :mod:`racer.models.ppo`'s (``model.distribution``
 picks the action head); the observation may be normalised by the stack's
@@ -124,19 +127,22 @@ class PPOTrainer:
 
     def learn(self, batch: TensorDictBase) -> dict[str, float]:
         """GAE on ``batch`` (``(envs, T)``), then the epochs of minibatch steps, on ``collector.update_threads``
-        torch threads (the TORCS instances wait for their next command meanwhile); the last minibatch's terms."""
+        torch threads (the TORCS instances wait for their next command meanwhile); the last minibatch's terms
+        (with ``loss.target_kl``, the minibatch that ended the passes, if one did)."""
         p = self.s.loss
         opt = self.optimisers["ppo"]
-        out = None
         with torch_threads(self.update_threads):
             with torch.no_grad():
                 self.gae(batch)
             flat = batch.reshape(-1)
             n = flat.shape[0]
-            for _ in range(p.epochs):
-                for idx in torch.randperm(n).split(p.minibatch_size):
-                    out = gradient_step(self.loss, opt, flat[idx], p.max_grad_norm)
-                    self.counters["updates"] += 1
+            # each epoch's permutation drawn as it begins
+            minibatches = (idx for _ in range(p.epochs) for idx in torch.randperm(n).split(p.minibatch_size))
+            for idx in minibatches:
+                out, stepped = gradient_step(self.loss, opt, flat[idx], p.max_grad_norm, p.target_kl)
+                if not stepped:
+                    break
+                self.counters["updates"] += 1
         return _values(out, [k for k in LOSS_TERMS if k in out.keys()])
 
     # -- the loop ---------------------------------------------------------------
@@ -240,16 +246,22 @@ def _values(out: TensorDictBase, keys) -> dict[str, float]:
     return {k: float(out[k].detach()) for k in keys}
 
 
-def gradient_step(loss: ClipPPOLoss, opt: torch.optim.Optimizer, minibatch: TensorDictBase,
-                  max_grad_norm: float) -> TensorDictBase:  # fmt: skip
+def gradient_step(loss: ClipPPOLoss, opt: torch.optim.Optimizer, minibatch: TensorDictBase, max_grad_norm: float,
+                  max_kl: float | None = None) -> tuple[TensorDictBase, bool]:  # fmt: skip
     """One Adam step of ``loss`` on ``minibatch`` (with its advantages and value targets): the objective, value
     and entropy terms summed (:func:`racer.training.builders.build_ppo` always computes the entropy), the
-    gradients' norm clipped to ``max_grad_norm``; the loss's outputs.
+    gradients' norm clipped to ``max_grad_norm``.
+
+    Returns:
+        The loss's outputs, and whether the step was taken: not where ``max_kl`` (nats) is given and the loss's
+        ``kl_approx`` on ``minibatch`` exceeds it.
 
     Raises:
         ValueError: the loss or its gradients are not finite; the step is not taken, so the weights stay finite.
     """
     out = loss(minibatch)
+    if max_kl is not None and float(out["kl_approx"]) > max_kl:
+        return out, False
     opt.zero_grad(set_to_none=True)
     total = sum(out[k] for k in SUMMED)
     if not torch.isfinite(total):
@@ -259,7 +271,7 @@ def gradient_step(loss: ClipPPOLoss, opt: torch.optim.Optimizer, minibatch: Tens
     if not torch.isfinite(norm):
         raise ValueError(f"the PPO loss's gradient norm is {float(norm)} (loss {_values(out, SUMMED)}): {_REFUSED}")
     opt.step()
-    return out
+    return out, True
 
 
 def observation_norm(env) -> dict[str, torch.Tensor] | None:

@@ -268,6 +268,9 @@ def _check_ppo(loss: PPOConfig, cfg: TrainConfig) -> None:
                          "(env steps between evaluations)")  # fmt: skip
     if not 0 < loss.clip_epsilon < 1:
         raise ValueError(f"loss.clip_epsilon={loss.clip_epsilon}: give a ratio clip in (0, 1), e.g. 0.1 or 0.2")
+    if loss.target_kl is not None and not loss.target_kl > 0:
+        raise ValueError(f"loss.target_kl={loss.target_kl}: give a KL bound in nats > 0 (e.g. 0.02), or null for "
+                         "every epoch")  # fmt: skip
 
 
 def expert_params(expert: str, path: Path | None):
